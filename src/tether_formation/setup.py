@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+package_name = 'tether_formation'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='tether_formation maintainers',
+    maintainer_email='maintainers@tether-formation.org',
+    description='Simulator, planner and tension controller for a spinning tethered formation',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'simulator = tether_formation.simulator_node:main',
+            'tension_controller = tether_formation.tension_controller_node:main',
+            'recorder = tether_formation.recorder_node:main',
+        ],
+    },
+)

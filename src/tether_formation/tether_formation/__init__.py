@@ -1,0 +1,1 @@
+"""Planning and flying tether-reeling maneuvers of a spinning three-satellite formation."""

@@ -1,0 +1,133 @@
+"""The paper's Eq. 22 tension law and its inverse.
+
+    u_j = u0_j + k1_j (Lambda_j - Lambda_c_j) + k2_j Lambda_j'
+
+``u0`` is the exact tension vector that makes every length acceleration vanish at the
+current state (a linear solve on the model's tension map, never a printed formula).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .model import FormationModel
+
+REFERENCE_K1 = 100.0
+REFERENCE_K2 = 10.0
+# |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
+SINGULAR_DETERMINANT = 1e-9
+
+
+class SingularGeometryError(ValueError):
+    """Raised when ``u0`` cannot be computed because the triangle has degenerated."""
+
+
+def _per_tether(name: str, value: float | Sequence[float]) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name}: values must be finite, got {arr.tolist()}')
+    return arr
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """One evaluation of the law.
+
+    Attributes
+    ----------
+    tensions : numpy.ndarray
+        Tensions to apply, clipped to the limits (nondimensional).
+    unclipped : numpy.ndarray
+        The law's value before clipping.
+    u0 : numpy.ndarray
+        The equilibrium tensions at the state.
+    saturated : numpy.ndarray
+        Boolean mask of the tethers whose tension hit a limit.
+    """
+
+    tensions: np.ndarray
+    unclipped: np.ndarray
+    u0: np.ndarray
+    saturated: np.ndarray
+
+
+class TensionLaw:
+    """Eq. 22 for one model, with gains and tension limits.
+
+    Parameters
+    ----------
+    model : FormationModel
+        The formation model (provides the exact ``u0``).
+    k1, k2 : float or sequence of 3 floats
+        Nondimensional gains per tether.
+    u_min, u_max : float
+        Tension limits (nondimensional). ``u_min >= 0``: a tether cannot push.
+    closed : bool
+        ``False`` for the open (V) formation: ``u_3 = 0`` and only two lengths are held.
+    """
+
+    def __init__(self, model: FormationModel, k1: float | Sequence[float] = REFERENCE_K1,
+                 k2: float | Sequence[float] = REFERENCE_K2, u_min: float = 0.0,
+                 u_max: float = np.inf, closed: bool = True) -> None:
+        self.model = model
+        self.closed = bool(closed)
+        self.set_gains(k1, k2)
+        self.set_limits(u_min, u_max)
+
+    def set_gains(self, k1: float | Sequence[float], k2: float | Sequence[float]) -> None:
+        """Replace both gains (validated: finite and >= 0)."""
+        k1a, k2a = _per_tether('k1', k1), _per_tether('k2', k2)
+        if np.any(k1a <= 0.0):
+            raise ValueError(f'k1: gains must be > 0, got {k1a.tolist()}')
+        if np.any(k2a < 0.0):
+            raise ValueError(f'k2: gains must be >= 0, got {k2a.tolist()}')
+        self.k1, self.k2 = k1a, k2a
+
+    def set_limits(self, u_min: float, u_max: float) -> None:
+        """Replace the tension limits (``0 <= u_min < u_max``)."""
+        if not np.isfinite(u_min) or u_min < 0.0:
+            raise ValueError(f'u_min: must be finite and >= 0, got {u_min}')
+        if np.isnan(u_max) or u_max <= u_min:
+            raise ValueError(f'u_max: must exceed u_min = {u_min}, got {u_max}')
+        self.u_min, self.u_max = float(u_min), float(u_max)
+
+    def equilibrium(self, x: np.ndarray) -> np.ndarray:
+        """Exact ``u0`` at state ``x``.
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
+        """
+        fn = self.model.equilibrium_tensions if self.closed else \
+            self.model.equilibrium_tensions_open
+        u0, det = fn(x)
+        if not abs(float(det)) > SINGULAR_DETERMINANT:
+            raise SingularGeometryError(
+                f'tension system singular (det = {float(det):.3e}): the triangle has '
+                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        return np.asarray(u0).ravel()
+
+    def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
+        """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values)."""
+        lam, dlam = self.model.length_state(x)
+        u0 = self.equilibrium(x)
+        raw = u0 + self.k1 * (lam - np.asarray(lambda_c, dtype=float)) + self.k2 * dlam
+        if not self.closed:
+            raw[2] = 0.0
+        clipped = np.clip(raw, self.u_min, self.u_max)
+        if not self.closed:
+            clipped[2] = 0.0
+        saturated = (raw < self.u_min) | (raw > self.u_max)
+        if not self.closed:
+            saturated[2] = False
+        return LawOutput(clipped, raw, u0, saturated)
+
+    def commanded_lengths(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Invert the law: lengths that make it return ``u`` at state ``x``."""
+        lam, dlam = self.model.length_state(x)
+        u0 = self.equilibrium(x)
+        return lam - (np.asarray(u, dtype=float) - u0 - self.k2 * dlam) / self.k1

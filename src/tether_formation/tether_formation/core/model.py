@@ -1,0 +1,220 @@
+"""Planar three-satellite tethered formation in the Hill frame, defined once with CasADi.
+
+Nondimensional units throughout: time is ``tau = w t``, lengths are fractions of the
+reference length ``L`` and tensions are ``T / (m w^2 L)``. The state is
+
+    x = [theta_1, theta_2, Lambda_1, Lambda_2, theta_1', theta_2', Lambda_1', Lambda_2']
+
+and the input is the tension vector ``u = [u_1, u_2, u_3]``. Tether 1 joins masses 1 and
+2, tether 2 joins 2 and 3, tether 3 joins 3 and 1.
+
+The equations of motion are written in Cartesian coordinates (Newton in the rotating
+orbital frame, exact for point masses on a circular reference orbit linearised about the
+centre of mass, i.e. Hill's equations) and mapped to the generalised coordinates by
+differentiating the polar decomposition of the two relative position vectors. Every other
+part of the package (simulator, controller, planner) calls the functions built here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+STATE_SIZE = 8
+INPUT_SIZE = 3
+STATE_NAMES = (
+    'theta_1', 'theta_2', 'Lambda_1', 'Lambda_2',
+    'dtheta_1', 'dtheta_2', 'dLambda_1', 'dLambda_2',
+)
+
+
+def mass_fractions(masses: Sequence[float]) -> np.ndarray:
+    """Return the mass fractions ``mu_j = m_j / m`` of three positive masses.
+
+    Parameters
+    ----------
+    masses : sequence of float
+        The three masses in any consistent unit.
+
+    Returns
+    -------
+    numpy.ndarray
+        Three fractions summing to one.
+
+    Raises
+    ------
+    ValueError
+        If there are not exactly three finite, strictly positive masses.
+    """
+    m = np.asarray(masses, dtype=float)
+    if m.shape != (3,):
+        raise ValueError(f'masses: expected 3 values, got {m.size}')
+    if not np.all(np.isfinite(m)) or np.any(m <= 0.0):
+        raise ValueError(f'masses: every mass must be finite and > 0, got {m.tolist()}')
+    return m / m.sum()
+
+
+def _polar(angle: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Radial and transverse unit vectors of a direction measured from the local vertical."""
+    e_r = ca.vertcat(ca.cos(angle), ca.sin(angle))
+    e_t = ca.vertcat(-ca.sin(angle), ca.cos(angle))
+    return e_r, e_t
+
+
+def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
+    """Scalar (z) component of the planar cross product."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@dataclass
+class FormationModel:
+    """Symbolic model of the formation for one set of mass fractions.
+
+    Parameters
+    ----------
+    mu : sequence of float
+        Mass fractions ``m_j / m``; normalised on construction.
+
+    Attributes
+    ----------
+    dynamics : casadi.Function
+        ``(x[8], u[3]) -> dx/dtau[8]``.
+    length_accelerations : casadi.Function
+        ``(x, u) -> [Lambda_1'', Lambda_2'', Lambda_3'']``.
+    tension_map : casadi.Function
+        ``x -> (A[3x3], b[3])`` with length accelerations ``A u + b`` (they are affine in
+        the tensions).
+    lengths : casadi.Function
+        ``x -> ([Lambda_1, Lambda_2, Lambda_3], [Lambda_1', Lambda_2', Lambda_3'])``.
+    positions : casadi.Function
+        ``x -> (r[3x2], v[3x2])``: positions and velocities of the masses relative to the
+        centre of mass in the orbital frame (rows are masses, columns x and y).
+    equilibrium_tensions : casadi.Function
+        ``x -> (u0[3], det A)``: the tensions that make all three length accelerations
+        vanish, and the determinant of the 3x3 system (zero for a degenerate triangle).
+    equilibrium_tensions_open : casadi.Function
+        The same for the open (V) formation, ``u_3 = 0`` and two lengths held.
+    jacobi : casadi.Function
+        ``x -> H``, the Jacobi-type integral ``sum mu_j (|r_j'|^2 / 2 - 3 x_j^2 / 2)``.
+        Its rate is ``-sum_k u_k Lambda_k'`` (the work done by reeling).
+    """
+
+    mu: Sequence[float]
+    dynamics: ca.Function = field(init=False, repr=False)
+    length_accelerations: ca.Function = field(init=False, repr=False)
+    tension_map: ca.Function = field(init=False, repr=False)
+    lengths: ca.Function = field(init=False, repr=False)
+    positions: ca.Function = field(init=False, repr=False)
+    jacobi: ca.Function = field(init=False, repr=False)
+    equilibrium_tensions: ca.Function = field(init=False, repr=False)
+    equilibrium_tensions_open: ca.Function = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.mu = mass_fractions(self.mu)
+        self._build()
+
+    @classmethod
+    def from_masses(cls, masses: Sequence[float]) -> 'FormationModel':
+        """Build the model from three masses (any unit)."""
+        return cls(mass_fractions(masses))
+
+    # ------------------------------------------------------------------ construction
+    def _build(self) -> None:
+        mu1, mu2, mu3 = (float(v) for v in self.mu)
+        x = ca.SX.sym('x', STATE_SIZE)
+        u = ca.SX.sym('u', INPUT_SIZE)
+        th1, th2, lam1, lam2 = x[0], x[1], x[2], x[3]
+        dth1, dth2, dlam1, dlam2 = x[4], x[5], x[6], x[7]
+
+        er1, et1 = _polar(th1)
+        er2, et2 = _polar(th2)
+        a1, a2 = lam1 * er1, lam2 * er2
+        da1 = dlam1 * er1 + lam1 * dth1 * et1
+        da2 = dlam2 * er2 + lam2 * dth2 * et2
+
+        # Positions from the centre-of-mass constraint sum(mu_j r_j) = 0.
+        r = [
+            -(mu2 + mu3) * a1 - mu3 * a2,
+            mu1 * a1 - mu3 * a2,
+            mu1 * a1 + (mu1 + mu2) * a2,
+        ]
+        v = [
+            -(mu2 + mu3) * da1 - mu3 * da2,
+            mu1 * da1 - mu3 * da2,
+            mu1 * da1 + (mu1 + mu2) * da2,
+        ]
+
+        d3 = r[0] - r[2]
+        dd3 = v[0] - v[2]
+        lam3 = ca.norm_2(d3)
+        e3 = d3 / lam3
+        dlam3 = ca.dot(dd3, e3)
+
+        # Tether k pulls mass a towards mass b and b towards a.
+        tethers = ((0, 1, er1), (1, 2, er2), (2, 0, e3))
+        forces = [ca.SX.zeros(2) for _ in range(3)]
+        for k, (ia, ib, e_k) in enumerate(tethers):
+            forces[ia] = forces[ia] + u[k] * e_k
+            forces[ib] = forces[ib] - u[k] * e_k
+
+        mus = (mu1, mu2, mu3)
+        acc = []
+        for j in range(3):
+            # Hill: mu (x'' - 2 y' - 3 x) = F_x, mu (y'' + 2 x') = F_y.
+            inertial = ca.vertcat(2.0 * v[j][1] + 3.0 * r[j][0], -2.0 * v[j][0])
+            acc.append(forces[j] / mus[j] + inertial)
+
+        dd1 = acc[1] - acc[0]
+        dd2 = acc[2] - acc[1]
+        # Polar decomposition of d = Lambda e_r(theta).
+        ddlam1 = ca.dot(dd1, er1) + lam1 * dth1 ** 2
+        ddlam2 = ca.dot(dd2, er2) + lam2 * dth2 ** 2
+        ddth1 = (ca.dot(dd1, et1) - 2.0 * dlam1 * dth1) / lam1
+        ddth2 = (ca.dot(dd2, et2) - 2.0 * dlam2 * dth2) / lam2
+
+        dd3acc = acc[0] - acc[2]
+        ddlam3 = ca.dot(dd3acc, e3) + (ca.dot(dd3, dd3) - dlam3 ** 2) / lam3
+
+        xdot = ca.vertcat(dth1, dth2, dlam1, dlam2, ddth1, ddth2, ddlam1, ddlam2)
+        lacc = ca.vertcat(ddlam1, ddlam2, ddlam3)
+        a_mat = ca.jacobian(lacc, u)
+        b_vec = ca.substitute(lacc, u, ca.SX.zeros(3))
+
+        pos = ca.horzcat(*r).T
+        vel = ca.horzcat(*v).T
+        jac = sum(
+            mus[j] * (0.5 * ca.dot(v[j], v[j]) - 1.5 * r[j][0] ** 2) for j in range(3)
+        )
+
+        self.dynamics = ca.Function('dynamics', [x, u], [xdot], ['x', 'u'], ['xdot'])
+        self.length_accelerations = ca.Function(
+            'length_accelerations', [x, u], [lacc], ['x', 'u'], ['ddLambda'])
+        self.tension_map = ca.Function(
+            'tension_map', [x], [a_mat, b_vec], ['x'], ['A', 'b'])
+        self.lengths = ca.Function(
+            'lengths', [x], [ca.vertcat(lam1, lam2, lam3), ca.vertcat(dlam1, dlam2, dlam3)],
+            ['x'], ['Lambda', 'dLambda'])
+        # Tensions that make every length acceleration vanish (the u0 of the paper's
+        # Eq. 22). The determinant tells how far the triangle is from degenerating.
+        u0_closed = ca.solve(a_mat, -b_vec)
+        a_open = a_mat[0:2, 0:2]
+        u0_open = ca.vertcat(ca.solve(a_open, -b_vec[0:2]), 0.0)
+        self.equilibrium_tensions = ca.Function(
+            'equilibrium_tensions', [x], [u0_closed, ca.det(a_mat)], ['x'], ['u0', 'det'])
+        self.equilibrium_tensions_open = ca.Function(
+            'equilibrium_tensions_open', [x], [u0_open, ca.det(a_open)], ['x'], ['u0', 'det'])
+        self.positions = ca.Function('positions', [x], [pos, vel], ['x'], ['r', 'v'])
+        self.jacobi = ca.Function('jacobi', [x], [jac], ['x'], ['H'])
+
+    # ------------------------------------------------------------------ numeric helpers
+    def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Evaluate the state derivative numerically."""
+        return np.asarray(self.dynamics(x, u)).ravel()
+
+    def length_state(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the three lengths and their rates at state ``x``."""
+        lam, dlam = self.lengths(x)
+        return np.asarray(lam).ravel(), np.asarray(dlam).ravel()

@@ -1,0 +1,102 @@
+"""Coordinate maps between the model state, boundary-condition vectors and joint arrays.
+
+The joint arrays are the SI content of a ``sensor_msgs/JointState`` on formation/state,
+in the order of :data:`JOINT_NAMES`; the conversion here is ROS-free.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .model import FormationModel, STATE_SIZE
+from .scaling import Scaling
+
+JOINT_NAMES = ('theta_1', 'theta_2', 'tether_1', 'tether_2', 'tether_3')
+TETHER_NAMES = ('tether_1', 'tether_2', 'tether_3')
+BOUNDARY_NAMES = (
+    'theta_rel_deg', 'dtheta_1', 'dtheta_2', 'Lambda_1', 'Lambda_2', 'dLambda_1', 'dLambda_2')
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wrap an angle in radians into ``(-pi, pi]``."""
+    wrapped = np.mod(np.asarray(angle) + math.pi, 2.0 * math.pi) - math.pi
+    wrapped = np.where(wrapped == -math.pi, math.pi, wrapped)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def relative_angle(x: np.ndarray) -> float:
+    """Relative angle ``theta_1 - theta_2`` wrapped into ``(-pi, pi]``, rad."""
+    return float(wrap_angle(x[0] - x[1]))
+
+
+def state_from_boundary(boundary: Sequence[float], theta_1: float = 0.0) -> np.ndarray:
+    """Build a full state from the paper's boundary-condition vector.
+
+    Parameters
+    ----------
+    boundary : sequence of 7 floats
+        ``[theta_1 - theta_2 (deg), theta_1', theta_2', Lambda_1, Lambda_2, Lambda_1',
+        Lambda_2']``, nondimensional except the angle.
+    theta_1 : float
+        Orientation of tether 1 from the local vertical, rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        The 8-element state.
+    """
+    b = np.asarray(boundary, dtype=float)
+    if b.shape != (7,):
+        raise ValueError(f'boundary: expected 7 values, got {b.size}')
+    if not np.all(np.isfinite(b)) or not math.isfinite(theta_1):
+        raise ValueError('boundary: values must be finite')
+    theta_2 = theta_1 - math.radians(b[0])
+    return np.array([theta_1, theta_2, b[3], b[4], b[1], b[2], b[5], b[6]])
+
+
+def boundary_from_state(x: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`state_from_boundary` (drops the absolute orientation)."""
+    return np.array([math.degrees(relative_angle(x)), x[4], x[5], x[2], x[3], x[6], x[7]])
+
+
+def lambda_3(lam1: float, lam2: float, theta_rel: float) -> float:
+    """Length of tether 3 from the law of cosines (``theta_rel`` in rad)."""
+    return math.sqrt(lam1 ** 2 + lam2 ** 2 + 2.0 * lam1 * lam2 * math.cos(theta_rel))
+
+
+def theta_rel_for_lambda_3(lam1: float, lam2: float, lam3: float) -> float:
+    """Relative angle (rad, in ``(-pi, 0)``) that gives tether 3 the length ``lam3``."""
+    c = (lam3 ** 2 - lam1 ** 2 - lam2 ** 2) / (2.0 * lam1 * lam2)
+    if not -1.0 < c < 1.0:
+        raise ValueError(
+            f'Lambda_3 = {lam3} cannot close a triangle with sides {lam1} and {lam2}')
+    return -math.acos(c)
+
+
+def joint_arrays(x: np.ndarray, model: FormationModel,
+                 scaling: Scaling) -> tuple[np.ndarray, np.ndarray]:
+    """SI joint positions and velocities (order :data:`JOINT_NAMES`) of a model state."""
+    lam, dlam = model.length_state(x)
+    position = np.concatenate([x[0:2], scaling.to_metres(lam)])
+    velocity = np.concatenate(
+        [scaling.to_rad_per_second(x[4:6]), scaling.to_metres_per_second(dlam)])
+    return position, velocity
+
+
+def state_from_joint_arrays(position: Sequence[float], velocity: Sequence[float],
+                            scaling: Scaling) -> np.ndarray:
+    """Model state from SI joint positions and velocities (order :data:`JOINT_NAMES`).
+
+    Only theta_1, theta_2, tether_1 and tether_2 are used: tether_3 follows from them.
+    """
+    p = np.asarray(position, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    x = np.empty(STATE_SIZE)
+    x[0:2] = p[0:2]
+    x[2:4] = scaling.to_lambda(p[2:4])
+    x[4:6] = scaling.to_theta_rate(v[0:2])
+    x[6:8] = scaling.to_lambda_rate(v[2:4])
+    return x

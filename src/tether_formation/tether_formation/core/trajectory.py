@@ -1,0 +1,160 @@
+"""Commanded-length profiles: validation of incoming trajectories and interpolation.
+
+A profile is a list of points (time from start, three lengths, optionally three length
+rates), unit-agnostic (the controller feeds it seconds, metres and m/s). Between points it
+is a cubic Hermite curve when rates are given and linear otherwise; before the first point
+and after the last it holds the end values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .state import TETHER_NAMES
+
+
+class TrajectoryError(ValueError):
+    """A commanded-length trajectory was rejected; the message says why."""
+
+
+@dataclass(frozen=True)
+class LengthProfile:
+    """A validated commanded-length profile.
+
+    Attributes
+    ----------
+    times : numpy.ndarray
+        Strictly increasing times from start, shape (N,), first >= 0.
+    lengths : numpy.ndarray
+        Commanded lengths, shape (N, 3), all > 0, tethers in :data:`TETHER_NAMES` order.
+    rates : numpy.ndarray or None
+        Commanded length rates, shape (N, 3), or None (linear interpolation).
+    """
+
+    times: np.ndarray
+    lengths: np.ndarray
+    rates: np.ndarray | None = None
+
+    @property
+    def duration(self) -> float:
+        """Time of the last point."""
+        return float(self.times[-1])
+
+    @property
+    def final_lengths(self) -> np.ndarray:
+        """Lengths held after the last point."""
+        return self.lengths[-1].copy()
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded lengths and rates at time ``t`` from start (ends held, rate zero)."""
+        times = self.times
+        if t <= times[0]:
+            return self.lengths[0].copy(), np.zeros(3)
+        if t >= times[-1]:
+            return self.lengths[-1].copy(), np.zeros(3)
+        i = int(np.searchsorted(times, t, side='right')) - 1
+        h = times[i + 1] - times[i]
+        s = (t - times[i]) / h
+        p0, p1 = self.lengths[i], self.lengths[i + 1]
+        if self.rates is None:
+            return p0 + s * (p1 - p0), (p1 - p0) / h
+        m0, m1 = self.rates[i] * h, self.rates[i + 1] * h
+        h00 = 2 * s ** 3 - 3 * s ** 2 + 1
+        h10 = s ** 3 - 2 * s ** 2 + s
+        h01 = -2 * s ** 3 + 3 * s ** 2
+        h11 = s ** 3 - s ** 2
+        value = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+        d00 = 6 * s ** 2 - 6 * s
+        d10 = 3 * s ** 2 - 4 * s + 1
+        d01 = -6 * s ** 2 + 6 * s
+        d11 = 3 * s ** 2 - 2 * s
+        rate = (d00 * p0 + d10 * m0 + d01 * p1 + d11 * m1) / h
+        return value, rate
+
+
+def _finite(values: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(values)))
+
+
+def parse_length_trajectory(
+        joint_names: Sequence[str],
+        points: Sequence[tuple[float, Sequence[float], Sequence[float]]],
+        required: Sequence[str] = TETHER_NAMES) -> LengthProfile:
+    """Validate the content of a commanded-length trajectory and build its profile.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        Names of the trajectory's joints, in the order of each point's values.
+    points : sequence of (time, positions, velocities)
+        Time from start, the lengths and (possibly empty) length rates per point.
+    required : sequence of str
+        Tether names that must be present (``tether_3`` may be omitted only for an open
+        formation, in which case it is held at its current value by the caller).
+
+    Returns
+    -------
+    LengthProfile
+        Lengths and rates reordered to :data:`TETHER_NAMES` (a missing optional tether
+        gets NaN, which the caller replaces).
+
+    Raises
+    ------
+    TrajectoryError
+        With the first reason the trajectory is unacceptable.
+    """
+    names = list(joint_names)
+    if not names:
+        raise TrajectoryError('trajectory has no joint names')
+    unknown = sorted(set(names) - set(TETHER_NAMES))
+    if unknown:
+        raise TrajectoryError(
+            f'unknown joint names {unknown}; expected a subset of {list(TETHER_NAMES)}')
+    if len(set(names)) != len(names):
+        raise TrajectoryError(f'duplicate joint names in {names}')
+    missing = [n for n in required if n not in names]
+    if missing:
+        raise TrajectoryError(f'missing joint names {missing}')
+    if len(points) == 0:
+        raise TrajectoryError('trajectory has no points')
+
+    n_pts, n_j = len(points), len(names)
+    times = np.empty(n_pts)
+    lengths = np.full((n_pts, 3), np.nan)
+    rates = np.full((n_pts, 3), np.nan)
+    with_rates = None
+    columns = [TETHER_NAMES.index(n) for n in names]
+    for k, (t, pos, vel) in enumerate(points):
+        pos_a = np.asarray(pos, dtype=float)
+        vel_a = np.asarray(vel, dtype=float)
+        if pos_a.shape != (n_j,):
+            raise TrajectoryError(
+                f'point {k}: {pos_a.size} positions for {n_j} joints')
+        has_rates = vel_a.size > 0
+        if has_rates and vel_a.shape != (n_j,):
+            raise TrajectoryError(
+                f'point {k}: {vel_a.size} velocities for {n_j} joints')
+        if with_rates is None:
+            with_rates = has_rates
+        elif with_rates != has_rates:
+            raise TrajectoryError(f'point {k}: velocities given for some points only')
+        if not np.isfinite(t) or not _finite(pos_a) or not _finite(vel_a):
+            raise TrajectoryError(f'point {k}: NaN or Inf in time, positions or velocities')
+        if np.any(pos_a <= 0.0):
+            raise TrajectoryError(f'point {k}: non-positive length {pos_a.tolist()}')
+        times[k] = t
+        lengths[k, columns] = pos_a
+        if has_rates:
+            rates[k, columns] = vel_a
+    if times[0] < 0.0:
+        raise TrajectoryError(f'negative time_from_start {times[0]} at point 0')
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        bad = int(np.argmax(steps <= 0.0)) + 1
+        raise TrajectoryError(
+            f'time_from_start not strictly increasing at point {bad} '
+            f'({times[bad - 1]} then {times[bad]})')
+    return LengthProfile(times, lengths, rates if with_rates else None)

@@ -1,0 +1,195 @@
+"""What the nodes share: topic names, QoS, the formation parameters, stamps, diagnostics."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Mapping, Sequence
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from .core import FormationModel, JOINT_NAMES, Scaling, TETHER_NAMES
+from .ros_params import ParamSpec
+
+STATE_TOPIC = 'formation/state'
+TENSION_TOPIC = 'formation/tension_cmd'
+LENGTHS_TOPIC = 'formation/commanded_lengths'
+REFERENCE_TOPIC = 'formation/reference'
+MARKERS_TOPIC = 'formation/satellites'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
+ORBITAL_FRAME = 'orbital_frame'
+
+# Lockstep needs every state and every command: reliable, with room for a short burst.
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE)
+# A plan is a latched value: a late subscriber gets the last one.
+PLAN_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _positive_masses(value: Sequence[float]) -> str | None:
+    return None if all(v > 0.0 for v in value) else 'every mass must be > 0'
+
+
+FORMATION_SPECS = (
+    ParamSpec('masses_kg', [100.0, 100.0, 100.0], 'Masses of satellites 1, 2, 3', 'kg',
+              read_only=True, low=1e-6, high=1e9, size=3, check=_positive_masses),
+    ParamSpec('altitude_km', 500.0, 'Altitude of the circular orbit of the centre of mass',
+              'km', read_only=True, low=100.0, high=100000.0),
+    ParamSpec('reference_length_m', 10000.0,
+              'Reference tether length L (fully deployed); Lambda = l / L', 'm',
+              read_only=True, low=1.0, high=1e8),
+    ParamSpec('closed_formation', True,
+              'Closed triangle (three tethers); false: open V formation with u_3 = 0',
+              read_only=True),
+)
+
+
+def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
+    """Model and scaling from the values of :data:`FORMATION_SPECS`."""
+    scaling = Scaling.create(values['masses_kg'], values['altitude_km'],
+                             values['reference_length_m'])
+    return FormationModel.from_masses(scaling.masses_kg), scaling
+
+
+def stamp(seconds: float) -> Time:
+    """builtin_interfaces/Time for a time in seconds (>= 0)."""
+    total_ns = int(round(seconds * 1e9))
+    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+def seconds(msg_stamp: Time) -> float:
+    """Seconds of a builtin_interfaces/Time."""
+    return msg_stamp.sec + 1e-9 * msg_stamp.nanosec
+
+
+def stamp_ns(msg_stamp: Time) -> int:
+    """Integer nanoseconds of a stamp (exact comparison of stamps)."""
+    return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
+
+
+class StateMessageError(ValueError):
+    """A JointState on formation/state was rejected; the message says why."""
+
+
+def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """SI joint positions and velocities (order JOINT_NAMES) of a formation/state message.
+
+    Raises
+    ------
+    StateMessageError
+        For missing or unknown names, mismatched sizes, NaN/Inf or non-positive lengths.
+    """
+    names = list(msg.name)
+    if not names:
+        raise StateMessageError('state has no joint names')
+    unknown = sorted(set(names) - set(JOINT_NAMES))
+    if unknown:
+        raise StateMessageError(f'unknown joint names {unknown}')
+    if len(set(names)) != len(names):
+        raise StateMessageError(f'duplicate joint names in {names}')
+    required = JOINT_NAMES[:4]
+    missing = [n for n in required if n not in names]
+    if missing:
+        raise StateMessageError(f'missing joint names {missing}')
+    if len(msg.position) != len(names) or len(msg.velocity) != len(names):
+        raise StateMessageError(
+            f'{len(names)} names but {len(msg.position)} positions and '
+            f'{len(msg.velocity)} velocities')
+    pos = np.full(5, np.nan)
+    vel = np.full(5, np.nan)
+    for i, n in enumerate(names):
+        pos[JOINT_NAMES.index(n)] = msg.position[i]
+        vel[JOINT_NAMES.index(n)] = msg.velocity[i]
+    used = [JOINT_NAMES.index(n) for n in names]
+    if not np.all(np.isfinite(pos[used])) or not np.all(np.isfinite(vel[used])):
+        raise StateMessageError('NaN or Inf in positions or velocities')
+    if np.any(pos[2:4] <= 0.0) or (np.isfinite(pos[4]) and pos[4] <= 0.0):
+        raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
+    return pos, vel
+
+
+def tension_names_order(names: Sequence[str]) -> list[int]:
+    """Indices into TETHER_NAMES of a tension message's names (validated)."""
+    names = list(names)
+    unknown = sorted(set(names) - set(TETHER_NAMES))
+    if unknown:
+        raise ValueError(f'unknown joint names {unknown}; expected {list(TETHER_NAMES)}')
+    if sorted(names) != sorted(TETHER_NAMES):
+        raise ValueError(f'expected exactly the names {list(TETHER_NAMES)}, got {names}')
+    return [TETHER_NAMES.index(n) for n in names]
+
+
+# How long a rejected input keeps an otherwise healthy node at WARN, s (wall).
+RECENT_ERROR_S = 5.0
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f'{value:.9g}' if math.isfinite(value) else str(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return '[' + ', '.join(_format(float(v)) for v in value) + ']'
+    return str(value)
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus per node on /diagnostics.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The reporting node (its fully qualified name names the status).
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.level = 'OK'
+        self.message = 'starting'
+        self.values: dict[str, Any] = {}
+        self.last_error = ''
+        self.error_count = 0
+        self._last_error_wall = -math.inf
+
+    def set(self, level: str, message: str, **values: Any) -> None:
+        """Set the summary (level one of OK, WARN, ERROR, STALE) and update values."""
+        self.level, self.message = level, message
+        self.values.update(values)
+
+    def error(self, reason: str) -> None:
+        """Remember an error (shown as last_error until the next one) and log it."""
+        self.last_error = reason
+        self.error_count += 1
+        self._last_error_wall = time.monotonic()
+        self._node.get_logger().error(reason)
+
+    def publish(self, stamp_msg: Time | None = None) -> None:
+        """Publish the current status now.
+
+        An OK status is raised to WARN while an error is recent (RECENT_ERROR_S), so that
+        a rejected input is visible on /diagnostics and not only in the log.
+        """
+        level, message = self.level, self.message
+        if level == 'OK' and time.monotonic() - self._last_error_wall < RECENT_ERROR_S:
+            level, message = 'WARN', f'{message}; {self.last_error}'
+        status = DiagnosticStatus(
+            level=LEVELS[level], name=self._node.get_fully_qualified_name(),
+            message=message, hardware_id='tether_formation')
+        values = dict(self.values)
+        values['last_error'] = self.last_error
+        values['error_count'] = self.error_count
+        status.values = [KeyValue(key=k, value=_format(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        if stamp_msg is not None:
+            array.header.stamp = stamp_msg
+        self._pub.publish(array)

@@ -1,0 +1,229 @@
+"""Declare and validate node parameters from one schema.
+
+Each node lists its parameters once as :class:`ParamSpec` entries. From that list this
+module declares them with full descriptors (description with unit and range, read-only
+flag, scalar ranges), validates the start-up values and every run-time change with a
+reason that names the parameter, and renders a Markdown table for the README.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any, Callable, Iterable, Sequence
+
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class ConfigurationError(ValueError):
+    """A node cannot start because a parameter is invalid; the message names it."""
+
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: type (from the default), description and constraints.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name (dots for groups).
+    default : bool, int, float, str or list of float
+        Default value; its Python type fixes the parameter type (a list is a double array).
+    description : str
+        What the parameter does.
+    unit : str
+        Unit, shown in the description.
+    read_only : bool
+        Whether the value is fixed after start-up.
+    low, high : float, optional
+        Inclusive bounds (scalars and every element of an array).
+    choices : tuple of str, optional
+        Allowed values of a string parameter.
+    size : int, optional
+        Exact length of an array parameter.
+    allow_inf : bool
+        Whether +/-Inf is acceptable (NaN never is).
+    check : callable, optional
+        ``value -> reason or None`` for anything the fields above cannot say.
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ''
+    read_only: bool = False
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    size: int | None = None
+    allow_inf: bool = False
+    check: Callable[[Any], str | None] | None = None
+
+    @property
+    def type(self) -> int:
+        """The rcl_interfaces ParameterType of this parameter."""
+        if isinstance(self.default, (list, tuple)):
+            return ParameterType.PARAMETER_DOUBLE_ARRAY
+        return _TYPES[type(self.default)]
+
+    def describe(self) -> str:
+        """Description with unit, bounds and choices appended."""
+        text = self.description
+        extras = []
+        if self.unit:
+            extras.append(f'unit: {self.unit}')
+        if self.low is not None or self.high is not None:
+            extras.append(f'range: [{self.low}, {self.high}]')
+        if self.choices:
+            extras.append('one of: ' + ', '.join(self.choices))
+        if self.size is not None:
+            extras.append(f'{self.size} values')
+        return text + (' (' + '; '.join(extras) + ')' if extras else '')
+
+    def descriptor(self) -> ParameterDescriptor:
+        """A ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
+        desc = ParameterDescriptor(
+            name=self.name, type=self.type, description=self.describe(),
+            read_only=self.read_only)
+        if self.choices:
+            desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        is_scalar = self.type in (ParameterType.PARAMETER_DOUBLE,
+                                  ParameterType.PARAMETER_INTEGER)
+        if is_scalar and self.low is not None and self.high is not None:
+            if self.type == ParameterType.PARAMETER_DOUBLE and math.isfinite(self.high):
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
+            elif self.type == ParameterType.PARAMETER_INTEGER:
+                desc.integer_range = [IntegerRange(
+                    from_value=int(self.low), to_value=int(self.high), step=1)]
+        return desc
+
+    def validate(self, value: Any) -> str | None:
+        """Return why ``value`` is unacceptable, or None."""
+        values: Sequence[Any]
+        if self.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            values = list(value)
+            if self.size is not None and len(values) != self.size:
+                return f'expected {self.size} values, got {len(values)}'
+        else:
+            values = [value]
+        for v in values:
+            if isinstance(v, float):
+                if math.isnan(v) or (math.isinf(v) and not self.allow_inf):
+                    return f'{v} is not a finite number'
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if self.low is not None and v < self.low:
+                    return f'{v} is below the minimum {self.low}'
+                if self.high is not None and v > self.high:
+                    return f'{v} is above the maximum {self.high}'
+        if self.choices is not None and value not in self.choices:
+            return f'{value!r} is not one of {list(self.choices)}'
+        if self.check is not None:
+            return self.check(value)
+        return None
+
+
+class ParameterSet:
+    """Declares a schema on a node and validates changes to it.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that owns the parameters.
+    specs : iterable of ParamSpec
+        The schema.
+    on_change : callable, optional
+        ``dict name -> value`` called after a validated run-time change.
+    cross_check : callable, optional
+        ``dict name -> value`` (all values as they would be after the change) -> reason or
+        None, for constraints between parameters.
+
+    Raises
+    ------
+    ConfigurationError
+        If a start-up value (default or override) is invalid.
+    """
+
+    def __init__(self, node: Node, specs: Iterable[ParamSpec],
+                 on_change: Callable[[dict[str, Any]], None] | None = None,
+                 cross_check: Callable[[dict[str, Any]], str | None] | None = None) -> None:
+        self._node = node
+        self.specs = {s.name: s for s in specs}
+        self._on_change = on_change
+        self._cross_check = cross_check
+        errors = []
+        for spec in self.specs.values():
+            try:
+                node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            except Exception as exc:  # rclpy raises several types for bad overrides
+                errors.append(f'{spec.name}: {exc}')
+                continue
+            reason = spec.validate(node.get_parameter(spec.name).value)
+            if reason:
+                errors.append(f'{spec.name}: {reason}')
+        if not errors and cross_check is not None:
+            reason = cross_check(self.values())
+            if reason:
+                errors.append(reason)
+        if errors:
+            raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
+        node.add_on_set_parameters_callback(self._validate_request)
+        node.add_post_set_parameters_callback(self._applied)
+
+    def value(self, name: str) -> Any:
+        """Current value of a declared parameter."""
+        value = self._node.get_parameter(name).value
+        if self.specs[name].type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            return [float(v) for v in value]
+        return value
+
+    def values(self) -> dict[str, Any]:
+        """All current values by name."""
+        return {name: self.value(name) for name in self.specs}
+
+    def _validate_request(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            if spec.read_only:
+                return SetParametersResult(
+                    successful=False, reason=f'{p.name}: read-only, set it at start-up')
+            reason = spec.validate(p.value)
+            if reason:
+                self._node.get_logger().warning(f'rejected {p.name}: {reason}')
+                return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
+        if self._cross_check is not None:
+            candidate = self.values()
+            candidate.update({p.name: p.value for p in params if p.name in self.specs})
+            reason = self._cross_check(candidate)
+            if reason:
+                self._node.get_logger().warning(f'rejected parameter change: {reason}')
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _applied(self, params: list[Parameter]) -> None:
+        changed = {p.name: p.value for p in params if p.name in self.specs}
+        if changed and self._on_change is not None:
+            self._on_change(changed)
+
+
+def markdown_table(specs: Iterable[ParamSpec]) -> str:
+    """Render a schema as a Markdown table (name, type, default, read-only, description)."""
+    rows = ['| name | default | read-only | description |', '|---|---|---|---|']
+    for s in specs:
+        rows.append(f'| `{s.name}` | `{s.default}` | {"yes" if s.read_only else "no"} '
+                    f'| {s.describe()} |')
+    return '\n'.join(rows)

@@ -1,0 +1,351 @@
+"""``simulator``: integrates the formation, publishes /clock and its state, applies tensions.
+
+Lockstep mode publishes the state at ``t_k`` and waits for the tension command stamped
+``t_k`` before it integrates to ``t_k+1``; the run is deterministic whatever the load.
+Free-running mode integrates one control period every ``control_period_s /
+real_time_factor`` of wall time with the latest command held.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from geometry_msgs.msg import Point
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .core import (
+    HeldTensionIntegrator, JOINT_NAMES, joint_arrays, PhysicalLimits, state_from_boundary,
+    state_violations, tension_violations, TETHER_NAMES,
+)
+from .ros_common import (
+    CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
+    STATE_TOPIC, stamp, stamp_ns, STREAM_QOS, TENSION_TOPIC, tension_names_order,
+)
+from .ros_main import ManagedNode, run
+from .ros_params import ParameterSet, ParamSpec
+
+SIMULATOR_SPECS = FORMATION_SPECS + (
+    ParamSpec('initial.theta_1_deg', 0.0, 'Initial angle of tether 1 from the local vertical',
+              'deg', read_only=True, low=-360.0, high=360.0),
+    ParamSpec('initial.theta_rel_deg', -120.0, 'Initial theta_1 - theta_2 (-120: equilateral)',
+              'deg', read_only=True, low=-179.0, high=-1.0),
+    ParamSpec('initial.spin_rates', [2.0, 2.0],
+              "Initial theta_1', theta_2' relative to the orbital frame", 'rev/orbit',
+              read_only=True, low=-100.0, high=100.0, size=2),
+    ParamSpec('initial.lengths', [1.0, 1.0], 'Initial Lambda_1, Lambda_2', 'L',
+              read_only=True, low=1e-3, high=100.0, size=2),
+    ParamSpec('initial.length_rates', [0.0, 0.0], "Initial Lambda_1', Lambda_2'", 'w L',
+              read_only=True, low=-100.0, high=100.0, size=2),
+    ParamSpec('control_period_s', 1.0, 'Simulated time between states (tensions held)', 's',
+              read_only=True, low=1e-3, high=3600.0),
+    ParamSpec('mode', 'lockstep', 'Wait for each command (lockstep) or run on a wall timer',
+              read_only=True, choices=('lockstep', 'free_running')),
+    ParamSpec('real_time_factor', 100.0, 'Simulated seconds per wall second (free_running)',
+              '', low=1e-3, high=1e6),
+    ParamSpec('end_time_s', 0.0, 'Simulated time at which the run ends; 0 runs until stopped',
+              's', low=0.0, high=1e9),
+    ParamSpec('integrator.rel_tol', 1e-10, 'CVODES relative tolerance', '',
+              read_only=True, low=1e-14, high=1e-3),
+    ParamSpec('integrator.abs_tol', 1e-12, 'CVODES absolute tolerance', '',
+              read_only=True, low=1e-16, high=1e-3),
+    ParamSpec('limits.min_length', 1e-3,
+              'Shortest admissible tether length; shorter stops the run', 'L',
+              read_only=True, low=1e-6, high=1.0),
+    ParamSpec('limits.fold_margin_deg', 0.5,
+              'Stop when theta_1 - theta_2 is this close to 0 or -180 deg', 'deg',
+              read_only=True, low=0.0, high=30.0),
+    ParamSpec('marker_period_s', 10.0,
+              'Simulated time between formation/satellites messages (0: every step)', 's',
+              low=0.0, high=1e6),
+    ParamSpec('lockstep_resend_s', 0.5,
+              'Wall time after which an unanswered state is published again', 's',
+              low=0.01, high=60.0),
+    ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
+              low=0.05, high=60.0),
+    ParamSpec('shutdown_at_end', True,
+              'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
+)
+
+
+class SimulatorNode(ManagedNode):
+    """The formation simulator; all physics comes from :mod:`tether_formation.core`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('simulator', **kwargs)
+        self.params = ParameterSet(self, SIMULATOR_SPECS, on_change=self._on_params)
+        p = self.params.values()
+        self.model, self.scaling = formation_from(p)
+        self.integrator = HeldTensionIntegrator(
+            self.model, p['integrator.rel_tol'], p['integrator.abs_tol'])
+        self.limits = PhysicalLimits(
+            p['limits.min_length'], math.radians(p['limits.fold_margin_deg']),
+            p['closed_formation'])
+        self.lockstep = p['mode'] == 'lockstep'
+        self.period_ns = int(round(p['control_period_s'] * 1e9))
+        self.dt = self.scaling.to_tau(self.period_ns * 1e-9)
+        boundary = [p['initial.theta_rel_deg'], *p['initial.spin_rates'],
+                    *p['initial.lengths'], *p['initial.length_rates']]
+        self.x = state_from_boundary(boundary, math.radians(p['initial.theta_1_deg']))
+        self.step_index = 0
+        self.applied = np.zeros(3)
+        self.held: np.ndarray | None = None
+        self.last_command_ns = -1
+        self.pending = True
+        self.run_state = 'waiting'
+        self.halt_reason = ''
+        self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0}
+        self.next_marker_ns = 0
+        self.next_progress = 0.1
+        self.wall_start = time.monotonic()
+        self.wall_run_start: float | None = None
+        self.last_publish_wall = 0.0
+        self.exit_after: float | None = None
+
+        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
+        self.diagnostics = Diagnostics(self)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
+        self.create_timer(0.05, self._on_watch, clock=steady)
+        self.free_timer = None
+        if not self.lockstep:
+            self.free_timer = self.create_timer(
+                p['control_period_s'] / p['real_time_factor'], self._on_free_tick, clock=steady)
+
+        initial = state_violations(self.model, self.x, self.limits)
+        if initial:
+            self._halt('initial state inadmissible: ' + '; '.join(initial))
+        self._publish_state()
+        self.get_logger().info(
+            f'{p["mode"]} run, control period {p["control_period_s"]} s '
+            f'({self.dt:.4e} in tau), end {p["end_time_s"]} s, orbit {self.scaling.orbit_period_s:.1f} s, '
+            f'tension unit {self.scaling.tension_unit_n:.4g} N; waiting for tension commands')
+
+    # ------------------------------------------------------------------ time and output
+    @property
+    def time_ns(self) -> int:
+        """Simulated time of the current state, ns."""
+        return self.step_index * self.period_ns
+
+    def _end_ns(self) -> int:
+        end = self.params.value('end_time_s')
+        return int(round(end * 1e9)) if end > 0.0 else -1
+
+    def _publish_state(self) -> None:
+        t = stamp(self.time_ns * 1e-9)
+        self.clock_pub.publish(ClockMsg(clock=t))
+        position, velocity = joint_arrays(self.x, self.model, self.scaling)
+        msg = JointState()
+        msg.header.stamp = t
+        msg.name = list(JOINT_NAMES)
+        msg.position = position.tolist()
+        msg.velocity = velocity.tolist()
+        msg.effort = [0.0, 0.0, *self.scaling.to_newtons(self.applied).tolist()]
+        self.state_pub.publish(msg)
+        self.last_publish_wall = time.monotonic()
+        if self.time_ns >= self.next_marker_ns or self.run_state in ('finished', 'halted'):
+            self._publish_markers(t)
+            self.next_marker_ns = self.time_ns + int(self.params.value('marker_period_s') * 1e9)
+
+    def _publish_markers(self, t) -> None:
+        r, _ = self.model.positions(self.x)
+        r_m = self.scaling.to_metres(np.asarray(r))
+        points = [Point(x=float(r_m[j, 0]), y=float(r_m[j, 1]), z=0.0) for j in range(3)]
+        size = 0.03 * self.scaling.reference_length_m
+        markers = MarkerArray()
+        colours = ((0.9, 0.2, 0.2), (0.2, 0.8, 0.2), (0.2, 0.4, 0.9))
+        for j in range(3):
+            m = Marker(ns='satellites', id=j, type=Marker.SPHERE, action=Marker.ADD)
+            m.header.frame_id, m.header.stamp = ORBITAL_FRAME, t
+            m.pose.position = points[j]
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = size
+            m.color.r, m.color.g, m.color.b = colours[j]
+            m.color.a = 1.0
+            markers.markers.append(m)
+        lines = Marker(ns='tethers', id=0, type=Marker.LINE_LIST, action=Marker.ADD)
+        lines.header.frame_id, lines.header.stamp = ORBITAL_FRAME, t
+        lines.pose.orientation.w = 1.0
+        lines.scale.x = 0.2 * size
+        lines.color.r = lines.color.g = lines.color.b = lines.color.a = 1.0
+        pairs = ((0, 1), (1, 2), (2, 0)) if self.limits.closed else ((0, 1), (1, 2))
+        for a, b in pairs:
+            lines.points.extend([points[a], points[b]])
+        markers.markers.append(lines)
+        self.marker_pub.publish(markers)
+
+    # ------------------------------------------------------------------ commands
+    def _parse_command(self, msg: JointState) -> np.ndarray | None:
+        """Nondimensional tensions of a command, or None (counted and reported)."""
+        try:
+            order = tension_names_order(msg.name)
+            if len(msg.effort) != 3:
+                raise ValueError(f'expected 3 efforts, got {len(msg.effort)}')
+            effort = np.empty(3)
+            effort[order] = np.asarray(msg.effort, dtype=float)
+            if not np.all(np.isfinite(effort)):
+                raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
+        except ValueError as exc:
+            self.counts['rejected'] += 1
+            self.diagnostics.error(f'rejected tension command: {exc}')
+            return None
+        return self.scaling.to_u(effort)
+
+    def _on_command(self, msg: JointState) -> None:
+        if self.run_state in ('finished', 'halted'):
+            return
+        u = self._parse_command(msg)
+        if u is None:
+            return
+        cmd_ns = stamp_ns(msg.header.stamp)
+        if cmd_ns > self.time_ns:
+            self.counts['future'] += 1
+            self.diagnostics.error(
+                f'rejected tension command stamped {cmd_ns * 1e-9:.3f} s, after the '
+                f'current state at {self.time_ns * 1e-9:.3f} s')
+            return
+        if self.lockstep:
+            if cmd_ns < self.time_ns:
+                self.counts['stale'] += 1
+                return
+            if not self.pending:
+                self.counts['duplicate'] += 1
+                return
+        elif cmd_ns < self.last_command_ns:
+            self.counts['stale'] += 1
+            return
+        elif cmd_ns == self.last_command_ns:
+            self.counts['duplicate'] += 1
+            return
+        push = tension_violations(u)
+        if push:
+            self._halt('; '.join(push))
+            return
+        self.last_command_ns = cmd_ns
+        if self.run_state == 'waiting':
+            self.run_state = 'running'
+            self.wall_run_start = time.monotonic()
+        if self.lockstep:
+            self.pending = False
+            self._advance(u)
+        else:
+            self.held = u
+
+    def _on_free_tick(self) -> None:
+        if self.run_state == 'running' and self.held is not None:
+            self._advance(self.held)
+
+    # ------------------------------------------------------------------ integration
+    def _advance(self, u: np.ndarray) -> None:
+        try:
+            x_next = self.integrator.step(self.x, u, self.dt)
+        except RuntimeError as exc:
+            self._halt(f'integration failed: {exc}')
+            return
+        self.x = x_next
+        self.applied = np.asarray(u, dtype=float).copy()
+        self.step_index += 1
+        violations = state_violations(self.model, self.x, self.limits)
+        end_ns = self._end_ns()
+        if violations:
+            self._halt('; '.join(violations))
+            return
+        if 0 <= end_ns <= self.time_ns:
+            self.run_state = 'finished'
+        self._report_progress(end_ns)
+        self.pending = True
+        self._publish_state()
+        if self.run_state == 'finished':
+            self._finish(0, f'run complete at {self.time_ns * 1e-9:.3f} s')
+
+    def _report_progress(self, end_ns: int) -> None:
+        if end_ns <= 0:
+            return
+        fraction = self.time_ns / end_ns
+        if fraction >= self.next_progress or self.run_state == 'finished':
+            orbits = self.time_ns * 1e-9 / self.scaling.orbit_period_s
+            total = end_ns * 1e-9 / self.scaling.orbit_period_s
+            self.get_logger().info(
+                f'simulated {orbits:.3f} of {total:.3f} orbits ({100.0 * fraction:.0f} %), '
+                f'{self.step_index} steps')
+            while self.next_progress <= fraction:
+                self.next_progress += 0.1
+
+    def _halt(self, reason: str) -> None:
+        self.run_state = 'halted'
+        self.halt_reason = reason
+        self.diagnostics.error(f'run stopped at {self.time_ns * 1e-9:.3f} s: {reason}')
+        self._publish_state()
+        self._finish(1, f'halted: {reason}')
+
+    def _finish(self, code: int, message: str) -> None:
+        self.diagnostics.set('OK' if code == 0 else 'ERROR', message)
+        self._on_diagnostics()
+        if code == 0:
+            self.get_logger().info(message)
+        if self.params.value('shutdown_at_end'):
+            # Linger so that subscribers receive the final state and diagnostics.
+            self.exit_after = time.monotonic() + 1.0
+            self._exit_code_pending = code
+
+    # ------------------------------------------------------------------ timers
+    def _on_watch(self) -> None:
+        if self.exit_after is not None and time.monotonic() >= self.exit_after:
+            self.request_exit(self._exit_code_pending)
+            return
+        if (self.lockstep and self.pending and self.run_state in ('waiting', 'running')
+                and time.monotonic() - self.last_publish_wall
+                > self.params.value('lockstep_resend_s')):
+            if self.run_state == 'running':
+                self.counts['resends'] += 1
+            self._publish_state()
+
+    def _on_diagnostics(self) -> None:
+        if self.run_state == 'waiting':
+            self.diagnostics.set('OK', 'waiting for the first tension command')
+        elif self.run_state == 'running':
+            self.diagnostics.set('OK', 'running')
+        sim_s = self.time_ns * 1e-9
+        wall = time.monotonic() - (self.wall_run_start or time.monotonic())
+        self.diagnostics.values.update({
+            'run_state': self.run_state, 'mode': 'lockstep' if self.lockstep else 'free_running',
+            'sim_time_s': sim_s, 'steps': self.step_index,
+            'orbits': sim_s / self.scaling.orbit_period_s,
+            'achieved_real_time_factor': sim_s / wall if wall > 0.0 else 0.0,
+            'rejected_commands': self.counts['rejected'],
+            'stale_commands': self.counts['stale'],
+            'duplicate_commands': self.counts['duplicate'],
+            'future_commands': self.counts['future'],
+            'state_resends': self.counts['resends'],
+            'applied_tensions_n': self.scaling.to_newtons(self.applied),
+            'halt_reason': self.halt_reason,
+        })
+        self.diagnostics.publish(stamp(sim_s))
+
+    def _on_params(self, changed: dict) -> None:
+        if 'real_time_factor' in changed and self.free_timer is not None:
+            self.free_timer.cancel()
+            self.destroy_timer(self.free_timer)
+            self.free_timer = self.create_timer(
+                self.params.value('control_period_s') / changed['real_time_factor'],
+                self._on_free_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'parameters changed: {changed}')
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run tether_formation simulator``."""
+    raise SystemExit(run(SimulatorNode, args))
+
+
+if __name__ == '__main__':
+    main()
+
+
+__all__ = ['main', 'SimulatorNode', 'SIMULATOR_SPECS', 'TETHER_NAMES']
