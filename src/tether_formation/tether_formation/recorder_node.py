@@ -13,15 +13,22 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from .core import state_from_joint_arrays, TETHER_NAMES
 from .core.run_record import RunRecord
 from .ros_common import (
     Diagnostics, DIAGNOSTICS_TOPIC, formation_from, FORMATION_SPECS, parse_state_message,
-    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, tension_names_order,
+    stamp_ns, STATE_TOPIC, StateMessageError, TENSION_TOPIC, tension_names_order,
 )
 from .ros_main import ManagedNode, run
+
+# Deep queue: the recorder must not drop states when it falls briefly behind.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                        reliability=ReliabilityPolicy.RELIABLE)
+FINAL_STATE_WAIT_S = 3.0
 from .ros_params import ParameterSet, ParamSpec
 
 RECORDER_SPECS = FORMATION_SPECS + (
@@ -42,16 +49,21 @@ class RecorderNode(ManagedNode):
         self.params = ParameterSet(self, RECORDER_SPECS)
         p = self.params.values()
         self.model, self.scaling = formation_from(p)
-        self.record = RunRecord(self.model)
+        self.record = RunRecord()
         self.run_state = 'unknown'
         self.halt_reason = ''
+        self.sim_values: dict[str, str] = {}
+        self.final_stamp_ns: int | None = None
+        self.stop_deadline: float | None = None
         self.written = False
-        self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
-        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
+        self.create_subscription(JointState, STATE_TOPIC, self._on_state, RECORD_QOS)
+        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, RECORD_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 50)
         self.diagnostics = Diagnostics(self)
         self.diagnostics.set('OK', 'recording')
-        self.create_timer(1.0, self._publish_diagnostics)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self.create_timer(0.05, self._check_stop, clock=steady)
 
     def _on_state(self, msg: JointState) -> None:
         try:
@@ -60,9 +72,13 @@ class RecorderNode(ManagedNode):
             self.diagnostics.error(f'ignored state: {exc}')
             return
         x = state_from_joint_arrays(position, velocity, self.scaling)
-        tensions = self.scaling.to_u(np.asarray(msg.effort[2:5], dtype=float)) \
-            if len(msg.effort) == 5 else np.zeros(3)
-        self.record.add_state(stamp_ns(msg.header.stamp), x, tensions, time.monotonic())
+        tensions = np.zeros(3)
+        if len(msg.effort) == len(msg.name):
+            effort = dict(zip(msg.name, msg.effort))
+            tensions = self.scaling.to_u(np.array([effort.get(n, 0.0) for n in TETHER_NAMES]))
+        self.record.add_state(
+            stamp_ns(msg.header.stamp), x, self.scaling.to_lambda(position[2:5]),
+            self.scaling.to_lambda_rate(velocity[2:5]), tensions, time.monotonic())
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -80,12 +96,24 @@ class RecorderNode(ManagedNode):
         for status in msg.status:
             if status.name != name:
                 continue
-            values = {kv.key: kv.value for kv in status.values}
-            self.run_state = values.get('run_state', self.run_state)
-            self.halt_reason = values.get('halt_reason', self.halt_reason)
-            if (self.run_state in ('finished', 'halted')
+            self.sim_values = {kv.key: kv.value for kv in status.values}
+            self.run_state = self.sim_values.get('run_state', self.run_state)
+            self.halt_reason = self.sim_values.get('halt_reason', self.halt_reason)
+            if (self.run_state in ('finished', 'halted') and self.stop_deadline is None
                     and self.params.value('stop_with_simulator')):
-                self.request_exit(0)
+                self.final_stamp_ns = int(round(float(self.sim_values['sim_time_s']) * 1e9))
+                self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
+
+    def _check_stop(self) -> None:
+        # Stop once the simulator's final state is in, or after a bounded wait for it.
+        if self.stop_deadline is None:
+            return
+        have_final = (self.record.last_stamp is not None
+                      and self.record.last_stamp >= self.final_stamp_ns)
+        if have_final or time.monotonic() > self.stop_deadline:
+            if not have_final:
+                self.diagnostics.error('the simulator\'s final state never arrived')
+            self.request_exit(0)
 
     def _publish_diagnostics(self) -> None:
         self.diagnostics.values.update({'states': self.record.states,
@@ -97,6 +125,9 @@ class RecorderNode(ManagedNode):
         out_dir = self.params.value('output_dir')
         os.makedirs(out_dir, exist_ok=True)
         summary = self.record.summary()
+        summary['states_recorded'] = summary.pop('states')
+        if 'steps' in self.sim_values:
+            summary['steps'] = int(self.sim_values['steps'])
         summary['run_state'] = self.run_state
         summary['halt_reason'] = self.halt_reason
         summary['units'] = {

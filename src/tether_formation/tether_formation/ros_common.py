@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import Any, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -25,14 +27,33 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 ORBITAL_FRAME = 'orbital_frame'
 
-# Lockstep needs every state and every command: reliable, with room for a short burst.
+# Lockstep needs every state and every command: reliable. The depth leaves room for a
+# recorder that falls behind for a moment (a reliable keep-last writer drops the oldest
+# unacknowledged sample when its history is full).
 STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE)
 # A plan is a latched value: a late subscriber gets the last one.
 PLAN_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def make_executor() -> Executor:
+    """The executor every executable spins.
+
+    rclpy's C++ EventsExecutor (rclpy.experimental, Jazzy) when present: it dispatches a
+    message several times faster than the Python SingleThreadedExecutor, which matters
+    for the lockstep round trip. ``TF_EXECUTOR=single_threaded`` forces the Python one.
+    """
+    if os.environ.get('TF_EXECUTOR', 'events') != 'single_threaded':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
 
 
 def _positive_masses(value: Sequence[float]) -> str | None:

@@ -6,9 +6,10 @@ import sys
 from typing import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from .ros_common import make_executor
 from .ros_params import ConfigurationError
 
 
@@ -36,7 +37,7 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)

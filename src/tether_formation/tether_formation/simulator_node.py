@@ -20,7 +20,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
     HeldTensionIntegrator, JOINT_NAMES, joint_arrays, PhysicalLimits, state_from_boundary,
-    state_violations, tension_violations, TETHER_NAMES,
+    state_violations, tension_violations,
 )
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
@@ -91,6 +91,7 @@ class SimulatorNode(ManagedNode):
         boundary = [p['initial.theta_rel_deg'], *p['initial.spin_rates'],
                     *p['initial.lengths'], *p['initial.length_rates']]
         self.x = state_from_boundary(boundary, math.radians(p['initial.theta_1_deg']))
+        self.lengths = self.model.length_state(self.x)
         self.step_index = 0
         self.applied = np.zeros(3)
         self.held: np.ndarray | None = None
@@ -106,6 +107,7 @@ class SimulatorNode(ManagedNode):
         self.last_publish_wall = 0.0
         self.exit_after: float | None = None
 
+        self.state_msg = JointState(name=list(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
@@ -141,10 +143,9 @@ class SimulatorNode(ManagedNode):
     def _publish_state(self) -> None:
         t = stamp(self.time_ns * 1e-9)
         self.clock_pub.publish(ClockMsg(clock=t))
-        position, velocity = joint_arrays(self.x, self.model, self.scaling)
-        msg = JointState()
+        position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
+        msg = self.state_msg
         msg.header.stamp = t
-        msg.name = list(JOINT_NAMES)
         msg.position = position.tolist()
         msg.velocity = velocity.tolist()
         msg.effort = [0.0, 0.0, *self.scaling.to_newtons(self.applied).tolist()]
@@ -245,14 +246,14 @@ class SimulatorNode(ManagedNode):
     # ------------------------------------------------------------------ integration
     def _advance(self, u: np.ndarray) -> None:
         try:
-            x_next = self.integrator.step(self.x, u, self.dt)
+            x_next, lam, dlam = self.integrator.step_observed(self.x, u, self.dt)
         except RuntimeError as exc:
             self._halt(f'integration failed: {exc}')
             return
-        self.x = x_next
+        self.x, self.lengths = x_next, (lam, dlam)
         self.applied = np.asarray(u, dtype=float).copy()
         self.step_index += 1
-        violations = state_violations(self.model, self.x, self.limits)
+        violations = state_violations(self.model, self.x, self.limits, lam)
         end_ns = self._end_ns()
         if violations:
             self._halt('; '.join(violations))
@@ -348,4 +349,3 @@ if __name__ == '__main__':
     main()
 
 
-__all__ = ['main', 'SimulatorNode', 'SIMULATOR_SPECS', 'TETHER_NAMES']

@@ -74,6 +74,7 @@ class TensionControllerNode(ManagedNode):
         self.last_tensions = np.zeros(3)
         self.phase = 'holding'
 
+        self.cmd_msg = JointState(name=list(TETHER_NAMES))
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
@@ -161,9 +162,8 @@ class TensionControllerNode(ManagedNode):
         if np.any(out.saturated):
             self.counts['saturated_commands'] += 1
         self.last_tensions = out.tensions
-        cmd = JointState()
+        cmd = self.cmd_msg
         cmd.header.stamp = msg.header.stamp
-        cmd.name = list(TETHER_NAMES)
         cmd.position = self.scaling.to_metres(lam_c).tolist()
         cmd.velocity = self.scaling.to_metres_per_second(dlam_c).tolist()
         cmd.effort = self.scaling.to_newtons(out.tensions).tolist()

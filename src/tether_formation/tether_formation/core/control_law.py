@@ -11,9 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+import casadi as ca
 import numpy as np
 
-from .model import FormationModel
+from .compiled import CompiledFunction
+from .model import FormationModel, STATE_SIZE
 
 REFERENCE_K1 = 100.0
 REFERENCE_K2 = 10.0
@@ -46,12 +48,16 @@ class LawOutput:
         The equilibrium tensions at the state.
     saturated : numpy.ndarray
         Boolean mask of the tethers whose tension hit a limit.
+    lengths, length_rates : numpy.ndarray
+        The three tether lengths and their rates at the state.
     """
 
     tensions: np.ndarray
     unclipped: np.ndarray
     u0: np.ndarray
     saturated: np.ndarray
+    lengths: np.ndarray
+    length_rates: np.ndarray
 
 
 class TensionLaw:
@@ -76,6 +82,27 @@ class TensionLaw:
         self.closed = bool(closed)
         self.set_gains(k1, k2)
         self.set_limits(u_min, u_max)
+        self._law = self._build_law()
+
+    def _build_law(self) -> CompiledFunction:
+        """One CasADi function for the whole law: a single call per control step."""
+        x = ca.SX.sym('x', STATE_SIZE)
+        lam_c = ca.SX.sym('lambda_c', 3)
+        k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+        lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
+        fn = self.model.equilibrium_tensions if self.closed else \
+            self.model.equilibrium_tensions_open
+        u0, det = fn(x)
+        lam, dlam = self.model.lengths(x)
+        raw = u0 + k1 * (lam - lam_c) + k2 * dlam
+        if not self.closed:
+            raw = ca.vertcat(raw[0:2], 0.0)
+        clipped = ca.fmin(ca.fmax(raw, lo), hi)
+        if not self.closed:
+            clipped = ca.vertcat(clipped[0:2], 0.0)
+        return CompiledFunction(ca.Function(
+            'eq22_closed' if self.closed else 'eq22_open', [x, lam_c, k1, k2, lo, hi],
+            [clipped, raw, u0, det, lam, dlam]))
 
     def set_gains(self, k1: float | Sequence[float], k2: float | Sequence[float]) -> None:
         """Replace both gains (validated: finite and >= 0)."""
@@ -112,19 +139,25 @@ class TensionLaw:
         return np.asarray(u0).ravel()
 
     def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
-        """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values)."""
-        lam, dlam = self.model.length_state(x)
-        u0 = self.equilibrium(x)
-        raw = u0 + self.k1 * (lam - np.asarray(lambda_c, dtype=float)) + self.k2 * dlam
-        if not self.closed:
-            raw[2] = 0.0
-        clipped = np.clip(raw, self.u_min, self.u_max)
-        if not self.closed:
-            clipped[2] = 0.0
+        """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
+        """
+        upper = self.u_max if np.isfinite(self.u_max) else 1e300
+        out = self._law(x, lambda_c, self.k1, self.k2, self.u_min, upper)
+        det = float(out[3][0])
+        if not abs(det) > SINGULAR_DETERMINANT:
+            raise SingularGeometryError(
+                f'tension system singular (det = {det:.3e}): the triangle has '
+                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        clipped, raw = out[0], out[1]
         saturated = (raw < self.u_min) | (raw > self.u_max)
         if not self.closed:
             saturated[2] = False
-        return LawOutput(clipped, raw, u0, saturated)
+        return LawOutput(clipped, raw, out[2], saturated, out[4], out[5])
 
     def commanded_lengths(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Invert the law: lengths that make it return ``u`` at state ``x``."""

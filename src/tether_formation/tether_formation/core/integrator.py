@@ -5,22 +5,39 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .compiled import CompiledFunction
 from .model import FormationModel, INPUT_SIZE, STATE_SIZE
+
+# Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45).
+_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+_A = (
+    (),
+    (1 / 5,),
+    (3 / 40, 9 / 40),
+    (44 / 45, -56 / 15, 32 / 9),
+    (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+    (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656),
+    (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84),
+)
+_B5 = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
+_B4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
 
 
 class HeldTensionIntegrator:
-    """Variable-order, variable-step BDF/Adams (SUNDIALS CVODES) over one control period.
+    """Adaptive Dormand-Prince 5(4) propagation with tensions held (zero-order hold).
 
-    The tensions are constant over the step (zero-order hold). The step length is a
-    parameter of the integration problem (time is rescaled to ``[0, 1]``), so a single
-    integrator serves any period.
+    One compiled function (generated C, see :mod:`.compiled`) evaluates a whole Runge-Kutta step, its embedded error
+    estimate and the tether lengths of the result, so that a control period usually costs
+    a single call. The step is accepted when the scaled error
+    ``max |e_i| / (abs_tol + rel_tol |x_i|)`` is at most one; otherwise the period is
+    split and the step size adapted as usual.
 
     Parameters
     ----------
     model : FormationModel
         Source of the dynamics.
     rel_tol, abs_tol : float
-        CVODES tolerances.
+        Local error tolerances.
     """
 
     def __init__(self, model: FormationModel, rel_tol: float = 1e-10,
@@ -28,27 +45,72 @@ class HeldTensionIntegrator:
         if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
             raise ValueError(
                 f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
-        x = ca.SX.sym('x', STATE_SIZE)
-        p = ca.SX.sym('p', INPUT_SIZE + 1)
-        ode = p[INPUT_SIZE] * model.dynamics(x, p[:INPUT_SIZE])
         self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
-        self._step = ca.integrator(
-            'held_tension_step', 'cvodes', {'x': x, 'p': p, 'ode': ode}, 0.0, 1.0,
-            {'abstol': self.abs_tol, 'reltol': self.rel_tol, 'max_num_steps': 100000})
+        self.model = model
+        x = ca.SX.sym('x', STATE_SIZE)
+        u = ca.SX.sym('u', INPUT_SIZE)
+        h = ca.SX.sym('h')
+        k = []
+        for i in range(7):
+            xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0),
+                             ca.SX.zeros(STATE_SIZE))
+            k.append(model.dynamics(xi, u))
+        x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
+        x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
+        scale = self.abs_tol + self.rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
+        err = ca.mmax(ca.fabs(x5 - x4) / scale)
+        lam, dlam = model.lengths(x5)
+        self._rk = CompiledFunction(
+            ca.Function('dopri54_step', [x, u, h], [x5, err, lam, dlam]))
+        self.steps_taken = 0
+        self.steps_rejected = 0
 
-    def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """Propagate ``x`` over ``dt`` (nondimensional) with tensions ``u`` held.
+    def step_observed(self, x: np.ndarray, u: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Propagate ``x`` over ``dt`` with tensions ``u``; also return lengths and rates.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The state after ``dt``, the three tether lengths and their rates there.
 
         Raises
         ------
         RuntimeError
-            If the integrator fails (for example near a singular configuration).
+            If the state becomes non-finite or the step size collapses.
         """
-        if dt <= 0.0:
-            return np.array(x, dtype=float)
-        params = np.concatenate([np.asarray(u, dtype=float), [dt]])
-        result = self._step(x0=x, p=params)
-        xf = np.asarray(result['xf']).ravel()
-        if not np.all(np.isfinite(xf)):
+        t, h = 0.0, dt
+        xc = np.asarray(x, dtype=float)
+        lam = dlam = None
+        for _ in range(100000):
+            if t >= dt:
+                break
+            h = min(h, dt - t)
+            x5, err, lam_h, dlam_h = self._rk(xc, u, h)
+            e = float(err[0])
+            if not np.isfinite(e):
+                e = np.inf
+            if e <= 1.0:
+                xc = x5
+                lam, dlam = lam_h, dlam_h
+                t += h
+                self.steps_taken += 1
+            else:
+                self.steps_rejected += 1
+            # Standard step-size update with safety factor and growth limits.
+            factor = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e ** -0.2))
+            h *= factor
+            if h < 1e-14 * max(dt, 1.0):
+                raise RuntimeError(f'step size collapsed to {h:.3e} (error {e:.3e})')
+        else:
+            raise RuntimeError('too many integration steps in one control period')
+        if lam is None:
+            lam_np, dlam_np = self.model.length_state(xc)
+            return xc, lam_np, dlam_np
+        if not np.all(np.isfinite(xc)):
             raise RuntimeError('integration produced a non-finite state')
-        return xf
+        return xc, lam, dlam
+
+    def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """Propagate ``x`` over ``dt`` (nondimensional) with tensions ``u`` held."""
+        return self.step_observed(x, u, dt)[0]

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 
-from .model import FormationModel
 from .state import relative_angle
 
 # Commands and states are matched by stamp; keep this many unmatched ones of each.
@@ -15,19 +14,13 @@ _MATCH_WINDOW = 256
 
 
 class RunRecord:
-    """Running statistics of a flown run in nondimensional units.
+    """Running statistics of a flown run in nondimensional units."""
 
-    Parameters
-    ----------
-    model : FormationModel
-        Model used to compute tether 3 and the Jacobi integral.
-    """
-
-    def __init__(self, model: FormationModel) -> None:
-        self.model = model
+    def __init__(self) -> None:
         self.first_stamp: int | None = None
         self.last_stamp: int | None = None
         self.last_state: np.ndarray | None = None
+        self.last_lengths = (np.zeros(3), np.zeros(3))
         self.first_wall: float | None = None
         self.last_wall: float | None = None
         self.states = 0
@@ -42,16 +35,17 @@ class RunRecord:
         self._lengths_at: dict[int, np.ndarray] = {}
         self._commanded_at: dict[int, np.ndarray] = {}
 
-    def add_state(self, stamp_ns: int, x: np.ndarray, tensions: np.ndarray,
-                  wall: float) -> None:
-        """Record a state (a repeated stamp is counted once)."""
+    def add_state(self, stamp_ns: int, x: np.ndarray, lengths: np.ndarray,
+                  length_rates: np.ndarray, tensions: np.ndarray, wall: float) -> None:
+        """Record a state with its three lengths and rates (a repeated stamp counts once)."""
         if self.last_stamp is not None and stamp_ns <= self.last_stamp:
             return
         if self.first_stamp is None:
             self.first_stamp, self.first_wall = stamp_ns, wall
         self.last_stamp, self.last_wall, self.last_state = stamp_ns, wall, np.array(x)
         self.states += 1
-        lam, _ = self.model.length_state(x)
+        lam = np.asarray(lengths, dtype=float)
+        self.last_lengths = (lam, np.asarray(length_rates, dtype=float))
         self.length_min = np.minimum(self.length_min, lam)
         self.length_max = np.maximum(self.length_max, lam)
         self.spin_min = np.minimum(self.spin_min, x[4:6])
@@ -89,7 +83,7 @@ class RunRecord:
                         'max_length_error': [0.0, 0.0, 0.0]})
             return out
         x = self.last_state
-        lam, dlam = self.model.length_state(x)
+        lam, dlam = self.last_lengths
         out['final_state'] = {
             'theta_rel_deg': math.degrees(relative_angle(x)),
             'theta_1_rad': float(x[0]),

@@ -32,13 +32,16 @@ class PhysicalLimits:
     closed: bool = True
 
 
-def state_violations(model: FormationModel, x: np.ndarray,
-                     limits: PhysicalLimits) -> list[str]:
-    """Reasons the state is physically inadmissible (empty when it is fine)."""
+def state_violations(model: FormationModel, x: np.ndarray, limits: PhysicalLimits,
+                     lengths: np.ndarray | None = None) -> list[str]:
+    """Reasons the state is physically inadmissible (empty when it is fine).
+
+    ``lengths`` (the three lengths at ``x``) saves recomputing them.
+    """
     reasons = []
     if not np.all(np.isfinite(x)):
         return ['state is not finite']
-    lam, _ = model.length_state(x)
+    lam = model.length_state(x)[0] if lengths is None else lengths
     count = 3 if limits.closed else 2
     for k in range(count):
         if not lam[k] > limits.min_length:

@@ -76,10 +76,14 @@ def theta_rel_for_lambda_3(lam1: float, lam2: float, lam3: float) -> float:
     return -math.acos(c)
 
 
-def joint_arrays(x: np.ndarray, model: FormationModel,
-                 scaling: Scaling) -> tuple[np.ndarray, np.ndarray]:
-    """SI joint positions and velocities (order :data:`JOINT_NAMES`) of a model state."""
-    lam, dlam = model.length_state(x)
+def joint_arrays(x: np.ndarray, model: FormationModel, scaling: Scaling,
+                 lengths: tuple[np.ndarray, np.ndarray] | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """SI joint positions and velocities (order :data:`JOINT_NAMES`) of a model state.
+
+    ``lengths`` (the three lengths and rates at ``x``) saves recomputing them.
+    """
+    lam, dlam = model.length_state(x) if lengths is None else lengths
     position = np.concatenate([x[0:2], scaling.to_metres(lam)])
     velocity = np.concatenate(
         [scaling.to_rad_per_second(x[4:6]), scaling.to_metres_per_second(dlam)])

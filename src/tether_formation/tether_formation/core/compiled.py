@@ -1,0 +1,107 @@
+"""CasADi functions compiled to C and called through ctypes.
+
+A CasADi call from Python costs tens of microseconds of argument conversion, which is
+most of a lockstep control step. The functions used once per step are therefore
+generated as C, compiled once with the system C compiler (cached by the hash of the
+source) and called with preallocated buffers. Without a compiler, or when
+``TF_NO_COMPILE=1``, the plain CasADi call is used; results are identical.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+
+def _cache_dir() -> str:
+    base = os.environ.get('TF_CACHE_DIR') or os.path.join(
+        os.environ.get('XDG_CACHE_HOME', os.path.expanduser('~/.cache')), 'tether_formation')
+    os.makedirs(base, exist_ok=True)
+    return base
+
+
+def _compile(fn: ca.Function) -> str | None:
+    """Path of a shared library implementing ``fn``, or None when no compiler works."""
+    compiler = os.environ.get('CC') or shutil.which('cc') or shutil.which('gcc')
+    if compiler is None or os.environ.get('TF_NO_COMPILE') == '1':
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(fn.name() + '.c', {'with_header': False})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        with open(os.path.join(tmp, fn.name() + '.c'), 'rb') as f:
+            source = f.read()
+        digest = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:20]
+        lib = os.path.join(_cache_dir(), f'{fn.name()}_{digest}.so')
+        if os.path.exists(lib):
+            return lib
+        src = os.path.join(tmp, fn.name() + '.c')
+        out = lib + f'.{os.getpid()}.tmp'
+        try:
+            subprocess.run([compiler, '-O2', '-fPIC', '-shared', src, '-o', out, '-lm'],
+                           check=True, capture_output=True, timeout=300)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        os.replace(out, lib)  # atomic: concurrent processes may compile the same source
+        return lib
+
+
+class CompiledFunction:
+    """Fast numeric evaluation of a CasADi function with dense inputs and outputs.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any SX/MX function; inputs and outputs are densified.
+    compile_c : bool
+        Try the C route (default); False forces the CasADi call.
+    """
+
+    def __init__(self, fn: ca.Function, compile_c: bool = True) -> None:
+        ins = fn.sx_in() if fn.is_a('SXFunction') else fn.mx_in()
+        outs = [ca.densify(o) for o in fn.call(ins)]
+        self.function = ca.Function(fn.name(), ins, outs)
+        self.in_sizes = [int(np.prod(fn.size_in(i))) for i in range(fn.n_in())]
+        self.out_shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        self.compiled = False
+        lib = _compile(self.function) if compile_c else None
+        if lib is not None:
+            self._bind(lib)
+
+    def _bind(self, path: str) -> None:
+        dll = ctypes.CDLL(path)
+        name = self.function.name()
+        sz = [ctypes.c_longlong() for _ in range(4)]
+        work = getattr(dll, name + '_work')
+        work.restype = ctypes.c_int
+        work(*[ctypes.byref(v) for v in sz])
+        n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
+        self._inputs = [np.zeros(n) for n in self.in_sizes]
+        self._outputs = [np.zeros(int(np.prod(s))) for s in self.out_shapes]
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * n_arg)(*[a.ctypes.data_as(dp) for a in self._inputs])
+        self._res = (dp * n_res)(*[r.ctypes.data_as(dp) for r in self._outputs])
+        self._iw = (ctypes.c_longlong * n_iw)()
+        self._w = (ctypes.c_double * n_w)()
+        self._fn = getattr(dll, name)
+        self._fn.restype = ctypes.c_int
+        self._dll = dll
+        self.compiled = True
+
+    def __call__(self, *args: float | Sequence[float] | np.ndarray) -> list[np.ndarray]:
+        """Evaluate; returns one flat (column-major) array per output."""
+        if not self.compiled:
+            return [np.asarray(o).ravel(order='F') for o in self.function.call(list(args))]
+        for buf, value in zip(self._inputs, args):
+            buf[:] = value
+        if self._fn(self._arg, self._res, self._iw, self._w, 0) != 0:
+            raise RuntimeError(f'{self.function.name()}: evaluation failed')
+        return [r.copy() for r in self._outputs]
