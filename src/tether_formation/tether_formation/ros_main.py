@@ -32,7 +32,11 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
     Returns the process exit status: the node's own, 0 after Ctrl-C or SIGTERM, 2 when a
     parameter is invalid at start-up.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # rcl reports a malformed command line or params file here
+        print(f'[FATAL] cannot start: {exc}', file=sys.stderr, flush=True)
+        return 2
     node = None
     code = 0
     try:

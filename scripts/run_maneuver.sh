@@ -1,0 +1,182 @@
+#!/usr/bin/env bash
+# Fly one run: start the nodes with a parameter file, fly to the end time, stop everything.
+#
+#   scripts/run_maneuver.sh CONFIG [--out DIR] [--timeout SECONDS] [name:=value ...]
+#
+# CONFIG   a ROS 2 parameter file (config/*.yaml)
+# --out    output directory (default results/<config name>); gets summary.json and logs/
+# --timeout  wall-time limit of the run in seconds (default 1800)
+# name:=value        override a parameter of every node that declares it
+# node:name:=value   override a parameter of one node (simulator, tension_controller, recorder)
+#
+# Executables are started exactly as `ros2 run tether_formation <name>` would start them.
+# ROS_DOMAIN_ID is random unless set; discovery stays on localhost unless
+# ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+set -euo pipefail
+# shellcheck source=scripts/_env.sh
+source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
+
+usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
+die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
+
+config=''
+out=''
+timeout_s=1800
+overrides=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        -h|--help) usage; exit 0 ;;
+        --out) [ $# -ge 2 ] || die '--out needs a directory'; out=$2; shift 2 ;;
+        --timeout)
+            [ $# -ge 2 ] || die '--timeout needs a number of seconds'
+            [[ "$2" =~ ^[0-9]+$ ]] && [ "$2" -gt 0 ] || die "--timeout: '$2' is not a positive integer"
+            timeout_s=$2; shift 2 ;;
+        --*) die "unknown option '$1' (see --help)" ;;
+        *:=*)
+            [[ "$1" =~ ^([a-z_]+:)?[A-Za-z_][A-Za-z0-9_.]*:=.+$ ]] \
+                || die "override '$1' is not name:=value or node:name:=value"
+            overrides+=("$1"); shift ;;
+        *)
+            [ -z "$config" ] || die "more than one CONFIG given ('$config', '$1')"
+            config=$1; shift ;;
+    esac
+done
+[ -n "$config" ] || { usage >&2; die 'CONFIG is required'; }
+[ -f "$config" ] || die "CONFIG '$config' does not exist"
+config=$(cd "$(dirname "$config")" && pwd)/$(basename "$config")
+[ -n "$out" ] || out="$TF_ROOT/results/$(basename "$config" .yaml)"
+mkdir -p "$out/logs"
+out=$(cd "$out" && pwd)
+
+tf_ensure_setup
+tf_activate
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
+
+nodes=(recorder tension_controller simulator)
+# Node-specific entries win over wildcard ones in ROS parameter files, so each override
+# is written into the section of every node it applies to.
+ovr="$out/overrides.yaml"
+{
+    echo "# Written by run_maneuver.sh: command-line overrides of $(basename "$config")."
+    for node in "${nodes[@]}"; do
+        lines=()
+        [ "$node" = recorder ] && lines+=("    output_dir: '$out'")
+        for o in "${overrides[@]+"${overrides[@]}"}"; do
+            target=''
+            rule=$o
+            if [[ "$o" =~ ^([a-z_]+):(.+:=.+)$ ]]; then
+                target=${BASH_REMATCH[1]}
+                rule=${BASH_REMATCH[2]}
+            fi
+            if [ -z "$target" ] || [ "$target" = "$node" ]; then
+                lines+=("    ${rule%%:=*}: ${rule#*:=}")
+            fi
+        done
+        if [ ${#lines[@]} -gt 0 ]; then
+            printf '%s:\n  ros__parameters:\n' "$node"
+            printf '%s\n' "${lines[@]}"
+        fi
+    done
+} > "$ovr"
+for o in "${overrides[@]+"${overrides[@]}"}"; do
+    if [[ "$o" =~ ^([a-z_]+):.+:=.+$ ]]; then
+        case " ${nodes[*]} " in *" ${BASH_REMATCH[1]} "*) ;; *)
+            die "override '$o' names unknown node '${BASH_REMATCH[1]}' (one of: ${nodes[*]})" ;;
+        esac
+    fi
+done
+
+declare -A pids=()
+stop_all() {
+    # SIGINT first so that every node flushes its records, then a bounded wait.
+    local name
+    for name in "$@"; do
+        [ -n "${pids[$name]:-}" ] && kill -INT "${pids[$name]}" 2>/dev/null || true
+    done
+    for name in "$@"; do
+        local pid=${pids[$name]:-}
+        [ -n "$pid" ] || continue
+        for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+        if kill -0 "$pid" 2>/dev/null; then
+            echo "run_maneuver.sh: $name did not stop within 10 s; killing it" >&2
+            kill -KILL "$pid" 2>/dev/null || true
+        fi
+        wait "$pid" 2>/dev/null || true
+    done
+}
+interrupted() {
+    echo "run_maneuver.sh: interrupted; stopping the nodes" >&2
+    stop_all simulator tension_controller recorder
+    exit 130
+}
+trap interrupted INT TERM
+
+args=(--ros-args --params-file "$config" --params-file "$ovr")
+echo "[run] $(basename "$config") -> $out (ROS_DOMAIN_ID=$ROS_DOMAIN_ID)"
+for node in "${nodes[@]}"; do
+    if [ "$node" = simulator ]; then
+        # The simulator's progress lines go to the terminal too.
+        "$(tf_exe "$node")" "${args[@]}" > >(tee "$out/logs/$node.log") 2>&1 &
+    else
+        "$(tf_exe "$node")" "${args[@]}" > "$out/logs/$node.log" 2>&1 &
+    fi
+    pids[$node]=$!
+done
+
+start=$SECONDS
+sim_rc=''
+while [ -z "$sim_rc" ]; do
+    if ! kill -0 "${pids[simulator]}" 2>/dev/null; then
+        sim_rc=0
+        wait "${pids[simulator]}" || sim_rc=$?
+        break
+    fi
+    for node in recorder tension_controller; do
+        if ! kill -0 "${pids[$node]}" 2>/dev/null; then
+            wait "${pids[$node]}" && rc=0 || rc=$?
+            if [ "$node" = tension_controller ] || [ "$rc" -ne 0 ]; then
+                echo "run_maneuver.sh: $node exited early (status $rc); see $out/logs/$node.log" >&2
+                tail -n 5 "$out/logs/$node.log" >&2 || true
+                stop_all simulator tension_controller recorder
+                exit 1
+            fi
+        fi
+    done
+    if [ $((SECONDS - start)) -ge "$timeout_s" ]; then
+        echo "run_maneuver.sh: run exceeded --timeout $timeout_s s; stopping" >&2
+        stop_all simulator tension_controller recorder
+        exit 124
+    fi
+    sleep 0.2
+done
+pids[simulator]=''
+
+# The recorder stops by itself once it has the simulator's final state.
+for _ in $(seq 100); do kill -0 "${pids[recorder]}" 2>/dev/null || break; sleep 0.1; done
+stop_all recorder tension_controller
+trap - INT TERM
+
+if [ "$sim_rc" -eq 2 ]; then
+    echo "run_maneuver.sh: the simulator rejected its parameters:" >&2
+    grep -h FATAL "$out"/logs/*.log >&2 || true
+    exit 2
+fi
+if [ ! -f "$out/summary.json" ]; then
+    echo "run_maneuver.sh: no summary was written; see $out/logs" >&2
+    exit 1
+fi
+python - "$out/summary.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+f = s.get('final_state') or {}
+print(f"[run] {s.get('run_state')}: {s.get('steps')} steps, {s.get('sim_time_s', 0):.1f} s "
+      f"simulated in {s.get('wall_time_s', 0):.1f} s wall")
+if f:
+    print(f"[run] final lengths {[round(v, 6) for v in f['lengths']]} L, spin rates "
+          f"{[round(v, 6) for v in f['spin_rates']]} rev/orbit; max length error "
+          f"{max(s['max_length_error']):.3e} L")
+if s.get('halt_reason'):
+    print(f"[run] halted: {s['halt_reason']}")
+print(f'[run] summary: {sys.argv[1]}')
+PY
+exit "$sim_rc"
