@@ -23,7 +23,7 @@ def masses(request) -> tuple[float, float, float]:
 
 @pytest.fixture
 def model(masses) -> FormationModel:
-    """The formation model for ``masses``."""
+    """Build the formation model for ``masses``."""
     return FormationModel.from_masses(masses)
 
 

@@ -84,8 +84,9 @@ def test_perturbed_length_returns_to_command():
     """Sampled closed loop (1 s period at 500 km) against the linearised continuous loop.
 
     For small errors e = Lambda - Lambda_c the law gives e'' = A (k1 e + k2 e'), with A the
-    tension map at the equilibrium (negative definite: tension shortens a tether); its matrix exponential predicts e(tau). The 1 s
-    zero-order hold (1.1e-3 in tau) and the second-order terms leave agreement to a few %.
+    tension map at the equilibrium (negative definite: tension shortens a tether); its matrix
+    exponential predicts e(tau). The 1 s zero-order hold (1.1e-3 in tau) and the second-order
+    terms leave agreement to a few %.
     """
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)

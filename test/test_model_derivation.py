@@ -12,15 +12,15 @@ rounding error (tolerance 1e-9 relative to the size of the accelerations).
 from __future__ import annotations
 
 import casadi as ca
+from conftest import random_states
 import numpy as np
 import pytest
 
-from conftest import random_states
 from tether_formation.core import mass_fractions
 
 
 def lagrangian_accelerations(masses):
-    """CasADi function (q, dq, u) -> ddq from the Euler-Lagrange equations."""
+    """Build the CasADi function (q, dq, u) -> ddq from the Euler-Lagrange equations."""
     mu1, mu2, mu3 = mass_fractions(masses)
     q = ca.SX.sym('q', 4)
     dq = ca.SX.sym('dq', 4)

@@ -41,14 +41,14 @@ def test_si_round_trips():
 
 
 @pytest.mark.parametrize('bad, match', [
-    (dict(masses_kg=(1.0, -1.0, 1.0)), 'masses_kg'),
-    (dict(masses_kg=(1.0, 1.0)), 'masses_kg'),
-    (dict(reference_length_m=0.0), 'reference_length_m'),
-    (dict(reference_length_m=float('nan')), 'reference_length_m'),
-    (dict(altitude_km=-7000.0), 'altitude_km'),
+    ({'masses_kg': (1.0, -1.0, 1.0)}, 'masses_kg'),
+    ({'masses_kg': (1.0, 1.0)}, 'masses_kg'),
+    ({'reference_length_m': 0.0}, 'reference_length_m'),
+    ({'reference_length_m': float('nan')}, 'reference_length_m'),
+    ({'altitude_km': -7000.0}, 'altitude_km'),
 ])
 def test_scaling_rejects_bad_values(bad, match):
-    args = dict(masses_kg=(1.0, 1.0, 1.0), altitude_km=500.0, reference_length_m=1.0)
+    args = {'masses_kg': (1.0, 1.0, 1.0), 'altitude_km': 500.0, 'reference_length_m': 1.0}
     args.update(bad)
     with pytest.raises(ValueError, match=match):
         Scaling.create(**args)

@@ -21,15 +21,15 @@ from .core import state_from_joint_arrays, TETHER_NAMES
 from .core.run_record import RunRecord
 from .ros_common import (
     Diagnostics, DIAGNOSTICS_TOPIC, formation_from, FORMATION_SPECS, parse_state_message,
-    stamp_ns, STATE_TOPIC, StateMessageError, TENSION_TOPIC, tension_names_order,
+    stamp_ns, STATE_TOPIC, StateMessageError, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
+from .ros_params import ParameterSet, ParamSpec
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE)
 FINAL_STATE_WAIT_S = 3.0
-from .ros_params import ParameterSet, ParamSpec
 
 RECORDER_SPECS = FORMATION_SPECS + (
     ParamSpec('output_dir', 'results/run', 'Directory of summary.json', read_only=True),
@@ -60,7 +60,7 @@ class RecorderNode(ManagedNode):
         self.create_subscription(JointState, TENSION_TOPIC, self._on_command, RECORD_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 50)
         self.diagnostics = Diagnostics(self)
-        self.diagnostics.set('OK', 'recording')
+        self.diagnostics.update_status('OK', 'recording')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.create_timer(0.05, self._check_stop, clock=steady)
@@ -112,7 +112,7 @@ class RecorderNode(ManagedNode):
                       and self.record.last_stamp >= self.final_stamp_ns)
         if have_final or time.monotonic() > self.stop_deadline:
             if not have_final:
-                self.diagnostics.error('the simulator\'s final state never arrived')
+                self.diagnostics.error("the simulator's final state never arrived")
             self.request_exit(0)
 
     def _publish_diagnostics(self) -> None:

@@ -40,7 +40,7 @@ PLAN_QOS = QoSProfile(
 
 
 def make_executor() -> Executor:
-    """The executor every executable spins.
+    """Return the executor every executable spins.
 
     rclpy's C++ EventsExecutor (rclpy.experimental, Jazzy) when present: it dispatches a
     message several times faster than the Python SingleThreadedExecutor, which matters
@@ -139,7 +139,7 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
 
 
 def tension_names_order(names: Sequence[str]) -> list[int]:
-    """Indices into TETHER_NAMES of a tension message's names (validated)."""
+    """Return indices into TETHER_NAMES of a tension message's names (validated)."""
     names = list(names)
     unknown = sorted(set(names) - set(TETHER_NAMES))
     if unknown:
@@ -182,13 +182,13 @@ class Diagnostics:
         self.error_count = 0
         self._last_error_wall = -math.inf
 
-    def set(self, level: str, message: str, **values: Any) -> None:
+    def update_status(self, level: str, message: str, **values: Any) -> None:
         """Set the summary (level one of OK, WARN, ERROR, STALE) and update values."""
         self.level, self.message = level, message
         self.values.update(values)
 
     def error(self, reason: str) -> None:
-        """Remember an error (shown as last_error until the next one) and log it."""
+        """Record an error, shown as last_error until the next one, and log it."""
         self.last_error = reason
         self.error_count += 1
         self._last_error_wall = time.monotonic()

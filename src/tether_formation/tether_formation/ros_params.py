@@ -72,14 +72,14 @@ class ParamSpec:
     check: Callable[[Any], str | None] | None = None
 
     @property
-    def type(self) -> int:
-        """The rcl_interfaces ParameterType of this parameter."""
+    def param_type(self) -> int:
+        """Return the rcl_interfaces ParameterType of this parameter."""
         if isinstance(self.default, (list, tuple)):
             return ParameterType.PARAMETER_DOUBLE_ARRAY
         return _TYPES[type(self.default)]
 
     def describe(self) -> str:
-        """Description with unit, bounds and choices appended."""
+        """Return the description with unit, bounds and choices appended."""
         text = self.description
         extras = []
         if self.unit:
@@ -93,19 +93,19 @@ class ParamSpec:
         return text + (' (' + '; '.join(extras) + ')' if extras else '')
 
     def descriptor(self) -> ParameterDescriptor:
-        """A ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
+        """Build a ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
         desc = ParameterDescriptor(
-            name=self.name, type=self.type, description=self.describe(),
+            name=self.name, type=self.param_type, description=self.describe(),
             read_only=self.read_only)
         if self.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
-        is_scalar = self.type in (ParameterType.PARAMETER_DOUBLE,
-                                  ParameterType.PARAMETER_INTEGER)
+        is_scalar = self.param_type in (ParameterType.PARAMETER_DOUBLE,
+                                        ParameterType.PARAMETER_INTEGER)
         if is_scalar and self.low is not None and self.high is not None:
-            if self.type == ParameterType.PARAMETER_DOUBLE and math.isfinite(self.high):
+            if self.param_type == ParameterType.PARAMETER_DOUBLE and math.isfinite(self.high):
                 desc.floating_point_range = [FloatingPointRange(
                     from_value=float(self.low), to_value=float(self.high), step=0.0)]
-            elif self.type == ParameterType.PARAMETER_INTEGER:
+            elif self.param_type == ParameterType.PARAMETER_INTEGER:
                 desc.integer_range = [IntegerRange(
                     from_value=int(self.low), to_value=int(self.high), step=1)]
         return desc
@@ -113,7 +113,7 @@ class ParamSpec:
     def validate(self, value: Any) -> str | None:
         """Return why ``value`` is unacceptable, or None."""
         values: Sequence[Any]
-        if self.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        if self.param_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
             values = list(value)
             if self.size is not None and len(values) != self.size:
                 return f'expected {self.size} values, got {len(values)}'
@@ -183,9 +183,9 @@ class ParameterSet:
         node.add_post_set_parameters_callback(self._applied)
 
     def value(self, name: str) -> Any:
-        """Current value of a declared parameter."""
+        """Return the current value of a declared parameter."""
         value = self._node.get_parameter(name).value
-        if self.specs[name].type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        if self.specs[name].param_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
             return [float(v) for v in value]
         return value
 

@@ -19,12 +19,12 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
-    HeldTensionIntegrator, JOINT_NAMES, joint_arrays, PhysicalLimits, state_from_boundary,
+    HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
     state_violations, tension_violations,
 )
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
-    STATE_TOPIC, stamp, stamp_ns, STREAM_QOS, TENSION_TOPIC, tension_names_order,
+    stamp, stamp_ns, STATE_TOPIC, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -127,7 +127,8 @@ class SimulatorNode(ManagedNode):
         self._publish_state()
         self.get_logger().info(
             f'{p["mode"]} run, control period {p["control_period_s"]} s '
-            f'({self.dt:.4e} in tau), end {p["end_time_s"]} s, orbit {self.scaling.orbit_period_s:.1f} s, '
+            f'({self.dt:.4e} in tau), end {p["end_time_s"]} s, '
+            f'orbit {self.scaling.orbit_period_s:.1f} s, '
             f'tension unit {self.scaling.tension_unit_n:.4g} N; waiting for tension commands')
 
     # ------------------------------------------------------------------ time and output
@@ -242,6 +243,8 @@ class SimulatorNode(ManagedNode):
     def _on_free_tick(self) -> None:
         if self.run_state == 'running' and self.held is not None:
             self._advance(self.held)
+        elif self.run_state == 'waiting':
+            self._publish_state()  # time stands still until the first command
 
     # ------------------------------------------------------------------ integration
     def _advance(self, u: np.ndarray) -> None:
@@ -287,7 +290,7 @@ class SimulatorNode(ManagedNode):
         self._finish(1, f'halted: {reason}')
 
     def _finish(self, code: int, message: str) -> None:
-        self.diagnostics.set('OK' if code == 0 else 'ERROR', message)
+        self.diagnostics.update_status('OK' if code == 0 else 'ERROR', message)
         self._on_diagnostics()
         if code == 0:
             self.get_logger().info(message)
@@ -310,9 +313,9 @@ class SimulatorNode(ManagedNode):
 
     def _on_diagnostics(self) -> None:
         if self.run_state == 'waiting':
-            self.diagnostics.set('OK', 'waiting for the first tension command')
+            self.diagnostics.update_status('OK', 'waiting for the first tension command')
         elif self.run_state == 'running':
-            self.diagnostics.set('OK', 'running')
+            self.diagnostics.update_status('OK', 'running')
         sim_s = self.time_ns * 1e-9
         wall = time.monotonic() - (self.wall_run_start or time.monotonic())
         self.diagnostics.values.update({
@@ -347,5 +350,3 @@ def main(args: list[str] | None = None) -> None:
 
 if __name__ == '__main__':
     main()
-
-

@@ -28,7 +28,7 @@ from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
 
 CONTROLLER_SPECS = FORMATION_SPECS + (
-    ParamSpec('k1', 100.0, "Eq. 22 length gain (u per unit of Lambda - Lambda_c)",
+    ParamSpec('k1', 100.0, 'Eq. 22 length gain (u per unit of Lambda - Lambda_c)',
               'nondimensional', low=1e-6, high=1e6),
     ParamSpec('k2', 10.0, "Eq. 22 length-rate gain (u per unit of Lambda')",
               'nondimensional', low=0.0, high=1e6),
@@ -79,7 +79,7 @@ class TensionControllerNode(ManagedNode):
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
         self.diagnostics = Diagnostics(self)
-        self.diagnostics.set('OK', 'waiting for the first state')
+        self.diagnostics.update_status('OK', 'waiting for the first state')
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -175,13 +175,13 @@ class TensionControllerNode(ManagedNode):
     def _on_diagnostics(self) -> None:
         timeout = self.params.value('state_timeout_s')
         if self.last_state_wall is None:
-            self.diagnostics.set('OK', 'waiting for the first state')
+            self.diagnostics.update_status('OK', 'waiting for the first state')
         elif time.monotonic() - self.last_state_wall > timeout:
-            self.diagnostics.set(
+            self.diagnostics.update_status(
                 'STALE', f'no state for more than {timeout} s; last at '
                 f'{self.last_state_time:.3f} s')
         else:
-            self.diagnostics.set('OK', self.phase)
+            self.diagnostics.update_status('OK', self.phase)
         self.diagnostics.values.update(self.counts)
         self.diagnostics.values.update({
             'k1': self.law.k1[0], 'k2': self.law.k2[0],

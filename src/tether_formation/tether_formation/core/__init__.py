@@ -6,7 +6,7 @@ from .model import FormationModel, mass_fractions
 from .safety import PhysicalLimits, state_violations, tension_violations
 from .scaling import orbit_rate, Scaling
 from .state import (
-    boundary_from_state, JOINT_NAMES, joint_arrays, lambda_3, relative_angle,
+    boundary_from_state, joint_arrays, JOINT_NAMES, lambda_3, relative_angle,
     state_from_boundary, state_from_joint_arrays, TETHER_NAMES, theta_rel_for_lambda_3,
     wrap_angle,
 )

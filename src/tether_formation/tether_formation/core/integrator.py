@@ -26,9 +26,9 @@ _B4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 
 class HeldTensionIntegrator:
     """Adaptive Dormand-Prince 5(4) propagation with tensions held (zero-order hold).
 
-    One compiled function (generated C, see :mod:`.compiled`) evaluates a whole Runge-Kutta step, its embedded error
-    estimate and the tether lengths of the result, so that a control period usually costs
-    a single call. The step is accepted when the scaled error
+    One compiled function (generated C, see :mod:`.compiled`) evaluates a whole Runge-Kutta
+    step, its embedded error estimate and the tether lengths of the result, so that a
+    control period usually costs a single call. The step is accepted when the scaled error
     ``max |e_i| / (abs_tol + rel_tol |x_i|)`` is at most one; otherwise the period is
     split and the step size adapted as usual.
 

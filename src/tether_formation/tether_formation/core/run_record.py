@@ -75,7 +75,7 @@ class RunRecord:
             mine.pop(next(iter(mine)))
 
     def summary(self) -> dict[str, Any]:
-        """The run summary (nondimensional values; times in seconds)."""
+        """Return the run summary, in nondimensional values with times in seconds."""
         out: dict[str, Any] = {'steps': max(self.states - 1, 0), 'states': self.states,
                                'commands': self.commands}
         if self.last_state is None:

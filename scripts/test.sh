@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# All tests: core (no ROS), nodes in-process, integration with separate processes, lint.
+#   scripts/test.sh [pytest arguments]     e.g. scripts/test.sh -k station_keeping
+# Sets up first if needed. Each run uses its own ROS_DOMAIN_ID range and localhost
+# discovery, so it does not see other ROS 2 systems.
+set -euo pipefail
+# shellcheck source=scripts/_env.sh
+source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
+tf_ensure_setup
+tf_activate
+export TF_TEST_DOMAIN_BASE=${TF_TEST_DOMAIN_BASE:-$(( (RANDOM % 8) * 10 + 110 ))}
+cd "$TF_ROOT"
+exec python -m pytest "$@"

@@ -1,0 +1,143 @@
+"""Helpers of the integration tests: node processes and an rclpy probe, bounded waits.
+
+Each test gets its own ROS domain (``TF_TEST_DOMAIN_BASE`` + a counter) and localhost
+discovery, so tests neither see each other nor anything else on the machine.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import time
+from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXE_DIR = os.path.join(ROOT, 'install', 'tether_formation', 'lib', 'tether_formation')
+CONFIG_DIR = os.path.join(ROOT, 'config')
+_domains = itertools.count()
+
+
+def next_domain() -> int:
+    """A fresh ROS domain id for one test."""
+    base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '120'))
+    return base + next(_domains) % 10
+
+
+def write_params(path: str, sections: dict[str, dict[str, Any]]) -> str:
+    """Write a ROS parameter file with one section per node name."""
+    with open(path, 'w', encoding='utf-8') as f:
+        yaml.safe_dump({node: {'ros__parameters': values} for node, values in sections.items()},
+                       f, default_flow_style=None)
+    return path
+
+
+class NodeProcess:
+    """One installed executable started as ``ros2 run tether_formation <name>`` would."""
+
+    def __init__(self, name: str, domain: int, log_dir: str, params: list[str]) -> None:
+        self.name = name
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        args = [os.path.join(EXE_DIR, name), '--ros-args']
+        for p in params:
+            args += ['--params-file', p]
+        self.log_path = os.path.join(log_dir, f'{name}.log')
+        self._log = open(self.log_path, 'w', encoding='utf-8')
+        self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env)
+
+    def alive(self) -> bool:
+        """Whether the process is still running."""
+        return self.proc.poll() is None
+
+    def wait(self, timeout: float) -> int:
+        """Wait for the process to exit by itself; its status."""
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self._log.flush()
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+        """Send ``sig`` and wait (bounded); kill if it does not exit. Returns the status."""
+        if self.alive():
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+                self._log.close()
+                raise AssertionError(f'{self.name} ignored signal {sig} for {timeout} s')
+        self._log.close()
+        return self.proc.returncode
+
+    def log(self) -> str:
+        """Everything the process printed so far."""
+        self._log.flush()
+        with open(self.log_path, encoding='utf-8') as f:
+            return f.read()
+
+
+class Probe:
+    """An rclpy node of the test in its own context and domain."""
+
+    def __init__(self, domain: int, name: str = 'test_probe') -> None:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks for a while."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float, what: str) -> None:
+        """Spin until ``predicate()`` holds; fail with ``what`` after ``timeout`` s."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.02)
+        if not predicate():
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+class DiagnosticsWatch:
+    """Latest /diagnostics status of each node, by fully qualified name."""
+
+    def __init__(self, probe: Probe) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.latest: dict[str, Any] = {}
+        probe.node.create_subscription(DiagnosticArray, '/diagnostics', self._on, 100)
+
+    def _on(self, msg) -> None:
+        for status in msg.status:
+            self.latest[status.name] = status
+
+    def values(self, name: str) -> dict[str, str]:
+        """Key/values of the latest status of ``name`` (empty before any)."""
+        status = self.latest.get(name)
+        return {kv.key: kv.value for kv in status.values} if status else {}
+
+    def level(self, name: str) -> int | None:
+        """Level of the latest status of ``name``."""
+        status = self.latest.get(name)
+        return status.level[0] if status and isinstance(status.level, bytes) else (
+            status.level if status else None)

@@ -1,0 +1,199 @@
+"""Integration: bad input on every subscribed topic is rejected, reported, and survived.
+
+Table-driven: each case publishes one bad message to a running system and checks that
+(1) the receiving node reports the reason on /diagnostics, (2) it is still running and
+(3) it kept its last good state, command and plan.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+
+from builtin_interfaces.msg import Duration
+import pytest
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from process_helpers import (
+    CONFIG_DIR, DiagnosticsWatch, next_domain, NodeProcess, Probe, write_params,
+)
+from tether_formation.core import JOINT_NAMES, TETHER_NAMES
+from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
+
+pytestmark = pytest.mark.integration
+STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+NAN, INF = float('nan'), float('inf')
+L = 10000.0
+
+
+def _cmd(names=TETHER_NAMES, effort=(1.0, 1.0, 1.0), t=0.0):
+    return _joint(names, [], [], effort, t)
+
+
+def _joint(names, position, velocity, effort, t):
+    msg = JointState(name=list(names), position=list(position), velocity=list(velocity),
+                     effort=list(effort))
+    msg.header.stamp = stamp(t)
+    return msg
+
+
+def _state(position=(0.0, -2.0, L, L, L), velocity=(0.0, 0.0, 0.0, 0.0, 0.0),
+           names=JOINT_NAMES, t=1.0):
+    return _joint(names, position, velocity, [], t)
+
+
+def _traj(names=TETHER_NAMES, times=(0.0, 50.0, 100.0), lengths=None, velocities=None):
+    msg = JointTrajectory(joint_names=list(names))
+    for i, t in enumerate(times):
+        pos = lengths[i] if lengths is not None else [L] * len(names)
+        vel = velocities[i] if velocities is not None else []
+        sec = math.floor(t)
+        msg.points.append(JointTrajectoryPoint(
+            positions=list(pos), velocities=list(vel),
+            time_from_start=Duration(sec=int(sec), nanosec=int(round((t - sec) * 1e9)))))
+    return msg
+
+
+# (topic, node, message factory taking the current sim time, expected reason)
+CASES = [
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(names=('tether_1', 'tether_2', 'boom'), t=now), 'unknown joint names'),
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(names=('tether_1', 'tether_2'), effort=(1.0, 1.0), t=now),
+     'expected exactly the names'),
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(effort=(1.0, 1.0), t=now), 'expected 3 efforts'),
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(effort=(NAN, 1.0, 1.0), t=now), 'NaN or Inf'),
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(effort=(1.0, INF, 1.0), t=now), 'NaN or Inf'),
+    ('formation/tension_cmd', '/simulator',
+     lambda now: _cmd(t=now + 1e6), 'after the current state'),
+    ('formation/tension_cmd', '/simulator', lambda now: JointState(), 'expected exactly'),
+    ('formation/state', '/tension_controller',
+     lambda now: _state(names=('theta_1', 'theta_2', 'tether_1', 'tether_2', 'mast'), t=now),
+     'unknown joint names'),
+    ('formation/state', '/tension_controller',
+     lambda now: _state(names=('theta_1', 'tether_1', 'tether_2'), position=(0.0, L, L),
+                        velocity=(0.0, 0.0, 0.0), t=now), 'missing joint names'),
+    ('formation/state', '/tension_controller',
+     lambda now: _state(velocity=(0.0, 0.0, 0.0, 0.0), t=now), '4 velocities'),
+    ('formation/state', '/tension_controller',
+     lambda now: _state(position=(NAN, -2.0, L, L, L), t=now), 'NaN or Inf'),
+    ('formation/state', '/tension_controller',
+     lambda now: _state(position=(0.0, -2.0, 0.0, L, L), t=now), 'non-positive tether length'),
+    ('formation/state', '/tension_controller', lambda now: _state(t=0.0), 'older than'),
+    ('formation/state', '/tension_controller', lambda now: JointState(), 'no joint names'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(names=('tether_1', 'tether_2', 'winch')), 'unknown joint names'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=()), 'no points'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=(0.0, 60.0, 60.0)), 'not strictly increasing'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=(0.0, 60.0), lengths=[[L] * 3, [L, NAN, L]]), 'NaN or Inf'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=(0.0, 60.0), lengths=[[L] * 3, [L, -5.0, L]]),
+     'non-positive length'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=(0.0, 60.0), lengths=[[L] * 3, [L, L]]), '2 positions'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: _traj(times=(-5.0, 60.0)), 'negative time_from_start'),
+    ('formation/commanded_lengths', '/tension_controller',
+     lambda now: JointTrajectory(), 'no joint names'),
+]
+
+
+@pytest.fixture
+def running_system(tmp_path):
+    """Simulator (free-running at 100x), controller and recorder, with a good plan."""
+    domain = next_domain()
+    probe = Probe(domain)
+    fast = write_params(str(tmp_path / 'fast.yaml'), {
+        'simulator': {'mode': 'free_running', 'real_time_factor': 100.0, 'end_time_s': 0.0,
+                      'diagnostics_period_s': 0.2},
+        'tension_controller': {'diagnostics_period_s': 0.2},
+        'recorder': {'output_dir': str(tmp_path / 'record')},
+    })
+    params = [STATION_KEEPING, fast]
+    procs = {name: NodeProcess(name, domain, str(tmp_path), params)
+             for name in ('tension_controller', 'recorder', 'simulator')}
+    diag = DiagnosticsWatch(probe)
+    publishers = {
+        'formation/tension_cmd': probe.node.create_publisher(
+            JointState, 'formation/tension_cmd', STREAM_QOS),
+        'formation/state': probe.node.create_publisher(JointState, 'formation/state',
+                                                       STREAM_QOS),
+        'formation/commanded_lengths': probe.node.create_publisher(
+            JointTrajectory, 'formation/commanded_lengths', PLAN_QOS),
+    }
+    try:
+        publishers['formation/commanded_lengths'].publish(_traj())
+        probe.wait_for(
+            lambda: diag.values('/tension_controller').get('accepted_trajectories') == '1',
+            30.0, 'the good trajectory to be accepted')
+        probe.wait_for(lambda: diag.values('/simulator').get('run_state') == 'running', 30.0,
+                       'the simulator to run')
+        yield probe, diag, publishers, procs, tmp_path
+    finally:
+        for p in procs.values():
+            if p.alive():
+                p.stop(signal.SIGKILL)
+        probe.close()
+
+
+def test_bad_inputs_are_rejected_and_survived(running_system):
+    probe, diag, publishers, procs, tmp_path = running_system
+    outcomes = []
+    for topic, node, make, reason in CASES:
+        before = int(diag.values(node).get('error_count', '0'))
+        now = float(diag.values('/simulator').get('sim_time_s', '0'))
+        publishers[topic].publish(make(now))
+        probe.wait_for(lambda: int(diag.values(node).get('error_count', '0')) > before, 10.0,
+                       f'{node} to report a bad message on {topic} ({reason})')
+        last_error = diag.values(node)['last_error']
+        outcomes.append((topic, reason, last_error))
+        assert reason in last_error, f'{topic}: expected "{reason}", got "{last_error}"'
+        assert all(p.alive() for p in procs.values()), f'a node died after "{reason}"'
+    # The last good plan is still in force and the run went on.
+    controller = diag.values('/tension_controller')
+    assert controller['accepted_trajectories'] == '1'
+    assert float(controller['trajectory_duration_s']) == pytest.approx(100.0)
+    assert int(controller['rejected_trajectories']) == sum(
+        1 for c in CASES if c[0] == 'formation/commanded_lengths')
+    steps = int(diag.values('/simulator')['steps'])
+    probe.wait_for(lambda: int(diag.values('/simulator')['steps']) > steps + 20, 10.0,
+                   'the simulation to keep running')
+    assert diag.values('/simulator')['run_state'] == 'running'
+    assert int(diag.values('/simulator')['rejected_commands']) >= 6
+    # Ctrl-C: every node exits cleanly and the recorder flushes its summary.
+    for name in ('simulator', 'tension_controller', 'recorder'):
+        assert procs[name].stop(signal.SIGINT, timeout=10.0) == 0, procs[name].log()[-2000:]
+    assert (tmp_path / 'record' / 'summary.json').exists()
+
+
+def test_tether_commanded_to_push_stops_the_run(tmp_path):
+    """The test answers the simulator itself, with a negative tension."""
+    domain = next_domain()
+    probe = Probe(domain)
+    sim = NodeProcess('simulator', domain, str(tmp_path), [STATION_KEEPING])
+    try:
+        pub = probe.node.create_publisher(JointState, 'formation/tension_cmd', STREAM_QOS)
+        answered = []
+
+        def answer(state):
+            if not answered:
+                answered.append(state.header.stamp)
+                cmd = _cmd(effort=(-1.0, 1.0, 1.0))
+                cmd.header.stamp = state.header.stamp
+                pub.publish(cmd)
+
+        probe.node.create_subscription(JointState, 'formation/state', answer, STREAM_QOS)
+        probe.wait_for(lambda: not sim.alive(), 30.0, 'the simulator to stop')
+        assert sim.wait(1.0) == 1
+        assert 'tether_1 commanded to push' in sim.log()
+    finally:
+        sim.stop(signal.SIGKILL)
+        probe.close()
