@@ -26,7 +26,7 @@ _domains = itertools.count()
 
 
 def next_domain() -> int:
-    """A fresh ROS domain id for one test."""
+    """Return a fresh ROS domain id for one test."""
     base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '120'))
     return base + next(_domains) % 10
 

@@ -12,15 +12,14 @@ import os
 import signal
 
 from builtin_interfaces.msg import Duration
-import pytest
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
 from process_helpers import (
     CONFIG_DIR, DiagnosticsWatch, next_domain, NodeProcess, Probe, write_params,
 )
+import pytest
+from sensor_msgs.msg import JointState
 from tether_formation.core import JOINT_NAMES, TETHER_NAMES
 from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.integration
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
@@ -108,7 +107,7 @@ CASES = [
 
 @pytest.fixture
 def running_system(tmp_path):
-    """Simulator (free-running at 100x), controller and recorder, with a good plan."""
+    """Start the simulator (free-running at 100x), controller and recorder with a plan."""
     domain = next_domain()
     probe = Probe(domain)
     fast = write_params(str(tmp_path / 'fast.yaml'), {

@@ -9,15 +9,14 @@ import subprocess
 
 from builtin_interfaces.msg import Duration
 import numpy as np
-import pytest
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
 from process_helpers import (
     CONFIG_DIR, DiagnosticsWatch, next_domain, NodeProcess, Probe, ROOT, write_params,
 )
+import pytest
+from sensor_msgs.msg import JointState
 from tether_formation.core import orbit_rate, TETHER_NAMES
 from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.integration
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')

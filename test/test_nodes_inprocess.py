@@ -1,0 +1,126 @@
+"""Node tests in-process: parameter schema, start-up validation, message translation."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+from process_helpers import CONFIG_DIR, write_params
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
+from tether_formation.core.state import joint_arrays
+from tether_formation.ros_common import stamp
+from tether_formation.ros_params import ConfigurationError, markdown_table
+from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
+from tether_formation.tension_controller_node import TensionControllerNode
+
+STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+
+
+@pytest.fixture(scope='module', autouse=True)
+def ros():
+    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '120')) + 9)
+    yield
+    rclpy.try_shutdown()
+
+
+def _args(*files):
+    args = ['--ros-args']
+    for f in files:
+        args += ['--params-file', f]
+    return args
+
+
+@pytest.fixture
+def controller():
+    node = TensionControllerNode(cli_args=_args(STATION_KEEPING))
+    yield node
+    node.destroy_node()
+
+
+def test_config_file_is_loaded(controller):
+    assert controller.get_parameter('k1').value == 100.0
+    assert controller.get_parameter('use_sim_time').value is True
+    assert controller.scaling.reference_length_m == 10000.0
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('k1', -1.0, 'k1'),
+    ('k1', float('nan'), 'k1'),
+    ('tension_max', float('inf'), 'tension_max'),
+    ('k2', 2e6, 'k2'),
+    ('tension_max', 0.0, 'tension_max'),
+    ('masses_kg', [1.0, 2.0, 3.0], 'read-only'),
+    ('reference_length_m', 5.0, 'read-only'),
+])
+def test_bad_runtime_changes_are_refused_with_a_reason(controller, name, value, reason):
+    before = controller.get_parameter(name).value
+    result = controller.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert reason in result.reason
+    assert controller.get_parameter(name).value == before
+    np.testing.assert_allclose(controller.law.k1, 100.0)
+
+
+def test_wrong_type_is_refused(controller):
+    result = controller.set_parameters([Parameter('k1', value=3)])[0]
+    assert not result.successful
+    assert controller.get_parameter('k1').value == 100.0
+
+
+def test_good_runtime_change_is_applied(controller):
+    result = controller.set_parameters([Parameter('k1', value=50.0),
+                                        Parameter('tension_max', value=3.0)])
+    assert all(r.successful for r in result)
+    np.testing.assert_allclose(controller.law.k1, 50.0)
+    assert controller.law.u_max == 3.0
+
+
+def test_descriptors_carry_ranges_units_and_read_only(controller):
+    k1, masses = controller.describe_parameters(['k1', 'masses_kg'])
+    assert k1.floating_point_range[0].from_value == pytest.approx(1e-6)
+    assert 'nondimensional' in k1.description
+    assert masses.read_only and 'kg' in masses.description
+
+
+@pytest.mark.parametrize('override, reason', [
+    ({'initial': {'lengths': [1.0, 1.0, 1.0]}}, 'initial.lengths: expected 2 values'),
+    ({'mode': 'fast'}, "mode: 'fast' is not one of"),
+    ({'altitude_km': 500}, 'altitude_km'),
+    ({'control_period_s': -1.0}, 'control_period_s'),
+    ({'initial': {'theta_rel_deg': 10.0}}, 'initial.theta_rel_deg'),
+])
+def test_bad_startup_parameters_name_the_parameter(tmp_path, override, reason):
+    bad = write_params(str(tmp_path / 'bad.yaml'), {'simulator': override})
+    with pytest.raises(ConfigurationError, match=reason.replace('(', r'\(')):
+        SimulatorNode(cli_args=_args(STATION_KEEPING, bad))
+
+
+def test_controller_answers_a_state_with_eq22_in_newtons(controller):
+    sent = []
+    controller.cmd_pub.publish = lambda msg: sent.append(
+        (msg.header.stamp.sec, list(msg.effort), list(msg.position)))
+    model = FormationModel([1.0, 1.0, 1.0])
+    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+    x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
+    pos, vel = joint_arrays(x, model, scaling)
+    msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(), velocity=vel.tolist())
+    msg.header.stamp = stamp(42.0)
+    controller._on_state(msg)
+    assert len(sent) == 1 and sent[0][0] == 42
+    # Holding the measured lengths: Eq. 22 reduces to u0, which zeroes the length
+    # accelerations (solved here independently from the tension map).
+    a_mat, b_vec = (np.asarray(v) for v in model.tension_map(x))
+    u0 = np.linalg.solve(a_mat, -b_vec.ravel())
+    np.testing.assert_allclose(np.array(sent[0][1]) / scaling.tension_unit_n, u0, rtol=1e-10)
+    np.testing.assert_allclose(sent[0][2], 10000.0, rtol=1e-12)
+
+
+def test_parameter_table_renders():
+    table = markdown_table(SIMULATOR_SPECS)
+    assert '`control_period_s`' in table and 'unit: s' in table
+    assert math.isfinite(len(table))
