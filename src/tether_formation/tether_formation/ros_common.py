@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import math
 import os
 import time
@@ -97,6 +98,11 @@ def stamp_ns(msg_stamp: Time) -> int:
     return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
 
 
+_TETHER_LIST = list(TETHER_NAMES)
+_TETHER_ORDER = [0, 1, 2]
+_JOINT_LIST = list(JOINT_NAMES)
+
+
 class StateMessageError(ValueError):
     """A JointState on formation/state was rejected; the message says why."""
 
@@ -110,6 +116,17 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
         For missing or unknown names, mismatched sizes, NaN/Inf or non-positive lengths.
     """
     names = list(msg.name)
+    if names == _JOINT_LIST and len(msg.position) == 5 and len(msg.velocity) == 5:
+        # Fast path for the simulator's own layout; same checks as below.
+        pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(
+            msg.position, array.array) else np.asarray(msg.position, dtype=float)
+        vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(
+            msg.velocity, array.array) else np.asarray(msg.velocity, dtype=float)
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise StateMessageError('NaN or Inf in positions or velocities')
+        if not (pos[2:5] > 0.0).all():
+            raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
+        return pos.copy(), vel.copy()
     if not names:
         raise StateMessageError('state has no joint names')
     unknown = sorted(set(names) - set(JOINT_NAMES))
@@ -138,9 +155,18 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     return pos, vel
 
 
+def float_array(values: np.ndarray) -> array.array:
+    """Return a float64 message field: an array.array skips rclpy's per-element checks."""
+    out = array.array('d')
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
 def tension_names_order(names: Sequence[str]) -> list[int]:
     """Return indices into TETHER_NAMES of a tension message's names (validated)."""
     names = list(names)
+    if names == _TETHER_LIST:
+        return _TETHER_ORDER
     unknown = sorted(set(names) - set(TETHER_NAMES))
     if unknown:
         raise ValueError(f'unknown joint names {unknown}; expected {list(TETHER_NAMES)}')

@@ -163,6 +163,7 @@ class ParameterSet:
         self.specs = {s.name: s for s in specs}
         self._on_change = on_change
         self._cross_check = cross_check
+        self._cache: dict[str, Any] = {}
         errors = []
         for spec in self.specs.values():
             try:
@@ -170,6 +171,7 @@ class ParameterSet:
             except Exception as exc:  # rclpy raises several types for bad overrides
                 errors.append(f'{spec.name}: {exc}')
                 continue
+            self._cache[spec.name] = self._read(spec.name)
             reason = spec.validate(node.get_parameter(spec.name).value)
             if reason:
                 errors.append(f'{spec.name}: {reason}')
@@ -183,7 +185,10 @@ class ParameterSet:
         node.add_post_set_parameters_callback(self._applied)
 
     def value(self, name: str) -> Any:
-        """Return the current value of a declared parameter."""
+        """Return the current value of a declared parameter (cached: hot paths read it)."""
+        return self._cache[name]
+
+    def _read(self, name: str) -> Any:
         value = self._node.get_parameter(name).value
         if self.specs[name].param_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
             return [float(v) for v in value]
@@ -216,6 +221,8 @@ class ParameterSet:
 
     def _applied(self, params: list[Parameter]) -> None:
         changed = {p.name: p.value for p in params if p.name in self.specs}
+        for name in changed:
+            self._cache[name] = self._read(name)
         if changed and self._on_change is not None:
             self._on_change(changed)
 

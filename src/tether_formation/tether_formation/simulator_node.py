@@ -23,8 +23,9 @@ from .core import (
     state_violations, tension_violations,
 )
 from .ros_common import (
-    CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
-    stamp, stamp_ns, STATE_TOPIC, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    CLOCK_TOPIC, Diagnostics, float_array, formation_from, FORMATION_SPECS, MARKERS_TOPIC,
+    ORBITAL_FRAME, stamp, stamp_ns, STATE_TOPIC, STREAM_QOS, tension_names_order,
+    TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -59,9 +60,13 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('limits.fold_margin_deg', 0.5,
               'Stop when theta_1 - theta_2 is this close to 0 or -180 deg', 'deg',
               read_only=True, low=0.0, high=30.0),
-    ParamSpec('marker_period_s', 10.0,
-              'Simulated time between formation/satellites messages (0: every step)', 's',
-              low=0.0, high=1e6),
+    ParamSpec('marker_period_s', 0.1,
+              'Wall time between formation/satellites messages (viewers need no more)', 's',
+              low=0.01, high=60.0),
+    ParamSpec('clock_period_s', 0.005,
+              'Shortest wall time between /clock messages (0: every step). Every state is '
+              'stamped exactly; /clock only drives the clocks of use_sim_time nodes, and '
+              'skipping it between steps saves a DDS write per step', 's', low=0.0, high=1.0),
     ParamSpec('lockstep_resend_s', 0.5,
               'Wall time after which an unanswered state is published again', 's',
               low=0.01, high=60.0),
@@ -100,7 +105,8 @@ class SimulatorNode(ManagedNode):
         self.run_state = 'waiting'
         self.halt_reason = ''
         self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0}
-        self.next_marker_ns = 0
+        self.next_marker_wall = 0.0
+        self.next_clock_wall = 0.0
         self.next_progress = 0.1
         self.wall_start = time.monotonic()
         self.wall_run_start: float | None = None
@@ -108,6 +114,7 @@ class SimulatorNode(ManagedNode):
         self.exit_after: float | None = None
 
         self.state_msg = JointState(name=list(JOINT_NAMES))
+        self.effort = np.zeros(len(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
@@ -143,18 +150,24 @@ class SimulatorNode(ManagedNode):
 
     def _publish_state(self) -> None:
         t = stamp(self.time_ns * 1e-9)
-        self.clock_pub.publish(ClockMsg(clock=t))
+        now = time.monotonic()
+        final = self.run_state in ('finished', 'halted')
+        if now >= self.next_clock_wall or final:
+            self.clock_pub.publish(ClockMsg(clock=t))
+            self.next_clock_wall = now + self.params.value('clock_period_s')
         position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
         msg = self.state_msg
         msg.header.stamp = t
-        msg.position = position.tolist()
-        msg.velocity = velocity.tolist()
-        msg.effort = [0.0, 0.0, *self.scaling.to_newtons(self.applied).tolist()]
+        msg.position = float_array(position)
+        msg.velocity = float_array(velocity)
+        self.effort[2:] = self.scaling.to_newtons(self.applied)
+        msg.effort = float_array(self.effort)
         self.state_pub.publish(msg)
         self.last_publish_wall = time.monotonic()
-        if self.time_ns >= self.next_marker_ns or self.run_state in ('finished', 'halted'):
+        now = self.last_publish_wall
+        if now >= self.next_marker_wall or self.run_state in ('finished', 'halted'):
             self._publish_markers(t)
-            self.next_marker_ns = self.time_ns + int(self.params.value('marker_period_s') * 1e9)
+            self.next_marker_wall = now + self.params.value('marker_period_s')
 
     def _publish_markers(self, t) -> None:
         r, _ = self.model.positions(self.x)
@@ -191,7 +204,7 @@ class SimulatorNode(ManagedNode):
             if len(msg.effort) != 3:
                 raise ValueError(f'expected 3 efforts, got {len(msg.effort)}')
             effort = np.empty(3)
-            effort[order] = np.asarray(msg.effort, dtype=float)
+            effort[order] = msg.effort
             if not np.all(np.isfinite(effort)):
                 raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
         except ValueError as exc:

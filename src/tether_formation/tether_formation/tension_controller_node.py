@@ -21,7 +21,7 @@ from .core import (
     TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .ros_common import (
-    Diagnostics, formation_from, FORMATION_SPECS, LENGTHS_TOPIC, parse_state_message,
+    Diagnostics, float_array, formation_from, FORMATION_SPECS, LENGTHS_TOPIC, parse_state_message,
     PLAN_QOS, seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
@@ -164,9 +164,9 @@ class TensionControllerNode(ManagedNode):
         self.last_tensions = out.tensions
         cmd = self.cmd_msg
         cmd.header.stamp = msg.header.stamp
-        cmd.position = self.scaling.to_metres(lam_c).tolist()
-        cmd.velocity = self.scaling.to_metres_per_second(dlam_c).tolist()
-        cmd.effort = self.scaling.to_newtons(out.tensions).tolist()
+        cmd.position = float_array(self.scaling.to_metres(lam_c))
+        cmd.velocity = float_array(self.scaling.to_metres_per_second(dlam_c))
+        cmd.effort = float_array(self.scaling.to_newtons(out.tensions))
         self.cmd_pub.publish(cmd)
         self.counts['commands'] += 1
         self.phase = phase

@@ -22,6 +22,7 @@ class RunRecord:
         self.last_state: np.ndarray | None = None
         self.last_lengths = (np.zeros(3), np.zeros(3))
         self.first_wall: float | None = None
+        self.second_wall: float | None = None
         self.last_wall: float | None = None
         self.states = 0
         self.commands = 0
@@ -44,6 +45,8 @@ class RunRecord:
             self.first_stamp, self.first_wall = stamp_ns, wall
         self.last_stamp, self.last_wall, self.last_state = stamp_ns, wall, np.array(x)
         self.states += 1
+        if self.states == 2:
+            self.second_wall = wall
         lam = np.asarray(lengths, dtype=float)
         self.last_lengths = (lam, np.asarray(length_rates, dtype=float))
         self.length_min = np.minimum(self.length_min, lam)
@@ -99,4 +102,7 @@ class RunRecord:
                                'max': self.tension_max.tolist()}
         out['sim_time_s'] = (self.last_stamp - self.first_stamp) * 1e-9
         out['wall_time_s'] = float(self.last_wall - self.first_wall)
+        # From the first integrated state on, so that discovery time does not count.
+        stepping = self.last_wall - self.second_wall if self.second_wall is not None else 0.0
+        out['step_rate_hz'] = (self.states - 2) / stepping if stepping > 0.0 else 0.0
         return out

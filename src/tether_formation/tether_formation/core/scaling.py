@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 import math
 from typing import Sequence
 
@@ -65,27 +66,27 @@ class Scaling:
         """Build a scaling from plain numbers (validated)."""
         return cls(tuple(masses_kg), float(altitude_km), float(reference_length_m))
 
-    @property
+    @cached_property
     def rate(self) -> float:
         """Orbit rate ``w``, rad/s."""
         return orbit_rate(self.altitude_km)
 
-    @property
+    @cached_property
     def total_mass(self) -> float:
         """Total mass ``m``, kg."""
         return float(sum(self.masses_kg))
 
-    @property
+    @cached_property
     def orbit_period_s(self) -> float:
         """One orbit (``tau = 2 pi``), s."""
         return 2.0 * math.pi / self.rate
 
-    @property
+    @cached_property
     def tension_unit_n(self) -> float:
         """One nondimensional tension, N (``m w^2 L``)."""
         return self.total_mass * self.rate ** 2 * self.reference_length_m
 
-    @property
+    @cached_property
     def length_rate_unit_m_s(self) -> float:
         """One nondimensional length rate, m/s (``w L``)."""
         return self.rate * self.reference_length_m

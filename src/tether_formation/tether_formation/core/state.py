@@ -29,7 +29,8 @@ def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
 
 def relative_angle(x: np.ndarray) -> float:
     """Relative angle ``theta_1 - theta_2`` wrapped into ``(-pi, pi]``, rad."""
-    return float(wrap_angle(x[0] - x[1]))
+    rel = math.remainder(float(x[0] - x[1]), 2.0 * math.pi)
+    return math.pi if rel == -math.pi else rel
 
 
 def state_from_boundary(boundary: Sequence[float], theta_1: float = 0.0) -> np.ndarray:

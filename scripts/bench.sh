@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# Benchmarks (not tests): measured in one run on this machine, reported as ratios.
+#   scripts/bench.sh [--count N]
+# 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor);
+# 2. the lockstep closed loop (simulator <-> tension_controller, recorder listening),
+#    station keeping for two orbits.
+# Prints a table and writes results/bench/bench.json.
+set -euo pipefail
+# shellcheck source=scripts/_env.sh
+source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
+count=5000
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --count)
+            [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
+            count=$2; shift 2 ;;
+        -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
+        *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
+    esac
+done
+tf_ensure_setup
+tf_activate
+out="$TF_ROOT/results/bench"
+mkdir -p "$out"
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
+
+round_trip() {
+    # $1: executor (events or single_threaded)
+    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip echo &
+    local echo_pid=$!
+    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip ping --count "$count" \
+        > "$out/round_trip_$1.json" || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
+    kill -INT $echo_pid
+    wait $echo_pid || true
+}
+echo "[bench] DDS round trip, $count messages each way"
+round_trip events
+round_trip single_threaded
+echo "[bench] lockstep closed loop: station keeping, two orbits"
+"$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" \
+    --out "$out/closed_loop" > "$out/closed_loop.log" 2>&1 \
+    || { tail -n 20 "$out/closed_loop.log" >&2; exit 1; }
+
+python - "$out" <<'PY'
+import json, os, platform, sys
+out = sys.argv[1]
+events = json.load(open(os.path.join(out, 'round_trip_events.json')))
+single = json.load(open(os.path.join(out, 'round_trip_single_threaded.json')))
+loop = json.load(open(os.path.join(out, 'closed_loop', 'summary.json')))
+result = {
+    'dds_round_trip_hz': events['dds_round_trip_hz'],
+    'dds_round_trip_single_threaded_executor_hz': single['dds_round_trip_hz'],
+    'closed_loop_step_hz': loop['step_rate_hz'],
+    'closed_loop_over_round_trip': loop['step_rate_hz'] / events['dds_round_trip_hz'],
+    'closed_loop_steps': loop['steps'],
+    'closed_loop_wall_time_s': loop['wall_time_s'],
+    'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
+                'processor': platform.machine()},
+}
+with open(os.path.join(out, 'bench.json'), 'w') as f:
+    json.dump(result, f, indent=2)
+rows = [
+    ('raw DDS round trip (EventsExecutor)', f"{result['dds_round_trip_hz']:.0f} Hz"),
+    ('raw DDS round trip (SingleThreadedExecutor)',
+     f"{result['dds_round_trip_single_threaded_executor_hz']:.0f} Hz"),
+    ('lockstep closed-loop step rate', f"{result['closed_loop_step_hz']:.0f} Hz"),
+    ('closed loop / raw round trip', f"{result['closed_loop_over_round_trip']:.2f} (aim >= 0.5)"),
+    ('two orbits of station keeping', f"{loop['steps']} steps in {loop['wall_time_s']:.1f} s"),
+]
+width = max(len(r[0]) for r in rows)
+print(f"| {'measure':<{width}} | value |")
+print(f"|{'-' * (width + 2)}|-------|")
+for name, value in rows:
+    print(f'| {name:<{width}} | {value} |')
+print(f"[bench] wrote {os.path.join(out, 'bench.json')}")
+PY
