@@ -1,0 +1,249 @@
+"""Finding the best local optimum of a maneuver, and validating it.
+
+The maneuvers have several local optima. The search solves the problem on a coarse grid
+from several initial orientations of the formation (in parallel on the available cores),
+keeps the best converged one, refines it on the final grid by warm start, converts it to
+commanded lengths and flies it in simulation (:mod:`.validation`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import multiprocessing
+import os
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from .control_law import REFERENCE_K1, REFERENCE_K2, TensionLaw
+from .guess import linear_guess
+from .model import FormationModel
+from .problem import ManeuverProblem
+from .state import boundary_from_state
+from .trajectory import LengthProfile
+from .transcription import HermiteSimpson, Solution
+from .validation import commanded_lengths, validate, Validation
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """How hard to search and how to validate.
+
+    Attributes
+    ----------
+    starts : int
+        Initial orientations tried on the coarse grid.
+    coarse_intervals : int
+        Collocation intervals of the search.
+    workers : int
+        Parallel processes (0: one per core).
+    tau_f_guess : float
+        Initial guess of a free final time.
+    k1, k2 : float
+        Gains of the law the plan will be flown with.
+    control_period : float
+        Zero-order hold of the validation flight (tau).
+    validation_tolerance : float
+        Largest accepted state difference between flown and collocated trajectories.
+    max_wall_time_s : float
+        IPOPT wall-time limit of each solve.
+    max_iter : int
+        IPOPT iteration limit of each solve.
+    """
+
+    starts: int = 6
+    coarse_intervals: int = 40
+    workers: int = 0
+    tau_f_guess: float = 1.5
+    k1: float = REFERENCE_K1
+    k2: float = REFERENCE_K2
+    control_period: float = 1.1068e-3
+    validation_tolerance: float = 0.02
+    max_wall_time_s: float = 300.0
+    max_iter: int = 3000
+
+
+@dataclass
+class PlanResult:
+    """Everything a planning run produced; failure is a status, never an exception.
+
+    ``status`` is 'converged' (validated), 'validation_failed', 'infeasible',
+    'iteration_limit', 'time_limit', 'failed' or 'invalid_problem'.
+    """
+
+    status: str
+    message: str
+    problem: ManeuverProblem
+    solution: Solution | None = None
+    validation: Validation | None = None
+    profile: LengthProfile | None = None
+    starts_tried: int = 0
+    starts_converged: int = 0
+    start_costs: list[float] = field(default_factory=list)
+    chosen_theta_1: float | None = None
+    total_time_s: float = 0.0
+    search_time_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """Whether the plan converged and passed validation."""
+        return self.status == 'converged'
+
+    def summary(self) -> dict[str, Any]:
+        """The plan.json content (nondimensional)."""
+        out: dict[str, Any] = {
+            'maneuver': self.problem.name, 'status': self.status, 'message': self.message,
+            'n_intervals': self.problem.n_intervals,
+            'starts': {'tried': self.starts_tried, 'converged': self.starts_converged,
+                       'costs': self.start_costs,
+                       'cost_spread': (max(self.start_costs) - min(self.start_costs))
+                       if self.start_costs else None},
+            'total_time_s': self.total_time_s, 'search_time_s': self.search_time_s,
+        }
+        sol = self.solution
+        if sol is not None:
+            model = FormationModel.from_masses(self.problem.masses)
+            count = sol.states.shape[1]
+            lam, dlam = (np.asarray(v) for v in model.lengths.map(count)(sol.states))
+            for key, values in (('lengths', lam), ('length_rates', dlam),
+                                ('tensions', sol.tensions)):
+                out[key] = {'min': values.min(axis=1).tolist(),
+                            'max': values.max(axis=1).tolist()}
+            out.update({
+                'tau_f': sol.tau_f, 'orbits': sol.tau_f / (2.0 * math.pi), 'cost': sol.cost,
+                'iterations': sol.iterations, 'solve_time_s': sol.solve_time_s,
+                'constraint_violation': sol.constraint_violation,
+                'start_state': {'theta_1_rad': float(sol.states[0, 0]),
+                                'boundary': boundary_from_state(sol.states[:, 0]).tolist()},
+                'end_state': {'boundary': boundary_from_state(sol.states[:, -1]).tolist()},
+            })
+        if self.validation is not None:
+            v = self.validation
+            out['validation'] = {'max_state_error': v.max_state_error, 'tolerance': v.tolerance,
+                                 'passed': v.passed, 'control_period_tau': v.control_period,
+                                 'component_errors': v.component_errors.tolist()}
+        return out
+
+
+# ---------------------------------------------------------------------- worker side
+_NLP_CACHE: dict[tuple, tuple[HermiteSimpson, Any]] = {}
+
+
+def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings):
+    key = (problem, n, settings.max_iter, settings.max_wall_time_s)
+    if key not in _NLP_CACHE:
+        nlp = HermiteSimpson(problem, n, settings.max_iter, settings.max_wall_time_s)
+        _NLP_CACHE[key] = (nlp, nlp.solver())
+    return _NLP_CACHE[key]
+
+
+def _solve_start(args: tuple) -> tuple[float, str, float, np.ndarray, int]:
+    problem, settings, theta_0 = args
+    nlp, solver = _nlp(problem, settings.coarse_intervals, settings)
+    sol = nlp.solve(linear_guess(nlp, theta_0, settings.tau_f_guess), solver=solver)
+    return theta_0, sol.status, sol.cost, sol.decision, sol.iterations
+
+
+# ---------------------------------------------------------------------- planning
+def _resample(coarse: HermiteSimpson, w: np.ndarray, fine: HermiteSimpson) -> np.ndarray:
+    """Warm start on a finer grid: interpolate the coarse solution in normalised time."""
+    from .transcription import interleave
+    x, xm, u, tf = coarse.unpack(w)
+    t_c, states, tensions = interleave(x, xm, u, tf)
+    s_c = t_c / tf
+    s_f = np.linspace(0.0, 1.0, 2 * fine.n + 1)
+    xs = np.array([np.interp(s_f, s_c, row) for row in states])
+    us = np.array([np.interp(s_f, s_c, row) for row in tensions])
+    return fine.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], tf)
+
+
+class Planner:
+    """Plans maneuvers; keeps a pool of worker processes between plans.
+
+    Parameters
+    ----------
+    settings : SearchSettings
+        Search and validation settings.
+    start_method : str
+        multiprocessing start method of the pool ('fork' is fastest; use 'forkserver'
+        from a process that runs other threads, such as a ROS node).
+    """
+
+    def __init__(self, settings: SearchSettings = SearchSettings(),
+                 start_method: str = 'fork') -> None:
+        self.settings = settings
+        self._start_method = start_method
+        self._pool = None
+
+    def close(self) -> None:
+        """Stop the worker processes."""
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def _map(self, fn, jobs: list) -> list:
+        workers = self.settings.workers or os.cpu_count() or 1
+        if workers <= 1 or len(jobs) <= 1:
+            return [fn(j) for j in jobs]
+        if self._pool is None:
+            ctx = multiprocessing.get_context(self._start_method)
+            self._pool = ctx.Pool(min(workers, len(jobs)))
+        return self._pool.map(fn, jobs, chunksize=1)
+
+    def plan(self, problem: ManeuverProblem, progress: Progress | None = None) -> PlanResult:
+        """Search, refine and validate; never raises for a bad or infeasible problem."""
+        say = progress or (lambda _msg: None)
+        t_start = time.perf_counter()
+        reasons = problem.problems()
+        if reasons:
+            return PlanResult('invalid_problem', '; '.join(reasons), problem)
+        s = self.settings
+        if problem.start.theta_1_deg is not None:
+            thetas = [math.radians(problem.start.theta_1_deg)]
+        else:
+            thetas = list(np.linspace(0.0, 2.0 * math.pi, s.starts, endpoint=False))
+        say(f'searching {len(thetas)} initial orientations on {s.coarse_intervals} '
+            'intervals')
+        results = self._map(_solve_start, [(problem, s, th) for th in thetas])
+        search_time = time.perf_counter() - t_start
+        converged = [r for r in results if r[1] == 'converged']
+        costs = sorted(float(r[2]) for r in converged)
+        say(f'{len(converged)} of {len(results)} starts converged'
+            + (f', costs {costs[0]:.6g} .. {costs[-1]:.6g}' if costs else ''))
+        common = {'starts_tried': len(results), 'starts_converged': len(converged),
+                  'start_costs': costs, 'search_time_s': search_time}
+        if not converged:
+            statuses = sorted({r[1] for r in results})
+            status = 'infeasible' if 'infeasible' in statuses else statuses[0]
+            return PlanResult(status, f'no start converged ({", ".join(statuses)})', problem,
+                              total_time_s=time.perf_counter() - t_start, **common)
+        best = min(converged, key=lambda r: r[2])
+        coarse, _ = _nlp(problem, s.coarse_intervals, s)
+        fine, fine_solver = _nlp(problem, problem.n_intervals, s)
+        say(f'refining the best (cost {best[2]:.6g}) on {problem.n_intervals} intervals')
+        sol = fine.solve(_resample(coarse, best[3], fine), solver=fine_solver)
+        say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
+            f'{sol.tau_f:.6g}, {sol.iterations} iterations')
+        result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best[0],
+                            **common)
+        if sol.converged:
+            law = TensionLaw(fine.model, s.k1, s.k2, 0.0, np.inf, closed=problem.closed)
+            result.profile = commanded_lengths(law, sol.states, sol.tensions, sol.times)
+            result.validation = validate(fine.model, law, sol.times, sol.states,
+                                         sol.tensions, s.control_period,
+                                         s.validation_tolerance)
+            say(f'validation: flown vs collocated max state error '
+                f'{result.validation.max_state_error:.3e} (tolerance '
+                f'{s.validation_tolerance:g})')
+            if not result.validation.passed:
+                result.status = 'validation_failed'
+                result.message = (f'flown trajectory departs from the plan by '
+                                  f'{result.validation.max_state_error:.3e} > '
+                                  f'{s.validation_tolerance:g}')
+        result.total_time_s = time.perf_counter() - t_start
+        return result

@@ -1,0 +1,312 @@
+"""Hermite-Simpson direct collocation of a :class:`ManeuverProblem`, solved with IPOPT.
+
+Separated form: the states at the ``N + 1`` nodes and the ``N`` interval midpoints are
+all decision variables, with the Hermite interpolation and Simpson quadrature defects as
+equality constraints. Tensions are decision variables at the nodes and are linear in
+between (their midpoint value is the mean of the two ends), so a bound that holds at the
+nodes holds everywhere. The NLP is built from the model's SX functions, so IPOPT gets
+exact sparse first and second derivatives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from .model import FormationModel, STATE_SIZE
+from .problem import ManeuverProblem
+
+_CONVERGED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
+_STATUS = {
+    'Infeasible_Problem_Detected': 'infeasible',
+    'Maximum_Iterations_Exceeded': 'iteration_limit',
+    'Maximum_CpuTime_Exceeded': 'time_limit',
+    'Maximum_WallTime_Exceeded': 'time_limit',
+}
+
+
+@dataclass
+class Solution:
+    """One IPOPT solve of the collocation NLP (nondimensional).
+
+    Attributes
+    ----------
+    status : str
+        'converged', 'infeasible', 'iteration_limit', 'time_limit' or 'failed'.
+    message : str
+        IPOPT's return status.
+    cost, tau_f : float
+        Objective and final time.
+    iterations : int
+        IPOPT iterations.
+    solve_time_s : float
+        Wall time of the solve.
+    constraint_violation : float
+        Largest violation of the NLP constraints and bounds at the returned point.
+    times : numpy.ndarray
+        Node and midpoint times, shape (2N + 1,).
+    states : numpy.ndarray
+        States at those times, shape (8, 2N + 1).
+    tensions : numpy.ndarray
+        Tensions at those times, shape (3, 2N + 1).
+    decision : numpy.ndarray
+        The raw NLP solution (for warm starts).
+    """
+
+    status: str
+    message: str
+    cost: float
+    tau_f: float
+    iterations: int
+    solve_time_s: float
+    constraint_violation: float
+    times: np.ndarray
+    states: np.ndarray
+    tensions: np.ndarray
+    decision: np.ndarray
+
+    @property
+    def converged(self) -> bool:
+        """Whether IPOPT reported success."""
+        return self.status == 'converged'
+
+
+class HermiteSimpson:
+    """The collocation NLP of one problem on one grid.
+
+    Parameters
+    ----------
+    problem : ManeuverProblem
+        What to solve.
+    n_intervals : int
+        Number of collocation intervals (overrides the problem's).
+    max_iter : int
+        IPOPT iteration limit.
+    max_wall_time_s : float
+        IPOPT wall-time limit.
+    """
+
+    def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
+                 max_iter: int = 3000, max_wall_time_s: float = 600.0) -> None:
+        self.problem = problem
+        self.n = int(n_intervals or problem.n_intervals)
+        self.model = FormationModel.from_masses(problem.masses)
+        self.max_iter, self.max_wall_time_s = max_iter, max_wall_time_s
+        self._build()
+
+    # ------------------------------------------------------------------ NLP
+    def _build(self) -> None:
+        p, n, model = self.problem, self.n, self.model
+        x = ca.SX.sym('X', STATE_SIZE, n + 1)
+        xm = ca.SX.sym('Xm', STATE_SIZE, n)
+        u = ca.SX.sym('U', 3, n + 1)
+        free_time = p.final_time is None
+        tf = ca.SX.sym('tf') if free_time else ca.SX(p.final_time)
+        h = tf / n
+        um = 0.5 * (u[:, :-1] + u[:, 1:])
+        f_nodes = model.dynamics.map(n + 1)(x, u)
+        f_mid = model.dynamics.map(n)(xm, um)
+        defect_mid = xm - 0.5 * (x[:, :-1] + x[:, 1:]) - h / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:])
+        defect = x[:, 1:] - x[:, :-1] - h / 6.0 * (f_nodes[:, :-1] + 4.0 * f_mid + f_nodes[:, 1:])
+
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            expr = ca.vec(expr)
+            g.append(expr)
+            lbg.append(np.full(expr.numel(), lo))
+            ubg.append(np.full(expr.numel(), hi))
+
+        add(defect_mid, 0.0, 0.0)
+        add(defect, 0.0, 0.0)
+        rel_lo, rel_hi = (math.radians(v) for v in p.theta_rel_bounds_deg)
+        add(x[0, :] - x[1, :], rel_lo, rel_hi)
+        add(xm[0, :] - xm[1, :], rel_lo, rel_hi)
+        if p.closed:
+            lam3 = model.lengths.map(n + 1)(x)[0][2, :]
+            lam3m = model.lengths.map(n)(xm)[0][2, :]
+            add(lam3, p.min_length, np.inf)
+            add(lam3m, p.min_length, np.inf)
+        for col, bnd in ((x[:, 0], p.start), (x[:, n], p.end)):
+            if bnd.theta_rel_deg is not None:
+                add(col[0] - col[1], math.radians(bnd.theta_rel_deg),
+                    math.radians(bnd.theta_rel_deg))
+            if bnd.lambda_3 is not None:
+                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3)
+
+        # Decision vector and its bounds.
+        parts = [ca.vec(x), ca.vec(xm), ca.vec(u)] + ([tf] if free_time else [])
+        w = ca.vertcat(*parts)
+        lbx_x = np.full((STATE_SIZE, n + 1), -np.inf)
+        ubx_x = np.full((STATE_SIZE, n + 1), np.inf)
+        lbx_x[2:4, :] = p.min_length
+        for col, bnd in ((0, p.start), (n, p.end)):
+            fixed = {4: bnd.spin_rates[0], 5: bnd.spin_rates[1], 2: bnd.lengths[0],
+                     3: bnd.lengths[1], 6: bnd.length_rates[0], 7: bnd.length_rates[1]}
+            if bnd.theta_1_deg is not None:
+                fixed[0] = math.radians(bnd.theta_1_deg)
+            for row, value in fixed.items():
+                if value is not None:
+                    lbx_x[row, col] = ubx_x[row, col] = value
+        lbx_m = np.full((STATE_SIZE, n), -np.inf)
+        ubx_m = np.full((STATE_SIZE, n), np.inf)
+        lbx_m[2:4, :] = p.min_length
+        u_lo, u_hi = p.tension_bounds
+        lbx_u = np.full((3, n + 1), u_lo)
+        ubx_u = np.full((3, n + 1), u_hi)
+        if not p.closed:
+            lbx_u[2, :] = ubx_u[2, :] = 0.0
+        lbx = [lbx_x.ravel(order='F'), lbx_m.ravel(order='F'), lbx_u.ravel(order='F')]
+        ubx = [ubx_x.ravel(order='F'), ubx_m.ravel(order='F'), ubx_u.ravel(order='F')]
+        if free_time:
+            lbx.append([p.final_time_bounds[0]])
+            ubx.append([p.final_time_bounds[1]])
+
+        if p.cost == 'min_time':
+            cost = tf
+        else:
+            w1, w2 = p.weights
+
+            def integrand(states, inputs, derivs, count):
+                lacc = model.length_accelerations.map(count)(states, inputs)
+                return (w1 * ca.sum1(derivs[4:6, :] ** 2) + w2 * ca.sum1(lacc ** 2))
+
+            g_nodes = integrand(x, u, f_nodes, n + 1)
+            g_mid = integrand(xm, um, f_mid, n)
+            cost = h / 6.0 * ca.sum2(g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:])
+
+        self._w = w
+        self._shapes = (n, free_time)
+        self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g)}
+        self._nlp = nlp
+        self._unpack = ca.Function('unpack', [w], [x, xm, u, tf])
+
+    def solver(self, progress: Callable[[int, float, float], None] | None = None):
+        """The IPOPT solver of this NLP (built on first use)."""
+        opts = {
+            'ipopt.print_level': 0, 'print_time': False, 'ipopt.sb': 'yes',
+            'ipopt.max_iter': self.max_iter, 'ipopt.tol': 1e-9,
+            'ipopt.constr_viol_tol': 1e-10, 'ipopt.acceptable_tol': 1e-7,
+            'ipopt.max_wall_time': float(self.max_wall_time_s),
+            'ipopt.mu_strategy': 'adaptive',
+        }
+        if progress is not None:
+            opts['iteration_callback'] = _Progress(progress, self._nlp, self)
+            opts['iteration_callback_step'] = 5
+        return ca.nlpsol('hermite_simpson', 'ipopt', self._nlp, opts)
+
+    # ------------------------------------------------------------------ guesses
+    def pack(self, states: np.ndarray, mid_states: np.ndarray, tensions: np.ndarray,
+             tau_f: float) -> np.ndarray:
+        """Decision vector from node states (8, N+1), midpoint states (8, N), tensions."""
+        parts = [states.ravel(order='F'), mid_states.ravel(order='F'),
+                 tensions.ravel(order='F')]
+        if self._shapes[1]:
+            parts.append([tau_f])
+        return np.concatenate(parts)
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Node states, midpoint states, node tensions and tau_f of a decision vector."""
+        x, xm, u, tf = (np.asarray(v) for v in self._unpack(w))
+        return x, xm, u, float(np.asarray(tf).ravel()[0])
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, guess: np.ndarray,
+              progress: Callable[[int, float, float], None] | None = None,
+              solver=None) -> Solution:
+        """Solve from the decision vector ``guess``; failure is a status, not an error."""
+        solver = solver or self.solver(progress)
+        t0 = time.perf_counter()
+        try:
+            out = solver(x0=guess, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            stats = solver.stats()
+            message = str(stats.get('return_status', 'unknown'))
+        except RuntimeError as exc:  # evaluation errors (NaN in a derivative) end up here
+            out, stats, message = None, {}, f'error: {exc}'
+        elapsed = time.perf_counter() - t0
+        if out is None:
+            w = np.asarray(guess, dtype=float)
+            cost = float('nan')
+        else:
+            w = np.asarray(out['x']).ravel()
+            cost = float(out['f'])
+        status = 'converged' if message in _CONVERGED else _STATUS.get(message, 'failed')
+        x, xm, u, tf = self.unpack(w)
+        times, states, tensions = interleave(x, xm, u, tf)
+        return Solution(
+            status=status, message=message, cost=cost, tau_f=tf,
+            iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
+            constraint_violation=self.violation(w), times=times, states=states,
+            tensions=tensions, decision=w)
+
+    def violation(self, w: np.ndarray) -> float:
+        """Largest violation of constraints and bounds at ``w``."""
+        g = np.asarray(ca.Function('g', [self._w], [self._nlp['g']])(w)).ravel()
+        viol_g = np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)
+        viol_x = np.maximum(self.lbx - w, 0.0) + np.maximum(w - self.ubx, 0.0)
+        return float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0)))
+
+
+def interleave(x: np.ndarray, xm: np.ndarray, u: np.ndarray,
+               tau_f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, states and tensions at nodes and midpoints in time order."""
+    n = xm.shape[1]
+    times = np.linspace(0.0, tau_f, 2 * n + 1)
+    states = np.empty((STATE_SIZE, 2 * n + 1))
+    states[:, 0::2], states[:, 1::2] = x, xm
+    tensions = np.empty((3, 2 * n + 1))
+    tensions[:, 0::2] = u
+    tensions[:, 1::2] = 0.5 * (u[:, :-1] + u[:, 1:])
+    return times, states, tensions
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: reports iteration count, objective and infeasibility."""
+
+    def __init__(self, report: Callable[[int, float, float], None], nlp: dict,
+                 owner: HermiteSimpson) -> None:
+        ca.Callback.__init__(self)
+        self._report = report
+        self._nx = nlp['x'].numel()
+        self._ng = nlp['g'].numel()
+        self._iter = 0
+        self._owner = owner
+        self.construct('progress', {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return 'ret'
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ('f',):
+            return ca.Sparsity.scalar()
+        if name in ('x', 'lam_x'):
+            return ca.Sparsity.dense(self._nx)
+        if name in ('g', 'lam_g'):
+            return ca.Sparsity.dense(self._ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self._iter += 5
+        g = np.asarray(arg[ca.nlpsol_out().index('g')]).ravel()
+        owner = self._owner
+        infeasibility = float(np.max(np.maximum(owner.lbg - g, 0.0)
+                                     + np.maximum(g - owner.ubg, 0.0), initial=0.0))
+        self._report(self._iter, float(arg[ca.nlpsol_out().index('f')]), infeasibility)
+        return [0]
