@@ -1,0 +1,30 @@
+# Deployment from 0.1 L to L at 2 rev/orbit in one orbit, minimum acceleration
+# (SPEC.md maneuver 3).
+# Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
+# m w^2 L, time tau = w t, spin rates in rev/orbit).
+/**:
+  ros__parameters:
+    masses_kg: [100.0, 100.0, 100.0]
+    altitude_km: 500.0
+    reference_length_m: 10000.0
+    closed_formation: true
+    k1: 100.0
+    k2: 10.0
+
+planner:
+  ros__parameters:
+    use_sim_time: true
+    maneuver: deploy
+    n_intervals: 100
+    spin_rate: 2.0
+    duration_orbits: 1.0
+    tension_bounds: [0.01, 100.0]
+    weights: [1.0, 1.0]
+    min_length: 0.01
+    theta_rel_bounds_deg: [-179.0, -1.0]
+    search:
+      starts: 6
+      coarse_intervals: 40
+    validation:
+      control_period_s: 1.0
+      tolerance: 0.02

@@ -1,0 +1,34 @@
+# A general reconfiguration (SPEC.md maneuver 5): here, shrink an equilateral
+# triangle spinning at 2 rev/orbit to 0.6 L and spin it up to 3 rev/orbit in half an orbit.
+# start / end: [theta_rel_deg, spin 1, spin 2, Lambda 1, Lambda 2, rate 1, rate 2];
+# .nan leaves a component free. final_time <= 0 makes the final time free.
+# Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
+# m w^2 L, time tau = w t, spin rates in rev/orbit).
+/**:
+  ros__parameters:
+    masses_kg: [100.0, 100.0, 100.0]
+    altitude_km: 500.0
+    reference_length_m: 10000.0
+    closed_formation: true
+    k1: 100.0
+    k2: 10.0
+
+planner:
+  ros__parameters:
+    use_sim_time: true
+    maneuver: reconfigure
+    n_intervals: 100
+    start: [-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0]
+    end: [-120.0, 3.0, 3.0, 0.6, 0.6, 0.0, 0.0]
+    cost: acceleration
+    final_time: 3.141592653589793
+    tension_bounds: [0.01, 100.0]
+    weights: [1.0, 1.0]
+    min_length: 0.01
+    theta_rel_bounds_deg: [-179.0, -1.0]
+    search:
+      starts: 6
+      coarse_intervals: 40
+    validation:
+      control_period_s: 1.0
+      tolerance: 0.02

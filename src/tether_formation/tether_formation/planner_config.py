@@ -1,0 +1,176 @@
+"""The planner's parameters: one schema for the planner node and the offline plan.sh.
+
+Maneuver files are ROS parameter files. The offline tool reads the ``/**`` and
+``planner`` sections itself (no DDS), validates them with the same schema as the node,
+and builds the same problem and search settings.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+from .core.maneuvers import build_problem, MANEUVERS
+from .core.planner import SearchSettings
+from .core.problem import ManeuverProblem
+from .core.scaling import Scaling
+from .ros_common import FORMATION_SPECS
+from .ros_params import ConfigurationError, ParamSpec
+
+
+def _pair_increasing(value: Sequence[float]) -> str | None:
+    return None if value[0] < value[1] else f'needs lower < upper, got {list(value)}'
+
+
+def _finite_or_nan(value: Sequence[float]) -> str | None:
+    # NaN marks a free component; Inf is never meaningful.
+    return None if all(not math.isinf(v) for v in value) else 'Inf is not allowed'
+
+
+PLANNER_SPECS = FORMATION_SPECS + (
+    ParamSpec('maneuver', 'spin_up', 'Which maneuver to plan', choices=MANEUVERS),
+    ParamSpec('spin_rate', 2.0, 'Spin rate of deploy / retrieve', 'rev/orbit',
+              low=-50.0, high=50.0),
+    ParamSpec('duration_orbits', 1.0, 'Duration of deploy / retrieve', 'orbits',
+              low=0.05, high=20.0),
+    ParamSpec('final_lambda_3', 1.5, 'Tether 3 length at the end of despin_reshape', 'L',
+              low=0.05, high=1.99),
+    ParamSpec('start', [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+              'reconfigure: start [theta_rel_deg, spin 1, spin 2, Lambda 1, Lambda 2, '
+              'rate 1, rate 2]; NaN = free', size=7, check=_finite_or_nan),
+    ParamSpec('end', [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+              'reconfigure: end conditions, same layout; NaN = free', size=7,
+              check=_finite_or_nan),
+    ParamSpec('cost', 'acceleration', 'reconfigure: cost', choices=('min_time',
+                                                                    'acceleration')),
+    ParamSpec('final_time', 0.0, 'reconfigure: fixed final time (<= 0: free)', 'tau',
+              low=-1.0, high=200.0),
+    ParamSpec('n_intervals', 100, 'Collocation intervals of the final solve', '',
+              low=4, high=5000),
+    ParamSpec('tension_bounds', [0.01, 2.0], 'Lower and upper tension bound', 'm w^2 L',
+              size=2, low=0.0, high=1e6, check=_pair_increasing),
+    ParamSpec('weights', [1.0, 1.0], 'W1 (angular) and W2 (length) acceleration weights',
+              '', size=2, low=0.0, high=1e6),
+    ParamSpec('min_length', 0.01, 'Path constraint on every tether length', 'L',
+              low=1e-4, high=0.99),
+    ParamSpec('theta_rel_bounds_deg', [-179.0, -1.0], 'Path bounds on theta_1 - theta_2',
+              'deg', size=2, low=-180.0, high=0.0, check=_pair_increasing),
+    ParamSpec('search.starts', 6, 'Initial orientations tried', '', low=1, high=200),
+    ParamSpec('search.coarse_intervals', 40, 'Collocation intervals of the search', '',
+              low=4, high=2000),
+    ParamSpec('search.workers', 0, 'Parallel solver processes (0: one per core)', '',
+              low=0, high=256),
+    ParamSpec('search.tau_f_guess', 1.5, 'Initial guess of a free final time', 'tau',
+              low=0.01, high=200.0),
+    ParamSpec('search.max_wall_time_s', 300.0, 'IPOPT wall-time limit per solve', 's',
+              low=0.1, high=86400.0),
+    ParamSpec('search.max_iter', 3000, 'IPOPT iteration limit per solve', '',
+              low=1, high=100000),
+    ParamSpec('k1', 100.0, 'Eq. 22 length gain the plan is flown with', 'nondimensional',
+              low=1e-6, high=1e6),
+    ParamSpec('k2', 10.0, 'Eq. 22 length-rate gain the plan is flown with', 'nondimensional',
+              low=0.0, high=1e6),
+    ParamSpec('validation.control_period_s', 1.0,
+              'Zero-order hold of the validation flight (match the simulator)', 's',
+              low=1e-3, high=600.0),
+    ParamSpec('validation.tolerance', 0.02,
+              'Largest accepted state difference between flown and collocated plans',
+              'nondimensional', low=1e-9, high=10.0),
+)
+
+
+def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, SearchSettings]:
+    """The problem and search settings a set of planner parameter values asks for."""
+    scaling = Scaling.create(values['masses_kg'], values['altitude_km'],
+                             values['reference_length_m'])
+    config = {
+        'maneuver': values['maneuver'], 'masses': scaling.masses_kg,
+        'n_intervals': values['n_intervals'], 'min_length': values['min_length'],
+        'theta_rel_bounds_deg': values['theta_rel_bounds_deg'],
+        'weights': values['weights'], 'closed': values['closed_formation'],
+        'tension_bounds': values['tension_bounds'], 'spin_rate': values['spin_rate'],
+        'duration_orbits': values['duration_orbits'],
+        'final_lambda_3': values['final_lambda_3'], 'start': values['start'],
+        'end': values['end'], 'cost': values['cost'], 'final_time': values['final_time'],
+    }
+    settings = SearchSettings(
+        starts=values['search.starts'], coarse_intervals=values['search.coarse_intervals'],
+        workers=values['search.workers'], tau_f_guess=values['search.tau_f_guess'],
+        k1=values['k1'], k2=values['k2'],
+        control_period=scaling.to_tau(values['validation.control_period_s']),
+        validation_tolerance=values['validation.tolerance'],
+        max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'])
+    return build_problem(config), settings
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    flat = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _coerce(spec: ParamSpec, value: Any, where: str) -> Any:
+    """Apply ROS typing rules: a double needs a decimal point, arrays hold doubles."""
+    kind = type(spec.default)
+    if isinstance(spec.default, list):
+        if not isinstance(value, list) or not all(isinstance(v, float) for v in value):
+            raise ConfigurationError(
+                f'{where}{spec.name}: expected a list of doubles (write 1.0, not 1), '
+                f'got {value!r}')
+        return value
+    if kind is float and not isinstance(value, float):
+        raise ConfigurationError(
+            f'{where}{spec.name}: expected a double (write 1.0, not 1), got {value!r}')
+    if kind is not float and not isinstance(value, kind):
+        raise ConfigurationError(f'{where}{spec.name}: expected {kind.__name__}, got {value!r}')
+    return value
+
+
+def load_planner_values(path: str, overrides: Sequence[str] = (),
+                        node: str = 'planner') -> dict[str, Any]:
+    """Read, merge (``/**`` then the node's section, then overrides) and validate.
+
+    Parameters
+    ----------
+    path : str
+        ROS parameter file.
+    overrides : sequence of str
+        ``name:=value`` strings (YAML values, as on the ros2 command line).
+
+    Raises
+    ------
+    ConfigurationError
+        For an unreadable file, unknown or mistyped names, or invalid values.
+    """
+    try:
+        with open(path, encoding='utf-8') as f:
+            document = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigurationError(f'cannot read parameter file {path}: {exc}') from exc
+    if not isinstance(document, Mapping):
+        raise ConfigurationError(f'{path}: not a ROS parameter file')
+    specs = {s.name: s for s in PLANNER_SPECS}
+    values = {s.name: s.default for s in PLANNER_SPECS}
+    for section in ('/**', node, '/' + node):
+        params = (document.get(section) or {}).get('ros__parameters', {})
+        for name, value in _flatten(params).items():
+            if name in specs:
+                values[name] = _coerce(specs[name], value, f'{path} [{section}] ')
+    for rule in overrides:
+        name, sep, text = rule.partition(':=')
+        if not sep or name not in specs:
+            raise ConfigurationError(
+                f'override {rule!r}: expected name:=value with a planner parameter name')
+        values[name] = _coerce(specs[name], yaml.safe_load(text), 'override ')
+    errors = [f'{n}: {r}' for n, r in ((n, specs[n].validate(v)) for n, v in values.items())
+              if r]
+    if errors:
+        raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
+    return values

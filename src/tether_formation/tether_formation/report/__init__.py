@@ -1,0 +1,1 @@
+"""Figures and reports of plans and flights (ROS-free; matplotlib, no screen needed)."""

@@ -1,0 +1,112 @@
+"""Paper-style figures of a maneuver: the four time-history panels and shape snapshots."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from ..core.model import FormationModel  # noqa: E402
+
+_TETHER_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
+
+
+def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
+                   tensions: np.ndarray, path: str, title: str,
+                   overlay: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> str:
+    """Lengths, length rates, tensions and libration rates against orbits, as a PNG.
+
+    Parameters
+    ----------
+    model : FormationModel
+        Gives tether 3 from the state.
+    times, states, tensions : numpy.ndarray
+        Trajectory (tau), states (8, M) and tensions (3, M).
+    path : str
+        PNG file to write.
+    title : str
+        Figure title.
+    overlay : tuple, optional
+        A second trajectory (times, states, tensions) drawn dashed, e.g. the flown one.
+
+    Returns
+    -------
+    str
+        ``path``.
+    """
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    series = [('plan', times, states, tensions, '-')]
+    if overlay is not None:
+        series.append(('flown', *overlay, '--'))
+    for label, t, x, u, style in series:
+        orbits = np.asarray(t) / (2.0 * math.pi)
+        lam, dlam = (np.asarray(v) for v in model.lengths.map(x.shape[1])(x))
+        for j in range(3):
+            c = _TETHER_COLOURS[j]
+            axes[0, 0].plot(orbits, lam[j], style, color=c, label=f'tether {j + 1} {label}')
+            axes[0, 1].plot(orbits, dlam[j], style, color=c)
+            if u is not None:
+                axes[1, 0].plot(orbits, u[j], style, color=c)
+        for j in range(2):
+            axes[1, 1].plot(orbits, x[4 + j], style, color=_TETHER_COLOURS[j],
+                            label=f"theta_{j + 1}' {label}")
+    labels = (('lengths Lambda_j [L]', 'length rates Lambda_j\' [w L]'),
+              ('tensions u_j [m w^2 L]', "libration rates theta_j' [rev/orbit]"))
+    for r in range(2):
+        for c in range(2):
+            axes[r, c].set_ylabel(labels[r][c])
+            axes[r, c].grid(True, alpha=0.3)
+        axes[1, r].set_xlabel('time [orbits]')
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray,
+                    path: str, title: str, count: int = 8,
+                    reference_length: float | None = None) -> str:
+    """The formation's shape at ``count`` instants, in the orbital frame, as a PNG."""
+    picks: Sequence[int] = np.linspace(0, states.shape[1] - 1, count).round().astype(int)
+    cols = min(count, 4)
+    rows = int(math.ceil(count / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 3.0 * rows))
+    axes = np.atleast_1d(axes).ravel()
+    scale = reference_length or 1.0
+    unit = 'km' if reference_length else 'L'
+    if reference_length:
+        scale = reference_length / 1000.0
+    extent = 0.0
+    for k in picks:
+        r, _ = model.positions(states[:, k])
+        extent = max(extent, float(np.max(np.abs(np.asarray(r)))))
+    extent = 1.15 * extent * scale
+    for ax, k in zip(axes, picks):
+        r = np.asarray(model.positions(states[:, k])[0]) * scale
+        closed = np.vstack([r, r[:1]])
+        # Orbital frame drawn with the local vertical (x) up and along-track (y) left.
+        ax.plot(-closed[:, 1], closed[:, 0], '-', color='0.4', lw=1)
+        for j in range(3):
+            ax.plot(-r[j, 1], r[j, 0], 'o', color=_TETHER_COLOURS[j], ms=6)
+        ax.plot(0.0, 0.0, '+', color='k')
+        ax.set_xlim(-extent, extent)
+        ax.set_ylim(-extent, extent)
+        ax.set_aspect('equal')
+        ax.set_title(f'{times[k] / (2.0 * math.pi):.3f} orbits', fontsize=9)
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(picks):]:
+        ax.axis('off')
+    axes[0].set_ylabel(f'radial (up) [{unit}]', fontsize=8)
+    fig.suptitle(f'{title}: masses 1 red, 2 green, 3 blue; along-track to the left')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

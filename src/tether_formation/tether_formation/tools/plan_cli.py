@@ -1,0 +1,73 @@
+"""Offline planning (no DDS): ``scripts/plan.sh`` runs this module.
+
+``python -m tether_formation.tools.plan_cli CONFIG [--out DIR] [name:=value ...]`` reads
+the planner parameters of a maneuver file, searches, refines and validates the plan,
+showing progress, and writes ``DIR/plan.json``, ``DIR/plan_histories.png`` and
+``DIR/plan_shapes.png``. Exit status 0 for a validated plan, 1 otherwise, 2 for a bad
+configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+from ..core.model import FormationModel
+from ..core.planner import Planner
+from ..planner_config import load_planner_values, problem_and_settings
+from ..report.figures import shape_snapshots, time_histories
+from ..ros_params import ConfigurationError
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Plan one maneuver file."""
+    parser = argparse.ArgumentParser(prog='plan.sh', description=__doc__.splitlines()[0])
+    parser.add_argument('config', help='maneuver parameter file (config/*.yaml)')
+    parser.add_argument('--out', help='output directory (default results/plan/<config>)')
+    parser.add_argument('overrides', nargs='*', help='name:=value planner overrides')
+    args = parser.parse_args(argv)
+    stem = os.path.splitext(os.path.basename(args.config))[0]
+    out = args.out or os.path.join('results', 'plan', stem)
+    try:
+        values = load_planner_values(args.config, args.overrides)
+        problem, settings = problem_and_settings(values)
+    except (ConfigurationError, ValueError) as exc:
+        print(f'plan.sh: {exc}', file=sys.stderr)
+        return 2
+    os.makedirs(out, exist_ok=True)
+    t0 = time.perf_counter()
+
+    def say(message: str) -> None:
+        print(f'[plan {time.perf_counter() - t0:6.2f} s] {message}', flush=True)
+
+    planner = Planner(settings)
+    try:
+        result = planner.plan(problem, progress=say)
+    finally:
+        planner.close()
+    summary = result.summary()
+    summary['config'] = os.path.abspath(args.config)
+    summary['parameters'] = values
+    with open(os.path.join(out, 'plan.json'), 'w', encoding='utf-8') as f:
+        json.dump(summary, f, indent=2)
+        f.write('\n')
+    if result.solution is not None and result.solution.converged:
+        model = FormationModel.from_masses(problem.masses)
+        sol = result.solution
+        flown = None
+        if result.validation is not None:
+            flown = (result.validation.times, result.validation.states, None)
+        title = f'{problem.name}: tau_f = {sol.tau_f:.4f}, cost = {sol.cost:.5g}'
+        time_histories(model, sol.times, sol.states, sol.tensions,
+                       os.path.join(out, 'plan_histories.png'), title, overlay=flown)
+        shape_snapshots(model, sol.times, sol.states, os.path.join(out, 'plan_shapes.png'),
+                        problem.name, reference_length=values['reference_length_m'])
+    say(f'{result.status}: {result.message}; wrote {out}/plan.json')
+    return 0 if result.ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
