@@ -21,6 +21,7 @@ setup(
             'simulator = tether_formation.simulator_node:main',
             'tension_controller = tether_formation.tension_controller_node:main',
             'recorder = tether_formation.recorder_node:main',
+            'planner = tether_formation.planner_node:main',
         ],
     },
 )

@@ -1,0 +1,214 @@
+"""``planner``: plans maneuvers with the core planner and publishes them.
+
+Plans on start (``plan_on_start``) and on request (``~/plan``, std_srvs/Trigger), from
+the configured start or from the latest formation/state (``start_from``). The solve runs
+in a background thread, so the node keeps answering services and publishing progress on
+/diagnostics. Only a converged and validated plan is published (formation/commanded_lengths
+and formation/reference, transient_local); any other outcome is reported and the last
+good plan stays in force.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+
+from builtin_interfaces.msg import Duration, Time
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from .core import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from .core.plan_export import plan_in_si, PlanSI
+from .core.planner import Planner, PlanResult
+from .core.problem import Boundary
+from .core.state import boundary_from_state
+from .planner_config import PLANNER_SPECS, problem_and_settings
+from .ros_common import (
+    Diagnostics, formation_from, LENGTHS_TOPIC, parse_state_message, PLAN_QOS, REFERENCE_TOPIC, 
+    STATE_TOPIC, StateMessageError, STREAM_QOS,
+)
+from .ros_main import ManagedNode, run
+from .ros_params import ConfigurationError, ParameterSet, ParamSpec
+
+NODE_SPECS = PLANNER_SPECS + (
+    ParamSpec('plan_on_start', True, 'Plan once at start-up'),
+    ParamSpec('start_from', 'config',
+              'Plan from the configured start (config) or the latest formation/state '
+              '(measured)', choices=('config', 'measured')),
+    ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
+              low=0.05, high=60.0),
+)
+
+
+def _duration(seconds_value: float) -> Duration:
+    total_ns = int(round(seconds_value * 1e9))
+    return Duration(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+
+
+def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, JointTrajectory]:
+    """formation/commanded_lengths and formation/reference messages of a plan."""
+    lengths = JointTrajectory(joint_names=list(TETHER_NAMES))
+    reference = JointTrajectory(joint_names=list(JOINT_NAMES))
+    lengths.header.stamp = reference.header.stamp = start_stamp
+    for k, t in enumerate(plan.times_s):
+        tfs = _duration(float(t))
+        lengths.points.append(JointTrajectoryPoint(
+            positions=plan.commanded_lengths_m[k].tolist(),
+            velocities=plan.commanded_rates_m_s[k].tolist(), time_from_start=tfs))
+        reference.points.append(JointTrajectoryPoint(
+            positions=[*plan.angles_rad[k], *plan.lengths_m[k]],
+            velocities=[*plan.angle_rates_rad_s[k], *plan.length_rates_m_s[k]],
+            effort=[0.0, 0.0, *plan.tensions_n[k]], time_from_start=tfs))
+    return lengths, reference
+
+
+class PlannerNode(ManagedNode):
+    """Thin ROS layer around :class:`tether_formation.core.planner.Planner`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('planner', **kwargs)
+        self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params)
+        self._check_problem(self.params.values())
+        self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
+        self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
+        self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
+        self.create_service(Trigger, '~/plan', self._on_trigger)
+        self.diagnostics = Diagnostics(self)
+        self.diagnostics.update_status('OK', 'idle')
+        self.create_timer(self.params.value('diagnostics_period_s'), self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.measured: tuple[np.ndarray, object] | None = None
+        self.last_good: PlanResult | None = None
+        self.plans = {'requested': 0, 'published': 0, 'failed': 0}
+        self._worker: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._progress = ''
+        self._planner: Planner | None = None
+        if self.params.value('plan_on_start'):
+            self.start_planning('start-up')
+
+    def _check_problem(self, values: dict) -> str | None:
+        try:
+            problem, _ = problem_and_settings(values)
+        except (ValueError, KeyError) as exc:
+            raise ConfigurationError(f'invalid maneuver: {exc}') from exc
+        reasons = problem.problems()
+        if reasons:
+            raise ConfigurationError('invalid maneuver: ' + '; '.join(reasons))
+        return None
+
+    # ------------------------------------------------------------------ inputs
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            position, velocity = parse_state_message(msg)
+        except StateMessageError as exc:
+            self.diagnostics.error(f'ignored state: {exc}')
+            return
+        _, scaling = formation_from(self.params.values())
+        self.measured = (state_from_joint_arrays(position, velocity, scaling), msg.header.stamp)
+
+    def _on_trigger(self, _request, response):
+        started, message = self.start_planning('request')
+        response.success, response.message = started, message
+        return response
+
+    def _on_params(self, changed: dict) -> None:
+        self.get_logger().info(f'parameters changed: {changed}')
+
+    # ------------------------------------------------------------------ planning
+    def start_planning(self, why: str) -> tuple[bool, str]:
+        """Start a plan in the background; (started, message)."""
+        with self._lock:
+            if self._worker is not None and self._worker.is_alive():
+                return False, 'a plan is already being computed'
+            values = self.params.values()
+            try:
+                problem, settings = problem_and_settings(values)
+            except (ValueError, KeyError) as exc:
+                self.diagnostics.error(f'cannot plan: {exc}')
+                return False, str(exc)
+            stamp_msg = None
+            if values['start_from'] == 'measured':
+                if self.measured is None:
+                    reason = 'start_from is measured but no formation/state has arrived'
+                    self.diagnostics.error(f'cannot plan: {reason}')
+                    return False, reason
+                x, stamp_msg = self.measured
+                b = boundary_from_state(x)
+                start = Boundary.from_vector(b.tolist(), theta_1_deg=math.degrees(x[0]))
+                problem = dataclasses.replace(problem, start=start)
+            self.plans['requested'] += 1
+            self._worker = threading.Thread(
+                target=self._plan, args=(problem, settings, stamp_msg, why), daemon=True)
+            self._worker.start()
+            return True, f'planning {problem.name} ({why})'
+
+    def _plan(self, problem, settings, stamp_msg, why: str) -> None:
+        t0 = time.monotonic()
+
+        def progress(message: str) -> None:
+            self._progress = f'{time.monotonic() - t0:.1f} s: {message}'
+            self.get_logger().info(f'[{problem.name}] {message}')
+
+        progress(f'planning ({why})')
+        if self._planner is None or self._planner.settings != settings:
+            if self._planner is not None:
+                self._planner.close()
+            self._planner = Planner(settings, start_method='forkserver')
+        try:
+            result = self._planner.plan(problem, progress)
+        except Exception as exc:  # a planner bug must not take the node down
+            self.plans['failed'] += 1
+            self.diagnostics.error(f'planning crashed: {exc!r}')
+            return
+        if not result.ok:
+            self.plans['failed'] += 1
+            self.diagnostics.error(
+                f'plan {problem.name} not published: {result.status}: {result.message}; '
+                'the last good plan stays in force')
+            return
+        _, scaling = formation_from(self.params.values())
+        if stamp_msg is None:
+            stamp_msg = Time()  # zero: start at the controller's next state
+        lengths, reference = trajectory_messages(plan_in_si(result, scaling), stamp_msg)
+        self.lengths_pub.publish(lengths)
+        self.reference_pub.publish(reference)
+        self.last_good = result
+        self.plans['published'] += 1
+        progress(f'published: tau_f {result.solution.tau_f:.6g} '
+                 f'({scaling.to_seconds(result.solution.tau_f):.1f} s), cost '
+                 f'{result.solution.cost:.6g}, validation error '
+                 f'{result.validation.max_state_error:.3e}')
+
+    # ------------------------------------------------------------------ reporting
+    def _publish_diagnostics(self) -> None:
+        busy = self._worker is not None and self._worker.is_alive()
+        self.diagnostics.update_status('OK', 'planning' if busy else 'idle')
+        values = {'progress': self._progress, **self.plans}
+        good = self.last_good
+        if good is not None:
+            values.update({'last_plan': good.problem.name, 'last_tau_f': good.solution.tau_f,
+                           'last_cost': good.solution.cost,
+                           'last_validation_error': good.validation.max_state_error,
+                           'last_solve_time_s': good.total_time_s})
+        self.diagnostics.values.update(values)
+        self.diagnostics.publish()
+
+    def on_shutdown(self) -> None:
+        """Stop the solver processes."""
+        if self._planner is not None:
+            self._planner.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run tether_formation planner``."""
+    raise SystemExit(run(PlannerNode, args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,153 @@
+"""The planner core: calibration against the paper, boundary conditions, validation,
+an open-loop re-integration of the optimal tensions, and failures as statuses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from tether_formation.core import FormationModel, TensionLaw
+from tether_formation.core.maneuvers import build_problem
+from tether_formation.core.planner import Planner, SearchSettings
+from tether_formation.core.problem import Boundary, ManeuverProblem
+from tether_formation.core.state import boundary_from_state
+
+
+@pytest.fixture(scope='module')
+def planner():
+    p = Planner(SearchSettings(starts=4))
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope='module')
+def spin_up(planner):
+    return planner.plan(build_problem({'maneuver': 'spin_up', 'n_intervals': 100}))
+
+
+@pytest.fixture(scope='module')
+def deploy(planner):
+    return planner.plan(build_problem({'maneuver': 'deploy', 'n_intervals': 80}))
+
+
+def _boundary_errors(result):
+    sol, prob = result.solution, result.problem
+    errors = []
+    for column, bnd in ((0, prob.start), (-1, prob.end)):
+        got = boundary_from_state(sol.states[:, column])
+        for want, value in zip(bnd.vector(), got):
+            if want is not None:
+                errors.append(abs(value - want))
+        if bnd.lambda_3 is not None:
+            lam, _ = FormationModel.from_masses(prob.masses).length_state(sol.states[:, column])
+            errors.append(abs(lam[2] - bnd.lambda_3))
+    return errors
+
+
+def test_spin_up_matches_the_published_optimum(spin_up):
+    """SPEC.md calibration: tau_f = 1.503 (within 0.5 %), with bang-bang tensions."""
+    assert spin_up.ok, spin_up.message
+    assert spin_up.solution.tau_f == pytest.approx(1.503, rel=5e-3)
+    u = spin_up.solution.tensions
+    at_bounds = np.mean((np.abs(u - 0.01) < 1e-3) | (np.abs(u - 2.0) < 1e-3))
+    assert at_bounds > 0.9, 'minimum-time tensions should sit on their bounds'
+    assert spin_up.starts_tried == 4 and spin_up.starts_converged >= 1
+
+
+@pytest.mark.parametrize('name', ['spin_up', 'deploy'])
+def test_boundary_conditions_met(name, request):
+    result = request.getfixturevalue(name)
+    assert max(_boundary_errors(result)) < 1e-6
+
+
+@pytest.mark.parametrize('name, bound', [('spin_up', 0.02), ('deploy', 0.005)])
+def test_validation_error_small(name, bound, request):
+    result = request.getfixturevalue(name)
+    assert result.validation.passed
+    assert result.validation.max_state_error < bound
+
+
+@pytest.mark.parametrize('name', ['spin_up', 'deploy'])
+def test_optimal_tensions_reproduce_the_collocated_states(name, request):
+    """Independent check of the transcription: integrate the model with SciPy under the
+    optimal tensions (linear between nodes) and compare with the collocated states.
+    Open loop the errors grow with time, so the tolerance is looser than the defects."""
+    result = request.getfixturevalue(name)
+    sol = result.solution
+    model = FormationModel.from_masses(result.problem.masses)
+    t_nodes, u_nodes = sol.times[0::2], sol.tensions[:, 0::2]
+
+    def rhs(t, x):
+        u = np.array([np.interp(t, t_nodes, row) for row in u_nodes])
+        return model.xdot(x, u)
+
+    out = solve_ivp(rhs, (0.0, sol.tau_f), sol.states[:, 0], method='DOP853', rtol=1e-10,
+                    atol=1e-10, t_eval=sol.times, max_step=sol.tau_f / 400)
+    assert out.success
+    assert np.max(np.abs(out.y - sol.states)) < 0.02
+
+
+def test_commanded_lengths_invert_the_law(spin_up):
+    model = FormationModel.from_masses(spin_up.problem.masses)
+    law = TensionLaw(model, 100.0, 10.0, 0.0, np.inf)
+    prof, sol = spin_up.profile, spin_up.solution
+    for k in range(0, sol.states.shape[1], 17):
+        np.testing.assert_allclose(law.evaluate(sol.states[:, k], prof.lengths[k]).unclipped,
+                                   sol.tensions[:, k], atol=1e-9)
+
+
+def test_tensions_within_bounds_everywhere(spin_up, deploy):
+    for result in (spin_up, deploy):
+        lo, hi = result.problem.tension_bounds
+        u = result.solution.tensions
+        assert u.min() >= lo - 1e-9 and u.max() <= hi + 1e-9
+
+
+def test_retrieval_solves(planner):
+    result = planner.plan(build_problem({'maneuver': 'retrieve', 'n_intervals': 60}))
+    assert result.ok, result.message
+    assert max(_boundary_errors(result)) < 1e-6
+    assert result.summary()['lengths']['min'][0] <= 0.1 + 1e-9
+
+
+def test_malformed_problem_is_a_status(planner):
+    bad = ManeuverProblem(
+        'contradictory', start=Boundary.from_vector([-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]),
+        end=Boundary.from_vector([-100.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=1.2))
+    result = planner.plan(bad)
+    assert result.status == 'invalid_problem'
+    assert 'both fixed' in result.message
+    impossible = bad.with_changes(end=Boundary.from_vector(
+        [None, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=2.5))
+    assert 'cannot close a triangle' in planner.plan(impossible).message
+    timed = bad.with_changes(end=Boundary.from_vector([-120.0] + [1.0] * 4 + [0.0] * 2),
+                             final_time=1.0)
+    assert 'min_time needs a free final time' in planner.plan(timed).message
+
+
+def test_infeasible_request_is_a_status_not_a_crash(planner):
+    """Deploy ten-fold in a hundredth of an orbit with tensions capped near zero."""
+    problem = build_problem({'maneuver': 'deploy', 'duration_orbits': 1.0,
+                             'n_intervals': 20}).with_changes(
+        final_time=0.06, tension_bounds=(0.01, 0.02))
+    result = planner.plan(problem)
+    assert not result.ok
+    assert result.status in ('infeasible', 'failed', 'iteration_limit', 'validation_failed')
+    assert result.message
+    summary = result.summary()
+    assert summary['status'] == result.status
+
+
+def test_unknown_maneuver_names_the_key():
+    with pytest.raises(ValueError, match='maneuver'):
+        build_problem({'maneuver': 'somersault'})
+
+
+def test_despin_reshape_reaches_lambda_3(planner):
+    result = planner.plan(build_problem({'maneuver': 'despin_reshape', 'n_intervals': 60}))
+    assert result.ok, result.message
+    assert max(_boundary_errors(result)) < 1e-6
+    assert math.isfinite(result.solution.tau_f)
