@@ -4,7 +4,10 @@
 # 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor);
 # 2. the lockstep closed loop (simulator <-> tension_controller, recorder listening),
 #    station keeping for two orbits.
-# Prints a table and writes results/bench/bench.json.
+# 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
+#    start-up and solver construction included) and warm (same planner again), and the
+#    refinement solve time against n_intervals 100, 200, 400.
+# Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
@@ -14,7 +17,7 @@ while [ $# -gt 0 ]; do
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
-        -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
 done
@@ -74,3 +77,6 @@ for name, value in rows:
     print(f'| {name:<{width}} | {value} |')
 print(f"[bench] wrote {os.path.join(out, 'bench.json')}")
 PY
+echo "[bench] planning: cold and warm plans, grid scaling"
+python -m tether_formation.tools.bench_plans "$out/bench.json" \
+    "$TF_ROOT"/config/{spin_up,despin_reshape,deploy,retrieve}.yaml

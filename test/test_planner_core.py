@@ -1,5 +1,8 @@
-"""The planner core: calibration against the paper, boundary conditions, validation,
-an open-loop re-integration of the optimal tensions, and failures as statuses."""
+"""The planner core.
+
+Calibration against the paper, boundary conditions, validation, an open-loop
+re-integration of the optimal tensions, and failures as statuses.
+"""
 
 from __future__ import annotations
 
@@ -72,9 +75,12 @@ def test_validation_error_small(name, bound, request):
 
 @pytest.mark.parametrize('name', ['spin_up', 'deploy'])
 def test_optimal_tensions_reproduce_the_collocated_states(name, request):
-    """Independent check of the transcription: integrate the model with SciPy under the
-    optimal tensions (linear between nodes) and compare with the collocated states.
-    Open loop the errors grow with time, so the tolerance is looser than the defects."""
+    """Check the transcription independently by re-integrating the optimal tensions.
+
+    Integrate the model with SciPy under the optimal tensions (linear between nodes) and
+    compare with the collocated states. Open loop the errors grow with time, so the
+    tolerance is looser than the defects.
+    """
     result = request.getfixturevalue(name)
     sol = result.solution
     model = FormationModel.from_masses(result.problem.masses)

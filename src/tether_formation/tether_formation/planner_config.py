@@ -82,7 +82,7 @@ PLANNER_SPECS = FORMATION_SPECS + (
 
 
 def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, SearchSettings]:
-    """The problem and search settings a set of planner parameter values asks for."""
+    """Return the problem and search settings a set of planner parameter values asks for."""
     scaling = Scaling.create(values['masses_kg'], values['altitude_km'],
                              values['reference_length_m'])
     config = {

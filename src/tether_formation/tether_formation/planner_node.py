@@ -29,7 +29,7 @@ from .core.problem import Boundary
 from .core.state import boundary_from_state
 from .planner_config import PLANNER_SPECS, problem_and_settings
 from .ros_common import (
-    Diagnostics, formation_from, LENGTHS_TOPIC, parse_state_message, PLAN_QOS, REFERENCE_TOPIC, 
+    Diagnostics, formation_from, LENGTHS_TOPIC, parse_state_message, PLAN_QOS, REFERENCE_TOPIC,
     STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .ros_main import ManagedNode, run

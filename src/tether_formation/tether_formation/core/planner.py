@@ -94,7 +94,7 @@ class PlanResult:
         return self.status == 'converged'
 
     def summary(self) -> dict[str, Any]:
-        """The plan.json content (nondimensional)."""
+        """Return the plan.json content (nondimensional)."""
         out: dict[str, Any] = {
             'maneuver': self.problem.name, 'status': self.status, 'message': self.message,
             'n_intervals': self.problem.n_intervals,

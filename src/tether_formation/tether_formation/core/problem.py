@@ -44,15 +44,18 @@ class Boundary:
     @classmethod
     def from_vector(cls, values: Sequence[Value], lambda_3: Value = None,
                     theta_1_deg: Value = None) -> 'Boundary':
-        """Build from ``[theta_rel_deg, theta_1', theta_2', Lambda_1, Lambda_2, Lambda_1',
-        Lambda_2']`` (``None`` entries free)."""
+        """Build from the 7-vector form.
+
+        The vector is ``[theta_rel_deg, theta_1', theta_2', Lambda_1, Lambda_2, Lambda_1',
+        Lambda_2']`` (``None`` entries free).
+        """
         v = list(values)
         if len(v) != 7:
             raise ValueError(f'boundary: expected 7 values, got {len(v)}')
         return cls(v[0], (v[1], v[2]), (v[3], v[4]), (v[5], v[6]), lambda_3, theta_1_deg)
 
     def vector(self) -> list[Value]:
-        """The 7-vector form (``None`` where free)."""
+        """Return the 7-vector form (``None`` where free)."""
         return [self.theta_rel_deg, *self.spin_rates, *self.lengths, *self.length_rates]
 
     def problems(self, where: str) -> list[str]:

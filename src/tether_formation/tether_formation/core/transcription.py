@@ -111,7 +111,8 @@ class HermiteSimpson:
         um = 0.5 * (u[:, :-1] + u[:, 1:])
         f_nodes = model.dynamics.map(n + 1)(x, u)
         f_mid = model.dynamics.map(n)(xm, um)
-        defect_mid = xm - 0.5 * (x[:, :-1] + x[:, 1:]) - h / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:])
+        defect_mid = (xm - 0.5 * (x[:, :-1] + x[:, 1:])
+                      - h / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:]))
         defect = x[:, 1:] - x[:, :-1] - h / 6.0 * (f_nodes[:, :-1] + 4.0 * f_mid + f_nodes[:, 1:])
 
         g, lbg, ubg = [], [], []
@@ -189,7 +190,7 @@ class HermiteSimpson:
         self._unpack = ca.Function('unpack', [w], [x, xm, u, tf])
 
     def solver(self, progress: Callable[[int, float, float], None] | None = None):
-        """The IPOPT solver of this NLP (built on first use)."""
+        """Return the IPOPT solver of this NLP (built on first use)."""
         opts = {
             'ipopt.print_level': 0, 'print_time': False, 'ipopt.sb': 'yes',
             'ipopt.max_iter': self.max_iter, 'ipopt.tol': 1e-9,
@@ -256,7 +257,7 @@ class HermiteSimpson:
 
 def interleave(x: np.ndarray, xm: np.ndarray, u: np.ndarray,
                tau_f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Times, states and tensions at nodes and midpoints in time order."""
+    """Return times, states and tensions at nodes and midpoints in time order."""
     n = xm.shape[1]
     times = np.linspace(0.0, tau_f, 2 * n + 1)
     states = np.empty((STATE_SIZE, 2 * n + 1))
@@ -302,7 +303,7 @@ class _Progress(ca.Callback):
             return ca.Sparsity.dense(self._ng)
         return ca.Sparsity(0, 0)
 
-    def eval(self, arg):
+    def eval(self, arg):  # noqa: A003
         self._iter += 5
         g = np.asarray(arg[ca.nlpsol_out().index('g')]).ravel()
         owner = self._owner

@@ -55,7 +55,7 @@ def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
         for j in range(2):
             axes[1, 1].plot(orbits, x[4 + j], style, color=_TETHER_COLOURS[j],
                             label=f"theta_{j + 1}' {label}")
-    labels = (('lengths Lambda_j [L]', 'length rates Lambda_j\' [w L]'),
+    labels = (('lengths Lambda_j [L]', "length rates Lambda_j' [w L]"),
               ('tensions u_j [m w^2 L]', "libration rates theta_j' [rev/orbit]"))
     for r in range(2):
         for c in range(2):
@@ -74,7 +74,7 @@ def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
 def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray,
                     path: str, title: str, count: int = 8,
                     reference_length: float | None = None) -> str:
-    """The formation's shape at ``count`` instants, in the orbital frame, as a PNG."""
+    """Draw the formation's shape at ``count`` instants, in the orbital frame, as a PNG."""
     picks: Sequence[int] = np.linspace(0, states.shape[1] - 1, count).round().astype(int)
     cols = min(count, 4)
     rows = int(math.ceil(count / cols))

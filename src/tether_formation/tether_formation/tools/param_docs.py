@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+from ..planner_node import NODE_SPECS as PLANNER_NODE_SPECS
 from ..recorder_node import RECORDER_SPECS
 from ..ros_common import FORMATION_SPECS
 from ..ros_params import markdown_table
@@ -15,6 +16,7 @@ from ..tension_controller_node import CONTROLLER_SPECS
 NODES = (
     ('simulator', SIMULATOR_SPECS),
     ('tension_controller', CONTROLLER_SPECS),
+    ('planner', PLANNER_NODE_SPECS),
     ('recorder', RECORDER_SPECS),
 )
 

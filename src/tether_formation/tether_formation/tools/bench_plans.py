@@ -1,0 +1,87 @@
+"""Planner benchmarks: seconds to a validated plan (cold and warm) and grid scaling.
+
+``python -m tether_formation.tools.bench_plans OUT.json CONFIG...`` prints a table and
+writes the ``plans`` and ``scaling`` entries of results/bench/bench.json.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from ..core.planner import _nlp, _resample, Planner
+from ..planner_config import load_planner_values, problem_and_settings
+
+
+def _timed_plan(planner: Planner, problem) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    result = planner.plan(problem)
+    return time.perf_counter() - t0, result.status
+
+
+def bench_plans(configs: list[str]) -> dict:
+    """Cold (new planner: worker start-up, solver construction) and warm (same planner)."""
+    plans = {}
+    for path in configs:
+        problem, settings = problem_and_settings(load_planner_values(path))
+        planner = Planner(settings)
+        cold, status_cold = _timed_plan(planner, problem)
+        warm, status_warm = _timed_plan(planner, problem)
+        planner.close()
+        plans[os.path.basename(path)] = {'cold_s': cold, 'warm_s': warm,
+                                         'status': status_warm, 'status_cold': status_cold}
+    return plans
+
+
+def bench_scaling(config: str, grids=(100, 200, 400)) -> dict:
+    """Refinement solve time against n_intervals, from the same coarse optimum."""
+    problem, settings = problem_and_settings(load_planner_values(config))
+    planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1}))
+    result = planner.plan(problem)
+    # Every grid starts from the same point: the optimum on the configured grid.
+    w = result.solution.decision
+    fine_prev, _ = _nlp(problem, problem.n_intervals, settings)
+    out = {}
+    for n in grids:
+        fine, solver = _nlp(problem, n, settings)
+        guess = _resample(fine_prev, w, fine)
+        t0 = time.perf_counter()
+        sol = fine.solve(guess, solver=solver)
+        out[str(n)] = {'solve_s': time.perf_counter() - t0, 'iterations': sol.iterations,
+                       'status': sol.status, 'tau_f': sol.tau_f}
+    planner.close()
+    return out
+
+
+def main(argv: list[str]) -> int:
+    """Run both benchmarks and merge them into the bench JSON file."""
+    out_path, configs = argv[0], argv[1:]
+    plans = bench_plans(configs)
+    scaling = bench_scaling(next(c for c in configs if 'spin_up' in c))
+    data = {}
+    if os.path.exists(out_path):
+        with open(out_path, encoding='utf-8') as f:
+            data = json.load(f)
+    data['plans'] = plans
+    data['scaling'] = scaling
+    t = [scaling[k]['solve_s'] for k in sorted(scaling, key=int)]
+    data['scaling_ratio_400_over_100'] = t[-1] / t[0]
+    with open(out_path, 'w', encoding='utf-8') as f:
+        json.dump(data, f, indent=2)
+    print('| plan | cold s | warm s | status |')
+    print('|---|---|---|---|')
+    for name, v in plans.items():
+        print(f"| {name} | {v['cold_s']:.2f} | {v['warm_s']:.2f} | {v['status']} |")
+    print('| n_intervals | refine solve s | iterations |')
+    print('|---|---|---|')
+    for n, v in scaling.items():
+        print(f"| {n} | {v['solve_s']:.3f} | {v['iterations']} |")
+    print(f"solve time ratio 400/100: {data['scaling_ratio_400_over_100']:.2f} "
+          f'(linear growth: 4.0)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))
