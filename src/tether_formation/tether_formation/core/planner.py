@@ -130,15 +130,21 @@ class PlanResult:
 
 
 # ---------------------------------------------------------------------- worker side
-_NLP_CACHE: dict[tuple, tuple[HermiteSimpson, Any]] = {}
+_NLP_CACHE: dict[tuple, HermiteSimpson] = {}
+_SOLVER_CACHE: dict[tuple, Any] = {}
 
 
-def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings):
+def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
+         with_solver: bool = True) -> tuple[HermiteSimpson, Any]:
+    """The (cached) NLP of a problem on ``n`` intervals, and its IPOPT solver if asked."""
     key = (problem, n, settings.max_iter, settings.max_wall_time_s)
     if key not in _NLP_CACHE:
-        nlp = HermiteSimpson(problem, n, settings.max_iter, settings.max_wall_time_s)
-        _NLP_CACHE[key] = (nlp, nlp.solver())
-    return _NLP_CACHE[key]
+        _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
+                                         settings.max_wall_time_s)
+    nlp = _NLP_CACHE[key]
+    if with_solver and key not in _SOLVER_CACHE:
+        _SOLVER_CACHE[key] = nlp.solver()
+    return nlp, _SOLVER_CACHE.get(key)
 
 
 def _solve_start(args: tuple) -> tuple[float, str, float, np.ndarray, int]:
@@ -186,14 +192,17 @@ class Planner:
             self._pool.join()
             self._pool = None
 
-    def _map(self, fn, jobs: list) -> list:
+    def _map_async(self, fn, jobs: list) -> Callable[[], list]:
+        """Start ``fn`` over ``jobs`` on the pool; returns a function that waits for them."""
         workers = self.settings.workers or os.cpu_count() or 1
         if workers <= 1 or len(jobs) <= 1:
-            return [fn(j) for j in jobs]
+            results = [fn(j) for j in jobs]
+            return lambda: results
         if self._pool is None:
             ctx = multiprocessing.get_context(self._start_method)
             self._pool = ctx.Pool(min(workers, len(jobs)))
-        return self._pool.map(fn, jobs, chunksize=1)
+        pending = self._pool.map_async(fn, jobs, chunksize=1)
+        return pending.get
 
     def plan(self, problem: ManeuverProblem, progress: Progress | None = None) -> PlanResult:
         """Search, refine and validate; never raises for a bad or infeasible problem."""
@@ -209,7 +218,11 @@ class Planner:
             thetas = list(np.linspace(0.0, 2.0 * math.pi, s.starts, endpoint=False))
         say(f'searching {len(thetas)} initial orientations on {s.coarse_intervals} '
             'intervals')
-        results = self._map(_solve_start, [(problem, s, th) for th in thetas])
+        wait = self._map_async(_solve_start, [(problem, s, th) for th in thetas])
+        # Build the fine NLP and its solver while the workers search.
+        coarse, _ = _nlp(problem, s.coarse_intervals, s, with_solver=False)
+        fine, fine_solver = _nlp(problem, problem.n_intervals, s)
+        results = wait()
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r[1] == 'converged']
         costs = sorted(float(r[2]) for r in converged)
@@ -223,8 +236,6 @@ class Planner:
             return PlanResult(status, f'no start converged ({", ".join(statuses)})', problem,
                               total_time_s=time.perf_counter() - t_start, **common)
         best = min(converged, key=lambda r: r[2])
-        coarse, _ = _nlp(problem, s.coarse_intervals, s)
-        fine, fine_solver = _nlp(problem, problem.n_intervals, s)
         say(f'refining the best (cost {best[2]:.6g}) on {problem.n_intervals} intervals')
         sol = fine.solve(_resample(coarse, best[3], fine), solver=fine_solver)
         say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '

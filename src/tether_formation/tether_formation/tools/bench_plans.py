@@ -59,27 +59,29 @@ def main(argv: list[str]) -> int:
     """Run both benchmarks and merge them into the bench JSON file."""
     out_path, configs = argv[0], argv[1:]
     plans = bench_plans(configs)
-    scaling = bench_scaling(next(c for c in configs if 'spin_up' in c))
+    scaling = {os.path.basename(c): bench_scaling(c) for c in configs
+               if 'spin_up' in c or 'deploy' in c}
     data = {}
     if os.path.exists(out_path):
         with open(out_path, encoding='utf-8') as f:
             data = json.load(f)
     data['plans'] = plans
     data['scaling'] = scaling
-    t = [scaling[k]['solve_s'] for k in sorted(scaling, key=int)]
-    data['scaling_ratio_400_over_100'] = t[-1] / t[0]
+    data['scaling_ratio_400_over_100'] = {
+        name: grid['400']['solve_s'] / grid['100']['solve_s'] for name, grid in scaling.items()}
     with open(out_path, 'w', encoding='utf-8') as f:
         json.dump(data, f, indent=2)
     print('| plan | cold s | warm s | status |')
     print('|---|---|---|---|')
     for name, v in plans.items():
         print(f"| {name} | {v['cold_s']:.2f} | {v['warm_s']:.2f} | {v['status']} |")
-    print('| n_intervals | refine solve s | iterations |')
-    print('|---|---|---|')
-    for n, v in scaling.items():
-        print(f"| {n} | {v['solve_s']:.3f} | {v['iterations']} |")
-    print(f"solve time ratio 400/100: {data['scaling_ratio_400_over_100']:.2f} "
-          f'(linear growth: 4.0)')
+    print('| plan | n_intervals | refine solve s | iterations |')
+    print('|---|---|---|---|')
+    for name, grid in scaling.items():
+        for n, v in grid.items():
+            print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} |")
+        print(f"| {name} | 400/100 | {data['scaling_ratio_400_over_100'][name]:.2f} "
+              '(linear: 4.0) | |')
     return 0
 
 

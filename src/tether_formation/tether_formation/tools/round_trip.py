@@ -15,6 +15,7 @@ import sys
 import time
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -84,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             _echo()
         else:
             print(json.dumps(_ping(args.count, args.warmup, args.timeout)), flush=True)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         rclpy.try_shutdown()
