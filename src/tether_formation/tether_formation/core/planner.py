@@ -136,7 +136,7 @@ _SOLVER_CACHE: dict[tuple, Any] = {}
 
 def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
          with_solver: bool = True) -> tuple[HermiteSimpson, Any]:
-    """The (cached) NLP of a problem on ``n`` intervals, and its IPOPT solver if asked."""
+    """Return the (cached) NLP of a problem on ``n`` intervals and, if asked, its solver."""
     key = (problem, n, settings.max_iter, settings.max_wall_time_s)
     if key not in _NLP_CACHE:
         _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
