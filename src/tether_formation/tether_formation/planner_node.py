@@ -22,14 +22,14 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .core import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from .core import JOINT_NAMES, TETHER_NAMES
 from .core.plan_export import plan_in_si, PlanSI
 from .core.planner import Planner, PlanResult
 from .core.problem import Boundary
 from .core.state import boundary_from_state
 from .planner_config import PLANNER_SPECS, problem_and_settings
 from .ros_common import (
-    Diagnostics, formation_from, LENGTHS_TOPIC, parse_state_message, PLAN_QOS, REFERENCE_TOPIC,
+    Diagnostics, formation_from, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
     STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
@@ -74,6 +74,7 @@ class PlannerNode(ManagedNode):
         super().__init__('planner', **kwargs)
         self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params)
         self._check_problem(self.params.values())
+        _, self.scaling = formation_from(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
@@ -86,6 +87,7 @@ class PlannerNode(ManagedNode):
         self.last_good: PlanResult | None = None
         self.plans = {'requested': 0, 'published': 0, 'failed': 0}
         self._worker: threading.Thread | None = None
+        self._busy = False
         self._lock = threading.Lock()
         self._progress = ''
         self._planner: Planner | None = None
@@ -105,12 +107,11 @@ class PlannerNode(ManagedNode):
     # ------------------------------------------------------------------ inputs
     def _on_state(self, msg: JointState) -> None:
         try:
-            position, velocity = parse_state_message(msg)
+            x, _, _ = measured_state(msg, self.scaling)
         except StateMessageError as exc:
             self.diagnostics.error(f'ignored state: {exc}')
             return
-        _, scaling = formation_from(self.params.values())
-        self.measured = (state_from_joint_arrays(position, velocity, scaling), msg.header.stamp)
+        self.measured = (x, msg.header.stamp)
 
     def _on_trigger(self, _request, response):
         started, message = self.start_planning('request')
@@ -124,7 +125,7 @@ class PlannerNode(ManagedNode):
     def start_planning(self, why: str) -> tuple[bool, str]:
         """Start a plan in the background; (started, message)."""
         with self._lock:
-            if self._worker is not None and self._worker.is_alive():
+            if self._busy:
                 return False, 'a plan is already being computed'
             values = self.params.values()
             try:
@@ -143,12 +144,19 @@ class PlannerNode(ManagedNode):
                 start = Boundary.from_vector(b.tolist(), theta_1_deg=math.degrees(x[0]))
                 problem = dataclasses.replace(problem, start=start)
             self.plans['requested'] += 1
+            self._busy = True
             self._worker = threading.Thread(
                 target=self._plan, args=(problem, settings, stamp_msg, why), daemon=True)
             self._worker.start()
             return True, f'planning {problem.name} ({why})'
 
     def _plan(self, problem, settings, stamp_msg, why: str) -> None:
+        try:
+            self._solve_and_publish(problem, settings, stamp_msg, why)
+        finally:
+            self._busy = False
+
+    def _solve_and_publish(self, problem, settings, stamp_msg, why: str) -> None:
         t0 = time.monotonic()
 
         def progress(message: str) -> None:
@@ -163,32 +171,35 @@ class PlannerNode(ManagedNode):
         try:
             result = self._planner.plan(problem, progress)
         except Exception as exc:  # a planner bug must not take the node down
-            self.plans['failed'] += 1
             self.diagnostics.error(f'planning crashed: {exc!r}')
+            self._busy = False
+            self.plans['failed'] += 1
             return
         if not result.ok:
-            self.plans['failed'] += 1
             self.diagnostics.error(
                 f'plan {problem.name} not published: {result.status}: {result.message}; '
                 'the last good plan stays in force')
+            self._busy = False
+            self.plans['failed'] += 1
             return
-        _, scaling = formation_from(self.params.values())
+        scaling = self.scaling
         if stamp_msg is None:
             stamp_msg = Time()  # zero: start at the controller's next state
         lengths, reference = trajectory_messages(plan_in_si(result, scaling), stamp_msg)
         self.lengths_pub.publish(lengths)
         self.reference_pub.publish(reference)
         self.last_good = result
-        self.plans['published'] += 1
         progress(f'published: tau_f {result.solution.tau_f:.6g} '
                  f'({scaling.to_seconds(result.solution.tau_f):.1f} s), cost '
                  f'{result.solution.cost:.6g}, validation error '
                  f'{result.validation.max_state_error:.3e}')
+        # Counters last: whoever sees them change may start the next plan at once.
+        self._busy = False
+        self.plans['published'] += 1
 
     # ------------------------------------------------------------------ reporting
     def _publish_diagnostics(self) -> None:
-        busy = self._worker is not None and self._worker.is_alive()
-        self.diagnostics.update_status('OK', 'planning' if busy else 'idle')
+        self.diagnostics.update_status('OK', 'planning' if self._busy else 'idle')
         values = {'progress': self._progress, **self.plans}
         good = self.last_good
         if good is not None:

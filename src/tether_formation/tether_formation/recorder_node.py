@@ -17,10 +17,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from .core import state_from_joint_arrays, TETHER_NAMES
+from .core import TETHER_NAMES
 from .core.run_record import RunRecord
 from .ros_common import (
-    Diagnostics, DIAGNOSTICS_TOPIC, formation_from, FORMATION_SPECS, parse_state_message,
+    Diagnostics, DIAGNOSTICS_TOPIC, formation_from, FORMATION_SPECS, measured_state,
     stamp_ns, STATE_TOPIC, StateMessageError, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
@@ -67,11 +67,10 @@ class RecorderNode(ManagedNode):
 
     def _on_state(self, msg: JointState) -> None:
         try:
-            position, velocity = parse_state_message(msg)
+            x, position, velocity = measured_state(msg, self.scaling)
         except StateMessageError as exc:
             self.diagnostics.error(f'ignored state: {exc}')
             return
-        x = state_from_joint_arrays(position, velocity, self.scaling)
         tensions = np.zeros(3)
         if len(msg.effort) == len(msg.name):
             effort = dict(zip(msg.name, msg.effort))

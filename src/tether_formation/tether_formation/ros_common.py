@@ -16,7 +16,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from .core import FormationModel, JOINT_NAMES, Scaling, TETHER_NAMES
+from .core import (
+    FormationModel, JOINT_NAMES, Scaling, state_from_joint_arrays, TETHER_NAMES,
+)
 from .ros_params import ParamSpec
 
 STATE_TOPIC = 'formation/state'
@@ -160,6 +162,19 @@ def float_array(values: np.ndarray) -> array.array:
     out = array.array('d')
     out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
     return out
+
+
+def measured_state(msg: JointState,
+                   scaling: Scaling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the model state and the SI joint arrays of a formation/state message.
+
+    Raises
+    ------
+    StateMessageError
+        As :func:`parse_state_message`.
+    """
+    position, velocity = parse_state_message(msg)
+    return state_from_joint_arrays(position, velocity, scaling), position, velocity
 
 
 def tension_names_order(names: Sequence[str]) -> list[int]:

@@ -17,11 +17,11 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    LengthProfile, parse_length_trajectory, SingularGeometryError, state_from_joint_arrays,
+    LengthProfile, parse_length_trajectory, SingularGeometryError,
     TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .ros_common import (
-    Diagnostics, float_array, formation_from, FORMATION_SPECS, LENGTHS_TOPIC, parse_state_message,
+    Diagnostics, float_array, formation_from, FORMATION_SPECS, LENGTHS_TOPIC, measured_state,
     PLAN_QOS, seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
@@ -132,7 +132,7 @@ class TensionControllerNode(ManagedNode):
     # ------------------------------------------------------------------ control
     def _on_state(self, msg: JointState) -> None:
         try:
-            position, velocity = parse_state_message(msg)
+            x, _, _ = measured_state(msg, self.scaling)
         except StateMessageError as exc:
             self.counts['rejected_states'] += 1
             self.diagnostics.error(f'rejected state: {exc}')
@@ -144,7 +144,6 @@ class TensionControllerNode(ManagedNode):
                 f'rejected state stamped {t:.3f} s, older than the last one at '
                 f'{self.last_state_time:.3f} s')
             return
-        x = state_from_joint_arrays(position, velocity, self.scaling)
         self.last_state_time, self.last_state_wall = t, time.monotonic()
         if self.hold is None:
             self.hold, _ = self.model.length_state(x)
