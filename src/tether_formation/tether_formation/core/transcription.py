@@ -197,6 +197,9 @@ class HermiteSimpson:
             'ipopt.constr_viol_tol': 1e-10, 'ipopt.acceptable_tol': 1e-7,
             'ipopt.max_wall_time': float(self.max_wall_time_s),
             'ipopt.mu_strategy': 'adaptive',
+            # AMF ordering: on the banded collocation KKT systems MUMPS' automatic choice
+            # needs up to ten times more iterations (inertia corrections) at 400 intervals.
+            'ipopt.mumps_pivot_order': 2,
         }
         if progress is not None:
             opts['iteration_callback'] = _Progress(progress, self._nlp, self)
