@@ -8,6 +8,7 @@ set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 tf_ensure_setup
 tf_activate
-export TF_TEST_DOMAIN_BASE=${TF_TEST_DOMAIN_BASE:-$(( (RANDOM % 8) * 10 + 110 ))}
+# Domain ids above 101 can collide with ephemeral ports on Linux: stay in 20..99.
+export TF_TEST_DOMAIN_BASE=${TF_TEST_DOMAIN_BASE:-$(( (RANDOM % 8) * 10 + 20 ))}
 cd "$TF_ROOT"
 exec python -m pytest "$@"

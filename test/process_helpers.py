@@ -27,7 +27,7 @@ _domains = itertools.count()
 
 def next_domain() -> int:
     """Return a fresh ROS domain id for one test."""
-    base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '120'))
+    base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '20'))
     return base + next(_domains) % 10
 
 

@@ -23,7 +23,7 @@ STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 
 @pytest.fixture(scope='module', autouse=True)
 def ros():
-    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '120')) + 9)
+    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + 9)
     yield
     rclpy.try_shutdown()
 
