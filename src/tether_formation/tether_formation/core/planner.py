@@ -135,12 +135,12 @@ _SOLVER_CACHE: dict[tuple, Any] = {}
 
 
 def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
-         with_solver: bool = True) -> tuple[HermiteSimpson, Any]:
+         with_solver: bool = True, mapped: bool = False) -> tuple[HermiteSimpson, Any]:
     """Return the (cached) NLP of a problem on ``n`` intervals and, if asked, its solver."""
-    key = (problem, n, settings.max_iter, settings.max_wall_time_s)
+    key = (problem, n, settings.max_iter, settings.max_wall_time_s, mapped)
     if key not in _NLP_CACHE:
         _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
-                                         settings.max_wall_time_s)
+                                         settings.max_wall_time_s, mapped)
     nlp = _NLP_CACHE[key]
     if with_solver and key not in _SOLVER_CACHE:
         _SOLVER_CACHE[key] = nlp.solver()
@@ -219,9 +219,10 @@ class Planner:
         say(f'searching {len(thetas)} initial orientations on {s.coarse_intervals} '
             'intervals')
         wait = self._map_async(_solve_start, [(problem, s, th) for th in thetas])
-        # Build the fine NLP and its solver while the workers search.
+        # Build the fine NLP and its solver while the workers search. It is solved once,
+        # from a good guess, so the form that is quick to build wins.
         coarse, _ = _nlp(problem, s.coarse_intervals, s, with_solver=False)
-        fine, fine_solver = _nlp(problem, problem.n_intervals, s)
+        fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True)
         results = wait()
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r[1] == 'converged']

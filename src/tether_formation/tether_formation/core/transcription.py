@@ -89,11 +89,18 @@ class HermiteSimpson:
         IPOPT iteration limit.
     max_wall_time_s : float
         IPOPT wall-time limit.
+    mapped : bool
+        False: one expanded SX graph (fastest per iteration, slowest to build: the
+        search, which solves many times). True: MX graph of calls to the model's mapped
+        SX functions, so derivatives are built per interval (about six times faster to
+        build at 100 intervals, half as fast per iteration: a single refinement solve).
     """
 
     def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
-                 max_iter: int = 3000, max_wall_time_s: float = 600.0) -> None:
+                 max_iter: int = 3000, max_wall_time_s: float = 600.0,
+                 mapped: bool = False) -> None:
         self.problem = problem
+        self.mapped = bool(mapped)
         self.n = int(n_intervals or problem.n_intervals)
         self.model = FormationModel.from_masses(problem.masses)
         self.max_iter, self.max_wall_time_s = max_iter, max_wall_time_s
@@ -102,11 +109,12 @@ class HermiteSimpson:
     # ------------------------------------------------------------------ NLP
     def _build(self) -> None:
         p, n, model = self.problem, self.n, self.model
-        x = ca.SX.sym('X', STATE_SIZE, n + 1)
-        xm = ca.SX.sym('Xm', STATE_SIZE, n)
-        u = ca.SX.sym('U', 3, n + 1)
+        sym = ca.MX if self.mapped else ca.SX
+        x = sym.sym('X', STATE_SIZE, n + 1)
+        xm = sym.sym('Xm', STATE_SIZE, n)
+        u = sym.sym('U', 3, n + 1)
         free_time = p.final_time is None
-        tf = ca.SX.sym('tf') if free_time else ca.SX(p.final_time)
+        tf = sym.sym('tf') if free_time else sym(p.final_time)
         h = tf / n
         um = 0.5 * (u[:, :-1] + u[:, 1:])
         f_nodes = model.dynamics.map(n + 1)(x, u)

@@ -42,10 +42,10 @@ def bench_scaling(config: str, grids=(100, 200, 400)) -> dict:
     result = planner.plan(problem)
     # Every grid starts from the same point: the optimum on the configured grid.
     w = result.solution.decision
-    fine_prev, _ = _nlp(problem, problem.n_intervals, settings)
+    fine_prev, _ = _nlp(problem, problem.n_intervals, settings, mapped=True)
     out = {}
     for n in grids:
-        fine, solver = _nlp(problem, n, settings)
+        fine, solver = _nlp(problem, n, settings, mapped=True)
         guess = _resample(fine_prev, w, fine)
         t0 = time.perf_counter()
         sol = fine.solve(guess, solver=solver)
