@@ -2,8 +2,9 @@
 # Benchmarks (not tests): measured in one run on this machine, reported as ratios.
 #   scripts/bench.sh [--count N]
 # 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor);
-# 2. the lockstep closed loop (simulator <-> tension_controller, recorder listening),
-#    station keeping for two orbits.
+# 2. the lockstep closed loop (simulator <-> tension_controller), station keeping for two
+#    orbits; also once more with the recorder listening.
+# 1 and 2 are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), and the
 #    refinement solve time against n_intervals 100, 200, 400.
@@ -11,7 +12,7 @@
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
-count=5000
+count=3000
 while [ $# -gt 0 ]; do
     case "$1" in
         --count)
@@ -28,33 +29,64 @@ mkdir -p "$out"
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
 
 round_trip() {
-    # $1: executor (events or single_threaded)
+    # $1: executor (events or single_threaded), $2: repetition
     TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip echo &
     local echo_pid=$!
     TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip ping --count "$count" \
-        > "$out/round_trip_$1.json" || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
+        > "$out/round_trip_$1_$2.json" || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
     kill -INT $echo_pid
     wait $echo_pid || true
 }
-echo "[bench] DDS round trip, $count messages each way"
-round_trip events
-round_trip single_threaded
-echo "[bench] lockstep closed loop: station keeping, two orbits"
+closed_loop() {
+    # Simulator and controller alone (the physical loop), two orbits of station keeping.
+    local log="$out/closed_loop_$1.log"
+    "$(tf_exe tension_controller)" --ros-args --params-file "$TF_ROOT/config/station_keeping.yaml" \
+        > "$out/closed_loop_controller_$1.log" 2>&1 &
+    local ctl=$!
+    "$(tf_exe simulator)" --ros-args --params-file "$TF_ROOT/config/station_keeping.yaml" \
+        > "$log" 2>&1 || { kill -INT $ctl; wait $ctl || true; tail -n 20 "$log" >&2; return 1; }
+    kill -INT $ctl
+    wait $ctl || true
+}
+# Interleaved repetitions; the medians are reported (the machine's speed drifts).
+for rep in 1 2 3; do
+    echo "[bench] repetition $rep: DDS round trip ($count messages, both executors) and closed loop"
+    round_trip events "$rep"
+    round_trip single_threaded "$rep"
+    closed_loop "$rep"
+done
+echo "[bench] closed loop with the recorder listening: station keeping, two orbits"
 "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" \
     --out "$out/closed_loop" > "$out/closed_loop.log" 2>&1 \
     || { tail -n 20 "$out/closed_loop.log" >&2; exit 1; }
 
 python - "$out" <<'PY'
-import json, os, platform, sys
+import glob, json, os, platform, re, statistics, sys
 out = sys.argv[1]
-events = json.load(open(os.path.join(out, 'round_trip_events.json')))
-single = json.load(open(os.path.join(out, 'round_trip_single_threaded.json')))
+
+
+def median_of(pattern, key):
+    return statistics.median(json.load(open(p))[key] for p in glob.glob(os.path.join(out, pattern)))
+
+
+def loop_rate(path):
+    text = open(path).read()
+    return float(re.search(r'\(([0-9.]+) steps/s\)', text).group(1))
+
+
+events = {'dds_round_trip_hz': median_of('round_trip_events_*.json', 'dds_round_trip_hz')}
+single = {'dds_round_trip_hz': median_of('round_trip_single_threaded_*.json',
+                                         'dds_round_trip_hz')}
+loops = [loop_rate(p) for p in sorted(glob.glob(os.path.join(out, 'closed_loop_[0-9].log')))]
 loop = json.load(open(os.path.join(out, 'closed_loop', 'summary.json')))
+loop_hz = statistics.median(loops)
 result = {
     'dds_round_trip_hz': events['dds_round_trip_hz'],
     'dds_round_trip_single_threaded_executor_hz': single['dds_round_trip_hz'],
-    'closed_loop_step_hz': loop['step_rate_hz'],
-    'closed_loop_over_round_trip': loop['step_rate_hz'] / events['dds_round_trip_hz'],
+    'closed_loop_step_hz': loop_hz,
+    'closed_loop_over_round_trip': loop_hz / events['dds_round_trip_hz'],
+    'closed_loop_step_hz_runs': loops,
+    'closed_loop_with_recorder_step_hz': loop['step_rate_hz'],
     'closed_loop_steps': loop['steps'],
     'closed_loop_wall_time_s': loop['wall_time_s'],
     'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
@@ -67,6 +99,8 @@ rows = [
     ('raw DDS round trip (SingleThreadedExecutor)',
      f"{result['dds_round_trip_single_threaded_executor_hz']:.0f} Hz"),
     ('lockstep closed-loop step rate', f"{result['closed_loop_step_hz']:.0f} Hz"),
+    ('  ... with the recorder listening',
+     f"{result['closed_loop_with_recorder_step_hz']:.0f} Hz"),
     ('closed loop / raw round trip', f"{result['closed_loop_over_round_trip']:.2f} (aim >= 0.5)"),
     ('two orbits of station keeping', f"{loop['steps']} steps in {loop['wall_time_s']:.1f} s"),
 ]

@@ -280,7 +280,10 @@ class SimulatorNode(ManagedNode):
         self.pending = True
         self._publish_state()
         if self.run_state == 'finished':
-            self._finish(0, f'run complete at {self.time_ns * 1e-9:.3f} s')
+            wall = time.monotonic() - (self.wall_run_start or time.monotonic())
+            rate = self.step_index / wall if wall > 0.0 else 0.0
+            self._finish(0, f'run complete at {self.time_ns * 1e-9:.3f} s: '
+                            f'{self.step_index} steps in {wall:.3f} s wall ({rate:.1f} steps/s)')
 
     def _report_progress(self, end_ns: int) -> None:
         if end_ns <= 0:

@@ -33,6 +33,7 @@ def _echo() -> None:
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
+        executor.shutdown()
         node.destroy_node()
 
 
@@ -65,6 +66,7 @@ def _ping(count: int, warmup: int, timeout: float) -> dict:
         executor.spin_once(timeout_sec=0.1)
     elapsed = time.perf_counter() - state['t0']
     done = state['received'] - warmup
+    executor.shutdown()
     node.destroy_node()
     if done < count:
         raise RuntimeError(f'only {max(done, 0)} of {count} round trips in {timeout} s')
