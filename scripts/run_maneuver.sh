@@ -61,6 +61,8 @@ ovr="$out/overrides.yaml"
     for node in "${nodes[@]}"; do
         lines=()
         [ "$node" = recorder ] && lines+=("    output_dir: '$out'")
+        # The controller and the recorder must both see the first state.
+        [ "$node" = simulator ] && lines+=("    start_after_subscribers: 2")
         for o in "${overrides[@]+"${overrides[@]}"}"; do
             target=''
             rule=$o

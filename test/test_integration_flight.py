@@ -83,7 +83,9 @@ def test_follows_a_published_trajectory(tmp_path):
         probe.wait_for(
             lambda: diag.values('/tension_controller').get('accepted_trajectories') == '1',
             30.0, 'the controller to accept the trajectory')
-        overrides = write_params(str(tmp_path / 'p.yaml'), {'simulator': {'end_time_s': 1800.0}})
+        # Start once the controller and this probe both listen.
+        overrides = write_params(str(tmp_path / 'p.yaml'), {
+            'simulator': {'end_time_s': 1800.0, 'start_after_subscribers': 2}})
         sim = NodeProcess('simulator', domain, str(tmp_path), [STATION_KEEPING, overrides])
         procs.append(sim)
         probe.wait_for(lambda: not sim.alive(), 120.0, 'the simulator to finish')

@@ -72,6 +72,10 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               low=0.01, high=60.0),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
+    ParamSpec('start_after_subscribers', 1,
+              'The run starts (first state published) once formation/state has this many '
+              'subscribers: the controller, plus any recorder that must see every state',
+              '', read_only=True, low=0, high=100),
     ParamSpec('shutdown_at_end', True,
               'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
 )
@@ -131,7 +135,8 @@ class SimulatorNode(ManagedNode):
         initial = state_violations(self.model, self.x, self.limits)
         if initial:
             self._halt('initial state inadmissible: ' + '; '.join(initial))
-        self._publish_state()
+        elif self._listeners_ready():
+            self._publish_state()
         self.get_logger().info(
             f'{p["mode"]} run, control period {p["control_period_s"]} s '
             f'({self.dt:.4e} in tau), end {p["end_time_s"]} s, '
@@ -256,7 +261,7 @@ class SimulatorNode(ManagedNode):
     def _on_free_tick(self) -> None:
         if self.run_state == 'running' and self.held is not None:
             self._advance(self.held)
-        elif self.run_state == 'waiting':
+        elif self.run_state == 'waiting' and self._listeners_ready():
             self._publish_state()  # time stands still until the first command
 
     # ------------------------------------------------------------------ integration
@@ -320,6 +325,8 @@ class SimulatorNode(ManagedNode):
         if self.exit_after is not None and time.monotonic() >= self.exit_after:
             self.request_exit(self._exit_code_pending)
             return
+        if self.run_state == 'waiting' and not self._listeners_ready():
+            return
         if (self.lockstep and self.pending and self.run_state in ('waiting', 'running')
                 and time.monotonic() - self.last_publish_wall
                 > self.params.value('lockstep_resend_s')):
@@ -327,8 +334,16 @@ class SimulatorNode(ManagedNode):
                 self.counts['resends'] += 1
             self._publish_state()
 
+    def _listeners_ready(self) -> bool:
+        return self.state_pub.get_subscription_count() >= self.params.value(
+            'start_after_subscribers')
+
     def _on_diagnostics(self) -> None:
-        if self.run_state == 'waiting':
+        if self.run_state == 'waiting' and not self._listeners_ready():
+            self.diagnostics.update_status(
+                'OK', f'waiting for {self.params.value("start_after_subscribers")} '
+                f'subscribers of formation/state ({self.state_pub.get_subscription_count()})')
+        elif self.run_state == 'waiting':
             self.diagnostics.update_status('OK', 'waiting for the first tension command')
         elif self.run_state == 'running':
             self.diagnostics.update_status('OK', 'running')
