@@ -112,10 +112,10 @@ class SimulatorNode(ManagedNode):
         self.next_marker_wall = 0.0
         self.next_clock_wall = 0.0
         self.next_progress = 0.1
-        self.wall_start = time.monotonic()
         self.wall_run_start: float | None = None
         self.last_publish_wall = 0.0
         self.exit_after: float | None = None
+        self._exit_code_pending = 0
 
         self.state_msg = JointState(name=list(JOINT_NAMES))
         self.effort = np.zeros(len(JOINT_NAMES))
