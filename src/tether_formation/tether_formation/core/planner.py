@@ -135,38 +135,28 @@ _SOLVER_CACHE: dict[tuple, Any] = {}
 
 
 def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
-         with_solver: bool = True, mapped: bool = False) -> tuple[HermiteSimpson, Any]:
+         with_solver: bool = True, mapped: bool = False,
+         warm: bool = False) -> tuple[HermiteSimpson, Any]:
     """Return the (cached) NLP of a problem on ``n`` intervals and, if asked, its solver."""
     key = (problem, n, settings.max_iter, settings.max_wall_time_s, mapped)
     if key not in _NLP_CACHE:
         _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
                                          settings.max_wall_time_s, mapped)
     nlp = _NLP_CACHE[key]
-    if with_solver and key not in _SOLVER_CACHE:
-        _SOLVER_CACHE[key] = nlp.solver()
-    return nlp, _SOLVER_CACHE.get(key)
+    solver_key = key + (warm,)
+    if with_solver and solver_key not in _SOLVER_CACHE:
+        _SOLVER_CACHE[solver_key] = nlp.solver(warm=warm)
+    return nlp, _SOLVER_CACHE.get(solver_key)
 
 
-def _solve_start(args: tuple) -> tuple[float, str, float, np.ndarray, int]:
+def _solve_start(args: tuple) -> tuple:
     problem, settings, theta_0 = args
     nlp, solver = _nlp(problem, settings.coarse_intervals, settings)
     sol = nlp.solve(linear_guess(nlp, theta_0, settings.tau_f_guess), solver=solver)
-    return theta_0, sol.status, sol.cost, sol.decision, sol.iterations
+    return theta_0, sol.status, sol.cost, sol.decision, sol.iterations, sol.lam_g, sol.lam_x
 
 
 # ---------------------------------------------------------------------- planning
-def _resample(coarse: HermiteSimpson, w: np.ndarray, fine: HermiteSimpson) -> np.ndarray:
-    """Warm start on a finer grid: interpolate the coarse solution in normalised time."""
-    from .transcription import interleave
-    x, xm, u, tf = coarse.unpack(w)
-    t_c, states, tensions = interleave(x, xm, u, tf)
-    s_c = t_c / tf
-    s_f = np.linspace(0.0, 1.0, 2 * fine.n + 1)
-    xs = np.array([np.interp(s_f, s_c, row) for row in states])
-    us = np.array([np.interp(s_f, s_c, row) for row in tensions])
-    return fine.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], tf)
-
-
 class Planner:
     """Plans maneuvers; keeps a pool of worker processes between plans.
 
@@ -222,7 +212,7 @@ class Planner:
         # Build the fine NLP and its solver while the workers search. It is solved once,
         # from a good guess, so the form that is quick to build wins.
         coarse, _ = _nlp(problem, s.coarse_intervals, s, with_solver=False)
-        fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True)
+        fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True, warm=True)
         results = wait()
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r[1] == 'converged']
@@ -238,7 +228,12 @@ class Planner:
                               total_time_s=time.perf_counter() - t_start, **common)
         best = min(converged, key=lambda r: r[2])
         say(f'refining the best (cost {best[2]:.6g}) on {problem.n_intervals} intervals')
-        sol = fine.solve(_resample(coarse, best[3], fine), solver=fine_solver)
+        guess, lam_g, lam_x = fine.resample(coarse, best[3], best[5], best[6])
+        sol = fine.solve(guess, solver=fine_solver, lam_g0=lam_g, lam_x0=lam_x)
+        if not sol.converged:
+            say(f'primal-dual warm start ended {sol.status}; retrying from the primal guess')
+            _, cold_solver = _nlp(problem, problem.n_intervals, s, mapped=True)
+            sol = fine.solve(guess, solver=cold_solver)
         say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
             f'{sol.tau_f:.6g}, {sol.iterations} iterations')
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best[0],

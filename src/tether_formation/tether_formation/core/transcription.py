@@ -56,6 +56,8 @@ class Solution:
         Tensions at those times, shape (3, 2N + 1).
     decision : numpy.ndarray
         The raw NLP solution (for warm starts).
+    lam_g, lam_x : numpy.ndarray or None
+        Constraint and bound multipliers (for primal-dual warm starts).
     """
 
     status: str
@@ -69,6 +71,8 @@ class Solution:
     states: np.ndarray
     tensions: np.ndarray
     decision: np.ndarray
+    lam_g: np.ndarray | None = None
+    lam_x: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -124,29 +128,33 @@ class HermiteSimpson:
         defect = x[:, 1:] - x[:, :-1] - h / 6.0 * (f_nodes[:, :-1] + 4.0 * f_mid + f_nodes[:, 1:])
 
         g, lbg, ubg = [], [], []
+        # How each block of constraints is laid out, for moving multipliers between grids:
+        # (rows, where: 'interval' | 'node' | 'end', scales with h).
+        self._g_layout: list[tuple[int, str, bool]] = []
 
-        def add(expr, lo, hi):
+        def add(expr, lo, hi, rows, where, scaled):
             expr = ca.vec(expr)
             g.append(expr)
             lbg.append(np.full(expr.numel(), lo))
             ubg.append(np.full(expr.numel(), hi))
+            self._g_layout.append((rows, where, scaled))
 
-        add(defect_mid, 0.0, 0.0)
-        add(defect, 0.0, 0.0)
+        add(defect_mid, 0.0, 0.0, STATE_SIZE, 'interval', True)
+        add(defect, 0.0, 0.0, STATE_SIZE, 'interval', False)
         rel_lo, rel_hi = (math.radians(v) for v in p.theta_rel_bounds_deg)
-        add(x[0, :] - x[1, :], rel_lo, rel_hi)
-        add(xm[0, :] - xm[1, :], rel_lo, rel_hi)
+        add(x[0, :] - x[1, :], rel_lo, rel_hi, 1, 'node', True)
+        add(xm[0, :] - xm[1, :], rel_lo, rel_hi, 1, 'interval', True)
         if p.closed:
             lam3 = model.lengths.map(n + 1)(x)[0][2, :]
             lam3m = model.lengths.map(n)(xm)[0][2, :]
-            add(lam3, p.min_length, np.inf)
-            add(lam3m, p.min_length, np.inf)
+            add(lam3, p.min_length, np.inf, 1, 'node', True)
+            add(lam3m, p.min_length, np.inf, 1, 'interval', True)
         for col, bnd in ((x[:, 0], p.start), (x[:, n], p.end)):
             if bnd.theta_rel_deg is not None:
                 add(col[0] - col[1], math.radians(bnd.theta_rel_deg),
-                    math.radians(bnd.theta_rel_deg))
+                    math.radians(bnd.theta_rel_deg), 1, 'end', False)
             if bnd.lambda_3 is not None:
-                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3)
+                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3, 1, 'end', False)
 
         # Decision vector and its bounds.
         parts = [ca.vec(x), ca.vec(xm), ca.vec(u)] + ([tf] if free_time else [])
@@ -197,8 +205,9 @@ class HermiteSimpson:
         self._nlp = nlp
         self._unpack = ca.Function('unpack', [w], [x, xm, u, tf])
 
-    def solver(self, progress: Callable[[int, float, float], None] | None = None):
-        """Return the IPOPT solver of this NLP (built on first use)."""
+    def solver(self, progress: Callable[[int, float, float], None] | None = None,
+               warm: bool = False):
+        """Return an IPOPT solver of this NLP (``warm``: for primal-dual warm starts)."""
         opts = {
             'ipopt.print_level': 0, 'print_time': False, 'ipopt.sb': 'yes',
             'ipopt.max_iter': self.max_iter, 'ipopt.tol': 1e-9,
@@ -209,6 +218,13 @@ class HermiteSimpson:
             # needs up to ten times more iterations (inertia corrections) at 400 intervals.
             'ipopt.mumps_pivot_order': 2,
         }
+        if warm:
+            # Start from given multipliers near the optimum: a small barrier and no push
+            # away from active bounds (bang-bang tensions sit on them).
+            opts.update({'ipopt.warm_start_init_point': 'yes', 'ipopt.mu_init': 1e-6,
+                         'ipopt.warm_start_bound_push': 1e-9,
+                         'ipopt.warm_start_mult_bound_push': 1e-9,
+                         'ipopt.warm_start_slack_bound_push': 1e-9})
         if progress is not None:
             opts['iteration_callback'] = _Progress(progress, self._nlp, self)
             opts['iteration_callback_step'] = 5
@@ -232,23 +248,34 @@ class HermiteSimpson:
     # ------------------------------------------------------------------ solve
     def solve(self, guess: np.ndarray,
               progress: Callable[[int, float, float], None] | None = None,
-              solver=None) -> Solution:
-        """Solve from the decision vector ``guess``; failure is a status, not an error."""
+              solver=None, lam_g0: np.ndarray | None = None,
+              lam_x0: np.ndarray | None = None) -> Solution:
+        """Solve from the decision vector ``guess``; failure is a status, not an error.
+
+        ``lam_g0``, ``lam_x0``: multipliers for a solver built with ``warm=True``.
+        """
         solver = solver or self.solver(progress)
         t0 = time.perf_counter()
+        args = {'x0': guess, 'lbx': self.lbx, 'ubx': self.ubx, 'lbg': self.lbg,
+                'ubg': self.ubg}
+        if lam_g0 is not None and lam_x0 is not None:
+            args.update(lam_g0=lam_g0, lam_x0=lam_x0)
         try:
-            out = solver(x0=guess, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            out = solver(**args)
             stats = solver.stats()
             message = str(stats.get('return_status', 'unknown'))
         except RuntimeError as exc:  # evaluation errors (NaN in a derivative) end up here
             out, stats, message = None, {}, f'error: {exc}'
         elapsed = time.perf_counter() - t0
+        lam_g = lam_x = None
         if out is None:
             w = np.asarray(guess, dtype=float)
             cost = float('nan')
         else:
             w = np.asarray(out['x']).ravel()
             cost = float(out['f'])
+            lam_g = np.asarray(out['lam_g']).ravel()
+            lam_x = np.asarray(out['lam_x']).ravel()
         status = 'converged' if message in _CONVERGED else _STATUS.get(message, 'failed')
         x, xm, u, tf = self.unpack(w)
         times, states, tensions = interleave(x, xm, u, tf)
@@ -256,7 +283,59 @@ class HermiteSimpson:
             status=status, message=message, cost=cost, tau_f=tf,
             iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
             constraint_violation=self.violation(w), times=times, states=states,
-            tensions=tensions, decision=w)
+            tensions=tensions, decision=w, lam_g=lam_g, lam_x=lam_x)
+
+    def resample(self, other: 'HermiteSimpson', w: np.ndarray, lam_g: np.ndarray | None = None,
+                 lam_x: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Move a solution of the same problem on another grid onto this one.
+
+        States and tensions are interpolated in normalised time. Multipliers, if given,
+        are interpolated too; those of constraints whose size is proportional to the
+        interval length (midpoint defects, path constraints, interior bounds) are scaled
+        by the ratio of interval lengths, the defect multipliers (costates) are not.
+        """
+        x, xm, u, tf = other.unpack(w)
+        t_c, states, tensions = interleave(x, xm, u, tf)
+        s_c = t_c / tf
+        s_f = np.linspace(0.0, 1.0, 2 * self.n + 1)
+        xs = np.array([np.interp(s_f, s_c, row) for row in states])
+        us = np.array([np.interp(s_f, s_c, row) for row in tensions])
+        w_new = self.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], tf)
+        if lam_g is None or lam_x is None or len(other._g_layout) != len(self._g_layout):
+            return w_new, None, None
+        ratio = other.n / self.n
+        nc, nf = other.n, self.n
+        grids = {'interval': ((np.arange(nc) + 0.5) / nc, (np.arange(nf) + 0.5) / nf),
+                 'node': (np.arange(nc + 1) / nc, np.arange(nf + 1) / nf)}
+        parts, offset = [], 0
+        for rows, where, scaled in other._g_layout:
+            if where == 'end':
+                parts.append(lam_g[offset:offset + rows])
+                offset += rows
+                continue
+            coarse_t, fine_t = grids[where]
+            block = lam_g[offset:offset + rows * coarse_t.size].reshape(coarse_t.size, rows).T
+            offset += rows * coarse_t.size
+            moved = np.array([np.interp(fine_t, coarse_t, r) for r in block])
+            parts.append((moved * (ratio if scaled else 1.0)).T.ravel())
+        lg = np.concatenate(parts)
+        o1 = STATE_SIZE * (nc + 1)
+        o2 = o1 + STATE_SIZE * nc
+        o3 = o2 + 3 * (nc + 1)
+        t_node, f_node = grids['node']
+        t_mid, f_mid = grids['interval']
+        lx_nodes = lam_x[:o1].reshape(nc + 1, STATE_SIZE).T
+        interior = np.array([np.interp(f_node[1:-1], t_node[1:-1], r)
+                             for r in lx_nodes[:, 1:-1]]) * ratio
+        lx_nodes = np.hstack([lx_nodes[:, :1], interior, lx_nodes[:, -1:]])
+        lx_mid = np.array([np.interp(f_mid, t_mid, r)
+                           for r in lam_x[o1:o2].reshape(nc, STATE_SIZE).T]) * ratio
+        lx_u = np.array([np.interp(f_node, t_node, r)
+                         for r in lam_x[o2:o3].reshape(nc + 1, 3).T]) * ratio
+        lx = np.concatenate([lx_nodes.T.ravel(), lx_mid.T.ravel(), lx_u.T.ravel(),
+                             lam_x[o3:]])
+        return w_new, lg, lx
 
     def violation(self, w: np.ndarray) -> float:
         """Largest violation of constraints and bounds at ``w``."""

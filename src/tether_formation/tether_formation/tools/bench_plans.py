@@ -11,7 +11,8 @@ import os
 import sys
 import time
 
-from ..core.planner import _nlp, _resample, Planner
+from ..core.guess import linear_guess
+from ..core.planner import _nlp, Planner
 from ..planner_config import load_planner_values, problem_and_settings
 
 
@@ -36,22 +37,26 @@ def bench_plans(configs: list[str]) -> dict:
 
 
 def bench_scaling(config: str, grids=(100, 200, 400)) -> dict:
-    """Refinement solve time against n_intervals, from the same coarse optimum."""
+    """Time the refinement solve against n_intervals.
+
+    As the planner refines: from the best coarse-grid optimum of the search, with a
+    primal-dual warm start.
+    """
     problem, settings = problem_and_settings(load_planner_values(config))
     planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1}))
     result = planner.plan(problem)
-    # Every grid starts from the same point: the optimum on the configured grid.
-    w = result.solution.decision
-    fine_prev, _ = _nlp(problem, problem.n_intervals, settings, mapped=True)
+    planner.close()
+    coarse, coarse_solver = _nlp(problem, settings.coarse_intervals, settings)
+    start = coarse.solve(linear_guess(coarse, result.chosen_theta_1, settings.tau_f_guess),
+                         solver=coarse_solver)
     out = {}
     for n in grids:
-        fine, solver = _nlp(problem, n, settings, mapped=True)
-        guess = _resample(fine_prev, w, fine)
+        fine, solver = _nlp(problem, n, settings, mapped=True, warm=True)
+        guess, lam_g, lam_x = fine.resample(coarse, start.decision, start.lam_g, start.lam_x)
         t0 = time.perf_counter()
-        sol = fine.solve(guess, solver=solver)
+        sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
         out[str(n)] = {'solve_s': time.perf_counter() - t0, 'iterations': sol.iterations,
-                       'status': sol.status, 'tau_f': sol.tau_f}
-    planner.close()
+                       'status': sol.status, 'tau_f': sol.tau_f, 'cost': sol.cost}
     return out
 
 
