@@ -157,3 +157,28 @@ def test_despin_reshape_reaches_lambda_3(planner):
     assert result.ok, result.message
     assert max(_boundary_errors(result)) < 1e-6
     assert math.isfinite(result.solution.tau_f)
+
+
+def test_resampling_onto_the_same_grid_is_the_identity(deploy):
+    """The multiplier layout survives a round trip (catches a mis-ordered block)."""
+    from tether_formation.core.transcription import HermiteSimpson
+    sol = deploy.solution
+    nlp = HermiteSimpson(deploy.problem, deploy.problem.n_intervals)
+    w, lam_g, lam_x = nlp.resample(nlp, sol.decision, sol.lam_g, sol.lam_x)
+    np.testing.assert_allclose(w, sol.decision, atol=1e-12)
+    np.testing.assert_allclose(lam_g, sol.lam_g, atol=1e-12)
+    np.testing.assert_allclose(lam_x, sol.lam_x, atol=1e-12)
+
+
+def test_primal_dual_warm_start_lands_on_the_same_optimum(deploy):
+    """Refining with moved multipliers and without them gives the same plan."""
+    from tether_formation.core.transcription import HermiteSimpson
+    coarse = HermiteSimpson(deploy.problem, deploy.problem.n_intervals)
+    sol = deploy.solution
+    fine = HermiteSimpson(deploy.problem, 2 * deploy.problem.n_intervals, mapped=True)
+    guess, lam_g, lam_x = fine.resample(coarse, sol.decision, sol.lam_g, sol.lam_x)
+    warm = fine.solve(guess, solver=fine.solver(warm=True), lam_g0=lam_g, lam_x0=lam_x)
+    cold = fine.solve(guess)
+    assert warm.converged and cold.converged
+    assert warm.cost == pytest.approx(cold.cost, rel=1e-7)
+    assert warm.iterations <= cold.iterations
