@@ -168,9 +168,8 @@ class SimulatorNode(ManagedNode):
         self.effort[2:] = self.scaling.to_newtons(self.applied)
         msg.effort = float_array(self.effort)
         self.state_pub.publish(msg)
-        self.last_publish_wall = time.monotonic()
-        now = self.last_publish_wall
-        if now >= self.next_marker_wall or self.run_state in ('finished', 'halted'):
+        self.last_publish_wall = now
+        if now >= self.next_marker_wall or final:
             self._publish_markers(t)
             self.next_marker_wall = now + self.params.value('marker_period_s')
 

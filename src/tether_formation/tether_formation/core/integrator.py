@@ -8,8 +8,8 @@ import numpy as np
 from .compiled import CompiledFunction
 from .model import FormationModel, INPUT_SIZE, STATE_SIZE
 
-# Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45).
-_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+# Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45). The nodes c_i are not
+# needed: with the tensions held the dynamics do not depend on time.
 _A = (
     (),
     (1 / 5,),
