@@ -15,8 +15,7 @@ import yaml
 from .core.maneuvers import build_problem, MANEUVERS
 from .core.planner import SearchSettings
 from .core.problem import ManeuverProblem
-from .core.scaling import Scaling
-from .ros_common import FORMATION_SPECS
+from .ros_common import FORMATION_SPECS, scaling_from
 from .ros_params import ConfigurationError, ParamSpec
 
 
@@ -83,8 +82,7 @@ PLANNER_SPECS = FORMATION_SPECS + (
 
 def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, SearchSettings]:
     """Return the problem and search settings a set of planner parameter values asks for."""
-    scaling = Scaling.create(values['masses_kg'], values['altitude_km'],
-                             values['reference_length_m'])
+    scaling = scaling_from(values)
     config = {
         'maneuver': values['maneuver'], 'masses': scaling.masses_kg,
         'n_intervals': values['n_intervals'], 'min_length': values['min_length'],

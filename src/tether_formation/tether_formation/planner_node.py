@@ -15,7 +15,7 @@ import math
 import threading
 import time
 
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -29,8 +29,8 @@ from .core.problem import Boundary
 from .core.state import boundary_from_state
 from .planner_config import PLANNER_SPECS, problem_and_settings
 from .ros_common import (
-    Diagnostics, formation_from, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
-    STATE_TOPIC, StateMessageError, STREAM_QOS,
+    Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
+    scaling_from, STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -45,18 +45,13 @@ NODE_SPECS = PLANNER_SPECS + (
 )
 
 
-def _duration(seconds_value: float) -> Duration:
-    total_ns = int(round(seconds_value * 1e9))
-    return Duration(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
-
-
 def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, JointTrajectory]:
     """formation/commanded_lengths and formation/reference messages of a plan."""
     lengths = JointTrajectory(joint_names=list(TETHER_NAMES))
     reference = JointTrajectory(joint_names=list(JOINT_NAMES))
     lengths.header.stamp = reference.header.stamp = start_stamp
     for k, t in enumerate(plan.times_s):
-        tfs = _duration(float(t))
+        tfs = duration(float(t))
         lengths.points.append(JointTrajectoryPoint(
             positions=plan.commanded_lengths_m[k].tolist(),
             velocities=plan.commanded_rates_m_s[k].tolist(), time_from_start=tfs))
@@ -74,7 +69,7 @@ class PlannerNode(ManagedNode):
         super().__init__('planner', **kwargs)
         self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params)
         self._check_problem(self.params.values())
-        _, self.scaling = formation_from(self.params.values())
+        self.scaling = scaling_from(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
@@ -94,7 +89,7 @@ class PlannerNode(ManagedNode):
         if self.params.value('plan_on_start'):
             self.start_planning('start-up')
 
-    def _check_problem(self, values: dict) -> str | None:
+    def _check_problem(self, values: dict) -> None:
         try:
             problem, _ = problem_and_settings(values)
         except (ValueError, KeyError) as exc:
@@ -102,7 +97,6 @@ class PlannerNode(ManagedNode):
         reasons = problem.problems()
         if reasons:
             raise ConfigurationError('invalid maneuver: ' + '; '.join(reasons))
-        return None
 
     # ------------------------------------------------------------------ inputs
     def _on_state(self, msg: JointState) -> None:

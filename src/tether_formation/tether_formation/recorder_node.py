@@ -20,8 +20,8 @@ from sensor_msgs.msg import JointState
 from .core import TETHER_NAMES
 from .core.run_record import RunRecord
 from .ros_common import (
-    Diagnostics, DIAGNOSTICS_TOPIC, formation_from, FORMATION_SPECS, measured_state,
-    stamp_ns, STATE_TOPIC, StateMessageError, tension_names_order, TENSION_TOPIC,
+    Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, measured_state, scaling_from, stamp_ns,
+    STATE_TOPIC, StateMessageError, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -48,7 +48,7 @@ class RecorderNode(ManagedNode):
         super().__init__('recorder', **kwargs)
         self.params = ParameterSet(self, RECORDER_SPECS)
         p = self.params.values()
-        self.model, self.scaling = formation_from(p)
+        self.scaling = scaling_from(p)
         self.record = RunRecord()
         self.run_state = 'unknown'
         self.halt_reason = ''

@@ -8,7 +8,7 @@ import os
 import time
 from typing import Any, Mapping, Sequence
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.executors import Executor, SingleThreadedExecutor
@@ -77,21 +77,35 @@ FORMATION_SPECS = (
 )
 
 
+def scaling_from(values: Mapping[str, Any]) -> Scaling:
+    """Return the scaling given by the values of :data:`FORMATION_SPECS`."""
+    return Scaling.create(values['masses_kg'], values['altitude_km'],
+                          values['reference_length_m'])
+
+
 def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
     """Model and scaling from the values of :data:`FORMATION_SPECS`."""
-    scaling = Scaling.create(values['masses_kg'], values['altitude_km'],
-                             values['reference_length_m'])
+    scaling = scaling_from(values)
     return FormationModel.from_masses(scaling.masses_kg), scaling
 
 
-def stamp(seconds: float) -> Time:
+def _sec_nanosec(seconds_value: float) -> dict[str, int]:
+    total_ns = int(round(seconds_value * 1e9))
+    return {'sec': total_ns // 1_000_000_000, 'nanosec': total_ns % 1_000_000_000}
+
+
+def stamp(seconds_value: float) -> Time:
     """builtin_interfaces/Time for a time in seconds (>= 0)."""
-    total_ns = int(round(seconds * 1e9))
-    return Time(sec=total_ns // 1_000_000_000, nanosec=total_ns % 1_000_000_000)
+    return Time(**_sec_nanosec(seconds_value))
 
 
-def seconds(msg_stamp: Time) -> float:
-    """Seconds of a builtin_interfaces/Time."""
+def duration(seconds_value: float) -> Duration:
+    """Return the builtin_interfaces/Duration of a time span in seconds (>= 0)."""
+    return Duration(**_sec_nanosec(seconds_value))
+
+
+def seconds(msg_stamp: Time | Duration) -> float:
+    """Seconds of a builtin_interfaces/Time or Duration."""
     return msg_stamp.sec + 1e-9 * msg_stamp.nanosec
 
 

@@ -102,8 +102,8 @@ class TensionControllerNode(ManagedNode):
         return lam_c, dlam_c, 'following'
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        points = [(p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec,
-                   list(p.positions), list(p.velocities)) for p in msg.points]
+        points = [(seconds(p.time_from_start), list(p.positions), list(p.velocities))
+                  for p in msg.points]
         required = TETHER_NAMES if self.closed else TETHER_NAMES[:2]
         try:
             profile = parse_length_trajectory(msg.joint_names, points, required)
