@@ -182,3 +182,16 @@ def test_primal_dual_warm_start_lands_on_the_same_optimum(deploy):
     assert warm.converged and cold.converged
     assert warm.cost == pytest.approx(cold.cost, rel=1e-7)
     assert warm.iterations <= cold.iterations
+
+
+def test_solver_reports_iteration_progress():
+    """The per-iteration progress callback reports while IPOPT runs and does not disturb it."""
+    from tether_formation.core.guess import linear_guess
+    from tether_formation.core.transcription import HermiteSimpson
+    nlp = HermiteSimpson(build_problem({'maneuver': 'spin_up', 'n_intervals': 20}))
+    reports = []
+    sol = nlp.solve(linear_guess(nlp, 0.5, 1.5),
+                    progress=lambda it, cost, infeasibility: reports.append((it, infeasibility)))
+    assert sol.converged
+    assert reports and reports[-1][0] <= sol.iterations + 5
+    assert reports[-1][1] < reports[0][1] or reports[0][1] < 1e-8

@@ -226,7 +226,10 @@ class HermiteSimpson:
                          'ipopt.warm_start_mult_bound_push': 1e-9,
                          'ipopt.warm_start_slack_bound_push': 1e-9})
         if progress is not None:
-            opts['iteration_callback'] = _Progress(progress, self._nlp, self)
+            # CasADi keeps only a weak reference to a Python callback: hold it here, or it
+            # is collected and IPOPT fails at its first report.
+            self._progress_callback = _Progress(progress, self._nlp, self)
+            opts['iteration_callback'] = self._progress_callback
             opts['iteration_callback_step'] = 5
         return ca.nlpsol('hermite_simpson', 'ipopt', self._nlp, opts)
 
