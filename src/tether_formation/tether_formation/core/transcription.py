@@ -224,7 +224,10 @@ class HermiteSimpson:
             opts.update({'ipopt.warm_start_init_point': 'yes', 'ipopt.mu_init': 1e-6,
                          'ipopt.warm_start_bound_push': 1e-9,
                          'ipopt.warm_start_mult_bound_push': 1e-9,
-                         'ipopt.warm_start_slack_bound_push': 1e-9})
+                         'ipopt.warm_start_slack_bound_push': 1e-9,
+                         # Inertia-free curvature test: near the optimum it spares the
+                         # repeated factorisations of inertia correction on fine grids.
+                         'ipopt.neg_curv_test_tol': 1e-10})
         if progress is not None:
             # CasADi keeps only a weak reference to a Python callback: hold it here, or it
             # is collected and IPOPT fails at its first report.

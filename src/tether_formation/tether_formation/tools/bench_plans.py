@@ -7,6 +7,7 @@ writes the ``plans`` and ``scaling`` entries of results/bench/bench.json.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -36,7 +37,7 @@ def bench_plans(configs: list[str]) -> dict:
     return plans
 
 
-def bench_scaling(config: str, grids=(100, 200, 400)) -> dict:
+def bench_scaling(config: str, grids=(100, 200, 400, 800)) -> dict:
     """Time the refinement solve against n_intervals.
 
     As the planner refines: from the best coarse-grid optimum of the search, with a
@@ -60,6 +61,22 @@ def bench_scaling(config: str, grids=(100, 200, 400)) -> dict:
     return out
 
 
+def growth_exponent(grid: dict) -> dict:
+    """Least-squares slope of log(solve time) against log(n_intervals), in two ranges.
+
+    1 is linear growth. ``from_100`` spans all grids, ``from_200`` leaves out the
+    smallest, whose KKT system still fits the processor caches.
+    """
+    def slope(keys):
+        xs = [math.log(int(k)) for k in keys]
+        ys = [math.log(grid[k]['solve_s']) for k in keys]
+        mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+        return (sum((x - mx) * (y - my) for x, y in zip(xs, ys))
+                / sum((x - mx) ** 2 for x in xs))
+    keys = sorted(grid, key=int)
+    return {'from_100': slope(keys), 'from_200': slope([k for k in keys if int(k) >= 200])}
+
+
 def main(argv: list[str]) -> int:
     """Run both benchmarks and merge them into the bench JSON file."""
     out_path, configs = argv[0], argv[1:]
@@ -74,6 +91,7 @@ def main(argv: list[str]) -> int:
     data['scaling'] = scaling
     data['scaling_ratio_400_over_100'] = {
         name: grid['400']['solve_s'] / grid['100']['solve_s'] for name, grid in scaling.items()}
+    data['scaling_exponent'] = {name: growth_exponent(grid) for name, grid in scaling.items()}
     with open(out_path, 'w', encoding='utf-8') as f:
         json.dump(data, f, indent=2)
     print('| plan | cold s | warm s | status |')
@@ -87,6 +105,9 @@ def main(argv: list[str]) -> int:
             print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} |")
         print(f"| {name} | 400/100 | {data['scaling_ratio_400_over_100'][name]:.2f} "
               '(linear: 4.0) | |')
+        exponent = data['scaling_exponent'][name]
+        print(f"| {name} | exponent | {exponent['from_100']:.2f} (all), "
+              f"{exponent['from_200']:.2f} (200-800); linear: 1.0 | |")
     return 0
 
 
