@@ -26,3 +26,30 @@ planner:
     validation:
       control_period_s: 1.0
       tolerance: 0.02
+
+# How scripts/run_maneuver.sh flies this file: the plan, then station keeping for
+# settle_time_s. initial.* is the maneuver's start, used with --start measured (the
+# planner then plans from the simulator's held first state); with --start plan the
+# simulator starts from the plan's first state instead.
+simulator:
+  ros__parameters:
+    initial:
+      theta_1_deg: 0.0
+      theta_rel_deg: -120.0
+      spin_rates: [1.0, 1.0]
+      lengths: [1.0, 1.0]
+      length_rates: [0.0, 0.0]
+    control_period_s: 1.0
+    mode: lockstep
+    # A quarter orbit at 500 km.
+    settle_time_s: 1419.0
+
+tension_controller:
+  ros__parameters:
+    use_sim_time: true
+    tension_min: 0.0
+    tension_max: 1000.0
+
+recorder:
+  ros__parameters:
+    use_sim_time: true

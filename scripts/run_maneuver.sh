@@ -1,13 +1,20 @@
 #!/usr/bin/env bash
-# Fly one run: start the nodes with a parameter file, fly to the end time, stop everything.
+# Fly one run: start the nodes with a parameter file, fly it, stop everything, report.
 #
-#   scripts/run_maneuver.sh CONFIG [--out DIR] [--timeout SECONDS] [name:=value ...]
+#   scripts/run_maneuver.sh CONFIG [--out DIR] [--start plan|measured] [--timeout SECONDS]
+#                           [name:=value ...]
 #
-# CONFIG   a ROS 2 parameter file (config/*.yaml)
-# --out    output directory (default results/<config name>); gets summary.json and logs/
+# CONFIG   a ROS 2 parameter file (config/*.yaml). A maneuver file (one with a planner
+#          section) also starts the planner: the validated plan is flown, then the final
+#          lengths are held for the simulator's settle_time_s.
+# --out    output directory (default results/<config name>): summary.json, bag/ (rosbag2,
+#          MCAP), logs/, and for maneuvers plan.json, report.md and the flight figures
+# --start  plan (default): the simulator starts from the plan's first state;
+#          measured: the planner plans from the simulator's (held) initial state
 # --timeout  wall-time limit of the run in seconds (default 1800)
 # name:=value        override a parameter of every node that declares it
-# node:name:=value   override a parameter of one node (simulator, tension_controller, recorder)
+# node:name:=value   override a parameter of one node (simulator, tension_controller,
+#                    recorder, planner)
 #
 # Executables are started exactly as `ros2 run tether_formation <name>` would start them.
 # ROS_DOMAIN_ID is random unless set; discovery stays on localhost unless
@@ -16,17 +23,23 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
 
 config=''
 out=''
 timeout_s=1800
+start_mode=plan
 overrides=()
 while [ $# -gt 0 ]; do
     case "$1" in
         -h|--help) usage; exit 0 ;;
         --out) [ $# -ge 2 ] || die '--out needs a directory'; out=$2; shift 2 ;;
+        --start)
+            [ $# -ge 2 ] || die '--start needs plan or measured'
+            case "$2" in plan|measured) start_mode=$2 ;;
+                *) die "--start: '$2' is neither plan nor measured" ;; esac
+            shift 2 ;;
         --timeout)
             [ $# -ge 2 ] || die '--timeout needs a number of seconds'
             [[ "$2" =~ ^[0-9]+$ ]] && [ "$2" -gt 0 ] || die "--timeout: '$2' is not a positive integer"
@@ -47,12 +60,24 @@ config=$(cd "$(dirname "$config")" && pwd)/$(basename "$config")
 [ -n "$out" ] || out="$TF_ROOT/results/$(basename "$config" .yaml)"
 mkdir -p "$out/logs"
 out=$(cd "$out" && pwd)
+# The directory belongs to this script: a bag from an earlier run into it is replaced.
+rm -rf "$out/bag"
 
 tf_ensure_setup
 tf_activate
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
 
+# A maneuver file has a planner section naming the maneuver.
+maneuver=$(python - "$config" <<'PY'
+import sys, yaml
+with open(sys.argv[1], encoding='utf-8') as f:
+    doc = yaml.safe_load(f) or {}
+params = (doc.get('planner') or {}).get('ros__parameters') or {}
+print(params.get('maneuver', ''))
+PY
+) || die "CONFIG '$config' is not a readable YAML parameter file"
 nodes=(recorder tension_controller simulator)
+[ -z "$maneuver" ] || nodes=(recorder planner tension_controller simulator)
 # Node-specific entries win over wildcard ones in ROS parameter files, so each override
 # is written into the section of every node it applies to.
 ovr="$out/overrides.yaml"
@@ -61,8 +86,17 @@ ovr="$out/overrides.yaml"
     for node in "${nodes[@]}"; do
         lines=()
         [ "$node" = recorder ] && lines+=("    output_dir: '$out'")
-        # The controller and the recorder must both see the first state.
-        [ "$node" = simulator ] && lines+=("    start_after_subscribers: 2")
+        # Every listener (controller, recorder and planner) must see the first state.
+        [ "$node" = simulator ] && lines+=("    start_after_subscribers: $((${#nodes[@]} - 1))")
+        if [ -n "$maneuver" ]; then
+            case "$node" in
+                planner) lines+=("    plan_file: '$out/plan.json'"
+                                 "    start_from: $([ "$start_mode" = plan ] && echo config || echo measured)") ;;
+                simulator) lines+=("    stop_after_plan: true"
+                                   "    initial.source: $([ "$start_mode" = plan ] && echo plan || echo config)") ;;
+                tension_controller) lines+=("    wait_for_plan: true") ;;
+            esac
+        fi
         for o in "${overrides[@]+"${overrides[@]}"}"; do
             target=''
             rule=$o
@@ -108,7 +142,7 @@ stop_all() {
 }
 interrupted() {
     echo "run_maneuver.sh: interrupted; stopping the nodes" >&2
-    stop_all simulator tension_controller recorder
+    stop_all simulator tension_controller planner recorder
     exit 130
 }
 trap interrupted INT TERM
@@ -116,8 +150,8 @@ trap interrupted INT TERM
 args=(--ros-args --params-file "$config" --params-file "$ovr")
 echo "[run] $(basename "$config") -> $out (ROS_DOMAIN_ID=$ROS_DOMAIN_ID)"
 for node in "${nodes[@]}"; do
-    if [ "$node" = simulator ]; then
-        # The simulator's progress lines go to the terminal too.
+    if [ "$node" = simulator ] || [ "$node" = planner ]; then
+        # Progress lines of the planner and the simulator go to the terminal too.
         "$(tf_exe "$node")" "${args[@]}" > >(tee "$out/logs/$node.log") 2>&1 &
     else
         "$(tf_exe "$node")" "${args[@]}" > "$out/logs/$node.log" 2>&1 &
@@ -133,20 +167,22 @@ while [ -z "$sim_rc" ]; do
         wait "${pids[simulator]}" || sim_rc=$?
         break
     fi
-    for node in recorder tension_controller; do
+    for node in "${nodes[@]}"; do
+        [ "$node" != simulator ] && [ -n "${pids[$node]}" ] || continue
         if ! kill -0 "${pids[$node]}" 2>/dev/null; then
             wait "${pids[$node]}" && rc=0 || rc=$?
-            if [ "$node" = tension_controller ] || [ "$rc" -ne 0 ]; then
+            pids[$node]=''
+            if [ "$node" != recorder ] || [ "$rc" -ne 0 ]; then
                 echo "run_maneuver.sh: $node exited early (status $rc); see $out/logs/$node.log" >&2
                 tail -n 5 "$out/logs/$node.log" >&2 || true
-                stop_all simulator tension_controller recorder
+                stop_all simulator tension_controller planner recorder
                 exit 1
             fi
         fi
     done
     if [ $((SECONDS - start)) -ge "$timeout_s" ]; then
         echo "run_maneuver.sh: run exceeded --timeout $timeout_s s; stopping" >&2
-        stop_all simulator tension_controller recorder
+        stop_all simulator tension_controller planner recorder
         exit 124
     fi
     sleep 0.2
@@ -155,7 +191,7 @@ pids[simulator]=''
 
 # The recorder stops by itself once it has the simulator's final state.
 for _ in $(seq 100); do kill -0 "${pids[recorder]}" 2>/dev/null || break; sleep 0.1; done
-stop_all recorder tension_controller
+stop_all recorder tension_controller planner
 trap - INT TERM
 
 if [ "$sim_rc" -eq 2 ]; then
@@ -181,4 +217,11 @@ if s.get('halt_reason'):
     print(f"[run] halted: {s['halt_reason']}")
 print(f'[run] summary: {sys.argv[1]}')
 PY
+if [ -n "$maneuver" ]; then
+    if [ ! -f "$out/plan.json" ]; then
+        echo "run_maneuver.sh: the planner published no plan; see $out/logs/planner.log" >&2
+        exit 1
+    fi
+    python -m tether_formation.tools.flight_report "$out" --start "$start_mode" || exit 1
+fi
 exit "$sim_rc"

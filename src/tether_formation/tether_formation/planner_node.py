@@ -27,6 +27,7 @@ from .core.plan_export import plan_in_si, PlanSI
 from .core.planner import Planner, PlanResult
 from .core.problem import Boundary
 from .core.state import boundary_from_state
+from .json_file import write_json
 from .planner_config import PLANNER_SPECS, problem_and_settings
 from .ros_common import (
     Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
@@ -36,7 +37,11 @@ from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 
 NODE_SPECS = PLANNER_SPECS + (
-    ParamSpec('plan_on_start', True, 'Plan once at start-up'),
+    ParamSpec('plan_on_start', True,
+              'Plan once at start-up (with start_from measured: on the first state)'),
+    ParamSpec('plan_file', '',
+              'Write the figures of each published plan (plan.json content) to this file; '
+              'empty: none'),
     ParamSpec('start_from', 'config',
               'Plan from the configured start (config) or the latest formation/state '
               '(measured)', choices=('config', 'measured')),
@@ -86,8 +91,13 @@ class PlannerNode(ManagedNode):
         self._lock = threading.Lock()
         self._progress = ''
         self._planner: Planner | None = None
+        self._plan_on_first_state = False
         if self.params.value('plan_on_start'):
-            self.start_planning('start-up')
+            if self.params.value('start_from') == 'measured':
+                self._plan_on_first_state = True
+                self._progress = 'waiting for the first formation/state'
+            else:
+                self.start_planning('start-up')
 
     def _check_problem(self, values: dict) -> None:
         try:
@@ -106,6 +116,9 @@ class PlannerNode(ManagedNode):
             self.diagnostics.error(f'ignored state: {exc}')
             return
         self.measured = (x, msg.header.stamp)
+        if self._plan_on_first_state:
+            self._plan_on_first_state = False
+            self.start_planning('start-up, from the first measured state')
 
     def _on_trigger(self, _request, response):
         started, message = self.start_planning('request')
@@ -183,6 +196,7 @@ class PlannerNode(ManagedNode):
         self.lengths_pub.publish(lengths)
         self.reference_pub.publish(reference)
         self.last_good = result
+        self._write_plan_file(result)
         progress(f'published: tau_f {result.solution.tau_f:.6g} '
                  f'({scaling.to_seconds(result.solution.tau_f):.1f} s), cost '
                  f'{result.solution.cost:.6g}, validation error '
@@ -190,6 +204,17 @@ class PlannerNode(ManagedNode):
         # Counters last: whoever sees them change may start the next plan at once.
         self._busy = False
         self.plans['published'] += 1
+
+    def _write_plan_file(self, result: PlanResult) -> None:
+        path = self.params.value('plan_file')
+        if not path:
+            return
+        summary = result.summary()
+        summary['parameters'] = self.params.values()
+        try:
+            write_json(path, summary)
+        except OSError as exc:
+            self.diagnostics.error(f'plan_file: cannot write {path}: {exc}')
 
     # ------------------------------------------------------------------ reporting
     def _publish_diagnostics(self) -> None:

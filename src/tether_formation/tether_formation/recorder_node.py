@@ -1,30 +1,37 @@
-"""``recorder``: listens to a run and writes its summary when it is stopped.
+"""``recorder``: records a run into a rosbag2 bag and writes its summary when it stops.
 
-Subscribes to formation/state and formation/tension_cmd, matches each command with the
-state it answers, and on shutdown (Ctrl-C, SIGTERM or end of the simulator's run) writes
-``<output_dir>/summary.json``.
+Records the formation topics, /clock and /diagnostics into ``<output_dir>/bag`` (MCAP
+storage, the bytes as DDS delivered them). It also matches each formation/tension_cmd
+with the state it answers and, on shutdown (Ctrl-C, SIGTERM or the end of the
+simulator's run), closes the bag and writes ``<output_dir>/summary.json``.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
+from .bag_file import BagTopic, BagWriter
 from .core import TETHER_NAMES
 from .core.run_record import RunRecord
+from .json_file import write_json
 from .ros_common import (
-    Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, measured_state, scaling_from, stamp_ns,
-    STATE_TOPIC, StateMessageError, tension_names_order, TENSION_TOPIC,
+    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, MARKERS_TOPIC,
+    measured_state, PLAN_QOS, REFERENCE_TOPIC, scaling_from, stamp_ns, STATE_TOPIC,
+    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
-from .ros_params import ParameterSet, ParamSpec
+from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
@@ -38,7 +45,38 @@ RECORDER_SPECS = FORMATION_SPECS + (
               read_only=True),
     ParamSpec('stop_with_simulator', True,
               'Exit once the simulator reports its run finished or halted'),
+    ParamSpec('bag.enabled', True, 'Record the run into a rosbag2 bag (MCAP storage)',
+              read_only=True),
+    ParamSpec('bag.path', '',
+              'Bag directory, which must not exist yet (empty: <output_dir>/bag)',
+              read_only=True),
 )
+
+_OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# topic, message class, subscription QoS, offered QoS stored in the bag
+_RECORDED = (
+    (STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (TENSION_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (LENGTHS_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
+    (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
+    (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
+    (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
+    (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),
+)
+
+
+def _msgtype(cls) -> str:
+    module = cls.__module__.split('.')  # e.g. sensor_msgs.msg._joint_state
+    return f'{module[0]}/msg/{cls.__name__}'
+
+
+def _bag_topic(name: str, cls, offered: QoSProfile) -> BagTopic:
+    return BagTopic(name, _msgtype(cls),
+                    reliable=offered.reliability == ReliabilityPolicy.RELIABLE,
+                    transient_local=offered.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                    depth=offered.depth)
 
 
 class RecorderNode(ManagedNode):
@@ -56,14 +94,38 @@ class RecorderNode(ManagedNode):
         self.final_stamp_ns: int | None = None
         self.stop_deadline: float | None = None
         self.written = False
-        self.create_subscription(JointState, STATE_TOPIC, self._on_state, RECORD_QOS)
-        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, RECORD_QOS)
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, 50)
+        self.bag: BagWriter | None = None
+        if p['bag.enabled']:
+            self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
+        handlers = {STATE_TOPIC: self._on_state, TENSION_TOPIC: self._on_command,
+                    DIAGNOSTICS_TOPIC: self._on_diagnostics}
+        # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
+        # summary needs is deserialised.
+        for topic, cls, qos, _ in _RECORDED:
+            name = self.resolve_topic_name(topic)
+            self.create_subscription(
+                cls, topic, self._recorder(name, cls, handlers.get(topic)), qos, raw=True)
         self.diagnostics = Diagnostics(self)
         self.diagnostics.update_status('OK', 'recording')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.create_timer(0.05, self._check_stop, clock=steady)
+
+    def _open_bag(self, path: str) -> BagWriter:
+        topics = [_bag_topic(self.resolve_topic_name(topic), cls, offered)
+                  for topic, cls, _, offered in _RECORDED]
+        try:
+            return BagWriter(path, topics)
+        except (FileExistsError, OSError) as exc:
+            raise ConfigurationError(f'bag.path: cannot record: {exc}') from exc
+
+    def _recorder(self, name: str, cls, handler):
+        def on_message(data: bytes) -> None:
+            if self.bag is not None and not self.bag.closed:
+                self.bag.write(name, time.time_ns(), data)
+            if handler is not None:
+                handler(deserialize_message(data, cls))
+        return on_message
 
     def _on_state(self, msg: JointState) -> None:
         try:
@@ -129,22 +191,22 @@ class RecorderNode(ManagedNode):
             summary['steps'] = int(self.sim_values['steps'])
         summary['run_state'] = self.run_state
         summary['halt_reason'] = self.halt_reason
+        if self.bag is not None:
+            summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',
+                              'messages': dict(self.bag.counts)}
         summary['units'] = {
             'lengths': 'L', 'length_rates': 'w L', 'spin_rates': 'rev/orbit (w)',
             'tensions': 'm w^2 L', 'reference_length_m': self.scaling.reference_length_m,
             'orbit_rate_rad_s': self.scaling.rate, 'tension_unit_n': self.scaling.tension_unit_n,
             'tethers': list(TETHER_NAMES)}
-        path = os.path.join(out_dir, 'summary.json')
-        tmp = path + '.tmp'
-        with open(tmp, 'w', encoding='utf-8') as f:
-            json.dump(summary, f, indent=2)
-            f.write('\n')
-        os.replace(tmp, path)
+        path = write_json(os.path.join(out_dir, 'summary.json'), summary)
         self.written = True
         return path
 
     def on_shutdown(self) -> None:
-        """Write the summary whatever ended the run."""
+        """Close the bag and write the summary whatever ended the run."""
+        if self.bag is not None:
+            self.bag.close()
         if not self.written:
             path = self.write_summary()
             print(f'[recorder] wrote {path} ({self.record.states} states)', flush=True)

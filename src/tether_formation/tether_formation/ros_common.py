@@ -15,6 +15,7 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
     FormationModel, JOINT_NAMES, Scaling, state_from_joint_arrays, TETHER_NAMES,
@@ -189,6 +190,29 @@ def measured_state(msg: JointState,
     """
     position, velocity = parse_state_message(msg)
     return state_from_joint_arrays(position, velocity, scaling), position, velocity
+
+
+def reference_start(msg: JointTrajectory,
+                    scaling: Scaling) -> tuple[np.ndarray, float, float]:
+    """Start state, duration (s) and start stamp (s, 0: now) of a formation/reference plan.
+
+    Raises
+    ------
+    StateMessageError
+        For an empty plan, times that do not increase, or a first point that is not a
+        valid formation state (the reasons of :func:`parse_state_message`).
+    """
+    if not msg.points:
+        raise StateMessageError('reference has no points')
+    times = np.array([seconds(p.time_from_start) for p in msg.points])
+    if times[0] != 0.0 or np.any(np.diff(times) <= 0.0):
+        raise StateMessageError(
+            'reference time_from_start must start at 0 and increase strictly')
+    first = msg.points[0]
+    state = JointState(name=list(msg.joint_names), position=list(first.positions),
+                       velocity=list(first.velocities))
+    x, _, _ = measured_state(state, scaling)
+    return x, float(times[-1]), seconds(msg.header.stamp)
 
 
 def tension_names_order(names: Sequence[str]) -> list[int]:

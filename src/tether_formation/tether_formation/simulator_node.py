@@ -16,6 +16,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
@@ -24,13 +25,17 @@ from .core import (
 )
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, float_array, formation_from, FORMATION_SPECS, MARKERS_TOPIC,
-    ORBITAL_FRAME, stamp, stamp_ns, STATE_TOPIC, STREAM_QOS, tension_names_order,
-    TENSION_TOPIC,
+    ORBITAL_FRAME, PLAN_QOS, reference_start, REFERENCE_TOPIC, stamp, stamp_ns, STATE_TOPIC,
+    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
 
 SIMULATOR_SPECS = FORMATION_SPECS + (
+    ParamSpec('initial.source', 'config',
+              'Start from the initial.* parameters (config) or from the first point of the '
+              'plan on formation/reference (plan; the run waits for it)',
+              read_only=True, choices=('config', 'plan')),
     ParamSpec('initial.theta_1_deg', 0.0, 'Initial angle of tether 1 from the local vertical',
               'deg', read_only=True, low=-360.0, high=360.0),
     ParamSpec('initial.theta_rel_deg', -120.0, 'Initial theta_1 - theta_2 (-120: equilateral)',
@@ -50,6 +55,12 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               '', low=1e-3, high=1e6),
     ParamSpec('end_time_s', 0.0, 'Simulated time at which the run ends; 0 runs until stopped',
               's', low=0.0, high=1e9),
+    ParamSpec('stop_after_plan', False,
+              'End the run settle_time_s after the end of the plan on formation/reference '
+              '(instead of at end_time_s)'),
+    ParamSpec('settle_time_s', 0.0,
+              'Station keeping after the plan before the run ends (stop_after_plan)', 's',
+              low=0.0, high=1e9),
     ParamSpec('integrator.rel_tol', 1e-10, 'CVODES relative tolerance', '',
               read_only=True, low=1e-14, high=1e-3),
     ParamSpec('integrator.abs_tol', 1e-12, 'CVODES absolute tolerance', '',
@@ -106,7 +117,9 @@ class SimulatorNode(ManagedNode):
         self.held: np.ndarray | None = None
         self.last_command_ns = -1
         self.pending = True
-        self.run_state = 'waiting'
+        self.from_plan = p['initial.source'] == 'plan'
+        self.run_state = 'waiting_for_plan' if self.from_plan else 'waiting'
+        self.plan_end_ns: int | None = None
         self.halt_reason = ''
         self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0}
         self.next_marker_wall = 0.0
@@ -123,6 +136,9 @@ class SimulatorNode(ManagedNode):
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
+        if self.from_plan or p['stop_after_plan']:
+            self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
+                                     PLAN_QOS)
         self.diagnostics = Diagnostics(self)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
@@ -132,16 +148,48 @@ class SimulatorNode(ManagedNode):
             self.free_timer = self.create_timer(
                 p['control_period_s'] / p['real_time_factor'], self._on_free_tick, clock=steady)
 
+        if not self.from_plan:
+            self._start()
+        end = 'settle_time_s after the plan' if p['stop_after_plan'] else \
+            f'{p["end_time_s"]} s'
+        self.get_logger().info(
+            f'{p["mode"]} run, control period {p["control_period_s"]} s '
+            f'({self.dt:.4e} in tau), end {end}, orbit {self.scaling.orbit_period_s:.1f} s, '
+            f'tension unit {self.scaling.tension_unit_n:.4g} N; waiting for '
+            + ('the plan on formation/reference' if self.from_plan else 'tension commands'))
+
+    def _start(self) -> None:
+        """Check the initial state and publish it once the listeners are there."""
+        self.lengths = self.model.length_state(self.x)
         initial = state_violations(self.model, self.x, self.limits)
         if initial:
             self._halt('initial state inadmissible: ' + '; '.join(initial))
         elif self._listeners_ready():
             self._publish_state()
-        self.get_logger().info(
-            f'{p["mode"]} run, control period {p["control_period_s"]} s '
-            f'({self.dt:.4e} in tau), end {p["end_time_s"]} s, '
-            f'orbit {self.scaling.orbit_period_s:.1f} s, '
-            f'tension unit {self.scaling.tension_unit_n:.4g} N; waiting for tension commands')
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        try:
+            x0, duration_s, start_s = reference_start(msg, self.scaling)
+        except StateMessageError as exc:
+            self.counts['rejected'] += 1
+            self.diagnostics.error(f'rejected plan on formation/reference: {exc}')
+            return
+        if self.run_state in ('finished', 'halted'):
+            return
+        # A plan stamped zero starts with the run (or now, if the run is under way).
+        start_ns = int(round(start_s * 1e9)) if start_s > 0.0 else self.time_ns
+        if self.params.value('stop_after_plan'):
+            settle_ns = int(round(self.params.value('settle_time_s') * 1e9))
+            self.plan_end_ns = start_ns + int(round(duration_s * 1e9)) + settle_ns
+            self.get_logger().info(
+                f'plan of {duration_s:.1f} s starting at {start_ns * 1e-9:.3f} s; the run '
+                f'ends at {self.plan_end_ns * 1e-9:.3f} s')
+        if self.run_state == 'waiting_for_plan':
+            self.x = x0
+            self.run_state = 'waiting'
+            self.get_logger().info(
+                f'initial state from the plan: {np.round(x0, 6).tolist()}')
+            self._start()
 
     # ------------------------------------------------------------------ time and output
     @property
@@ -150,6 +198,8 @@ class SimulatorNode(ManagedNode):
         return self.step_index * self.period_ns
 
     def _end_ns(self) -> int:
+        if self.params.value('stop_after_plan'):
+            return -1 if self.plan_end_ns is None else self.plan_end_ns
         end = self.params.value('end_time_s')
         return int(round(end * 1e9)) if end > 0.0 else -1
 
@@ -218,7 +268,7 @@ class SimulatorNode(ManagedNode):
         return self.scaling.to_u(effort)
 
     def _on_command(self, msg: JointState) -> None:
-        if self.run_state in ('finished', 'halted'):
+        if self.run_state in ('finished', 'halted', 'waiting_for_plan'):
             return
         u = self._parse_command(msg)
         if u is None:
@@ -324,7 +374,8 @@ class SimulatorNode(ManagedNode):
         if self.exit_after is not None and time.monotonic() >= self.exit_after:
             self.request_exit(self._exit_code_pending)
             return
-        if self.run_state == 'waiting' and not self._listeners_ready():
+        if self.run_state == 'waiting_for_plan' or (
+                self.run_state == 'waiting' and not self._listeners_ready()):
             return
         if (self.lockstep and self.pending and self.run_state in ('waiting', 'running')
                 and time.monotonic() - self.last_publish_wall
@@ -338,7 +389,9 @@ class SimulatorNode(ManagedNode):
             'start_after_subscribers')
 
     def _on_diagnostics(self) -> None:
-        if self.run_state == 'waiting' and not self._listeners_ready():
+        if self.run_state == 'waiting_for_plan':
+            self.diagnostics.update_status('OK', 'waiting for the plan on formation/reference')
+        elif self.run_state == 'waiting' and not self._listeners_ready():
             self.diagnostics.update_status(
                 'OK', f'waiting for {self.params.value("start_after_subscribers")} '
                 f'subscribers of formation/state ({self.state_pub.get_subscription_count()})')

@@ -4,7 +4,8 @@ Answers every formation/state with a formation/tension_cmd stamped like the stat
 command carries the tensions (effort, N) and, for anyone checking the tracking, the
 commanded lengths and rates the law used (position, m; velocity, m/s). The commanded
 lengths follow formation/commanded_lengths; before any trajectory the controller holds
-the lengths it first measured, after a trajectory it holds its final lengths.
+the lengths it first measured (or, with ``wait_for_plan``, sends nothing), after a trajectory
+it holds its final lengths.
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ CONTROLLER_SPECS = FORMATION_SPECS + (
     ParamSpec('tension_min', 0.0, 'Lower tension limit (a tether cannot push)', 'm w^2 L',
               low=0.0, high=1e6),
     ParamSpec('tension_max', 1000.0, 'Upper tension limit', 'm w^2 L', low=0.0, high=1e9),
+    ParamSpec('wait_for_plan', False,
+              'Send no command before a commanded-length trajectory has arrived: a lockstep '
+              'simulation holds its first state until then'),
     ParamSpec('state_timeout_s', 5.0,
               'Wall time without a state after which the controller reports STALE', 's',
               low=0.01, high=3600.0),
@@ -149,6 +153,9 @@ class TensionControllerNode(ManagedNode):
             self.hold, _ = self.model.length_state(x)
             self.get_logger().info(
                 f'holding the measured lengths {np.round(self.hold, 6).tolist()} L')
+        if self.profile is None and self.params.value('wait_for_plan'):
+            self.phase = 'waiting for a plan'
+            return
         if self.profile_pending_start:
             self.profile_start, self.profile_pending_start = t, False
         lam_c, dlam_c, phase = self._commanded(t)

@@ -103,6 +103,9 @@ class PlanResult:
                        'cost_spread': (max(self.start_costs) - min(self.start_costs))
                        if self.start_costs else None},
             'total_time_s': self.total_time_s, 'search_time_s': self.search_time_s,
+            'start_conditions': self.problem.start.as_dict(),
+            'end_conditions': self.problem.end.as_dict(),
+            'final_time': self.problem.final_time, 'cost_kind': self.problem.cost,
         }
         sol = self.solution
         if sol is not None:

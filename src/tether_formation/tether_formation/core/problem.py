@@ -10,7 +10,12 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Optional, Sequence
 
+from .state import lambda_3 as third_length, relative_angle
+
 Value = Optional[float]
+# Names of the components of the 7-vector form, in order.
+BOUNDARY_KEYS = ('theta_rel_deg', 'spin_rate_1', 'spin_rate_2', 'length_1', 'length_2',
+                 'length_rate_1', 'length_rate_2')
 
 
 @dataclass(frozen=True)
@@ -58,12 +63,39 @@ class Boundary:
         """Return the 7-vector form (``None`` where free)."""
         return [self.theta_rel_deg, *self.spin_rates, *self.lengths, *self.length_rates]
 
+    def as_dict(self) -> dict[str, object]:
+        """JSON form: the 7-vector (null where free) with ``lambda_3`` and ``theta_1_deg``."""
+        return {'vector': self.vector(), 'lambda_3': self.lambda_3,
+                'theta_1_deg': self.theta_1_deg}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> 'Boundary':
+        """Inverse of :meth:`as_dict`."""
+        return cls.from_vector(data['vector'], data.get('lambda_3'), data.get('theta_1_deg'))
+
+    def errors(self, x: Sequence[float]) -> dict[str, float]:
+        """Absolute error of a state against each fixed condition.
+
+        Keys are the condition names (``theta_rel_deg`` in deg, ``spin_rate_j`` in
+        rev/orbit, ``length_j`` and ``lambda_3`` in L, ``length_rate_j`` in w L); free
+        components are left out.
+        """
+        x = [float(v) for v in x]
+        actual = {
+            'theta_rel_deg': math.degrees(relative_angle(x)),
+            'spin_rate_1': x[4], 'spin_rate_2': x[5], 'length_1': x[2], 'length_2': x[3],
+            'length_rate_1': x[6], 'length_rate_2': x[7],
+        }
+        wanted = dict(zip(BOUNDARY_KEYS, self.vector()))
+        out = {k: abs(actual[k] - v) for k, v in wanted.items() if v is not None}
+        if self.lambda_3 is not None:
+            out['lambda_3'] = abs(third_length(x[2], x[3], x[0] - x[1]) - self.lambda_3)
+        return out
+
     def problems(self, where: str) -> list[str]:
         """Reasons these conditions are contradictory or impossible (empty if fine)."""
         reasons = []
-        for name, value in zip(('theta_rel_deg', 'spin_rate_1', 'spin_rate_2', 'length_1',
-                                'length_2', 'length_rate_1', 'length_rate_2'),
-                               self.vector()):
+        for name, value in zip(BOUNDARY_KEYS, self.vector()):
             if value is not None and not math.isfinite(value):
                 reasons.append(f'{where}.{name} is not finite ({value})')
         for k, lam in enumerate(self.lengths):

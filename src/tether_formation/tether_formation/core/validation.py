@@ -86,13 +86,32 @@ def fly(model: FormationModel, law: TensionLaw, profile: LengthProfile, x0: np.n
     return times, states
 
 
+def state_deviation(t_flown: np.ndarray, x_flown: np.ndarray, t_plan: np.ndarray,
+                    x_plan: np.ndarray) -> np.ndarray:
+    """Largest difference per state component between a flown run and its plan.
+
+    Compared at the flown times that lie within the plan, the plan interpolated linearly
+    between its points. Both trajectories are nondimensional states (8, K) with the
+    angles unwrapped.
+
+    Returns
+    -------
+    numpy.ndarray
+        Eight maximal absolute differences (rad, rev/orbit, L, w L).
+    """
+    t_flown = np.asarray(t_flown, dtype=float)
+    inside = (t_flown >= t_plan[0] - 1e-12) & (t_flown <= t_plan[-1] + 1e-12)
+    if not np.any(inside):
+        raise ValueError('the flown run does not overlap the plan in time')
+    reference = np.array([np.interp(t_flown[inside], t_plan, x_plan[i]) for i in range(8)])
+    return np.max(np.abs(np.asarray(x_flown)[:, inside] - reference), axis=1)
+
+
 def validate(model: FormationModel, law: TensionLaw, times: np.ndarray, states: np.ndarray,
              tensions: np.ndarray, control_period: float, tolerance: float) -> Validation:
     """Fly the plan and compare with the collocated states at the propagation times."""
     profile = commanded_lengths(law, states, tensions, times)
     t_fly, x_fly = fly(model, law, profile, states[:, 0], float(times[-1]), control_period)
-    inside = t_fly <= times[-1] + 1e-12
-    reference = np.array([np.interp(t_fly[inside], times, states[i]) for i in range(8)])
-    errors = np.max(np.abs(x_fly[:, inside] - reference), axis=1)
+    errors = state_deviation(t_fly, x_fly, times, states)
     return Validation(float(errors.max()), errors, float(tolerance), float(control_period),
                       t_fly, x_fly)

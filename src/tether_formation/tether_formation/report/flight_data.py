@@ -1,0 +1,113 @@
+"""A flown run and its plan, read back from the run's rosbag2 bag (nondimensional)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..bag_file import read_bag
+from ..core import JOINT_NAMES, Scaling, state_from_joint_arrays
+
+STATE = '/formation/state'
+REFERENCE = '/formation/reference'
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """States and tensions against nondimensional time.
+
+    Attributes
+    ----------
+    times : numpy.ndarray
+        tau (K,); for a plan, from its start.
+    states : numpy.ndarray
+        Model states (8, K), angles unwrapped.
+    tensions : numpy.ndarray
+        Tensions (3, K), m w^2 L (for a flown run: the tension applied over the step that
+        ended at each state; zero at the first).
+    lengths, length_rates : numpy.ndarray
+        The three lengths (L) and rates (w L), (3, K).
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    tensions: np.ndarray
+    lengths: np.ndarray
+    length_rates: np.ndarray
+
+
+@dataclass(frozen=True)
+class Flight:
+    """What a run's bag holds: the flown trajectory and the last plan published."""
+
+    flown: Trajectory
+    plan: Trajectory | None
+    plan_start: float | None  # tau of the plan's first point on the flown clock
+    plans_received: int
+
+
+def _column_order(names, wanted) -> list[int]:
+    names = list(names)
+    missing = [n for n in wanted if n not in names]
+    if missing:
+        raise ValueError(f'bag message lacks joints {missing}')
+    return [names.index(n) for n in wanted]
+
+
+def _trajectory(times, positions, velocities, efforts, scaling: Scaling) -> Trajectory:
+    pos, vel = np.asarray(positions), np.asarray(velocities)
+    states = np.array([state_from_joint_arrays(p, v, scaling) for p, v in zip(pos, vel)]).T
+    return Trajectory(
+        times=np.asarray(times, dtype=float), states=states,
+        tensions=np.asarray(scaling.to_u(np.asarray(efforts)[:, 2:5])).T,
+        lengths=np.asarray(scaling.to_lambda(pos[:, 2:5])).T,
+        length_rates=np.asarray(scaling.to_lambda_rate(vel[:, 2:5])).T)
+
+
+def _stamp_s(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def load_flight(bag_path: str, scaling: Scaling) -> Flight:
+    """Read the flown states and the last formation/reference plan of a run's bag.
+
+    Raises
+    ------
+    ValueError
+        When the bag holds no formation/state.
+    """
+    t, pos, vel, eff = [], [], [], []
+    last_stamp = None
+    plans = []
+    for topic, _, msg in read_bag(bag_path, [STATE, REFERENCE]):
+        if topic == REFERENCE:
+            plans.append(msg)
+            continue
+        stamp = _stamp_s(msg.header.stamp)
+        if last_stamp is not None and stamp <= last_stamp:
+            continue  # a resent state
+        order = _column_order(msg.name, JOINT_NAMES)
+        t.append(stamp)
+        pos.append(np.asarray(msg.position)[order])
+        vel.append(np.asarray(msg.velocity)[order])
+        effort = np.asarray(msg.effort)
+        eff.append(effort[order] if effort.size == len(msg.name) else np.zeros(5))
+        last_stamp = stamp
+    if not t:
+        raise ValueError(f'{bag_path}: no formation/state recorded')
+    flown = _trajectory(scaling.to_tau(np.asarray(t)), pos, vel, eff, scaling)
+    if not plans:
+        return Flight(flown, None, None, 0)
+    ref = plans[-1]
+    order = _column_order(ref.joint_names, JOINT_NAMES)
+    plan = _trajectory(
+        scaling.to_tau(np.array([_stamp_s(p.time_from_start) for p in ref.points])),
+        [np.asarray(p.positions)[order] for p in ref.points],
+        [np.asarray(p.velocities)[order] for p in ref.points],
+        [np.asarray(p.effort)[order] for p in ref.points], scaling)
+    # A plan stamped zero starts at the first state its controller answered: the first one.
+    start = _stamp_s(ref.header.stamp)
+    plan_start = scaling.to_tau(start) if start > 0.0 else float(flown.times[0])
+    return Flight(flown, plan, plan_start, len(plans))
+
