@@ -36,7 +36,9 @@ planner:
 simulator:
   ros__parameters:
     initial:
-      theta_1_deg: 0.0
+      # The orientation the planner's search chooses for this deployment (4.963 rad):
+      # from any other one the optimum is a different, costlier plan.
+      theta_1_deg: -75.64
       theta_rel_deg: -120.0
       spin_rates: [2.0, 2.0]
       lengths: [0.1, 0.1]

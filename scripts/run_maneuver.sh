@@ -180,6 +180,13 @@ while [ -z "$sim_rc" ]; do
             fi
         fi
     done
+    # Without a validated plan the flight never starts: stop at once.
+    if [ -n "$maneuver" ] && [ ! -f "$out/plan.json" ] \
+            && failure=$(grep -m1 'not published:' "$out/logs/planner.log"); then
+        echo "run_maneuver.sh: no validated plan, nothing to fly: ${failure#*\]: }" >&2
+        stop_all simulator tension_controller planner recorder
+        exit 1
+    fi
     if [ $((SECONDS - start)) -ge "$timeout_s" ]; then
         echo "run_maneuver.sh: run exceeded --timeout $timeout_s s; stopping" >&2
         stop_all simulator tension_controller planner recorder

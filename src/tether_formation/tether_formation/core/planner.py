@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .control_law import REFERENCE_K1, REFERENCE_K2, TensionLaw
+from .control_law import REFERENCE_K1, REFERENCE_K2, SingularGeometryError, TensionLaw
 from .guess import linear_guess
 from .model import FormationModel
 from .problem import ManeuverProblem
@@ -244,13 +244,20 @@ class Planner:
         if sol.converged:
             law = TensionLaw(fine.model, s.k1, s.k2, 0.0, np.inf, closed=problem.closed)
             result.profile = commanded_lengths(law, sol.states, sol.tensions, sol.times)
-            result.validation = validate(fine.model, law, sol.times, sol.states,
-                                         sol.tensions, s.control_period,
-                                         s.validation_tolerance)
-            say(f'validation: flown vs collocated max state error '
-                f'{result.validation.max_state_error:.3e} (tolerance '
-                f'{s.validation_tolerance:g})')
-            if not result.validation.passed:
+            try:
+                result.validation = validate(fine.model, law, sol.times, sol.states,
+                                             sol.tensions, s.control_period,
+                                             s.validation_tolerance)
+            except (RuntimeError, SingularGeometryError) as exc:
+                # The flight itself broke down (stiff divergence, folded triangle).
+                result.status = 'validation_failed'
+                result.message = f'validation flight failed: {exc}'
+                say(result.message)
+            else:
+                say(f'validation: flown vs collocated max state error '
+                    f'{result.validation.max_state_error:.3e} (tolerance '
+                    f'{s.validation_tolerance:g})')
+            if result.validation is not None and not result.validation.passed:
                 result.status = 'validation_failed'
                 result.message = (f'flown trajectory departs from the plan by '
                                   f'{result.validation.max_state_error:.3e} > '

@@ -28,7 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('config', help='maneuver parameter file (config/*.yaml)')
     parser.add_argument('--out', help='output directory (default results/plan/<config>)')
     parser.add_argument('overrides', nargs='*', help='name:=value planner overrides')
-    args = parser.parse_args(argv)
+    # Intermixed: overrides may come after --out DIR, as the usage line shows.
+    args = parser.parse_intermixed_args(argv)
     stem = os.path.splitext(os.path.basename(args.config))[0]
     out = args.out or os.path.join('results', 'plan', stem)
     try:

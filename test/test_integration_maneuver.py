@@ -1,0 +1,147 @@
+"""Integration: a planned deployment flown over DDS by scripts/run_maneuver.sh.
+
+Four processes (planner, simulator, tension controller, recorder) fly the deployment at
+2 rev/orbit in one orbit. The flight is checked against the maneuver's end conditions
+and against an independent prediction: the planner's own validation flight, which flies
+the same commanded lengths through the same law in one process, without DDS.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+from process_helpers import CONFIG_DIR, next_domain, ROOT
+import pytest
+from tether_formation.bag_file import bag_counts, read_bag
+from tether_formation.json_file import read_json
+
+pytestmark = pytest.mark.integration
+RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
+DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
+SETTLE_S = 300.0
+TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
+          '/formation/reference', '/formation/satellites', '/clock', '/diagnostics'}
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
+    cmd = [RUN, DEPLOY, '--out', out, '--timeout', str(int(timeout) - 30), *args,
+           f'simulator:settle_time_s:={SETTLE_S}']
+    return subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope='module')
+def deployment(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp('deploy'))
+    run = _fly(out)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return out, read_json(os.path.join(out, 'summary.json'))
+
+
+def _assert_end_conditions(errors: dict[str, float]) -> None:
+    # Deployment ends at L (lengths 1) spinning at 2 rev/orbit.
+    assert errors['length_1'] < 0.01 and errors['length_2'] < 0.01, errors
+    assert errors['spin_rate_1'] < 0.02 * 2.0 and errors['spin_rate_2'] < 0.02 * 2.0, errors
+
+
+def test_deployment_meets_its_end_conditions(deployment):
+    _, summary = deployment
+    assert summary['run_state'] == 'finished'
+    _assert_end_conditions(summary['boundary_error']['at_plan_end'])
+    # After the settle time of station keeping too.
+    _assert_end_conditions(summary['boundary_error']['at_run_end'])
+    final = summary['final_state']
+    assert all(abs(lam - 1.0) < 0.01 for lam in final['lengths'][:2])
+    assert all(abs(w - 2.0) < 0.04 for w in final['spin_rates'])
+
+
+def test_flight_agrees_with_the_planners_validation_flight(deployment):
+    _, summary = deployment
+    predicted = summary['plan']['validation']['max_state_error']
+    flown = summary['max_deviation_from_plan']['max']
+    # Same law, same hold period, same dynamics: only the integrator tolerances, the
+    # SI round trip of the messages and the sampling of the commanded profile differ.
+    assert flown == pytest.approx(predicted, rel=0.02, abs=1e-5)
+    assert flown < summary['plan']['validation']['tolerance']
+    # The plan flown is the one the planner reported in plan.json.
+    assert summary['plans_received'] == 1
+    assert summary['plan']['status'] == 'converged'
+
+
+def test_bag_reads_back_with_every_topic(deployment):
+    out, summary = deployment
+    bag = os.path.join(out, 'bag')
+    counts = bag_counts(bag)
+    assert set(counts) == TOPICS
+    assert counts == summary['bag']['messages']
+    stamps = set()
+    read = dict.fromkeys(TOPICS, 0)
+    for topic, _, msg in read_bag(bag):
+        read[topic] += 1
+        if topic == '/formation/state':
+            stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+    assert read == counts
+    # One state per step and the initial one (resends of a held state share a stamp).
+    assert len(stamps) == summary['steps'] + 1 == summary['states_recorded']
+    assert counts['/formation/tension_cmd'] >= summary['steps']
+    assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
+    assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
+
+
+def test_report_and_figures_are_written(deployment):
+    out, _ = deployment
+    for name in ('report.md', 'flight_histories.png', 'flight_shapes.png', 'plan.json'):
+        assert os.path.getsize(os.path.join(out, name)) > 0, name
+    with open(os.path.join(out, 'report.md'), encoding='utf-8') as f:
+        report = f.read()
+    assert 'm/s' in report and ' N |' in report and 'deviation' in report
+
+
+def test_planning_from_the_measured_held_state(tmp_path):
+    out = str(tmp_path)
+    run = _fly(out, '--start', 'measured')
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    assert summary['start_mode'] == 'measured'
+    # The plan starts from the simulator's configured first state.
+    assert math.degrees(summary['plan']['start_state']['theta_1_rad']) == pytest.approx(
+        -75.64, abs=1e-6)
+    _assert_end_conditions(summary['boundary_error']['at_plan_end'])
+    assert summary['max_deviation_from_plan']['max'] == pytest.approx(
+        summary['plan']['validation']['max_state_error'], rel=0.02, abs=1e-5)
+
+
+def test_sigint_leaves_a_readable_bag(tmp_path):
+    out = str(tmp_path)
+    proc = subprocess.Popen([RUN, DEPLOY, '--out', out], env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120.0
+    seen = []
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if 'orbits (20 %)' in line or time.monotonic() > deadline:
+                break
+        assert any('orbits (20 %)' in line for line in seen), ''.join(seen[-20:])
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, rest[-2000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    counts = bag_counts(os.path.join(out, 'bag'))
+    assert counts['/formation/state'] > 1000
+    read = dict.fromkeys(counts, 0)
+    for topic, _, _ in read_bag(os.path.join(out, 'bag')):
+        read[topic] += 1
+    assert read == counts
+    assert summary['bag']['messages'] == counts
