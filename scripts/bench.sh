@@ -7,7 +7,10 @@
 # 1 and 2 are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), and the
-#    refinement solve time against n_intervals 100, 200, 400.
+#    refinement solve time against n_intervals 100, 200, 400, 800.
+# 4. the demo (planned deployment flown over DDS): wall time, split into planning (the
+#    planner's time to a validated plan), flying (first to last state) and the rest
+#    (process start-up, discovery, report).
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
@@ -18,7 +21,7 @@ while [ $# -gt 0 ]; do
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
-        -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
 done
@@ -114,3 +117,27 @@ PY
 echo "[bench] planning: cold and warm plans, grid scaling"
 python -m tether_formation.tools.bench_plans "$out/bench.json" \
     "$TF_ROOT"/config/{spin_up,despin_reshape,deploy,retrieve}.yaml
+echo "[bench] demo: planned deployment flown over DDS"
+demo_out="$out/demo"
+t0=$(date +%s.%N)
+"$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" --out "$demo_out" > "$out/demo.log" 2>&1
+t1=$(date +%s.%N)
+python - "$out/bench.json" "$demo_out" "$t0" "$t1" <<'PY'
+import json, os, sys
+bench_path, demo, t0, t1 = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
+summary = json.load(open(os.path.join(demo, 'summary.json')))
+plan = json.load(open(os.path.join(demo, 'plan.json')))
+total = t1 - t0
+entry = {'total_s': total, 'planning_s': plan['total_time_s'],
+         'flying_s': summary['wall_time_s'], 'steps': summary['steps'],
+         'simulated_s': summary['sim_time_s']}
+entry['other_s'] = total - entry['planning_s'] - entry['flying_s']
+data = json.load(open(bench_path)) if os.path.exists(bench_path) else {}
+data['demo'] = entry
+json.dump(data, open(bench_path, 'w'), indent=2)
+print('| demo (deploy, 1 orbit + settle) | s |')
+print('|---|---|')
+for key in ('total_s', 'planning_s', 'flying_s', 'other_s'):
+    print(f'| {key[:-2]} | {entry[key]:.2f} |')
+print(f"| steps flown | {entry['steps']} ({entry['steps'] / entry['flying_s']:.0f} steps/s) |")
+PY

@@ -45,7 +45,7 @@ class BagTopic:
     depth: int = 10
 
     def qos(self) -> Qos:
-        """The offered QoS in the form the bag metadata holds."""
+        """Return the offered QoS in the form the bag metadata holds."""
         return Qos(
             QosHistory.KEEP_LAST, self.depth,
             QosReliability.RELIABLE if self.reliable else QosReliability.BEST_EFFORT,

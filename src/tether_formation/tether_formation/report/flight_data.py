@@ -110,4 +110,3 @@ def load_flight(bag_path: str, scaling: Scaling) -> Flight:
     start = _stamp_s(ref.header.stamp)
     plan_start = scaling.to_tau(start) if start > 0.0 else float(flown.times[0])
     return Flight(flown, plan, plan_start, len(plans))
-

@@ -12,17 +12,17 @@ from typing import Any
 
 import numpy as np
 
+from .figures import shape_snapshots, time_histories
+from .flight_data import Flight
 from ..core.model import FormationModel
 from ..core.problem import Boundary
 from ..core.scaling import Scaling
 from ..core.validation import state_deviation
-from .figures import shape_snapshots, time_histories
-from .flight_data import Flight, load_flight
 
 STATE_LABELS = ('theta_1', 'theta_2', 'Lambda_1', 'Lambda_2', "theta_1'", "theta_2'",
                 "Lambda_1'", "Lambda_2'")
 START_MODES = {
-    'plan': 'the simulator started from the plan\'s first state (initial.source: plan)',
+    'plan': "the simulator started from the plan's first state (initial.source: plan)",
     'measured': 'the planner planned from the measured state while the lockstep simulation '
                 'held its first state (start_from: measured)',
 }
@@ -116,7 +116,7 @@ def _row(label: str, values, unit: str, fmt: str = '.4g') -> str:
 
 def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
                     start_mode: str) -> str:
-    """The run's one-page report (markdown)."""
+    """Return the run's one-page report (markdown)."""
     p = plan.get('parameters', {})
     flown = analysis['flown']
     dev = analysis['max_deviation_from_plan']
@@ -127,13 +127,13 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         '',
         f"Maneuver `{plan['maneuver']}` ({plan.get('cost_kind', '')} cost), "
         f"{tau_f:.4f} in tau = {plan['orbits']:.3f} orbits = "
-        f"{scaling.to_seconds(tau_f):.0f} s, then station keeping until "
+        f'{scaling.to_seconds(tau_f):.0f} s, then station keeping until '
         f"{be['run_end_time_s']:.0f} s. Start: {START_MODES.get(start_mode, start_mode)}.",
         '',
-        f"Formation: masses {p.get('masses_kg')} kg, L = {scaling.reference_length_m:g} m, "
-        f"altitude {p.get('altitude_km')} km (orbit {scaling.orbit_period_s / 60.0:.1f} min); "
-        f"units: 1 w L = {scaling.length_rate_unit_m_s:.4g} m/s, "
-        f"1 m w^2 L = {scaling.tension_unit_n:.4g} N.",
+        f'Formation: masses {p.get("masses_kg")} kg, L = {scaling.reference_length_m:g} m, '
+        f'altitude {p.get("altitude_km")} km (orbit {scaling.orbit_period_s / 60.0:.1f} min); '
+        f'units: 1 w L = {scaling.length_rate_unit_m_s:.4g} m/s, '
+        f'1 m w^2 L = {scaling.tension_unit_n:.4g} N.',
         '',
         '## Figures of the maneuver',
         '',
@@ -183,4 +183,3 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         '',
     ]
     return '\n'.join(lines)
-

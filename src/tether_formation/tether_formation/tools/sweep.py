@@ -107,7 +107,7 @@ def _cell(value) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
-    """The sweep table in markdown."""
+    """Return the sweep table in markdown."""
     out = io.StringIO()
     out.write('Deployment (0.1 L to L) and retrieval (L to 0.1 L) at constant spin, '
               'minimum acceleration. Peak length: largest planned length of each tether '
