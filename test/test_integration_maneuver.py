@@ -14,6 +14,7 @@ import signal
 import subprocess
 import time
 
+from mcap.reader import make_reader
 from process_helpers import CONFIG_DIR, next_domain, ROOT
 import pytest
 from tether_formation.bag_file import bag_counts, read_bag
@@ -94,6 +95,17 @@ def test_bag_reads_back_with_every_topic(deployment):
     assert counts['/formation/tension_cmd'] >= summary['steps']
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
     assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
+    # The MCAP project's reader (what Foxglove uses) sees a ros2 profile with CDR messages.
+    [mcap_file] = [f for f in os.listdir(bag) if f.endswith('.mcap')]
+    with open(os.path.join(bag, mcap_file), 'rb') as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == 'ros2'
+        mcap_summary = reader.get_summary()
+    channels = mcap_summary.channels.values()
+    assert {c.topic: mcap_summary.statistics.channel_message_counts[c.id]
+            for c in channels} == counts
+    assert {c.message_encoding for c in channels} == {'cdr'}
+    assert mcap_summary.schemas[next(iter(channels)).schema_id].encoding == 'ros2msg'
 
 
 def test_report_and_figures_are_written(deployment):

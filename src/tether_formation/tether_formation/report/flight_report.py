@@ -91,7 +91,7 @@ def analyse(flight: Flight, end: Boundary, scaling: Scaling) -> dict[str, Any]:
     }
 
 
-def figures(flight: Flight, model: FormationModel, out_dir: str, title: str,
+def figures(flight: Flight, model: FormationModel, out_dir: str, maneuver: str,
             reference_length_m: float) -> list[str]:
     """Write the flown run with its plan overlaid, and the flown shapes; returns paths."""
     plan, flown = flight.plan, flight.flown
@@ -100,10 +100,11 @@ def figures(flight: Flight, model: FormationModel, out_dir: str, title: str,
     applied[:, 0] = np.nan  # no tension has acted yet at the first state
     paths = [
         time_histories(model, plan.times + t0, plan.states, plan.tensions,
-                       os.path.join(out_dir, 'flight_histories.png'), title,
+                       os.path.join(out_dir, 'flight_histories.png'),
+                       f'{maneuver}: plan (solid) and flight over DDS (dashed)',
                        overlay=(flown.times, flown.states, applied)),
         shape_snapshots(model, flown.times - flown.times[0], flown.states,
-                        os.path.join(out_dir, 'flight_shapes.png'), f'{title} (flown)',
+                        os.path.join(out_dir, 'flight_shapes.png'), f'{maneuver} as flown',
                         reference_length=reference_length_m),
     ]
     return paths

@@ -29,8 +29,7 @@ def write_flight_report(run_dir: str, start_mode: str) -> dict:
     flight = load_flight(os.path.join(run_dir, 'bag'), scaling)
     analysis = analyse(flight, Boundary.from_dict(plan['end_conditions']), scaling)
     model = FormationModel.from_masses(parameters['masses_kg'])
-    title = f"{plan['maneuver']}: plan and flight (tau_f = {plan['tau_f']:.4f})"
-    figures(flight, model, run_dir, title, parameters['reference_length_m'])
+    figures(flight, model, run_dir, plan['maneuver'], parameters['reference_length_m'])
     summary['start_mode'] = start_mode
     summary['plan'] = {k: v for k, v in plan.items() if k != 'parameters'}
     summary['plans_received'] = flight.plans_received
