@@ -13,10 +13,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
 from tether_formation.core.state import joint_arrays
-from tether_formation.ros_common import stamp
+from tether_formation.ros_common import duration, stamp
 from tether_formation.ros_params import ConfigurationError, markdown_table
 from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
 from tether_formation.tension_controller_node import TensionControllerNode
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 
@@ -124,3 +125,68 @@ def test_parameter_table_renders():
     table = markdown_table(SIMULATOR_SPECS)
     assert '`control_period_s`' in table and 'unit: s' in table
     assert math.isfinite(len(table))
+
+
+def _reference(points, stamp_s=0.0):
+    """A formation/reference plan through the given (time s, state) points."""
+    model = FormationModel([1.0, 1.0, 1.0])
+    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+    msg = JointTrajectory(joint_names=list(JOINT_NAMES))
+    msg.header.stamp = stamp(stamp_s)
+    for t, x in points:
+        pos, vel = joint_arrays(x, model, scaling)
+        msg.points.append(JointTrajectoryPoint(positions=pos.tolist(), velocities=vel.tolist(),
+                                               time_from_start=duration(t)))
+    return msg
+
+
+def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path):
+    override = write_params(str(tmp_path / 'plan.yaml'), {'simulator': {
+        'initial': {'source': 'plan'}, 'stop_after_plan': True, 'settle_time_s': 50.0,
+        'start_after_subscribers': 0}})
+    node = SimulatorNode(cli_args=_args(STATION_KEEPING, override))
+    try:
+        sent = []
+        node.state_pub.publish = lambda msg: sent.append(list(msg.position))
+        assert node.run_state == 'waiting_for_plan' and not sent
+        x0 = state_from_boundary([-110.0, 2.5, 2.0, 0.1, 0.12, 0.01, 0.0], 1.2)
+        x1 = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.2)
+        # A malformed plan is refused and changes nothing.
+        node._on_reference(_reference([(1.0, x0), (0.5, x1)]))
+        assert node.run_state == 'waiting_for_plan' and node.counts['rejected'] == 1
+        node._on_reference(_reference([(0.0, x0), (100.0, x1)]))
+        assert node.run_state == 'waiting'
+        np.testing.assert_allclose(node.x, x0, rtol=1e-12, atol=1e-15)
+        assert len(sent) == 1 and sent[0][2] == pytest.approx(1000.0)
+        # The plan starts with the run: it ends 100 s plus the 50 s of settling later.
+        assert node._end_ns() == 150 * 1_000_000_000
+    finally:
+        node.destroy_node()
+
+
+def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
+    override = write_params(str(tmp_path / 'wait.yaml'),
+                            {'tension_controller': {'wait_for_plan': True}})
+    node = TensionControllerNode(cli_args=_args(STATION_KEEPING, override))
+    try:
+        sent = []
+        node.cmd_pub.publish = sent.append
+        model = FormationModel([1.0, 1.0, 1.0])
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
+        pos, vel = joint_arrays(x, model, scaling)
+        state = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                           velocity=vel.tolist())
+        state.header.stamp = stamp(0.0)
+        node._on_state(state)
+        assert not sent and node.phase == 'waiting for a plan'
+        lengths = JointTrajectory(joint_names=['tether_1', 'tether_2', 'tether_3'])
+        for t, lam in ((0.0, 10000.0), (100.0, 11000.0)):
+            lengths.points.append(JointTrajectoryPoint(positions=[lam] * 3,
+                                                       time_from_start=duration(t)))
+        node._on_trajectory(lengths)
+        node._on_state(state)  # the held state, sent again by a lockstep simulator
+        assert len(sent) == 1 and node.profile_start == 0.0
+        assert list(sent[0].position) == pytest.approx([10000.0] * 3)
+    finally:
+        node.destroy_node()
