@@ -128,7 +128,7 @@ def test_parameter_table_renders():
 
 
 def _reference(points, stamp_s=0.0):
-    """A formation/reference plan through the given (time s, state) points."""
+    """Return a formation/reference plan through the given (time s, state) points."""
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     msg = JointTrajectory(joint_names=list(JOINT_NAMES))
