@@ -1,0 +1,92 @@
+"""Integration: a lockstep run is deterministic, also when the simulator is stopped a while.
+
+Two station-keeping runs of the same file, the second with the simulator frozen by
+SIGSTOP for a few seconds of wall time, must end in exactly the same state. While the
+simulator is frozen the controller's watchdog reports STALE on /diagnostics (read back
+from the run's bag), and no command answers anything but a published state.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+from process_helpers import CONFIG_DIR, next_domain, ROOT
+import pytest
+from tether_formation.bag_file import read_bag
+from tether_formation.json_file import read_json
+
+pytestmark = pytest.mark.integration
+RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
+CONFIG = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+ARGS = ['simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5']
+STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
+
+
+def _start(out: str) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _simulator_pid(out: str) -> int:
+    # The simulator is the process started with this run's overrides file.
+    found = subprocess.run(['pgrep', '-f', f'simulator --ros-args .*{out}/overrides.yaml'],
+                           capture_output=True, text=True).stdout.split()
+    assert len(found) == 1, found
+    return int(found[0])
+
+
+def _wait_for_line(path: str, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if os.path.exists(path):
+            with open(path, encoding='utf-8') as f:
+                if text in f.read():
+                    return
+        time.sleep(0.05)
+    raise AssertionError(f'no {text!r} in {path} within {timeout} s')
+
+
+def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
+    plain, frozen = str(tmp_path / 'plain'), str(tmp_path / 'frozen')
+    first = _start(plain)
+    output, _ = first.communicate(timeout=300)
+    assert first.returncode == 0, output[-2000:]
+
+    second = _start(frozen)
+    try:
+        _wait_for_line(os.path.join(frozen, 'logs', 'simulator.log'), 'orbits (30 %)', 120.0)
+        pid = _simulator_pid(frozen)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(3.0)
+        os.kill(pid, signal.SIGCONT)
+        output, _ = second.communicate(timeout=300)
+    finally:
+        if second.poll() is None:
+            second.kill()
+    assert second.returncode == 0, output[-2000:]
+
+    a, b = (read_json(os.path.join(d, 'summary.json')) for d in (plain, frozen))
+    assert a['steps'] == b['steps'] == 6000
+    # Bit for bit: lockstep integrates the same commands whatever the wall-clock timing.
+    assert a['final_state'] == b['final_state']
+    assert a['max_length_error'] == b['max_length_error']
+
+    stale, states, commands = [], set(), []
+    for topic, _, msg in read_bag(os.path.join(frozen, 'bag')):
+        if topic == '/diagnostics':
+            stale += [s for s in msg.status
+                      if s.name == '/tension_controller' and s.level == STALE]
+        elif topic == '/formation/state':
+            states.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        elif topic == '/formation/tension_cmd':
+            commands.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
+    assert stale, 'the controller never reported STALE while the simulator was stopped'
+    assert 'no state for more than 0.5 s' in stale[0].message
+    # Every command answers a published state, and the run answered each state it used.
+    assert set(commands) <= states
+    assert len(set(commands)) >= b['steps']
