@@ -66,7 +66,7 @@ def test_boundary_errors_against_the_model_geometry():
 
 def _trajectory(times, states):
     k = len(times)
-    return Trajectory(np.asarray(times), states, np.ones((3, k)), states[2:5] * 0 + 1.0,
+    return Trajectory(np.asarray(times), states, np.ones((3, k)), np.ones((3, k)),
                       np.zeros((3, k)))
 
 

@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from .core.maneuvers import build_problem, MANEUVERS
-from .core.planner import SearchSettings
+from .core.planner import PlanResult, SearchSettings
 from .core.problem import ManeuverProblem
 from .ros_common import FORMATION_SPECS, scaling_from
 from .ros_params import ConfigurationError, ParamSpec
@@ -172,3 +172,10 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
     if errors:
         raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
     return values
+
+
+def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]:
+    """Return the plan.json content: the plan's summary and the parameters it came from."""
+    record = result.summary()
+    record['parameters'] = dict(values)
+    return record

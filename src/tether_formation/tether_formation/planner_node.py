@@ -28,7 +28,7 @@ from .core.planner import Planner, PlanResult
 from .core.problem import Boundary
 from .core.state import boundary_from_state
 from .json_file import write_json
-from .planner_config import PLANNER_SPECS, problem_and_settings
+from .planner_config import plan_record, PLANNER_SPECS, problem_and_settings
 from .ros_common import (
     Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
     scaling_from, STATE_TOPIC, StateMessageError, STREAM_QOS,
@@ -209,10 +209,8 @@ class PlannerNode(ManagedNode):
         path = self.params.value('plan_file')
         if not path:
             return
-        summary = result.summary()
-        summary['parameters'] = self.params.values()
         try:
-            write_json(path, summary)
+            write_json(path, plan_record(result, self.params.values()))
         except OSError as exc:
             self.diagnostics.error(f'plan_file: cannot write {path}: {exc}')
 

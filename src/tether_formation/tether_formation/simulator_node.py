@@ -111,7 +111,6 @@ class SimulatorNode(ManagedNode):
         boundary = [p['initial.theta_rel_deg'], *p['initial.spin_rates'],
                     *p['initial.lengths'], *p['initial.length_rates']]
         self.x = state_from_boundary(boundary, math.radians(p['initial.theta_1_deg']))
-        self.lengths = self.model.length_state(self.x)
         self.step_index = 0
         self.applied = np.zeros(3)
         self.held: np.ndarray | None = None

@@ -10,14 +10,14 @@ configuration.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 
 from ..core.model import FormationModel
 from ..core.planner import Planner
-from ..planner_config import load_planner_values, problem_and_settings
+from ..json_file import write_json
+from ..planner_config import load_planner_values, plan_record, problem_and_settings
 from ..report.figures import shape_snapshots, time_histories
 from ..ros_params import ConfigurationError
 
@@ -49,12 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         result = planner.plan(problem, progress=say)
     finally:
         planner.close()
-    summary = result.summary()
-    summary['config'] = os.path.abspath(args.config)
-    summary['parameters'] = values
-    with open(os.path.join(out, 'plan.json'), 'w', encoding='utf-8') as f:
-        json.dump(summary, f, indent=2)
-        f.write('\n')
+    record = plan_record(result, values)
+    record['config'] = os.path.abspath(args.config)
+    write_json(os.path.join(out, 'plan.json'), record)
     if result.solution is not None and result.solution.converged:
         model = FormationModel.from_masses(problem.masses)
         sol = result.solution

@@ -23,7 +23,7 @@ import time
 from ..core.planner import Planner
 from ..core.state import lambda_3
 from ..json_file import read_json, write_json
-from ..planner_config import load_planner_values, problem_and_settings
+from ..planner_config import load_planner_values, plan_record, problem_and_settings
 from ..report.flight_report import scaling_of
 
 MANEUVERS = ('deploy', 'retrieve')
@@ -50,11 +50,10 @@ def plan_all(out: str, config_dir: str) -> int:
             if planner is None:
                 planner = Planner(settings)
             result = planner.plan(problem)
-            summary = result.summary()
-            summary['parameters'] = values
-            write_json(os.path.join(out, name, 'plan.json'), summary)
+            record = plan_record(result, values)
+            write_json(os.path.join(out, name, 'plan.json'), record)
             failed += not result.ok
-            cost = f"{summary['cost']:.5g}" if 'cost' in summary else '-'
+            cost = f"{record['cost']:.5g}" if 'cost' in record else '-'
             print(f'[sweep {time.perf_counter() - t0:6.1f} s] {name}: {result.status}, '
                   f'cost {cost}', flush=True)
     finally:
