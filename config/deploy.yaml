@@ -8,6 +8,10 @@
     altitude_km: 500.0
     reference_length_m: 10000.0
     closed_formation: true
+    # Simulated time at which the run and its plan start (simulator and planner). Not
+    # zero: a plan stamped zero starts at whatever state its controller sees next, so a
+    # controller restarted mid-maneuver could not resume it at the right point.
+    start_time_s: 1.0
     k1: 100.0
     k2: 10.0
 

@@ -2,7 +2,7 @@
 # Fly one run: start the nodes with a parameter file, fly it, stop everything, report.
 #
 #   scripts/run_maneuver.sh CONFIG [--out DIR] [--start plan|measured] [--timeout SECONDS]
-#                           [name:=value ...]
+#                           [--respawn] [name:=value ...]
 #
 # CONFIG   a ROS 2 parameter file (config/*.yaml). A maneuver file (one with a planner
 #          section) also starts the planner: the validated plan is flown, then the final
@@ -12,6 +12,8 @@
 # --start  plan (default): the simulator starts from the plan's first state;
 #          measured: the planner plans from the simulator's (held) initial state
 # --timeout  wall-time limit of the run in seconds (default 1800)
+# --respawn  restart the tension controller when it exits during the run (as launch's
+#          respawn does; it resumes the latched plan); without it the run stops
 # name:=value        override a parameter of every node that declares it
 # node:name:=value   override a parameter of one node (simulator, tension_controller,
 #                    recorder, planner)
@@ -23,13 +25,14 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
 
 config=''
 out=''
 timeout_s=1800
 start_mode=plan
+respawn=false
 overrides=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -44,6 +47,7 @@ while [ $# -gt 0 ]; do
             [ $# -ge 2 ] || die '--timeout needs a number of seconds'
             [[ "$2" =~ ^[0-9]+$ ]] && [ "$2" -gt 0 ] || die "--timeout: '$2' is not a positive integer"
             timeout_s=$2; shift 2 ;;
+        --respawn) respawn=true; shift ;;
         --*) die "unknown option '$1' (see --help)" ;;
         *:=*)
             [[ "$1" =~ ^([a-z_]+:)?[A-Za-z_][A-Za-z0-9_.]*:=.+$ ]] \
@@ -149,14 +153,20 @@ trap interrupted INT TERM
 
 args=(--ros-args --params-file "$config" --params-file "$ovr")
 echo "[run] $(basename "$config") -> $out (ROS_DOMAIN_ID=$ROS_DOMAIN_ID)"
-for node in "${nodes[@]}"; do
+start_node() {
+    # A respawned node appends to its log.
+    local node=$1
     if [ "$node" = simulator ] || [ "$node" = planner ]; then
         # Progress lines of the planner and the simulator go to the terminal too.
-        "$(tf_exe "$node")" "${args[@]}" > >(tee "$out/logs/$node.log") 2>&1 &
+        "$(tf_exe "$node")" "${args[@]}" > >(tee -a "$out/logs/$node.log") 2>&1 &
     else
-        "$(tf_exe "$node")" "${args[@]}" > "$out/logs/$node.log" 2>&1 &
+        "$(tf_exe "$node")" "${args[@]}" >> "$out/logs/$node.log" 2>&1 &
     fi
     pids[$node]=$!
+}
+for node in "${nodes[@]}"; do
+    : > "$out/logs/$node.log"
+    start_node "$node"
 done
 
 start=$SECONDS
@@ -172,7 +182,10 @@ while [ -z "$sim_rc" ]; do
         if ! kill -0 "${pids[$node]}" 2>/dev/null; then
             wait "${pids[$node]}" && rc=0 || rc=$?
             pids[$node]=''
-            if [ "$node" != recorder ] || [ "$rc" -ne 0 ]; then
+            if $respawn && [ "$node" = tension_controller ]; then
+                echo "run_maneuver.sh: $node exited (status $rc); restarting it (--respawn)" >&2
+                start_node "$node"
+            elif [ "$node" != recorder ] || [ "$rc" -ne 0 ]; then
                 echo "run_maneuver.sh: $node exited early (status $rc); see $out/logs/$node.log" >&2
                 tail -n 5 "$out/logs/$node.log" >&2 || true
                 stop_all simulator tension_controller planner recorder

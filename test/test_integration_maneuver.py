@@ -157,3 +157,50 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
         read[topic] += 1
     assert read == counts
     assert summary['bag']['messages'] == counts
+
+
+def _pid_of(node: str, out: str) -> int:
+    # Each node of a run is started with that run's overrides file.
+    found = subprocess.run(['pgrep', '-f', f'{node} --ros-args .*{out}/overrides.yaml'],
+                           capture_output=True, text=True).stdout.split()
+    assert len(found) == 1, (node, found)
+    return int(found[0])
+
+
+def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
+    """SIGKILL the controller at 30 %; ``--respawn`` starts a new one, which resumes."""
+    out = str(tmp_path)
+    proc = subprocess.Popen(
+        [RUN, DEPLOY, '--out', out, '--respawn', f'simulator:settle_time_s:={SETTLE_S}'],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = []
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if 'orbits (30 %)' in line:
+                os.kill(_pid_of('tension_controller', out), signal.SIGKILL)
+                break
+        rest, _ = proc.communicate(timeout=300.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    output = ''.join(seen) + rest
+    assert proc.returncode == 0, output[-3000:]
+    assert 'tension_controller exited (status -9); restarting it' in output \
+        or 'tension_controller exited (status 137); restarting it' in output, output[-3000:]
+    with open(os.path.join(out, 'logs', 'tension_controller.log'), encoding='utf-8') as f:
+        log = f.read()
+    # The new controller got the latched plan, stamped with its absolute start time.
+    assert log.count('commanded-length trajectory of') == 2, log[-2000:]
+    assert log.count('starting at 1.000 s') == 2, log[-2000:]
+
+    summary = read_json(os.path.join(out, 'summary.json'))
+    _assert_end_conditions(summary['boundary_error']['at_plan_end'])
+    _assert_end_conditions(summary['boundary_error']['at_run_end'])
+    # Lockstep held the state while no controller answered, and the law has no memory:
+    # the flight is the undisturbed one, bit for bit, when the plan is the same.
+    _, undisturbed = deployment
+    assert summary['plan']['cost'] == undisturbed['plan']['cost']
+    assert summary['steps'] == undisturbed['steps']
+    assert summary['final_state'] == undisturbed['final_state']
+    assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']

@@ -15,7 +15,6 @@ import math
 import threading
 import time
 
-from builtin_interfaces.msg import Time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -31,7 +30,7 @@ from .json_file import write_json
 from .planner_config import plan_record, PLANNER_SPECS, problem_and_settings
 from .ros_common import (
     Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
-    scaling_from, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    scaling_from, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -45,6 +44,11 @@ NODE_SPECS = PLANNER_SPECS + (
     ParamSpec('start_from', 'config',
               'Plan from the configured start (config) or the latest formation/state '
               '(measured)', choices=('config', 'measured')),
+    ParamSpec('start_time_s', 0.0,
+              'Simulated time at which a plan from the configured start begins, stamped on '
+              'the plan. 0 stamps zero: the controller starts the plan at the next state it '
+              'gets, so a controller restarted mid-maneuver would start it again. '
+              '(start_from measured stamps the measured state.)', 's', low=0.0, high=1e9),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
 )
@@ -140,7 +144,7 @@ class PlannerNode(ManagedNode):
             except (ValueError, KeyError) as exc:
                 self.diagnostics.error(f'cannot plan: {exc}')
                 return False, str(exc)
-            stamp_msg = None
+            stamp_msg = stamp(values['start_time_s'])
             if values['start_from'] == 'measured':
                 if self.measured is None:
                     reason = 'start_from is measured but no formation/state has arrived'
@@ -190,8 +194,6 @@ class PlannerNode(ManagedNode):
             self.plans['failed'] += 1
             return
         scaling = self.scaling
-        if stamp_msg is None:
-            stamp_msg = Time()  # zero: start at the controller's next state
         lengths, reference = trajectory_messages(plan_in_si(result, scaling), stamp_msg)
         self.lengths_pub.publish(lengths)
         self.reference_pub.publish(reference)

@@ -47,6 +47,10 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               read_only=True, low=1e-3, high=100.0, size=2),
     ParamSpec('initial.length_rates', [0.0, 0.0], "Initial Lambda_1', Lambda_2'", 'w L',
               read_only=True, low=-100.0, high=100.0, size=2),
+    ParamSpec('start_time_s', 0.0,
+              'Simulated time of the first state. With initial.source plan, a plan stamped '
+              'with a start time (not zero) starts the run at that time instead', 's',
+              read_only=True, low=0.0, high=1e9),
     ParamSpec('control_period_s', 1.0, 'Simulated time between states (tensions held)', 's',
               read_only=True, low=1e-3, high=3600.0),
     ParamSpec('mode', 'lockstep', 'Wait for each command (lockstep) or run on a wall timer',
@@ -111,6 +115,7 @@ class SimulatorNode(ManagedNode):
         boundary = [p['initial.theta_rel_deg'], *p['initial.spin_rates'],
                     *p['initial.lengths'], *p['initial.length_rates']]
         self.x = state_from_boundary(boundary, math.radians(p['initial.theta_1_deg']))
+        self.epoch_ns = int(round(p['start_time_s'] * 1e9))
         self.step_index = 0
         self.applied = np.zeros(3)
         self.held: np.ndarray | None = None
@@ -185,6 +190,8 @@ class SimulatorNode(ManagedNode):
                 f'ends at {self.plan_end_ns * 1e-9:.3f} s')
         if self.run_state == 'waiting_for_plan':
             self.x = x0
+            if start_s > 0.0:
+                self.epoch_ns = start_ns
             self.run_state = 'waiting'
             self.get_logger().info(
                 f'initial state from the plan: {np.round(x0, 6).tolist()}')
@@ -194,7 +201,7 @@ class SimulatorNode(ManagedNode):
     @property
     def time_ns(self) -> int:
         """Simulated time of the current state, ns."""
-        return self.step_index * self.period_ns
+        return self.epoch_ns + self.step_index * self.period_ns
 
     def _end_ns(self) -> int:
         if self.params.value('stop_after_plan'):
@@ -339,12 +346,13 @@ class SimulatorNode(ManagedNode):
                             f'{self.step_index} steps in {wall:.3f} s wall ({rate:.1f} steps/s)')
 
     def _report_progress(self, end_ns: int) -> None:
-        if end_ns <= 0:
+        if end_ns <= self.epoch_ns:
             return
-        fraction = self.time_ns / end_ns
+        elapsed_ns = self.time_ns - self.epoch_ns
+        fraction = elapsed_ns / (end_ns - self.epoch_ns)
         if fraction >= self.next_progress or self.run_state == 'finished':
-            orbits = self.time_ns * 1e-9 / self.scaling.orbit_period_s
-            total = end_ns * 1e-9 / self.scaling.orbit_period_s
+            orbits = elapsed_ns * 1e-9 / self.scaling.orbit_period_s
+            total = (end_ns - self.epoch_ns) * 1e-9 / self.scaling.orbit_period_s
             self.get_logger().info(
                 f'simulated {orbits:.3f} of {total:.3f} orbits ({100.0 * fraction:.0f} %), '
                 f'{self.step_index} steps')
@@ -399,12 +407,13 @@ class SimulatorNode(ManagedNode):
         elif self.run_state == 'running':
             self.diagnostics.update_status('OK', 'running')
         sim_s = self.time_ns * 1e-9
+        elapsed_s = (self.time_ns - self.epoch_ns) * 1e-9
         wall = time.monotonic() - (self.wall_run_start or time.monotonic())
         self.diagnostics.values.update({
             'run_state': self.run_state, 'mode': 'lockstep' if self.lockstep else 'free_running',
             'sim_time_s': sim_s, 'steps': self.step_index,
-            'orbits': sim_s / self.scaling.orbit_period_s,
-            'achieved_real_time_factor': sim_s / wall if wall > 0.0 else 0.0,
+            'orbits': elapsed_s / self.scaling.orbit_period_s,
+            'achieved_real_time_factor': elapsed_s / wall if wall > 0.0 else 0.0,
             'rejected_commands': self.counts['rejected'],
             'stale_commands': self.counts['stale'],
             'duplicate_commands': self.counts['duplicate'],
