@@ -2,7 +2,7 @@
 # Fly one run: start the nodes with a parameter file, fly it, stop everything, report.
 #
 #   scripts/run_maneuver.sh CONFIG [--out DIR] [--start plan|measured] [--timeout SECONDS]
-#                           [--respawn] [name:=value ...]
+#                           [--respawn] [--relay] [name:=value ...]
 #
 # CONFIG   a ROS 2 parameter file (config/*.yaml). A maneuver file (one with a planner
 #          section) also starts the planner: the validated plan is flown, then the final
@@ -14,6 +14,10 @@
 # --timeout  wall-time limit of the run in seconds (default 1800)
 # --respawn  restart the tension controller when it exits during the run (as launch's
 #          respawn does; it resumes the latched plan); without it the run stops
+# --relay  put a fault_relay on each side of the controller: state_relay carries
+#          formation/state to it, command_relay its formation/tension_cmd back; set
+#          their faults like other parameters, e.g. state_relay:loss:=0.1 (the recorder
+#          sees the states sent and the commands delivered)
 # name:=value        override a parameter of every node that declares it
 # node:name:=value   override a parameter of one node (simulator, tension_controller,
 #                    recorder, planner)
@@ -25,7 +29,7 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,29p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
 
 config=''
@@ -33,6 +37,7 @@ out=''
 timeout_s=1800
 start_mode=plan
 respawn=false
+relay=false
 overrides=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -48,6 +53,7 @@ while [ $# -gt 0 ]; do
             [[ "$2" =~ ^[0-9]+$ ]] && [ "$2" -gt 0 ] || die "--timeout: '$2' is not a positive integer"
             timeout_s=$2; shift 2 ;;
         --respawn) respawn=true; shift ;;
+        --relay) relay=true; shift ;;
         --*) die "unknown option '$1' (see --help)" ;;
         *:=*)
             [[ "$1" =~ ^([a-z_]+:)?[A-Za-z_][A-Za-z0-9_.]*:=.+$ ]] \
@@ -82,6 +88,9 @@ PY
 ) || die "CONFIG '$config' is not a readable YAML parameter file"
 nodes=(recorder tension_controller simulator)
 [ -z "$maneuver" ] || nodes=(recorder planner tension_controller simulator)
+# Every listener (controller or its relay, recorder and planner) must see the first state.
+listeners=$((${#nodes[@]} - 1))
+! $relay || nodes=(state_relay command_relay "${nodes[@]}")
 # Node-specific entries win over wildcard ones in ROS parameter files, so each override
 # is written into the section of every node it applies to.
 ovr="$out/overrides.yaml"
@@ -90,8 +99,7 @@ ovr="$out/overrides.yaml"
     for node in "${nodes[@]}"; do
         lines=()
         [ "$node" = recorder ] && lines+=("    output_dir: '$out'")
-        # Every listener (controller, recorder and planner) must see the first state.
-        [ "$node" = simulator ] && lines+=("    start_after_subscribers: $((${#nodes[@]} - 1))")
+        [ "$node" = simulator ] && lines+=("    start_after_subscribers: $listeners")
         if [ -n "$maneuver" ]; then
             case "$node" in
                 planner) lines+=("    plan_file: '$out/plan.json'"
@@ -146,7 +154,7 @@ stop_all() {
 }
 interrupted() {
     echo "run_maneuver.sh: interrupted; stopping the nodes" >&2
-    stop_all simulator tension_controller planner recorder
+    stop_all simulator tension_controller planner recorder state_relay command_relay
     exit 130
 }
 trap interrupted INT TERM
@@ -155,12 +163,25 @@ args=(--ros-args --params-file "$config" --params-file "$ovr")
 echo "[run] $(basename "$config") -> $out (ROS_DOMAIN_ID=$ROS_DOMAIN_ID)"
 start_node() {
     # A respawned node appends to its log.
-    local node=$1
+    local node=$1 exe=$1
+    local extra=()
+    case "$node" in
+        state_relay) exe=fault_relay
+            extra=(-r __node:=state_relay -r input:=formation/state
+                   -r output:=relayed/formation/state) ;;
+        command_relay) exe=fault_relay
+            extra=(-r __node:=command_relay -r input:=relayed/formation/tension_cmd
+                   -r output:=formation/tension_cmd) ;;
+        tension_controller) ! $relay || extra=(-r formation/state:=relayed/formation/state
+                   -r formation/tension_cmd:=relayed/formation/tension_cmd) ;;
+    esac
     if [ "$node" = simulator ] || [ "$node" = planner ]; then
         # Progress lines of the planner and the simulator go to the terminal too.
-        "$(tf_exe "$node")" "${args[@]}" > >(tee -a "$out/logs/$node.log") 2>&1 &
+        "$(tf_exe "$exe")" "${args[@]}" "${extra[@]+"${extra[@]}"}" \
+            > >(tee -a "$out/logs/$node.log") 2>&1 &
     else
-        "$(tf_exe "$node")" "${args[@]}" >> "$out/logs/$node.log" 2>&1 &
+        "$(tf_exe "$exe")" "${args[@]}" "${extra[@]+"${extra[@]}"}" \
+            >> "$out/logs/$node.log" 2>&1 &
     fi
     pids[$node]=$!
 }
@@ -188,7 +209,7 @@ while [ -z "$sim_rc" ]; do
             elif [ "$node" != recorder ] || [ "$rc" -ne 0 ]; then
                 echo "run_maneuver.sh: $node exited early (status $rc); see $out/logs/$node.log" >&2
                 tail -n 5 "$out/logs/$node.log" >&2 || true
-                stop_all simulator tension_controller planner recorder
+                stop_all simulator tension_controller planner recorder state_relay command_relay
                 exit 1
             fi
         fi
@@ -197,12 +218,12 @@ while [ -z "$sim_rc" ]; do
     if [ -n "$maneuver" ] && [ ! -f "$out/plan.json" ] \
             && failure=$(grep -m1 'not published:' "$out/logs/planner.log"); then
         echo "run_maneuver.sh: no validated plan, nothing to fly: ${failure#*\]: }" >&2
-        stop_all simulator tension_controller planner recorder
+        stop_all simulator tension_controller planner recorder state_relay command_relay
         exit 1
     fi
     if [ $((SECONDS - start)) -ge "$timeout_s" ]; then
         echo "run_maneuver.sh: run exceeded --timeout $timeout_s s; stopping" >&2
-        stop_all simulator tension_controller planner recorder
+        stop_all simulator tension_controller planner recorder state_relay command_relay
         exit 124
     fi
     sleep 0.2
@@ -211,7 +232,7 @@ pids[simulator]=''
 
 # The recorder stops by itself once it has the simulator's final state.
 for _ in $(seq 100); do kill -0 "${pids[recorder]}" 2>/dev/null || break; sleep 0.1; done
-stop_all recorder tension_controller planner
+stop_all recorder tension_controller planner state_relay command_relay
 trap - INT TERM
 
 if [ "$sim_rc" -eq 2 ]; then

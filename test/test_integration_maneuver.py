@@ -204,3 +204,59 @@ def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
     assert summary['steps'] == undisturbed['steps']
     assert summary['final_state'] == undisturbed['final_state']
     assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
+
+
+FAULTS = ['state_relay:loss:=0.1', 'command_relay:loss:=0.1',
+          'state_relay:duplicate:=0.05', 'command_relay:duplicate:=0.05',
+          'state_relay:reorder:=0.05', 'command_relay:reorder:=0.05',
+          'state_relay:seed:=11', 'command_relay:seed:=12']
+
+
+def _counter(summary: dict, node: str, key: str) -> int:
+    return int(float(summary['node_reports'][node][key]))
+
+
+def test_lockstep_through_lossy_links_is_the_undisturbed_flight(deployment, tmp_path):
+    """10 % loss, 5 % duplicates and 5 % reordering on both sides of the controller."""
+    out = str(tmp_path)
+    run = _fly(out, '--relay', 'simulator:lockstep_resend_s:=0.005', *FAULTS)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    for relay in ('/state_relay', '/command_relay'):
+        assert _counter(summary, relay, 'dropped') > 0.05 * summary['steps'], relay
+        assert _counter(summary, relay, 'duplicated') > 0, relay
+        assert _counter(summary, relay, 'reordered') > 0, relay
+    sim = summary['node_reports']['/simulator']
+    # Lost messages were made good by resending the state; stale answers were refused.
+    assert int(sim['state_resends']) > 0.1 * summary['steps']
+    assert int(sim['stale_commands']) > 0
+    # Lockstep applied exactly one fresh command per step: the flight is bit for bit the
+    # undisturbed one.
+    _, undisturbed = deployment
+    assert summary['plan']['cost'] == undisturbed['plan']['cost']
+    assert summary['final_state'] == undisturbed['final_state']
+    assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
+
+
+def test_free_running_through_a_lossy_link_degrades_gracefully(tmp_path):
+    """Free-running at 500x: a lost command means the previous one is held one step."""
+    out = str(tmp_path)
+    run = _fly(out, '--relay', 'simulator:mode:=free_running',
+               'simulator:real_time_factor:=500.0', 'state_relay:loss:=0.1',
+               'command_relay:loss:=0.1', 'state_relay:seed:=21', 'command_relay:seed:=22')
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    sim = summary['node_reports']['/simulator']
+    # About 19 % of the round trips lose a message, and a round trip through two relays
+    # often takes longer than the 2 ms between steps: the held command is then late.
+    assert int(sim['late_command_steps']) > 0.1 * summary['steps'], sim
+    # A run of lost commands longer than command_timeout_s (10 steps here) pauses the
+    # run, and the next answer resumes it: every pause ended.
+    with open(os.path.join(out, 'logs', 'simulator.log'), encoding='utf-8') as f:
+        log = f.read()
+    assert log.count('the run goes on') == int(sim['command_timeouts']), sim
+    assert summary['run_state'] == 'finished'
+    _assert_end_conditions(summary['boundary_error']['at_plan_end'])
+    # A command one second late barely matters next to the law's 10-minute time scale.
+    assert summary['max_deviation_from_plan']['max'] < summary['plan']['validation'][
+        'tolerance']

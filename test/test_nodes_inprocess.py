@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
 from tether_formation.core.state import joint_arrays
-from tether_formation.ros_common import duration, stamp
+from tether_formation.ros_common import duration, seconds as stamp_seconds, stamp
 from tether_formation.ros_params import ConfigurationError, markdown_table
 from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
 from tether_formation.tension_controller_node import TensionControllerNode
@@ -188,5 +188,47 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
         node._on_state(state)  # the held state, sent again by a lockstep simulator
         assert len(sent) == 1 and node.profile_start == 0.0
         assert list(sent[0].position) == pytest.approx([10000.0] * 3)
+    finally:
+        node.destroy_node()
+
+
+def _command(t: float, tensions_n: float = 2.0) -> JointState:
+    msg = JointState(name=['tether_1', 'tether_2', 'tether_3'], effort=[tensions_n] * 3)
+    msg.header.stamp = stamp(t)
+    return msg
+
+
+def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
+    override = write_params(str(tmp_path / 'free.yaml'), {'simulator': {
+        'mode': 'free_running', 'command_timeout_s': 3.0, 'start_after_subscribers': 0,
+        'lockstep_resend_s': 0.1}})
+    node = SimulatorNode(cli_args=_args(STATION_KEEPING, override))
+    try:
+        sent = []
+        node.state_pub.publish = lambda msg: sent.append(stamp_seconds(msg.header.stamp))
+        for t in (0.0, 1.0, 2.0):  # a command answers each state, then none comes
+            node._on_command(_command(t))
+            node._on_free_tick()
+        assert node.time_ns == 3_000_000_000 and node.counts['late_command_steps'] == 0
+        for _ in range(3):  # the command of 2 s is held for 3 s: late, but within timeout
+            node._on_free_tick()
+        assert node.time_ns == 6_000_000_000 and node.counts['late_command_steps'] == 3
+        frozen = node.x.copy()
+        for _ in range(5):
+            node._on_free_tick()
+        assert node.run_state == 'paused' and node.counts['command_timeouts'] == 1
+        assert node.time_ns == 6_000_000_000 and np.array_equal(node.x, frozen)
+        assert 'command timeout' in node.diagnostics.last_error
+        # While paused the state goes out again, so that a controller can answer it.
+        node.last_publish_wall = 0.0
+        node._on_watch()
+        assert sent[-1] == 6.0
+        # A late answer to an older state does not resume; the answer to this one does.
+        node._on_command(_command(5.0))
+        node._on_free_tick()
+        assert node.run_state == 'paused' and node.time_ns == 6_000_000_000
+        node._on_command(_command(6.0))
+        node._on_free_tick()
+        assert node.run_state == 'running' and node.time_ns == 7_000_000_000
     finally:
         node.destroy_node()

@@ -22,6 +22,7 @@ setup(
             'tension_controller = tether_formation.tension_controller_node:main',
             'recorder = tether_formation.recorder_node:main',
             'planner = tether_formation.planner_node:main',
+            'fault_relay = tether_formation.fault_relay_node:main',
         ],
     },
 )

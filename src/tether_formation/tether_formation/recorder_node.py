@@ -26,9 +26,9 @@ from .core import TETHER_NAMES
 from .core.run_record import RunRecord
 from .json_file import write_json
 from .ros_common import (
-    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, MARKERS_TOPIC,
-    measured_state, PLAN_QOS, REFERENCE_TOPIC, scaling_from, stamp_ns, STATE_TOPIC,
-    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, LEVELS,
+    MARKERS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC, scaling_from, stamp_ns,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -67,6 +67,14 @@ _RECORDED = (
 )
 
 
+def _level(level) -> int:
+    # diagnostic_msgs levels are a byte, which rclpy gives as bytes.
+    return level[0] if isinstance(level, bytes) else int(level)
+
+
+_LEVEL_NAMES = {_level(value): name for name, value in LEVELS.items()}
+
+
 def _msgtype(cls) -> str:
     module = cls.__module__.split('.')  # e.g. sensor_msgs.msg._joint_state
     return f'{module[0]}/msg/{cls.__name__}'
@@ -95,6 +103,8 @@ class RecorderNode(ManagedNode):
         self.stop_deadline: float | None = None
         self.written = False
         self.bag: BagWriter | None = None
+        self.bag_error = ''
+        self.reports: dict[str, dict[str, str]] = {}
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
         handlers = {STATE_TOPIC: self._on_state, TENSION_TOPIC: self._on_command,
@@ -121,8 +131,13 @@ class RecorderNode(ManagedNode):
 
     def _recorder(self, name: str, cls, handler):
         def on_message(data: bytes) -> None:
-            if self.bag is not None and not self.bag.closed:
-                self.bag.write(name, time.time_ns(), data)
+            if self.bag is not None and not self.bag.closed and not self.bag_error:
+                try:
+                    self.bag.write(name, time.time_ns(), data)
+                except (OSError, ValueError) as exc:
+                    # A full disk, say: keep the summary going, say what the bag lacks.
+                    self.bag_error = f'bag write failed on {name}, recording stopped: {exc}'
+                    self.diagnostics.error(self.bag_error)
             if handler is not None:
                 handler(deserialize_message(data, cls))
         return on_message
@@ -155,6 +170,9 @@ class RecorderNode(ManagedNode):
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         name = self.params.value('simulator_name')
         for status in msg.status:
+            self.reports[status.name] = {
+                'level': _LEVEL_NAMES.get(_level(status.level), str(status.level)),
+                'message': status.message, **{kv.key: kv.value for kv in status.values}}
             if status.name != name:
                 continue
             self.sim_values = {kv.key: kv.value for kv in status.values}
@@ -177,6 +195,8 @@ class RecorderNode(ManagedNode):
             self.request_exit(0)
 
     def _publish_diagnostics(self) -> None:
+        if self.bag_error:
+            self.diagnostics.update_status('ERROR', self.bag_error)
         self.diagnostics.values.update({'states': self.record.states,
                                         'commands': self.record.commands})
         self.diagnostics.publish()
@@ -193,7 +213,9 @@ class RecorderNode(ManagedNode):
         summary['halt_reason'] = self.halt_reason
         if self.bag is not None:
             summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',
-                              'messages': dict(self.bag.counts)}
+                              'messages': dict(self.bag.counts), 'error': self.bag_error}
+        # The last word of every node, counters of rejected, lost and resent messages too.
+        summary['node_reports'] = dict(sorted(self.reports.items()))
         summary['units'] = {
             'lengths': 'L', 'length_rates': 'w L', 'spin_rates': 'rev/orbit (w)',
             'tensions': 'm w^2 L', 'reference_length_m': self.scaling.reference_length_m,

@@ -3,7 +3,9 @@
 Lockstep mode publishes the state at ``t_k`` and waits for the tension command stamped
 ``t_k`` before it integrates to ``t_k+1``; the run is deterministic whatever the load.
 Free-running mode integrates one control period every ``control_period_s /
-real_time_factor`` of wall time with the latest command held.
+real_time_factor`` of wall time with the latest command held; once that command is older
+than ``command_timeout_s`` of simulated time the run pauses until a command answers the
+current state.
 """
 
 from __future__ import annotations
@@ -57,6 +59,11 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               read_only=True, choices=('lockstep', 'free_running')),
     ParamSpec('real_time_factor', 100.0, 'Simulated seconds per wall second (free_running)',
               '', low=1e-3, high=1e6),
+    ParamSpec('command_timeout_s', 10.0,
+              'free_running: the longest simulated time a command is held. Past it the run '
+              'pauses (time stands still, the state is published again every '
+              'lockstep_resend_s) until a command answers the current state; 0: hold '
+              'commands for ever', 's', low=0.0, high=1e9),
     ParamSpec('end_time_s', 0.0, 'Simulated time at which the run ends; 0 runs until stopped',
               's', low=0.0, high=1e9),
     ParamSpec('stop_after_plan', False,
@@ -83,8 +90,9 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               'stamped exactly; /clock only drives the clocks of use_sim_time nodes, and '
               'skipping it between steps saves a DDS write per step', 's', low=0.0, high=1.0),
     ParamSpec('lockstep_resend_s', 0.5,
-              'Wall time after which an unanswered state is published again', 's',
-              low=0.01, high=60.0),
+              'Wall time after which an unanswered state is published again (lockstep, and '
+              'free_running while paused)', 's',
+              read_only=True, low=0.002, high=60.0),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
     ParamSpec('start_after_subscribers', 1,
@@ -125,7 +133,8 @@ class SimulatorNode(ManagedNode):
         self.run_state = 'waiting_for_plan' if self.from_plan else 'waiting'
         self.plan_end_ns: int | None = None
         self.halt_reason = ''
-        self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0}
+        self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0,
+                       'late_command_steps': 0, 'command_timeouts': 0}
         self.next_marker_wall = 0.0
         self.next_clock_wall = 0.0
         self.next_progress = 0.1
@@ -146,7 +155,9 @@ class SimulatorNode(ManagedNode):
         self.diagnostics = Diagnostics(self)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
-        self.create_timer(0.05, self._on_watch, clock=steady)
+        # The watch resends unanswered states: check at least twice per resend period.
+        self.create_timer(min(0.05, 0.5 * p['lockstep_resend_s']), self._on_watch,
+                          clock=steady)
         self.free_timer = None
         if not self.lockstep:
             self.free_timer = self.create_timer(
@@ -307,6 +318,9 @@ class SimulatorNode(ManagedNode):
         if self.run_state == 'waiting':
             self.run_state = 'running'
             self.wall_run_start = time.monotonic()
+        elif self.run_state == 'paused' and cmd_ns == self.time_ns:
+            self.run_state = 'running'
+            self.get_logger().info(f'command at {cmd_ns * 1e-9:.3f} s: the run goes on')
         if self.lockstep:
             self.pending = False
             self._advance(u)
@@ -315,6 +329,19 @@ class SimulatorNode(ManagedNode):
 
     def _on_free_tick(self) -> None:
         if self.run_state == 'running' and self.held is not None:
+            age_ns = self.time_ns - self.last_command_ns
+            timeout_ns = int(round(self.params.value('command_timeout_s') * 1e9))
+            if 0 < timeout_ns < age_ns:
+                # Better a paused simulation than one flown on a command this old.
+                self.run_state = 'paused'
+                self.counts['command_timeouts'] += 1
+                self.diagnostics.error(
+                    f'command timeout: the latest command answers {age_ns * 1e-9:.3f} s '
+                    f'ago (command_timeout_s {timeout_ns * 1e-9}); paused at '
+                    f'{self.time_ns * 1e-9:.3f} s until a command answers this state')
+                return
+            if age_ns > 0:
+                self.counts['late_command_steps'] += 1
             self._advance(self.held)
         elif self.run_state == 'waiting' and self._listeners_ready():
             self._publish_state()  # time stands still until the first command
@@ -384,10 +411,11 @@ class SimulatorNode(ManagedNode):
         if self.run_state == 'waiting_for_plan' or (
                 self.run_state == 'waiting' and not self._listeners_ready()):
             return
-        if (self.lockstep and self.pending and self.run_state in ('waiting', 'running')
-                and time.monotonic() - self.last_publish_wall
-                > self.params.value('lockstep_resend_s')):
-            if self.run_state == 'running':
+        unanswered = (self.lockstep and self.pending
+                      and self.run_state in ('waiting', 'running')) or self.run_state == 'paused'
+        if unanswered and time.monotonic() - self.last_publish_wall > self.params.value(
+                'lockstep_resend_s'):
+            if self.run_state != 'waiting':
                 self.counts['resends'] += 1
             self._publish_state()
 
@@ -406,6 +434,9 @@ class SimulatorNode(ManagedNode):
             self.diagnostics.update_status('OK', 'waiting for the first tension command')
         elif self.run_state == 'running':
             self.diagnostics.update_status('OK', 'running')
+        elif self.run_state == 'paused':
+            self.diagnostics.update_status(
+                'WARN', f'paused at {self.time_ns * 1e-9:.3f} s: command timeout')
         sim_s = self.time_ns * 1e-9
         elapsed_s = (self.time_ns - self.epoch_ns) * 1e-9
         wall = time.monotonic() - (self.wall_run_start or time.monotonic())
@@ -419,6 +450,8 @@ class SimulatorNode(ManagedNode):
             'duplicate_commands': self.counts['duplicate'],
             'future_commands': self.counts['future'],
             'state_resends': self.counts['resends'],
+            'late_command_steps': self.counts['late_command_steps'],
+            'command_timeouts': self.counts['command_timeouts'],
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
             'halt_reason': self.halt_reason,
         })

@@ -1,11 +1,15 @@
 """Print the parameter reference of every node as Markdown, from the nodes' own schemas.
 
 ``python -m tether_formation.tools.param_docs`` prints what README.md holds between its
-``<!-- parameters -->`` markers; a test keeps the two identical.
+``<!-- parameters -->`` markers; a test keeps the two identical. ``--write README.md``
+replaces the block in place.
 """
 
 from __future__ import annotations
 
+import argparse
+
+from ..fault_relay_node import RELAY_SPECS
 from ..planner_node import NODE_SPECS as PLANNER_NODE_SPECS
 from ..recorder_node import RECORDER_SPECS
 from ..ros_common import FORMATION_SPECS
@@ -18,13 +22,16 @@ NODES = (
     ('tension_controller', CONTROLLER_SPECS),
     ('planner', PLANNER_NODE_SPECS),
     ('recorder', RECORDER_SPECS),
+    ('fault_relay', RELAY_SPECS),
 )
+BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 
 
 def render() -> str:
     """Return the Markdown parameter reference."""
     shared = {s.name for s in FORMATION_SPECS}
-    parts = ['Shared by every node (put them under `/**:` in a parameter file):', '',
+    parts = ['Shared by the simulator, the controller, the planner and the recorder (put '
+             'them under `/**:` in a parameter file):', '',
              markdown_table(FORMATION_SPECS)]
     for name, specs in NODES:
         own = [s for s in specs if s.name not in shared]
@@ -32,5 +39,21 @@ def render() -> str:
     return '\n'.join(parts) + '\n'
 
 
+def write(path: str) -> None:
+    """Replace the parameter block of the Markdown file ``path``."""
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    start = text.index(BEGIN) + len(BEGIN)
+    end = text.index(END)
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(text[:start] + render() + text[end:])
+
+
 if __name__ == '__main__':
-    print(render(), end='')
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--write', metavar='README', help='update this file in place')
+    options = parser.parse_args()
+    if options.write:
+        write(options.write)
+    else:
+        print(render(), end='')
