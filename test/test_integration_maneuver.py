@@ -4,6 +4,11 @@ Four processes (planner, simulator, tension controller, recorder) fly the deploy
 2 rev/orbit in one orbit. The flight is checked against the maneuver's end conditions
 and against an independent prediction: the planner's own validation flight, which flies
 the same commanded lengths through the same law in one process, without DDS.
+
+The fault tests fly the same deployment through a fault and compare with that
+undisturbed flight: a lockstep run that recovers from a fault must be it, bit for bit.
+Faults: the controller killed and respawned, lossy links on both sides of the controller
+(lockstep and free-running), and a plan request that times out mid-flight.
 """
 
 from __future__ import annotations
@@ -15,8 +20,11 @@ import subprocess
 import time
 
 from mcap.reader import make_reader
-from process_helpers import CONFIG_DIR, next_domain, ROOT
+from process_helpers import CONFIG_DIR, DiagnosticsWatch, next_domain, Probe, ROOT
 import pytest
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from std_srvs.srv import Trigger
 from tether_formation.bag_file import bag_counts, read_bag
 from tether_formation.json_file import read_json
 
@@ -260,3 +268,65 @@ def test_free_running_through_a_lossy_link_degrades_gracefully(tmp_path):
     # A command one second late barely matters next to the law's 10-minute time scale.
     assert summary['max_deviation_from_plan']['max'] < summary['plan']['validation'][
         'tolerance']
+
+
+def _set_parameter(probe, client, name: str, value: float) -> None:
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+    assert client.wait_for_service(timeout_sec=20.0)
+    future = client.call_async(request)
+    probe.wait_for(future.done, 20.0, f'setting {name}')
+    assert future.result().results[0].successful, future.result().results[0].reason
+
+
+def _trigger(probe, client) -> None:
+    assert client.wait_for_service(timeout_sec=20.0)
+    future = client.call_async(Trigger.Request())
+    probe.wait_for(future.done, 20.0, 'the plan request')
+    assert future.result().success, future.result().message
+
+
+def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_path):
+    """A request that times out is reported and changes nothing; the next one succeeds."""
+    out = str(tmp_path)
+    env = _env()
+    domain = int(env['ROS_DOMAIN_ID'])
+    proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_time_s:=6000.0'],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    probe = Probe(domain)
+    try:
+        diag = DiagnosticsWatch(probe)
+        set_client = probe.node.create_client(SetParameters, '/planner/set_parameters')
+        trigger = probe.node.create_client(Trigger, '/planner/plan')
+        probe.wait_for(lambda: diag.values('/simulator').get('run_state') == 'running', 120.0,
+                       'the flight to start')
+        _set_parameter(probe, set_client, 'search.max_wall_time_s', 0.1)
+        _trigger(probe, trigger)
+        probe.wait_for(lambda: diag.values('/planner').get('failed') == '1', 120.0,
+                       'the timed-out plan to be reported')
+        planner = diag.values('/planner')
+        assert planner['published'] == '1'
+        assert 'time_limit' in planner['last_error'], planner['last_error']
+        assert 'the last good plan stays in force' in planner['last_error']
+        _set_parameter(probe, set_client, 'search.max_wall_time_s', 300.0)
+        _trigger(probe, trigger)
+        probe.wait_for(lambda: diag.values('/planner').get('published') == '2', 120.0,
+                       'the second plan')
+        # The new plan reached the controller while it was still flying.
+        assert diag.values('/simulator').get('run_state') == 'running'
+        output, _ = proc.communicate(timeout=300.0)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, output[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    assert summary['plans_received'] == 2
+    # Both plans are the same optimum with the same absolute start: the flight over the
+    # plan is the undisturbed one, bit for bit (only the station keeping is longer).
+    _, undisturbed = deployment
+    assert summary['plan']['cost'] == undisturbed['plan']['cost']
+    assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
+    assert (summary['boundary_error']['at_plan_end']
+            == undisturbed['boundary_error']['at_plan_end'])
