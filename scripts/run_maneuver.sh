@@ -2,7 +2,8 @@
 # Fly one run: start the nodes with a parameter file, fly it, stop everything, report.
 #
 #   scripts/run_maneuver.sh CONFIG [--out DIR] [--start plan|measured] [--timeout SECONDS]
-#                           [--respawn] [--relay] [name:=value ...]
+#                           [--respawn] [--relay] [--netns NODE=NAMESPACE ...]
+#                           [name:=value ...]
 #
 # CONFIG   a ROS 2 parameter file (config/*.yaml). A maneuver file (one with a planner
 #          section) also starts the planner: the validated plan is flown, then the final
@@ -18,6 +19,8 @@
 #          formation/state to it, command_relay its formation/tension_cmd back; set
 #          their faults like other parameters, e.g. state_relay:loss:=0.1 (the recorder
 #          sees the states sent and the commands delivered)
+# --netns  start NODE in the network namespace NAMESPACE (ip netns exec; needs root),
+#          as scripts/two_hosts.sh does to put the nodes on two hosts
 # name:=value        override a parameter of every node that declares it
 # node:name:=value   override a parameter of one node (simulator, tension_controller,
 #                    recorder, planner)
@@ -29,7 +32,7 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,29p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,32p' "$0" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
 
 config=''
@@ -38,6 +41,7 @@ timeout_s=1800
 start_mode=plan
 respawn=false
 relay=false
+declare -A netns=()
 overrides=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -54,6 +58,10 @@ while [ $# -gt 0 ]; do
             timeout_s=$2; shift 2 ;;
         --respawn) respawn=true; shift ;;
         --relay) relay=true; shift ;;
+        --netns)
+            [[ $# -ge 2 && "$2" =~ ^([a-z_]+)=([A-Za-z0-9_.-]+)$ ]] \
+                || die '--netns needs NODE=NAMESPACE'
+            netns[${BASH_REMATCH[1]}]=${BASH_REMATCH[2]}; shift 2 ;;
         --*) die "unknown option '$1' (see --help)" ;;
         *:=*)
             [[ "$1" =~ ^([a-z_]+:)?[A-Za-z_][A-Za-z0-9_.]*:=.+$ ]] \
@@ -126,6 +134,12 @@ ovr="$out/overrides.yaml"
         fi
     done
 } > "$ovr"
+for node in "${!netns[@]}"; do
+    case " ${nodes[*]} " in *" $node "*) ;; *)
+        die "--netns names unknown node '$node' (one of: ${nodes[*]})" ;; esac
+    ip netns exec "${netns[$node]}" true 2>/dev/null \
+        || die "--netns $node=${netns[$node]}: no such network namespace (or not root)"
+done
 for o in "${overrides[@]+"${overrides[@]}"}"; do
     if [[ "$o" =~ ^([a-z_]+):.+:=.+$ ]]; then
         case " ${nodes[*]} " in *" ${BASH_REMATCH[1]} "*) ;; *)
@@ -164,7 +178,8 @@ echo "[run] $(basename "$config") -> $out (ROS_DOMAIN_ID=$ROS_DOMAIN_ID)"
 start_node() {
     # A respawned node appends to its log.
     local node=$1 exe=$1
-    local extra=()
+    local extra=() prefix=()
+    [ -z "${netns[$node]:-}" ] || prefix=(ip netns exec "${netns[$node]}")
     case "$node" in
         state_relay) exe=fault_relay
             extra=(-r __node:=state_relay -r input:=formation/state
@@ -177,11 +192,11 @@ start_node() {
     esac
     if [ "$node" = simulator ] || [ "$node" = planner ]; then
         # Progress lines of the planner and the simulator go to the terminal too.
-        "$(tf_exe "$exe")" "${args[@]}" "${extra[@]+"${extra[@]}"}" \
-            > >(tee -a "$out/logs/$node.log") 2>&1 &
+        "${prefix[@]+"${prefix[@]}"}" "$(tf_exe "$exe")" "${args[@]}" \
+            "${extra[@]+"${extra[@]}"}" > >(tee -a "$out/logs/$node.log") 2>&1 &
     else
-        "$(tf_exe "$exe")" "${args[@]}" "${extra[@]+"${extra[@]}"}" \
-            >> "$out/logs/$node.log" 2>&1 &
+        "${prefix[@]+"${prefix[@]}"}" "$(tf_exe "$exe")" "${args[@]}" \
+            "${extra[@]+"${extra[@]}"}" >> "$out/logs/$node.log" 2>&1 &
     fi
     pids[$node]=$!
 }

@@ -330,3 +330,38 @@ def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_
     assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
     assert (summary['boundary_error']['at_plan_end']
             == undisturbed['boundary_error']['at_plan_end'])
+
+
+def _network_namespaces() -> str:
+    """Return why network namespaces cannot be made here ('' when they can)."""
+    if os.geteuid() != 0:
+        return 'network namespaces need root'
+    name = f'tf_probe_{os.getpid()}'
+    made = subprocess.run(['ip', 'netns', 'add', name], capture_output=True, text=True)
+    if made.returncode != 0:
+        return f'ip netns add failed: {made.stderr.strip()}'
+    subprocess.run(['ip', 'netns', 'del', name], check=True)
+    return ''
+
+
+def test_two_hosts_fly_the_same_deployment_as_one(deployment, tmp_path):
+    """Simulator and recorder on one host, planner and controller on the other, over UDP."""
+    why_not = _network_namespaces()
+    if why_not:
+        pytest.skip(why_not)
+    out = str(tmp_path)
+    cmd = [os.path.join(ROOT, 'scripts', 'two_hosts.sh'), DEPLOY, '--out', out,
+           f'simulator:settle_time_s:={SETTLE_S}']
+    run = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=400.0)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    _, one_host = deployment
+    # Lockstep makes the run independent of transport and timing: the same numbers.
+    for key in ('steps', 'final_state', 'max_length_error', 'max_deviation_from_plan',
+                'boundary_error'):
+        assert summary[key] == one_host[key], key
+    # Every state crossed the link twice (to the controller and to the planner): a
+    # JointState of five joints is over 200 bytes of CDR.
+    link = read_json(os.path.join(out, 'link.json'))
+    assert link['sim']['tx_bytes'] > 2 * summary['states_recorded'] * 200
+    assert link['sim']['tx_bytes'] == link['gnc']['rx_bytes']
