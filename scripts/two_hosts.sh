@@ -13,8 +13,11 @@ set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 die() { echo "two_hosts.sh: $*" >&2; exit 2; }
 
-[ $# -ge 1 ] && [ "$1" != -h ] && [ "$1" != --help ] \
-    || { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; [ $# -ge 1 ]; exit $?; }
+if [ $# -eq 0 ] || [ "$1" = -h ] || [ "$1" = --help ]; then
+    sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'
+    [ $# -eq 0 ] && exit 2 || exit 0
+fi
+[ -f "$1" ] || die "CONFIG '$1' does not exist"
 [ "$(id -u)" -eq 0 ] || die 'network namespaces need root'
 command -v ip >/dev/null || die "'ip' (iproute2) is not installed"
 

@@ -79,6 +79,7 @@ class FaultRelayNode(ManagedNode):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.001, self._release, clock=steady)
         self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
         self.get_logger().info(
             f'relaying {self.resolve_topic_name("input")} -> '

@@ -33,7 +33,7 @@ from .ros_common import (
     scaling_from, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
-from .ros_params import ConfigurationError, ParameterSet, ParamSpec
+from .ros_params import ParameterSet, ParamSpec
 
 NODE_SPECS = PLANNER_SPECS + (
     ParamSpec('plan_on_start', True,
@@ -71,19 +71,30 @@ def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, Joi
     return lengths, reference
 
 
+def _problem_reason(values: dict) -> str | None:
+    try:
+        problem, _ = problem_and_settings(values)
+    except (ValueError, KeyError) as exc:
+        return f'invalid maneuver: {exc}'
+    reasons = problem.problems()
+    return 'invalid maneuver: ' + '; '.join(reasons) if reasons else None
+
+
 class PlannerNode(ManagedNode):
     """Thin ROS layer around :class:`tether_formation.core.planner.Planner`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('planner', **kwargs)
-        self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params)
-        self._check_problem(self.params.values())
+        # The cross-check refuses a maneuver that cannot be posed, at start-up and later.
+        self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params,
+                                   cross_check=_problem_reason)
         self.scaling = scaling_from(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_service(Trigger, '~/plan', self._on_trigger)
         self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'idle')
         self.create_timer(self.params.value('diagnostics_period_s'), self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -102,15 +113,6 @@ class PlannerNode(ManagedNode):
                 self._progress = 'waiting for the first formation/state'
             else:
                 self.start_planning('start-up')
-
-    def _check_problem(self, values: dict) -> None:
-        try:
-            problem, _ = problem_and_settings(values)
-        except (ValueError, KeyError) as exc:
-            raise ConfigurationError(f'invalid maneuver: {exc}') from exc
-        reasons = problem.problems()
-        if reasons:
-            raise ConfigurationError('invalid maneuver: ' + '; '.join(reasons))
 
     # ------------------------------------------------------------------ inputs
     def _on_state(self, msg: JointState) -> None:

@@ -116,6 +116,7 @@ class RecorderNode(ManagedNode):
             self.create_subscription(
                 cls, topic, self._recorder(name, cls, handlers.get(topic)), qos, raw=True)
         self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'recording')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)

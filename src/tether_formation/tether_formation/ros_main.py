@@ -2,15 +2,33 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+# rcl's own error type, which rclpy raises when the middleware refuses to create a node.
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from .ros_common import make_executor
 from .ros_params import ConfigurationError
+
+
+def _first_line(exc: Exception) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+
+
+def _security_hint() -> str:
+    if os.environ.get('ROS_SECURITY_ENABLE', '').lower() != 'true':
+        return ''
+    return ('\n[FATAL] ROS_SECURITY_ENABLE is true: SROS2 needs a DDS built with its '
+            'security plugins and a keystore with an enclave for this node '
+            f'(ROS_SECURITY_KEYSTORE={os.environ.get("ROS_SECURITY_KEYSTORE", "unset")}). '
+            'The Fast DDS of the PyPI wheels has no security plugins; unset '
+            'ROS_SECURITY_ENABLE or use a ROS 2 install whose DDS has them (README, '
+            'Security).')
 
 
 class ManagedNode(Node):
@@ -48,6 +66,10 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         code = node.exit_code or 0
     except ConfigurationError as exc:
         print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except _rclpy.RCLError as exc:  # the middleware refused the node (security, for one)
+        print(f'[FATAL] cannot create the node: {_first_line(exc)}{_security_hint()}',
+              file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0

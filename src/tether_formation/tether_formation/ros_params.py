@@ -19,6 +19,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 
+_TYPE_NAMES = {
+    ParameterType.PARAMETER_NOT_SET: 'no value', ParameterType.PARAMETER_BOOL: 'a bool',
+    ParameterType.PARAMETER_INTEGER: 'an integer', ParameterType.PARAMETER_DOUBLE: 'a double',
+    ParameterType.PARAMETER_STRING: 'a string',
+    ParameterType.PARAMETER_BYTE_ARRAY: 'a byte array',
+    ParameterType.PARAMETER_BOOL_ARRAY: 'a bool array',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'an integer array',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'a double array',
+    ParameterType.PARAMETER_STRING_ARRAY: 'a string array',
+}
+
+
 class ConfigurationError(ValueError):
     """A node cannot start because a parameter is invalid; the message names it."""
 
@@ -94,21 +106,42 @@ class ParamSpec:
 
     def descriptor(self) -> ParameterDescriptor:
         """Build a ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
+        # dynamic_typing: the type is checked here (validate_type), so that a value of the
+        # wrong type gets a reason that names the parameter and reaches /diagnostics.
         desc = ParameterDescriptor(
             name=self.name, type=self.param_type, description=self.describe(),
-            read_only=self.read_only)
+            read_only=self.read_only, dynamic_typing=True)
         if self.choices:
             desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
-        is_scalar = self.param_type in (ParameterType.PARAMETER_DOUBLE,
-                                        ParameterType.PARAMETER_INTEGER)
-        if is_scalar and self.low is not None and self.high is not None:
-            if self.param_type == ParameterType.PARAMETER_DOUBLE and math.isfinite(self.high):
+        if self.has_range_descriptor:
+            if self.param_type == ParameterType.PARAMETER_DOUBLE:
                 desc.floating_point_range = [FloatingPointRange(
                     from_value=float(self.low), to_value=float(self.high), step=0.0)]
-            elif self.param_type == ParameterType.PARAMETER_INTEGER:
+            else:
                 desc.integer_range = [IntegerRange(
                     from_value=int(self.low), to_value=int(self.high), step=1)]
         return desc
+
+    @property
+    def has_range_descriptor(self) -> bool:
+        """Whether the descriptor carries a range (which rclpy then enforces itself)."""
+        if self.low is None or self.high is None:
+            return False
+        if self.param_type == ParameterType.PARAMETER_DOUBLE:
+            return math.isfinite(self.high)
+        return self.param_type == ParameterType.PARAMETER_INTEGER
+
+    def validate_type(self, param_type: int) -> str | None:
+        """Return why a value of rcl_interfaces type ``param_type`` is not this one's."""
+        if param_type == self.param_type:
+            return None
+        integers_for_doubles = {
+            ParameterType.PARAMETER_DOUBLE: ParameterType.PARAMETER_INTEGER,
+            ParameterType.PARAMETER_DOUBLE_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY}
+        hint = (' (write 1.0, not 1)'
+                if integers_for_doubles.get(self.param_type) == param_type else '')
+        return (f'expected {_TYPE_NAMES[self.param_type]}{hint}, got '
+                f'{_TYPE_NAMES.get(param_type, str(param_type))}')
 
     def validate(self, value: Any) -> str | None:
         """Return why ``value`` is unacceptable, or None."""
@@ -164,6 +197,9 @@ class ParameterSet:
         self._on_change = on_change
         self._cross_check = cross_check
         self._cache: dict[str, Any] = {}
+        # Where refused run-time changes are reported (the node's diagnostics, once it
+        # has them); the log otherwise.
+        self.report: Callable[[str], None] | None = None
         errors = []
         for spec in self.specs.values():
             try:
@@ -171,16 +207,19 @@ class ParameterSet:
             except Exception as exc:  # rclpy raises several types for bad overrides
                 errors.append(f'{spec.name}: {exc}')
                 continue
-            self._cache[spec.name] = self._read(spec.name)
-            reason = spec.validate(node.get_parameter(spec.name).value)
+            declared = node.get_parameter(spec.name)
+            reason = spec.validate_type(declared.type_.value) or spec.validate(declared.value)
             if reason:
                 errors.append(f'{spec.name}: {reason}')
+                continue
+            self._cache[spec.name] = self._read(spec.name)
         if not errors and cross_check is not None:
             reason = cross_check(self.values())
             if reason:
                 errors.append(reason)
         if errors:
             raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
+        node.add_pre_set_parameters_callback(self._report_descriptor_refusals)
         node.add_on_set_parameters_callback(self._validate_request)
         node.add_post_set_parameters_callback(self._applied)
 
@@ -204,20 +243,43 @@ class ParameterSet:
             if spec is None:
                 continue
             if spec.read_only:
-                return SetParametersResult(
-                    successful=False, reason=f'{p.name}: read-only, set it at start-up')
-            reason = spec.validate(p.value)
+                return self._refuse(f'{p.name}: read-only, set it at start-up')
+            reason = spec.validate_type(p.type_.value) or spec.validate(p.value)
             if reason:
-                self._node.get_logger().warning(f'rejected {p.name}: {reason}')
-                return SetParametersResult(successful=False, reason=f'{p.name}: {reason}')
+                return self._refuse(f'{p.name}: {reason}')
         if self._cross_check is not None:
             candidate = self.values()
             candidate.update({p.name: p.value for p in params if p.name in self.specs})
             reason = self._cross_check(candidate)
             if reason:
-                self._node.get_logger().warning(f'rejected parameter change: {reason}')
-                return SetParametersResult(successful=False, reason=reason)
+                return self._refuse(reason)
         return SetParametersResult(successful=True)
+
+    def _report_descriptor_refusals(self, params: list[Parameter]) -> list[Parameter]:
+        # rclpy refuses read-only and out-of-range values from the descriptors before
+        # _validate_request runs; report those here so they reach /diagnostics too.
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            if spec.read_only:
+                self._report(f'{p.name}: read-only, set it at start-up')
+            elif spec.validate_type(p.type_.value) is None and spec.has_range_descriptor:
+                value = p.value
+                if not (spec.low <= value <= spec.high):  # also true for NaN
+                    self._report(f'{p.name}: {spec.validate(value)}')
+        return params
+
+    def _report(self, reason: str) -> None:
+        message = f'rejected parameter change: {reason}'
+        if self.report is not None:
+            self.report(message)
+        else:
+            self._node.get_logger().warning(message)
+
+    def _refuse(self, reason: str) -> SetParametersResult:
+        self._report(reason)
+        return SetParametersResult(successful=False, reason=reason)
 
     def _applied(self, params: list[Parameter]) -> None:
         changed = {p.name: p.value for p in params if p.name in self.specs}

@@ -153,6 +153,7 @@ class SimulatorNode(ManagedNode):
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                      PLAN_QOS)
         self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
         # The watch resends unanswered states: check at least twice per resend period.

@@ -83,6 +83,7 @@ class TensionControllerNode(ManagedNode):
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
         self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'waiting for the first state')
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
