@@ -84,6 +84,9 @@ CASES = [
     ('formation/state', '/tension_controller',
      lambda now: _state(position=(0.0, -2.0, 0.0, L, L), t=now), 'non-positive tether length'),
     ('formation/state', '/tension_controller', lambda now: _state(t=0.0), 'older than'),
+    # One state from far in the future must not make every later state 'older'.
+    ('formation/state', '/tension_controller', lambda now: _state(t=now + 1e6),
+     'ahead of /clock'),
     ('formation/state', '/tension_controller', lambda now: JointState(), 'no joint names'),
     ('formation/commanded_lengths', '/tension_controller',
      lambda now: _traj(names=('tether_1', 'tether_2', 'winch')), 'unknown joint names'),

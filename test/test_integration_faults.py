@@ -90,3 +90,34 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     # Every command answers a published state, and the run answered each state it used.
     assert set(commands) <= states
     assert len(set(commands)) >= b['steps']
+
+
+def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
+    """/clock sent only every 0.3 s of wall time at 100x: states outrun it by up to 30 s.
+
+    The controller answers no state more than clock_lead_limit_s (10 s) ahead of /clock,
+    so the free-running simulator runs out of commands, pauses (command_timeout_s), and
+    goes on when /clock has caught up and commands come again.
+    """
+    out = str(tmp_path / 'stale_clock')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    run = subprocess.run(
+        [RUN, CONFIG, '--out', out, '--timeout', '240', 'simulator:mode:=free_running',
+         'simulator:real_time_factor:=100.0', 'simulator:clock_period_s:=0.3',
+         'simulator:lockstep_resend_s:=0.05', 'simulator:end_time_s:=1000.0',
+         'tension_controller:clock_lead_limit_s:=10.0'],
+        env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    controller = summary['node_reports']['/tension_controller']
+    simulator = summary['node_reports']['/simulator']
+    assert int(controller['states_ahead_of_clock']) > 0, controller
+    assert 'ahead of /clock' in controller['last_error']
+    pauses = int(simulator['command_timeouts'])
+    assert pauses > 0, simulator
+    with open(os.path.join(out, 'logs', 'simulator.log'), encoding='utf-8') as f:
+        assert f.read().count('the run goes on') == pauses
+    # Nothing unsafe was flown meanwhile: station keeping held the lengths.
+    assert summary['run_state'] == 'finished' and summary['steps'] == 1000
+    assert max(abs(e) for e in summary['max_length_error']) < 1e-3

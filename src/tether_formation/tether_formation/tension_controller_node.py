@@ -42,6 +42,11 @@ CONTROLLER_SPECS = FORMATION_SPECS + (
     ParamSpec('state_timeout_s', 5.0,
               'Wall time without a state after which the controller reports STALE', 's',
               low=0.01, high=3600.0),
+    ParamSpec('clock_lead_limit_s', 600.0,
+              'A state stamped further than this ahead of /clock is not answered: either '
+              '/clock is stale or the stamp is wrong (0: no check). Keep it above the '
+              "simulator's control_period_s times the steps it takes per clock_period_s",
+              's', low=0.0, high=1e9),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
 )
@@ -74,7 +79,7 @@ class TensionControllerNode(ManagedNode):
         self.last_state_wall: float | None = None
         self.counts = {'commands': 0, 'rejected_states': 0, 'rejected_trajectories': 0,
                        'accepted_trajectories': 0, 'saturated_commands': 0,
-                       'singular_states': 0}
+                       'singular_states': 0, 'states_ahead_of_clock': 0}
         self.last_tensions = np.zeros(3)
         self.phase = 'holding'
 
@@ -143,6 +148,8 @@ class TensionControllerNode(ManagedNode):
             self.diagnostics.error(f'rejected state: {exc}')
             return
         t = seconds(msg.header.stamp)
+        if self._ahead_of_clock(t):
+            return
         if self.last_state_time is not None and t < self.last_state_time:
             self.counts['rejected_states'] += 1
             self.diagnostics.error(
@@ -177,6 +184,21 @@ class TensionControllerNode(ManagedNode):
         self.cmd_pub.publish(cmd)
         self.counts['commands'] += 1
         self.phase = phase
+
+    def _ahead_of_clock(self, t: float) -> bool:
+        """Refuse (and report) a state stamped too far ahead of the latest /clock."""
+        limit = self.params.value('clock_lead_limit_s')
+        if limit <= 0.0:
+            return False
+        now = self.get_clock().now().nanoseconds * 1e-9
+        # Before the first /clock (sim time 0) there is nothing to compare with.
+        if now <= 0.0 or t - now <= limit:
+            return False
+        self.counts['states_ahead_of_clock'] += 1
+        self.diagnostics.error(
+            f'rejected state stamped {t:.3f} s, {t - now:.3f} s ahead of /clock at '
+            f'{now:.3f} s (clock_lead_limit_s {limit}): /clock is stale or the stamp wrong')
+        return True
 
     # ------------------------------------------------------------------ reporting
     def _on_diagnostics(self) -> None:
