@@ -1,8 +1,14 @@
-"""Code style: ament_flake8 with the ROS 2 configuration (99 columns, single quotes, ...)."""
+"""Code style: ament_flake8 with the ROS 2 configuration (99 columns, single quotes, ...).
+
+ament_flake8 runs in its own process: flake8 forks worker processes, and forking a test
+process that already runs rclpy's DDS threads (from the in-process node tests) can crash
+the children.
+"""
 
 import os
+import subprocess
+import sys
 
-from ament_flake8.main import main_with_errors
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -12,5 +18,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.linter
 def test_flake8():
     paths = [os.path.join(ROOT, p) for p in ('src', 'test')]
-    rc, errors = main_with_errors(argv=paths)
-    assert rc == 0, f'{len(errors)} code style errors:\n' + '\n'.join(errors)
+    run = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *paths],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, 'code style errors:\n' + run.stdout[-5000:] + run.stderr[-2000:]
