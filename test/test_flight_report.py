@@ -10,6 +10,7 @@ from rosbags.typesys import get_typestore, Stores
 from tether_formation.bag_file import bag_counts, BagTopic, BagWriter, read_bag
 from tether_formation.core import FormationModel, Scaling, state_from_boundary
 from tether_formation.core.problem import Boundary
+from tether_formation.core.run_record import RunRecord
 from tether_formation.report.flight_data import Flight, Trajectory
 from tether_formation.report.flight_report import analyse
 from tether_formation.tools.sweep import case_row
@@ -112,3 +113,20 @@ def test_sweep_row_units_and_peak_fractions():
     assert row['peak_length_2'] == pytest.approx(1.2)
     # SPEC.md: one unit of length rate is 1.107 m/s per km of L at 500 km.
     assert row['peak_reel_rate_m_s'] == pytest.approx(0.5 * 10.0 * 1.107, rel=1e-3)
+
+
+def test_run_record_counts_states_left_without_a_command():
+    record = RunRecord()
+    x = np.zeros(8)
+    x[2:4] = 1.0
+    lam = np.ones(3)
+    for k in range(6):
+        record.add_state(k, x, lam, np.zeros(3), np.zeros(3), float(k))
+        record.add_state(k, x, lam, np.zeros(3), np.zeros(3), float(k))  # a resend
+        if k not in (2, 5):  # the command of state 2 is lost; state 5 is the last
+            record.add_command(k, lam + 0.01 * k)
+    record.add_command(1, lam)  # a duplicate answer
+    summary = record.summary()
+    assert summary['states'] == 6 and summary['commands'] == 5
+    assert summary['states_without_command'] == 1
+    np.testing.assert_allclose(summary['max_length_error'], 0.04)

@@ -101,6 +101,8 @@ def test_bag_reads_back_with_every_topic(deployment):
     # One state per step and the initial one (resends of a held state share a stamp).
     assert len(stamps) == summary['steps'] + 1 == summary['states_recorded']
     assert counts['/formation/tension_cmd'] >= summary['steps']
+    # The recorder matched a command to every state but the last: it lost none.
+    assert summary['states_without_command'] == 0
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
     assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
     # The MCAP project's reader (what Foxglove uses) sees a ros2 profile with CDR messages.

@@ -31,11 +31,12 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 ORBITAL_FRAME = 'orbital_frame'
 
-# Lockstep needs every state and every command: reliable. The depth leaves room for a
-# recorder that falls behind for a moment (a reliable keep-last writer drops the oldest
-# unacknowledged sample when its history is full).
+# Lockstep needs every state and every command: reliable. A reliable keep-last writer
+# can resend only what is still in its history, so the depth sets how long a reader (a
+# recorder on a loaded machine, say) may miss samples and still get them repaired: 5000
+# samples is about 4 s at the lockstep rate, longer than Fast DDS's 3 s heartbeat period.
 STREAM_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE)
 # A plan is a latched value: a late subscriber gets the last one.
 PLAN_QOS = QoSProfile(

@@ -26,6 +26,7 @@ class RunRecord:
         self.last_wall: float | None = None
         self.states = 0
         self.commands = 0
+        self.matched = 0
         self.max_length_error = np.zeros(3)
         self.length_min = np.full(3, np.inf)
         self.length_max = np.full(3, -np.inf)
@@ -68,6 +69,7 @@ class RunRecord:
                lengths_first: bool) -> None:
         if stamp_ns in other:
             partner = other.pop(stamp_ns)
+            self.matched += 1
             lam, lam_c = (value, partner) if lengths_first else (partner, value)
             err = np.abs(lam - lam_c)
             err[~np.isfinite(err)] = 0.0
@@ -80,7 +82,11 @@ class RunRecord:
     def summary(self) -> dict[str, Any]:
         """Return the run summary, in nondimensional values with times in seconds."""
         out: dict[str, Any] = {'steps': max(self.states - 1, 0), 'states': self.states,
-                               'commands': self.commands}
+                               'commands': self.commands,
+                               # Each state but the last is answered: any more unanswered
+                               # ones are commands this record (or the run) lost.
+                               'states_without_command': max(self.states - 1 - self.matched,
+                                                             0)}
         if self.last_state is None:
             out.update({'final_state': None, 'sim_time_s': 0.0, 'wall_time_s': 0.0,
                         'max_length_error': [0.0, 0.0, 0.0]})
