@@ -1,6 +1,7 @@
 """Integration: the planner node as a process.
 
-Plans are latched for late subscribers and a failed plan never replaces the last good one.
+Plans are latched for late subscribers, a failed or infeasible plan never replaces the last
+good one, and a later feasible request succeeds.
 """
 
 from __future__ import annotations
@@ -77,6 +78,30 @@ def test_planner_publishes_latched_plans_and_keeps_the_last_good_one(tmp_path):
         assert 'last good plan stays in force' in values['last_error']
         again = _late_subscriber(probe, 'formation/commanded_lengths')
         assert again.points[-1].time_from_start == lengths.points[-1].time_from_start
+
+        # An infeasible request: no tether may pull harder than 0.02 m w^2 L, far below
+        # what holding the formation together at 3 rev/orbit takes.
+        restore = SetParameters.Request(parameters=[
+            Parameter(name='search.max_iter', value=ParameterValue(
+                type=ParameterType.PARAMETER_INTEGER, integer_value=3000)),
+            Parameter(name='tension_bounds', value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.01, 0.02]))])
+        assert all(r.successful for r in _call(probe, set_client, restore).results)
+        assert _call(probe, trigger, Trigger.Request()).success
+        probe.wait_for(lambda: diag.values('/planner').get('failed') == '2', 120.0,
+                       'the infeasible plan to be reported')
+        values = diag.values('/planner')
+        assert values['published'] == '1'
+        assert 'not published: infeasible' in values['last_error'], values['last_error']
+        # A later, feasible request succeeds and replaces the plan.
+        feasible = SetParameters.Request(parameters=[Parameter(
+            name='tension_bounds', value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.01, 2.0]))])
+        assert _call(probe, set_client, feasible).results[0].successful
+        assert _call(probe, trigger, Trigger.Request()).success
+        probe.wait_for(lambda: diag.values('/planner').get('published') == '2', 120.0,
+                       'the later plan')
+        assert float(diag.values('/planner')['last_tau_f']) == pytest.approx(tau_f, rel=1e-6)
         assert planner.alive()
     finally:
         code = planner.stop()
