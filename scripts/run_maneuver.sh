@@ -149,6 +149,12 @@ for o in "${overrides[@]+"${overrides[@]}"}"; do
 done
 
 declare -A pids=()
+recover_bag() {
+    # A recorder killed before it closed the bag leaves no metadata.yaml: rebuild it.
+    if [ -d "$out/bag" ] && [ ! -f "$out/bag/metadata.yaml" ]; then
+        python -m tether_formation.tools.bag_reindex "$out/bag" >&2 || true
+    fi
+}
 stop_all() {
     # SIGINT first so that every node flushes its records, then a bounded wait.
     local name
@@ -165,6 +171,7 @@ stop_all() {
         fi
         wait "$pid" 2>/dev/null || true
     done
+    recover_bag
 }
 interrupted() {
     echo "run_maneuver.sh: interrupted; stopping the nodes" >&2

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from tether_formation.core.problem import Boundary
 from tether_formation.core.run_record import RunRecord
 from tether_formation.report.flight_data import Flight, Trajectory
 from tether_formation.report.flight_report import analyse
+from tether_formation.tools.bag_reindex import main as reindex_main
 from tether_formation.tools.sweep import case_row
 
 SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
@@ -130,3 +134,39 @@ def test_run_record_counts_states_left_without_a_command():
     assert summary['states'] == 6 and summary['commands'] == 5
     assert summary['states_without_command'] == 1
     np.testing.assert_allclose(summary['max_length_error'], 0.04)
+
+
+_KILLED_WRITER = """
+import os, signal, sys
+from tether_formation.bag_file import BagTopic, BagWriter
+writer = BagWriter(sys.argv[1], [BagTopic('/a', 'std_msgs/msg/String', depth=7),
+                                 BagTopic('/b', 'std_msgs/msg/String',
+                                          transient_local=True)])
+for k in range(6000):
+    text = f'message {k:05d} '.ljust(600, 'x').encode()
+    # CDR of std_msgs/String: encapsulation header, length with the NUL, text, NUL.
+    writer.write('/a' if k % 3 else '/b', 1000 + k,
+                 b'\\x00\\x01\\x00\\x00' + (len(text) + 1).to_bytes(4, 'little') + text + b'\\x00')
+sys.stdout.flush()
+os.kill(os.getpid(), signal.SIGKILL)  # as the OOM killer would: no close, no summary
+"""
+
+
+def test_a_bag_whose_writer_was_killed_is_recovered(tmp_path):
+    bag = str(tmp_path / 'bag')
+    run = subprocess.run([sys.executable, '-c', _KILLED_WRITER, bag], capture_output=True)
+    assert run.returncode == -9
+    assert not os.path.exists(os.path.join(bag, 'metadata.yaml'))
+    assert reindex_main([bag]) == 0
+    counts = bag_counts(bag)
+    recovered = list(read_bag(bag))
+    # Whole chunks survive (1 MiB each, about 1600 of these messages); the open one is lost.
+    assert 1600 <= len(recovered) < 6000
+    assert sum(counts.values()) == len(recovered)
+    stamps = [s for _, s, _ in recovered]
+    assert stamps == list(range(1000, 1000 + len(recovered)))  # a prefix, in order
+    for topic, stamp, msg in recovered[::97]:
+        k = stamp - 1000
+        assert topic == ('/a' if k % 3 else '/b')
+        assert msg.data.startswith(f'message {k:05d} ')
+    assert os.path.exists(os.path.join(bag, 'bag.mcap.broken'))

@@ -121,3 +121,26 @@ def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
     # Nothing unsafe was flown meanwhile: station keeping held the lengths.
     assert summary['run_state'] == 'finished' and summary['steps'] == 1000
     assert max(abs(e) for e in summary['max_length_error']) < 1e-3
+
+
+def test_killed_recorder_leaves_a_recovered_bag(tmp_path):
+    """SIGKILL the recorder mid-run: the run stops with status 1 and the bag is rebuilt."""
+    out = str(tmp_path / 'killed_recorder')
+    second = _start(out)
+    try:
+        _wait_for_line(os.path.join(out, 'logs', 'simulator.log'), 'orbits (40 %)', 120.0)
+        found = subprocess.run(
+            ['pgrep', '-f', f'recorder --ros-args .*{out}/overrides.yaml'],
+            capture_output=True, text=True).stdout.split()
+        assert len(found) == 1, found
+        os.kill(int(found[0]), signal.SIGKILL)
+        output, _ = second.communicate(timeout=120)
+    finally:
+        if second.poll() is None:
+            second.kill()
+    assert second.returncode == 1, output[-2000:]
+    assert 'recorder exited early' in output and 'recovered' in output, output[-2000:]
+    bag = os.path.join(out, 'bag')
+    states = sum(1 for topic, _, _ in read_bag(bag) if topic == '/formation/state')
+    # Whole chunks of the bag survive: the states of at least the first seconds.
+    assert states > 1000
