@@ -10,9 +10,12 @@ from process_helpers import CONFIG_DIR, write_params
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
 from tether_formation.core.state import joint_arrays
+from tether_formation.json_file import read_json
+from tether_formation.recorder_node import RecorderNode
 from tether_formation.ros_common import duration, seconds as stamp_seconds, stamp
 from tether_formation.ros_params import ConfigurationError, markdown_table
 from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
@@ -231,4 +234,31 @@ def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
         node._on_free_tick()
         assert node.run_state == 'running' and node.time_ns == 7_000_000_000
     finally:
+        node.destroy_node()
+
+
+def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
+    override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
+        'output_dir': str(tmp_path / 'out')}})
+    node = RecorderNode(cli_args=_args(STATION_KEEPING, override))
+    try:
+        attempts = []
+
+        def full_disk(*args):
+            attempts.append(args)
+            raise OSError(28, 'No space left on device')
+
+        node.bag.write = full_disk
+        on_clock = node._recorder('/clock', ClockMsg, None)
+        on_clock(b'\x00\x01\x00\x00' + bytes(8))
+        on_clock(b'\x00\x01\x00\x00' + bytes(8))
+        assert len(attempts) == 1  # it stops trying, it does not stop recording
+        assert 'bag write failed on /clock' in node.diagnostics.last_error
+        assert 'No space left on device' in node.bag_error
+        node._publish_diagnostics()
+        assert node.diagnostics.level == 'ERROR'
+        summary = read_json(node.write_summary())
+        assert 'No space left on device' in summary['bag']['error']
+    finally:
+        node.on_shutdown()
         node.destroy_node()
