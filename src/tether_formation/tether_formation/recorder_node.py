@@ -45,6 +45,11 @@ RECORDER_SPECS = FORMATION_SPECS + (
               read_only=True),
     ParamSpec('stop_with_simulator', True,
               'Exit once the simulator reports its run finished or halted'),
+    ParamSpec('start_after_command_publishers', 1,
+              'Subscribe to formation/state (and so count as a listener for a simulator that '
+              'waits for its listeners) only once formation/tension_cmd has this many '
+              'publishers, so that the commands of the first steps are recorded too; 0: at '
+              'once', '', read_only=True, low=0, high=100),
     ParamSpec('bag.enabled', True, 'Record the run into a rosbag2 bag (MCAP storage)',
               read_only=True),
     ParamSpec('bag.path', '',
@@ -110,17 +115,38 @@ class RecorderNode(ManagedNode):
         handlers = {STATE_TOPIC: self._on_state, TENSION_TOPIC: self._on_command,
                     DIAGNOSTICS_TOPIC: self._on_diagnostics}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
-        # summary needs is deserialised.
+        # summary needs is deserialised. formation/state may have to wait (see below).
+        self._state_subscribed = False
         for topic, cls, qos, _ in _RECORDED:
-            name = self.resolve_topic_name(topic)
-            self.create_subscription(
-                cls, topic, self._recorder(name, cls, handlers.get(topic)), qos, raw=True)
+            if topic != STATE_TOPIC:
+                self._subscribe(topic, cls, qos, handlers.get(topic))
         self.diagnostics = Diagnostics(self)
         self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'recording')
+        self._subscribe_to_states_when_ready()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.create_timer(0.05, self._check_stop, clock=steady)
+
+    def _subscribe(self, topic: str, cls, qos: QoSProfile, handler) -> None:
+        name = self.resolve_topic_name(topic)
+        self.create_subscription(cls, topic, self._recorder(name, cls, handler), qos, raw=True)
+
+    def _subscribe_to_states_when_ready(self) -> None:
+        # A lockstep simulator starts once its listeners subscribe to formation/state: by
+        # then the controller's command publisher must reach this recorder too, or the
+        # first commands go unrecorded (seen as 155 lost steps on a loaded machine).
+        if self._state_subscribed:
+            return
+        wanted = self.params.value('start_after_command_publishers')
+        if self.count_publishers(self.resolve_topic_name(TENSION_TOPIC)) < wanted:
+            self.diagnostics.update_status(
+                'OK', f'waiting for {wanted} formation/tension_cmd publishers before '
+                'subscribing to formation/state')
+            return
+        self._subscribe(STATE_TOPIC, JointState, RECORD_QOS, self._on_state)
+        self._state_subscribed = True
+        self.diagnostics.update_status('OK', 'recording')
 
     def _open_bag(self, path: str) -> BagWriter:
         topics = [_bag_topic(self.resolve_topic_name(topic), cls, offered)
@@ -185,6 +211,7 @@ class RecorderNode(ManagedNode):
                 self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
 
     def _check_stop(self) -> None:
+        self._subscribe_to_states_when_ready()
         # Stop once the simulator's final state is in, or after a bounded wait for it.
         if self.stop_deadline is None:
             return
