@@ -6,12 +6,13 @@ discovery, so tests neither see each other nor anything else on the machine.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
 import subprocess
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import rclpy
 from rclpy.context import Context
@@ -29,6 +30,24 @@ def next_domain() -> int:
     """Return a fresh ROS domain id for one test."""
     base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '20'))
     return base + next(_domains) % 10
+
+
+@contextlib.contextmanager
+def in_process_ros(offset: int) -> Iterator[None]:
+    """Initialise rclpy for in-process node tests, in a domain of their own."""
+    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + offset)
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+def params_args(*files: str) -> list[str]:
+    """Return the ROS command line that loads these parameter files, in order."""
+    args = ['--ros-args']
+    for f in files:
+        args += ['--params-file', f]
+    return args
 
 
 def write_params(path: str, sections: dict[str, dict[str, Any]]) -> str:

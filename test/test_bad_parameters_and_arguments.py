@@ -15,9 +15,8 @@ import os
 import subprocess
 
 import numpy as np
-from process_helpers import CONFIG_DIR, ROOT, write_params
+from process_helpers import CONFIG_DIR, in_process_ros, params_args, ROOT, write_params
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from tether_formation.fault_relay_node import FaultRelayNode
 from tether_formation.planner_config import load_planner_values
@@ -35,16 +34,8 @@ NAN, INF = math.nan, math.inf
 
 @pytest.fixture(scope='module', autouse=True)
 def ros():
-    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + 8)
-    yield
-    rclpy.try_shutdown()
-
-
-def _args(*files):
-    args = ['--ros-args']
-    for f in files:
-        args += ['--params-file', f]
-    return args
+    with in_process_ros(8):
+        yield
 
 
 def _state_of(node) -> object:
@@ -69,11 +60,11 @@ def nodes(tmp_path_factory):
         'recorder': {'output_dir': str(tmp / 'record'), 'bag': {'enabled': False}},
         'simulator': {'start_after_subscribers': 50}})
     made = {
-        'simulator': SimulatorNode(cli_args=_args(STATION_KEEPING, quiet)),
-        'controller': TensionControllerNode(cli_args=_args(STATION_KEEPING, quiet)),
-        'planner': PlannerNode(cli_args=_args(DEPLOY, quiet)),
-        'reconfigure_planner': PlannerNode(cli_args=_args(RECONFIGURE, quiet)),
-        'recorder': RecorderNode(cli_args=_args(STATION_KEEPING, quiet)),
+        'simulator': SimulatorNode(cli_args=params_args(STATION_KEEPING, quiet)),
+        'controller': TensionControllerNode(cli_args=params_args(STATION_KEEPING, quiet)),
+        'planner': PlannerNode(cli_args=params_args(DEPLOY, quiet)),
+        'reconfigure_planner': PlannerNode(cli_args=params_args(RECONFIGURE, quiet)),
+        'recorder': RecorderNode(cli_args=params_args(STATION_KEEPING, quiet)),
         'relay': FaultRelayNode(cli_args=['--ros-args', '-p', 'loss:=0.1']),
     }
     yield made
@@ -198,7 +189,7 @@ def test_bad_configuration_stops_the_node_naming_the_parameter(
         values['output_dir'] = str(tmp_path)
     bad = write_params(str(tmp_path / 'bad.yaml'), {section: values})
     with pytest.raises(ConfigurationError) as caught:
-        cls(cli_args=_args(config, bad))
+        cls(cli_args=params_args(config, bad))
     assert reason in str(caught.value)
 
 

@@ -6,9 +6,8 @@ import math
 import os
 
 import numpy as np
-from process_helpers import CONFIG_DIR, write_params
+from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -27,21 +26,13 @@ STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 
 @pytest.fixture(scope='module', autouse=True)
 def ros():
-    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + 9)
-    yield
-    rclpy.try_shutdown()
-
-
-def _args(*files):
-    args = ['--ros-args']
-    for f in files:
-        args += ['--params-file', f]
-    return args
+    with in_process_ros(9):
+        yield
 
 
 @pytest.fixture
 def controller():
-    node = TensionControllerNode(cli_args=_args(STATION_KEEPING))
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING))
     yield node
     node.destroy_node()
 
@@ -101,7 +92,7 @@ def test_descriptors_carry_ranges_units_and_read_only(controller):
 def test_bad_startup_parameters_name_the_parameter(tmp_path, override, reason):
     bad = write_params(str(tmp_path / 'bad.yaml'), {'simulator': override})
     with pytest.raises(ConfigurationError, match=reason.replace('(', r'\(')):
-        SimulatorNode(cli_args=_args(STATION_KEEPING, bad))
+        SimulatorNode(cli_args=params_args(STATION_KEEPING, bad))
 
 
 def test_controller_answers_a_state_with_eq22_in_newtons(controller):
@@ -147,7 +138,7 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
     override = write_params(str(tmp_path / 'plan.yaml'), {'simulator': {
         'initial': {'source': 'plan'}, 'stop_after_plan': True, 'settle_time_s': 50.0,
         'start_after_subscribers': 0}})
-    node = SimulatorNode(cli_args=_args(STATION_KEEPING, override))
+    node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
         node.state_pub.publish = lambda msg: sent.append(list(msg.position))
@@ -170,7 +161,7 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
 def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
     override = write_params(str(tmp_path / 'wait.yaml'),
                             {'tension_controller': {'wait_for_plan': True}})
-    node = TensionControllerNode(cli_args=_args(STATION_KEEPING, override))
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
         node.cmd_pub.publish = sent.append
@@ -205,7 +196,7 @@ def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
     override = write_params(str(tmp_path / 'free.yaml'), {'simulator': {
         'mode': 'free_running', 'command_timeout_s': 3.0, 'start_after_subscribers': 0,
         'lockstep_resend_s': 0.1}})
-    node = SimulatorNode(cli_args=_args(STATION_KEEPING, override))
+    node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
         node.state_pub.publish = lambda msg: sent.append(stamp_seconds(msg.header.stamp))
@@ -240,7 +231,7 @@ def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
 def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
     override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
         'output_dir': str(tmp_path / 'out')}})
-    node = RecorderNode(cli_args=_args(STATION_KEEPING, override))
+    node = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         attempts = []
 
