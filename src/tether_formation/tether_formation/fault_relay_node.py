@@ -77,7 +77,9 @@ class FaultRelayNode(ManagedNode):
         self.pub = self.create_publisher(cls, 'output', STREAM_QOS)
         self.create_subscription(cls, 'input', self._on_message, STREAM_QOS, raw=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.001, self._release, clock=steady)
+        # Runs only while deliveries wait, so a relay without delays costs no wake-ups.
+        self.release_timer = self.create_timer(0.001, self._release, clock=steady)
+        self.release_timer.cancel()
         self.diagnostics = Diagnostics(self)
         self.params.report = self.diagnostics.error
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics, clock=steady)
@@ -98,11 +100,15 @@ class FaultRelayNode(ManagedNode):
             else:
                 heapq.heappush(self.queue, (when, next(self._order), payload))
         self._release()
+        if self.queue and self.release_timer.is_canceled():
+            self.release_timer.reset()
 
     def _release(self) -> None:
         now = time.monotonic()
         while self.queue and self.queue[0][0] <= now:
             self.pub.publish(heapq.heappop(self.queue)[2])
+        if not self.queue:
+            self.release_timer.cancel()
 
     def _on_diagnostics(self) -> None:
         self.diagnostics.update_status('OK', 'relaying')
