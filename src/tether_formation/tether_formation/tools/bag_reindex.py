@@ -62,8 +62,11 @@ def read_until_broken(path: str) -> tuple[list[BagTopic], list[tuple[str, int, b
     return topics, messages, stopped
 
 
-def reindex(bag_dir: str) -> dict[str, int]:
-    """Rewrite the bag in ``bag_dir`` from what its MCAP file holds; counts per topic.
+def reindex(bag_dir: str) -> tuple[dict[str, int], str]:
+    """Rewrite the bag in ``bag_dir`` from what its MCAP file holds.
+
+    Returns the message count per topic and where reading the old file stopped (as
+    :func:`read_until_broken`).
 
     Raises
     ------
@@ -74,7 +77,7 @@ def reindex(bag_dir: str) -> dict[str, int]:
     if not names:
         raise FileNotFoundError(f'no .mcap file in {bag_dir}')
     source = os.path.join(bag_dir, names[0])
-    topics, messages, _ = read_until_broken(source)
+    topics, messages, stopped = read_until_broken(source)
     scratch = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(bag_dir)))
     new_bag = os.path.join(scratch, os.path.basename(os.path.abspath(bag_dir)))
     writer = BagWriter(new_bag, topics)
@@ -85,7 +88,7 @@ def reindex(bag_dir: str) -> dict[str, int]:
     for name in os.listdir(new_bag):
         os.replace(os.path.join(new_bag, name), os.path.join(bag_dir, name))
     shutil.rmtree(scratch)
-    return dict(writer.counts)
+    return dict(writer.counts), stopped
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,13 +100,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f'[bag_reindex] {options.bag} is complete ({_METADATA} present)')
         return 0
     try:
-        counts = reindex(options.bag)
+        counts, stopped = reindex(options.bag)
     except FileNotFoundError as exc:
         print(f'[bag_reindex] {exc}', file=sys.stderr)
         return 1
     total = sum(counts.values())
     print(f'[bag_reindex] recovered {total} messages into {options.bag}: '
-          + ', '.join(f'{k} {v}' for k, v in counts.items()))
+          + ', '.join(f'{k} {v}' for k, v in counts.items())
+          + (f'; the old file broke off ({stopped})' if stopped else ''))
     return 0 if total else 1
 
 
