@@ -173,9 +173,11 @@ stop_all() {
     done
     recover_bag
 }
+# The simulator first, so that no new step starts while the others flush their records.
+stop_order=(simulator tension_controller planner recorder state_relay command_relay)
 interrupted() {
     echo "run_maneuver.sh: interrupted; stopping the nodes" >&2
-    stop_all simulator tension_controller planner recorder state_relay command_relay
+    stop_all "${stop_order[@]}"
     exit 130
 }
 trap interrupted INT TERM
@@ -231,7 +233,7 @@ while [ -z "$sim_rc" ]; do
             elif [ "$node" != recorder ] || [ "$rc" -ne 0 ]; then
                 echo "run_maneuver.sh: $node exited early (status $rc); see $out/logs/$node.log" >&2
                 tail -n 5 "$out/logs/$node.log" >&2 || true
-                stop_all simulator tension_controller planner recorder state_relay command_relay
+                stop_all "${stop_order[@]}"
                 exit 1
             fi
         fi
@@ -240,12 +242,12 @@ while [ -z "$sim_rc" ]; do
     if [ -n "$maneuver" ] && [ ! -f "$out/plan.json" ] \
             && failure=$(grep -m1 'not published:' "$out/logs/planner.log"); then
         echo "run_maneuver.sh: no validated plan, nothing to fly: ${failure#*\]: }" >&2
-        stop_all simulator tension_controller planner recorder state_relay command_relay
+        stop_all "${stop_order[@]}"
         exit 1
     fi
     if [ $((SECONDS - start)) -ge "$timeout_s" ]; then
         echo "run_maneuver.sh: run exceeded --timeout $timeout_s s; stopping" >&2
-        stop_all simulator tension_controller planner recorder state_relay command_relay
+        stop_all "${stop_order[@]}"
         exit 124
     fi
     sleep 0.2

@@ -112,8 +112,7 @@ class RecorderNode(ManagedNode):
         self.reports: dict[str, dict[str, str]] = {}
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
-        handlers = {STATE_TOPIC: self._on_state, TENSION_TOPIC: self._on_command,
-                    DIAGNOSTICS_TOPIC: self._on_diagnostics}
+        handlers = {TENSION_TOPIC: self._on_command, DIAGNOSTICS_TOPIC: self._on_diagnostics}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
         # summary needs is deserialised. formation/state may have to wait (see below).
         self._state_subscribed = False
