@@ -32,6 +32,23 @@ def next_domain() -> int:
     return base + next(_domains) % 10
 
 
+def isolated_env() -> dict[str, str]:
+    """Return this process's environment with a fresh domain and localhost discovery."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def run_node_pid(node: str, out: str) -> int:
+    """Pid of ``node`` in the run_maneuver.sh run writing to ``out``.
+
+    Each node of a run is started with that run's overrides file, which tells runs apart.
+    """
+    found = subprocess.run(['pgrep', '-f', f'{node} --ros-args .*{out}/overrides.yaml'],
+                           capture_output=True, text=True).stdout.split()
+    assert len(found) == 1, (node, found)
+    return int(found[0])
+
+
 @contextlib.contextmanager
 def in_process_ros(offset: int) -> Iterator[None]:
     """Initialise rclpy for in-process node tests, in a domain of their own."""

@@ -13,7 +13,7 @@ import signal
 import subprocess
 import time
 
-from process_helpers import CONFIG_DIR, next_domain, ROOT
+from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid
 import pytest
 from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
@@ -26,18 +26,9 @@ STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
 
 
 def _start(out: str) -> subprocess.Popen:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def _simulator_pid(out: str) -> int:
-    # The simulator is the process started with this run's overrides file.
-    found = subprocess.run(['pgrep', '-f', f'simulator --ros-args .*{out}/overrides.yaml'],
-                           capture_output=True, text=True).stdout.split()
-    assert len(found) == 1, found
-    return int(found[0])
+    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
+                            env=isolated_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
 
 
 def _wait_for_line(path: str, text: str, timeout: float) -> None:
@@ -60,7 +51,7 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     second = _start(frozen)
     try:
         _wait_for_line(os.path.join(frozen, 'logs', 'simulator.log'), 'orbits (30 %)', 120.0)
-        pid = _simulator_pid(frozen)
+        pid = run_node_pid('simulator', frozen)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(3.0)
         os.kill(pid, signal.SIGCONT)
@@ -100,14 +91,12 @@ def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
     goes on when /clock has caught up and commands come again.
     """
     out = str(tmp_path / 'stale_clock')
-    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     run = subprocess.run(
         [RUN, CONFIG, '--out', out, '--timeout', '240', 'simulator:mode:=free_running',
          'simulator:real_time_factor:=100.0', 'simulator:clock_period_s:=0.3',
          'simulator:lockstep_resend_s:=0.05', 'simulator:end_time_s:=1000.0',
          'tension_controller:clock_lead_limit_s:=10.0'],
-        env=env, capture_output=True, text=True, timeout=300)
+        env=isolated_env(), capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     summary = read_json(os.path.join(out, 'summary.json'))
     controller = summary['node_reports']['/tension_controller']
@@ -129,11 +118,7 @@ def test_killed_recorder_leaves_a_recovered_bag(tmp_path):
     second = _start(out)
     try:
         _wait_for_line(os.path.join(out, 'logs', 'simulator.log'), 'orbits (40 %)', 120.0)
-        found = subprocess.run(
-            ['pgrep', '-f', f'recorder --ros-args .*{out}/overrides.yaml'],
-            capture_output=True, text=True).stdout.split()
-        assert len(found) == 1, found
-        os.kill(int(found[0]), signal.SIGKILL)
+        os.kill(run_node_pid('recorder', out), signal.SIGKILL)
         output, _ = second.communicate(timeout=120)
     finally:
         if second.poll() is None:

@@ -20,7 +20,9 @@ import subprocess
 import time
 
 from mcap.reader import make_reader
-from process_helpers import CONFIG_DIR, DiagnosticsWatch, next_domain, Probe, ROOT
+from process_helpers import (
+    CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid,
+)
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -36,15 +38,10 @@ TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_le
           '/formation/reference', '/formation/satellites', '/clock', '/diagnostics'}
 
 
-def _env() -> dict[str, str]:
-    return dict(os.environ, ROS_DOMAIN_ID=str(next_domain()),
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-
-
 def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
     cmd = [RUN, DEPLOY, '--out', out, '--timeout', str(int(timeout) - 30), *args,
            f'simulator:settle_time_s:={SETTLE_S}']
-    return subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope='module')
@@ -143,8 +140,8 @@ def test_planning_from_the_measured_held_state(tmp_path):
 
 def test_sigint_leaves_a_readable_bag(tmp_path):
     out = str(tmp_path)
-    proc = subprocess.Popen([RUN, DEPLOY, '--out', out], env=_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([RUN, DEPLOY, '--out', out], env=isolated_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 120.0
     seen = []
     try:
@@ -169,26 +166,18 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
     assert summary['bag']['messages'] == counts
 
 
-def _pid_of(node: str, out: str) -> int:
-    # Each node of a run is started with that run's overrides file.
-    found = subprocess.run(['pgrep', '-f', f'{node} --ros-args .*{out}/overrides.yaml'],
-                           capture_output=True, text=True).stdout.split()
-    assert len(found) == 1, (node, found)
-    return int(found[0])
-
-
 def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
     """SIGKILL the controller at 30 %; ``--respawn`` starts a new one, which resumes."""
     out = str(tmp_path)
     proc = subprocess.Popen(
         [RUN, DEPLOY, '--out', out, '--respawn', f'simulator:settle_time_s:={SETTLE_S}'],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=isolated_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     seen = []
     try:
         for line in proc.stdout:
             seen.append(line)
             if 'orbits (30 %)' in line:
-                os.kill(_pid_of('tension_controller', out), signal.SIGKILL)
+                os.kill(run_node_pid('tension_controller', out), signal.SIGKILL)
                 break
         rest, _ = proc.communicate(timeout=300.0)
     finally:
@@ -291,7 +280,7 @@ def _trigger(probe, client) -> None:
 def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_path):
     """A request that times out is reported and changes nothing; the next one succeeds."""
     out = str(tmp_path)
-    env = _env()
+    env = isolated_env()
     domain = int(env['ROS_DOMAIN_ID'])
     proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_time_s:=6000.0'],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -354,7 +343,7 @@ def test_two_hosts_fly_the_same_deployment_as_one(deployment, tmp_path):
     out = str(tmp_path)
     cmd = [os.path.join(ROOT, 'scripts', 'two_hosts.sh'), DEPLOY, '--out', out,
            f'simulator:settle_time_s:={SETTLE_S}']
-    run = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=400.0)
+    run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=400.0)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = read_json(os.path.join(out, 'summary.json'))
     _, one_host = deployment
