@@ -12,8 +12,12 @@
     # zero: a plan stamped zero starts at whatever state its controller sees next, so a
     # controller restarted mid-maneuver could not resume it at the right point.
     start_time_s: 1.0
+    # The law plans are made, validated and flown with: Eq. 22 (the paper's gains) and
+    # the libration feedback (lqr; none: Eq. 22 alone). The lqr.* weights keep their
+    # defaults (README, parameters).
     k1: 100.0
     k2: 10.0
+    libration_feedback: lqr
 
 planner:
   ros__parameters:

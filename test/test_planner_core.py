@@ -97,12 +97,13 @@ def test_optimal_tensions_reproduce_the_collocated_states(name, request):
 
 
 def test_commanded_lengths_invert_the_law(spin_up):
+    """Eq. 22 fed the sampled commanded lengths returns the planned tensions."""
     model = FormationModel.from_masses(spin_up.problem.masses)
     law = TensionLaw(model, 100.0, 10.0, 0.0, np.inf)
-    prof, sol = spin_up.profile, spin_up.solution
-    for k in range(0, sol.states.shape[1], 17):
-        np.testing.assert_allclose(law.evaluate(sol.states[:, k], prof.lengths[k]).unclipped,
-                                   sol.tensions[:, k], atol=1e-9)
+    plan = spin_up.sampled
+    for k in range(0, plan.times.size, 37):
+        np.testing.assert_allclose(law.evaluate(plan.states[:, k], plan.commanded[k]).unclipped,
+                                   plan.tensions[:, k], atol=1e-9)
 
 
 def test_tensions_within_bounds_everywhere(spin_up, deploy):

@@ -7,15 +7,17 @@ and builds the same problem and search settings.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, Mapping, Sequence
 
 import yaml
 
 from .core.maneuvers import build_problem, MANEUVERS
+from .core.plan_contract import PlanContract
 from .core.planner import PlanResult, SearchSettings
 from .core.problem import ManeuverProblem
-from .ros_common import FORMATION_SPECS, scaling_from
+from .ros_common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
 from .ros_params import ConfigurationError, ParamSpec
 
 
@@ -28,7 +30,7 @@ def _finite_or_nan(value: Sequence[float]) -> str | None:
     return None if all(not math.isinf(v) for v in value) else 'Inf is not allowed'
 
 
-PLANNER_SPECS = FORMATION_SPECS + (
+PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('maneuver', 'spin_up', 'Which maneuver to plan', choices=MANEUVERS),
     ParamSpec('spin_rate', 2.0, 'Spin rate of deploy / retrieve', 'rev/orbit',
               low=-50.0, high=50.0),
@@ -67,13 +69,9 @@ PLANNER_SPECS = FORMATION_SPECS + (
               low=0.1, high=86400.0),
     ParamSpec('search.max_iter', 3000, 'IPOPT iteration limit per solve', '',
               low=1, high=100000),
-    ParamSpec('k1', 100.0, 'Eq. 22 length gain the plan is flown with', 'nondimensional',
-              low=1e-6, high=1e6),
-    ParamSpec('k2', 10.0, 'Eq. 22 length-rate gain the plan is flown with', 'nondimensional',
-              low=0.0, high=1e6),
     ParamSpec('validation.control_period_s', 1.0,
-              'Zero-order hold of the validation flight (match the simulator)', 's',
-              low=1e-3, high=600.0),
+              'Control period the plan is sampled on (commanded lengths and reference) and '
+              'validated with (match the simulator)', 's', low=1e-3, high=600.0),
     ParamSpec('validation.tolerance', 0.02,
               'Largest accepted state difference between flown and collocated plans',
               'nondimensional', low=1e-9, high=10.0),
@@ -96,7 +94,8 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
     settings = SearchSettings(
         starts=values['search.starts'], coarse_intervals=values['search.coarse_intervals'],
         workers=values['search.workers'], tau_f_guess=values['search.tau_f_guess'],
-        k1=values['k1'], k2=values['k2'],
+        k1=values['k1'], k2=values['k2'], feedback=values['libration_feedback'],
+        lqr_weights=weights_from(values),
         control_period=scaling.to_tau(values['validation.control_period_s']),
         validation_tolerance=values['validation.tolerance'],
         max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'])
@@ -174,8 +173,30 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
     return values
 
 
+def plan_contract(result: PlanResult, values: Mapping[str, Any], start_time_s: float,
+                  next_replan_s: float = 0.0) -> PlanContract:
+    """Return what a validated plan was made for, from the parameters it came from."""
+    eq22 = result.validation_eq22
+    return PlanContract(
+        start_time_s=start_time_s, k1=values['k1'], k2=values['k2'],
+        control_period_s=values['validation.control_period_s'],
+        libration_feedback=values['libration_feedback'], weights=weights_from(values),
+        validation_error=result.validation.max_state_error,
+        validation_error_eq22=eq22.max_state_error if eq22 is not None else math.nan,
+        next_replan_s=next_replan_s)
+
+
 def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]:
-    """Return the plan.json content: the plan's summary and the parameters it came from."""
+    """Return the plan.json content: the plan's summary and the parameters it came from.
+
+    ``validated_for`` names the law the commanded lengths were made and validated for
+    (the controller reports flying them with another one).
+    """
     record = result.summary()
+    record['validated_for'] = {
+        'k1': values['k1'], 'k2': values['k2'],
+        'libration_feedback': values['libration_feedback'],
+        'lqr_weights': dataclasses.asdict(weights_from(values)),
+        'control_period_s': values['validation.control_period_s']}
     record['parameters'] = dict(values)
     return record

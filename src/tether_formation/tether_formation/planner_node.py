@@ -18,19 +18,22 @@ import time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .core import JOINT_NAMES, TETHER_NAMES
+from .core.plan_contract import PlanContract
 from .core.plan_export import plan_in_si, PlanSI
 from .core.planner import Planner, PlanResult
 from .core.problem import Boundary
 from .core.state import boundary_from_state
 from .json_file import write_json
-from .planner_config import plan_record, PLANNER_SPECS, problem_and_settings
+from .planner_config import plan_contract, plan_record, PLANNER_SPECS, problem_and_settings
 from .ros_common import (
-    Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC,
-    scaling_from, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
+    REFERENCE_TOPIC, scaling_from, seconds, stamp, STATE_TOPIC, StateMessageError,
+    STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -71,6 +74,14 @@ def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, Joi
     return lengths, reference
 
 
+def plan_info_message(contract: PlanContract) -> Float64MultiArray:
+    """formation/plan_info: one labelled double per figure of the contract."""
+    labels, values = contract.labelled_values()
+    msg = Float64MultiArray(data=values)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
+    return msg
+
+
 def _problem_reason(values: dict) -> str | None:
     try:
         problem, _ = problem_and_settings(values)
@@ -91,6 +102,7 @@ class PlannerNode(ManagedNode):
         self.scaling = scaling_from(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
+        self.info_pub = self.create_publisher(Float64MultiArray, PLAN_INFO_TOPIC, PLAN_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_service(Trigger, '~/plan', self._on_trigger)
         self.diagnostics = Diagnostics(self)
@@ -159,17 +171,19 @@ class PlannerNode(ManagedNode):
             self.plans['requested'] += 1
             self._busy = True
             self._worker = threading.Thread(
-                target=self._plan, args=(problem, settings, stamp_msg, why), daemon=True)
+                target=self._plan, args=(problem, settings, stamp_msg, why, values),
+                daemon=True)
             self._worker.start()
             return True, f'planning {problem.name} ({why})'
 
-    def _plan(self, problem, settings, stamp_msg, why: str) -> None:
+    def _plan(self, problem, settings, stamp_msg, why: str, values: dict) -> None:
         try:
-            self._solve_and_publish(problem, settings, stamp_msg, why)
+            self._solve_and_publish(problem, settings, stamp_msg, why, values)
         finally:
             self._busy = False
 
-    def _solve_and_publish(self, problem, settings, stamp_msg, why: str) -> None:
+    def _solve_and_publish(self, problem, settings, stamp_msg, why: str,
+                           values: dict) -> None:
         t0 = time.monotonic()
 
         def progress(message: str) -> None:
@@ -199,8 +213,10 @@ class PlannerNode(ManagedNode):
         lengths, reference = trajectory_messages(plan_in_si(result, scaling), stamp_msg)
         self.lengths_pub.publish(lengths)
         self.reference_pub.publish(reference)
+        self.info_pub.publish(plan_info_message(
+            plan_contract(result, values, seconds(stamp_msg))))
         self.last_good = result
-        self._write_plan_file(result)
+        self._write_plan_file(result, values)
         progress(f'published: tau_f {result.solution.tau_f:.6g} '
                  f'({scaling.to_seconds(result.solution.tau_f):.1f} s), cost '
                  f'{result.solution.cost:.6g}, validation error '
@@ -209,12 +225,12 @@ class PlannerNode(ManagedNode):
         self._busy = False
         self.plans['published'] += 1
 
-    def _write_plan_file(self, result: PlanResult) -> None:
-        path = self.params.value('plan_file')
+    def _write_plan_file(self, result: PlanResult, values: dict) -> None:
+        path = values['plan_file']
         if not path:
             return
         try:
-            write_json(path, plan_record(result, self.params.values()))
+            write_json(path, plan_record(result, values))
         except OSError as exc:
             self.diagnostics.error(f'plan_file: cannot write {path}: {exc}')
 

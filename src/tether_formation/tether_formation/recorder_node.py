@@ -18,6 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -27,8 +28,8 @@ from .core.run_record import RunRecord
 from .json_file import write_json
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, LEVELS,
-    MARKERS_TOPIC, measured_state, PLAN_QOS, REFERENCE_TOPIC, scaling_from, stamp_ns,
-    STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, scaling_from,
+    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -66,6 +67,7 @@ _RECORDED = (
     (TENSION_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
     (LENGTHS_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
+    (PLAN_INFO_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
     (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
     (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
     (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),

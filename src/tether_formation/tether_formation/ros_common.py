@@ -18,14 +18,18 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    FormationModel, JOINT_NAMES, Scaling, state_from_joint_arrays, TETHER_NAMES,
+    FormationModel, JOINT_NAMES, REFERENCE_K1, REFERENCE_K2, Scaling, state_from_joint_arrays,
+    TETHER_NAMES,
 )
+from .core.gain_schedule import LqrWeights
+from .core.tracking import FEEDBACK_MODES
 from .ros_params import ParamSpec
 
 STATE_TOPIC = 'formation/state'
 TENSION_TOPIC = 'formation/tension_cmd'
 LENGTHS_TOPIC = 'formation/commanded_lengths'
 REFERENCE_TOPIC = 'formation/reference'
+PLAN_INFO_TOPIC = 'formation/plan_info'
 MARKERS_TOPIC = 'formation/satellites'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
@@ -77,6 +81,44 @@ FORMATION_SPECS = (
               'Closed triangle (three tethers); false: open V formation with u_3 = 0',
               read_only=True),
 )
+
+
+_WEIGHT_DOCS = {
+    'relative_angle': ('LQR weight on the theta_1 - theta_2 error', '1/rad^2'),
+    'orientation': ('LQR weight on the mean orientation error (the end conditions leave it '
+                    'free)', '1/rad^2'),
+    'spin_rate': ("LQR weight on each libration-rate error theta_j'", '1/(rev/orbit)^2'),
+    'length': ('LQR weight on each tether length error', '1/L^2'),
+    'length_rate': ('LQR weight on each tether length-rate error', '1/(w L)^2'),
+    'length_integral': ('LQR weight on each integrated length error (integral action: no '
+                        'steady length offset under a model error)', '1/(L tau)^2'),
+    'tension': ('LQR weight on each tension correction', '1/(m w^2 L)^2'),
+}
+_DEFAULT_WEIGHTS = LqrWeights()
+
+# The law a plan is flown with: the controller flies it, the planner inverts and validates
+# plans with it. Put them under /** so that both see the same values.
+LAW_SPECS = (
+    ParamSpec('k1', REFERENCE_K1,
+              'Eq. 22 length gain (u per unit of Lambda - Lambda_c); the planner inverts and '
+              'validates plans with it', 'nondimensional', low=1e-6, high=1e6),
+    ParamSpec('k2', REFERENCE_K2,
+              "Eq. 22 length-rate gain (u per unit of Lambda'); the planner inverts and "
+              'validates plans with it', 'nondimensional', low=0.0, high=1e6),
+    ParamSpec('libration_feedback', 'lqr',
+              'none: Eq. 22 alone, as in the paper; lqr: plus a time-varying LQR correction '
+              'on the full state error against formation/reference, with integral action on '
+              'the lengths (gains from the linearised model along the plan)',
+              choices=FEEDBACK_MODES),
+) + tuple(
+    ParamSpec(f'lqr.{name}', getattr(_DEFAULT_WEIGHTS, name), text, unit,
+              low=1e-9 if name == 'tension' else 0.0, high=1e9)
+    for name, (text, unit) in _WEIGHT_DOCS.items())
+
+
+def weights_from(values: Mapping[str, Any]) -> LqrWeights:
+    """Return the LQR weights given by the ``lqr.*`` values of :data:`LAW_SPECS`."""
+    return LqrWeights(**{name: values[f'lqr.{name}'] for name in _WEIGHT_DOCS})
 
 
 def scaling_from(values: Mapping[str, Any]) -> Scaling:

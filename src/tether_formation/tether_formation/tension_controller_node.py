@@ -1,11 +1,15 @@
-"""``tension_controller``: the paper's Eq. 22 over DDS.
+"""``tension_controller``: the paper's Eq. 22 over DDS, with libration feedback.
 
 Answers every formation/state with a formation/tension_cmd stamped like the state. The
 command carries the tensions (effort, N) and, for anyone checking the tracking, the
 commanded lengths and rates the law used (position, m; velocity, m/s). The commanded
-lengths follow formation/commanded_lengths; before any trajectory the controller holds
-the lengths it first measured (or, with ``wait_for_plan``, sends nothing), after a trajectory
-it holds its final lengths.
+lengths follow formation/commanded_lengths; with ``libration_feedback: lqr`` a
+time-varying LQR correction on the full state error against formation/reference (of the
+same plan: the same stamp) is added (:mod:`tether_formation.core.tracking`). Before any
+trajectory the controller holds the lengths it first measured (or, with
+``wait_for_plan``, sends nothing); after a plan it holds the plan's final state (its final
+commanded lengths when no reference came with it). What each plan was made for arrives on
+formation/plan_info; a difference from this controller's law is reported.
 """
 
 from __future__ import annotations
@@ -15,30 +19,32 @@ import time
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    LengthProfile, parse_length_trajectory, SingularGeometryError,
-    TensionLaw, TETHER_NAMES, TrajectoryError,
+    LengthProfile, parse_length_trajectory, SingularGeometryError, TensionLaw, TETHER_NAMES,
+    TrajectoryError,
 )
+from .core.plan_contract import PlanContract
+from .core.tracking import PlanTracker
+from .core.trajectory import parse_reference, Reference
 from .ros_common import (
-    Diagnostics, float_array, formation_from, FORMATION_SPECS, LENGTHS_TOPIC, measured_state,
-    PLAN_QOS, seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC,
+    Diagnostics, float_array, formation_from, FORMATION_SPECS, LAW_SPECS, LENGTHS_TOPIC,
+    measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds, STATE_TOPIC,
+    StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
 
-CONTROLLER_SPECS = FORMATION_SPECS + (
-    ParamSpec('k1', 100.0, 'Eq. 22 length gain (u per unit of Lambda - Lambda_c)',
-              'nondimensional', low=1e-6, high=1e6),
-    ParamSpec('k2', 10.0, "Eq. 22 length-rate gain (u per unit of Lambda')",
-              'nondimensional', low=0.0, high=1e6),
+CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('tension_min', 0.0, 'Lower tension limit (a tether cannot push)', 'm w^2 L',
               low=0.0, high=1e6),
     ParamSpec('tension_max', 1000.0, 'Upper tension limit', 'm w^2 L', low=0.0, high=1e9),
     ParamSpec('wait_for_plan', False,
-              'Send no command before a commanded-length trajectory has arrived: a lockstep '
-              'simulation holds its first state until then'),
+              'Send no command before a plan has arrived (with libration_feedback lqr: its '
+              'commanded lengths and its reference): a lockstep simulation holds its first '
+              'state until then'),
     ParamSpec('state_timeout_s', 5.0,
               'Wall time without a state after which the controller reports STALE', 's',
               low=0.01, high=3600.0),
@@ -60,7 +66,7 @@ def _limits_ordered(values: dict) -> str | None:
 
 
 class TensionControllerNode(ManagedNode):
-    """Eq. 22 with the exact u0 at every measured state."""
+    """Eq. 22 with the exact u0 at every measured state, plus the libration feedback."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('tension_controller', **kwargs)
@@ -71,46 +77,48 @@ class TensionControllerNode(ManagedNode):
         self.closed = p['closed_formation']
         self.law = TensionLaw(self.model, p['k1'], p['k2'], p['tension_min'],
                               p['tension_max'], closed=self.closed)
+        self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p))
         self.hold: np.ndarray | None = None
-        self.profile: LengthProfile | None = None
-        self.profile_start: float | None = None
-        self.profile_pending_start = False
+        # The latest commanded lengths (with their stamp, s), and the references and plan
+        # contracts by stamp: the parts of one plan arrive on three topics in any order.
+        self.profile: tuple[float, LengthProfile] | None = None
+        self.references: dict[float, Reference] = {}
+        self.contracts: dict[float, PlanContract] = {}
+        # The plan in force: its stamp, commanded lengths and reference (None: without).
+        self.active: tuple[float, LengthProfile, Reference | None] | None = None
+        self.plan_start: float | None = None  # simulated start (s); None: next state
         self.last_state_time: float | None = None
         self.last_state_wall: float | None = None
+        self.state_period_s: float | None = None
         self.counts = {'commands': 0, 'rejected_states': 0, 'rejected_trajectories': 0,
-                       'accepted_trajectories': 0, 'saturated_commands': 0,
-                       'singular_states': 0, 'states_ahead_of_clock': 0}
+                       'accepted_trajectories': 0, 'rejected_references': 0,
+                       'saturated_commands': 0, 'singular_states': 0,
+                       'states_ahead_of_clock': 0}
+        self.gain_time_s = 0.0
+        self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
+        self.last_correction = np.zeros(3)
         self.phase = 'holding'
 
         self.cmd_msg = JointState(name=list(TETHER_NAMES))
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
+        self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
+                                 PLAN_QOS)
+        self.create_subscription(Float64MultiArray, PLAN_INFO_TOPIC, self._on_plan_info,
+                                 PLAN_QOS)
         self.diagnostics = Diagnostics(self)
         self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'waiting for the first state')
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
-            f'Eq. 22 with k1 = {p["k1"]}, k2 = {p["k2"]}, tensions in '
-            f'[{p["tension_min"]}, {p["tension_max"]}] x {self.scaling.tension_unit_n:.4g} N')
+            f'Eq. 22 with k1 = {p["k1"]}, k2 = {p["k2"]}, libration feedback '
+            f'{p["libration_feedback"]}, tensions in [{p["tension_min"]}, '
+            f'{p["tension_max"]}] x {self.scaling.tension_unit_n:.4g} N')
 
-    # ------------------------------------------------------------------ references
-    def _commanded(self, t: float) -> tuple[np.ndarray, np.ndarray, str]:
-        """Commanded lengths and rates (nondimensional) at sim time ``t`` and the phase."""
-        if self.profile is None or self.profile_start is None or t < self.profile_start:
-            return self.hold.copy(), np.zeros(3), 'holding'
-        lengths_m, rates_m_s = self.profile.sample(t - self.profile_start)
-        lam_c = self.scaling.to_lambda(lengths_m)
-        dlam_c = self.scaling.to_lambda_rate(rates_m_s)
-        missing = ~np.isfinite(lam_c)
-        lam_c[missing] = self.hold[missing]
-        dlam_c[missing] = 0.0
-        if t >= self.profile_start + self.profile.duration:
-            return lam_c, np.zeros(3), 'station keeping'
-        return lam_c, dlam_c, 'following'
-
+    # ------------------------------------------------------------------ plans
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         points = [(seconds(p.time_from_start), list(p.positions), list(p.velocities))
                   for p in msg.points]
@@ -121,25 +129,103 @@ class TensionControllerNode(ManagedNode):
             self.counts['rejected_trajectories'] += 1
             self.diagnostics.error(f'rejected commanded-length trajectory: {exc}')
             return
-        start = seconds(msg.header.stamp)
-        if self.profile is not None and self.last_state_time is not None:
-            # The new trajectory starts from what is commanded now.
-            self.hold, _, _ = self._commanded(self.last_state_time)
-        self.profile = profile
+        s = self.scaling
+        self.profile = (seconds(msg.header.stamp), LengthProfile(
+            np.asarray(s.to_tau(profile.times)), np.asarray(s.to_lambda(profile.lengths)),
+            None if profile.rates is None else np.asarray(s.to_lambda_rate(profile.rates))))
         self.counts['accepted_trajectories'] += 1
-        if start == 0.0:
-            self.profile_pending_start = self.last_state_time is None
-            self.profile_start = self.last_state_time
-        else:
-            self.profile_pending_start = False
-            self.profile_start = start
-        when = 'at the next state' if self.profile_start is None else \
-            f'at {self.profile_start:.3f} s'
         self.get_logger().info(
-            f'following {len(points)}-point commanded-length trajectory of '
-            f'{profile.duration:.1f} s starting {when}')
+            f'commanded-length trajectory of {len(points)} points, {profile.duration:.1f} s, '
+            f'stamped {self.profile[0]:.3f} s')
+        self._activate()
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        points = [(seconds(p.time_from_start), list(p.positions), list(p.velocities),
+                   list(p.effort)) for p in msg.points]
+        try:
+            reference = parse_reference(msg.joint_names, points, self.scaling)
+        except TrajectoryError as exc:
+            self.counts['rejected_references'] += 1
+            self.diagnostics.error(f'rejected reference: {exc}')
+            return
+        self.references = self._pending(self.references)
+        self.references[seconds(msg.header.stamp)] = reference
+        self._activate()
+
+    def _on_plan_info(self, msg: Float64MultiArray) -> None:
+        try:
+            contract = PlanContract.from_labelled_values(
+                [d.label for d in msg.layout.dim], list(msg.data))
+        except ValueError as exc:
+            self.diagnostics.error(f'rejected plan_info: {exc}')
+            return
+        self.contracts = self._pending(self.contracts)
+        self.contracts[contract.start_time_s] = contract
+        self._check_contract()
+
+    def _pending(self, parts: dict) -> dict:
+        """Return the entries that may belong to the plan in force or a later one."""
+        return {k: v for k, v in parts.items() if self.active is None or k >= self.active[0]}
+
+    def _activate(self) -> None:
+        """Put the latest plan in force once the parts it needs have arrived."""
+        if self.profile is None:
+            return
+        stamp_s, profile = self.profile
+        reference = self.references.get(stamp_s)
+        if self.active is not None and self.active[1] is profile and \
+                self.active[2] is reference:
+            return  # nothing new
+        lqr = self.params.value('libration_feedback') == 'lqr'
+        if reference is None and lqr and self.params.value('wait_for_plan'):
+            return  # the plan is flown with its reference or not at all
+        if self.last_state_time is not None and self.active is not None:
+            # A plan that starts later begins from what is commanded now.
+            self.hold = self._commanded_now()
+        self.active = (stamp_s, profile, reference)
+        self.plan_start = stamp_s if stamp_s > 0.0 else self.last_state_time
+        if self.plan_start is not None:  # else at the first state (_on_state)
+            self._set_plan(profile, reference)
+        when = 'at the next state' if self.plan_start is None else \
+            f'at {self.plan_start:.3f} s'
+        self.get_logger().info(
+            f'following the plan stamped {stamp_s:.3f} s ({profile.times.size} points, '
+            f'{self.scaling.to_seconds(profile.duration):.1f} s) starting {when}, '
+            + ('with its reference' if reference is not None else 'without a reference')
+            + (f'; LQR gains in {self.gain_time_s:.3f} s' if self.tracker.schedule else ''))
+        self._check_contract()
+
+    def _set_plan(self, profile: LengthProfile, reference: Reference | None) -> None:
+        # The hold gains need the control period: the states' spacing once measured,
+        # else the plan's own sampling (made for the simulator's period).
+        hold_step = self.scaling.to_tau(self.state_period_s) if self.state_period_s else (
+            float(profile.times[1] - profile.times[0]) if profile.times.size > 1 else 1e-3)
+        self.gain_time_s = self.tracker.set_plan(
+            self.scaling.to_tau(self.plan_start), profile, reference, hold_step)
+
+    def _commanded_now(self) -> np.ndarray:
+        lam_c, _, _ = self._commanded(self.last_state_time)
+        return lam_c
+
+    def _check_contract(self) -> None:
+        if self.active is None or self.active[0] not in self.contracts:
+            return
+        values = self.params.values()
+        differences = self.contracts[self.active[0]].differences(
+            values['k1'], values['k2'], self.state_period_s, values['libration_feedback'],
+            weights_from(values))
+        mismatch = '; '.join(differences)
+        if mismatch and mismatch != self.plan_mismatch:
+            self.diagnostics.error(f'flying a plan made for another law: {mismatch}')
+        self.plan_mismatch = mismatch
 
     # ------------------------------------------------------------------ control
+    def _commanded(self, t: float) -> tuple[np.ndarray, np.ndarray, str]:
+        """Commanded lengths and rates (nondimensional) at sim time ``t`` and the phase."""
+        if self.active is None or self.plan_start is None or t < self.plan_start:
+            return self.hold.copy(), np.zeros(3), 'holding'
+        return self.tracker.commanded(self.scaling.to_tau(t - self.plan_start))
+
     def _on_state(self, msg: JointState) -> None:
         try:
             x, _, _ = measured_state(msg, self.scaling)
@@ -156,32 +242,47 @@ class TensionControllerNode(ManagedNode):
                 f'rejected state stamped {t:.3f} s, older than the last one at '
                 f'{self.last_state_time:.3f} s')
             return
+        if self.last_state_time is not None and t > self.last_state_time:
+            period = t - self.last_state_time
+            if self.state_period_s is None:
+                self.state_period_s = period
+                self._check_contract()
         self.last_state_time, self.last_state_wall = t, time.monotonic()
         if self.hold is None:
             self.hold, _ = self.model.length_state(x)
             self.get_logger().info(
                 f'holding the measured lengths {np.round(self.hold, 6).tolist()} L')
-        if self.profile is None and self.params.value('wait_for_plan'):
+        if self.active is None and self.params.value('wait_for_plan'):
             self.phase = 'waiting for a plan'
             return
-        if self.profile_pending_start:
-            self.profile_start, self.profile_pending_start = t, False
-        lam_c, dlam_c, phase = self._commanded(t)
+        if self.active is not None and self.plan_start is None:
+            self.plan_start = t  # a plan stamped zero starts with this state
+            self._set_plan(*self.active[1:])
         try:
-            out = self.law.evaluate(x, lam_c)
+            if self.active is None or t < self.plan_start:
+                lam_c, dlam_c, phase = self.hold.copy(), np.zeros(3), 'holding'
+                out = self.law.evaluate(x, lam_c)
+                tensions, saturated, correction = out.tensions, out.saturated, np.zeros(3)
+            else:
+                cmd = self.tracker.command(self.scaling.to_tau(t), x)
+                lam_c, dlam_c, phase = cmd.commanded, cmd.commanded_rates, cmd.phase
+                tensions, saturated, correction = cmd.tensions, cmd.saturated, cmd.correction
         except SingularGeometryError as exc:
             self.counts['singular_states'] += 1
             self.diagnostics.error(f'no command at {t:.3f} s: {exc}')
             return
-        if np.any(out.saturated):
+        if np.any(saturated):
             self.counts['saturated_commands'] += 1
-        self.last_tensions = out.tensions
-        cmd = self.cmd_msg
-        cmd.header.stamp = msg.header.stamp
-        cmd.position = float_array(self.scaling.to_metres(lam_c))
-        cmd.velocity = float_array(self.scaling.to_metres_per_second(dlam_c))
-        cmd.effort = float_array(self.scaling.to_newtons(out.tensions))
-        self.cmd_pub.publish(cmd)
+        missing = ~np.isfinite(lam_c)  # tether 3 of an open formation
+        lam_c[missing] = self.hold[missing]
+        dlam_c[missing] = 0.0
+        self.last_tensions, self.last_correction = tensions, correction
+        out_msg = self.cmd_msg
+        out_msg.header.stamp = msg.header.stamp
+        out_msg.position = float_array(self.scaling.to_metres(lam_c))
+        out_msg.velocity = float_array(self.scaling.to_metres_per_second(dlam_c))
+        out_msg.effort = float_array(self.scaling.to_newtons(tensions))
+        self.cmd_pub.publish(out_msg)
         self.counts['commands'] += 1
         self.phase = phase
 
@@ -209,14 +310,26 @@ class TensionControllerNode(ManagedNode):
             self.diagnostics.update_status(
                 'STALE', f'no state for more than {timeout} s; last at '
                 f'{self.last_state_time:.3f} s')
+        elif self.plan_mismatch:
+            self.diagnostics.update_status(
+                'WARN', f'{self.phase}; plan made for another law: {self.plan_mismatch}')
         else:
             self.diagnostics.update_status('OK', self.phase)
         self.diagnostics.values.update(self.counts)
+        profile = self.tracker.profile
         self.diagnostics.values.update({
             'k1': self.law.k1[0], 'k2': self.law.k2[0],
+            'libration_feedback': self.tracker.feedback,
+            'feedback_active': self.tracker.schedule is not None,
+            'gain_computation_s': self.gain_time_s,
+            'saturated_lqr_steps': self.tracker.saturated_steps,
+            'length_integral': self.tracker.integral,
+            'last_correction': self.last_correction,
+            'plan_mismatch': self.plan_mismatch,
             'last_state_time_s': self.last_state_time if self.last_state_time else 0.0,
             'tensions_n': self.scaling.to_newtons(self.last_tensions),
-            'trajectory_duration_s': self.profile.duration if self.profile else 0.0,
+            'trajectory_duration_s': self.scaling.to_seconds(profile.duration)
+            if profile is not None and self.active is not None else 0.0,
         })
         self.diagnostics.publish()
 
@@ -224,6 +337,14 @@ class TensionControllerNode(ManagedNode):
         values = self.params.values()
         self.law.set_gains(values['k1'], values['k2'])
         self.law.set_limits(values['tension_min'], values['tension_max'])
+        feedback = {'libration_feedback'} | {n for n in values if n.startswith('lqr.')}
+        if feedback & set(changed):
+            self.tracker.set_feedback(values['libration_feedback'], weights_from(values))
+        if ({'k1', 'k2'} | feedback) & set(changed) and self.active is not None \
+                and self.plan_start is not None:
+            # The gains depend on the law and the weights: recompute them for this plan.
+            self._set_plan(*self.active[1:])
+        self._check_contract()
         self.get_logger().info(f'parameters changed: {changed}')
 
 

@@ -83,6 +83,28 @@ class TensionLaw:
         self.set_gains(k1, k2)
         self.set_limits(u_min, u_max)
         self._law = self._build_law()
+        self._inverse: ca.Function | None = None
+
+    def symbolic(self, x: ca.SX, lam_c: ca.SX, k1: ca.SX, k2: ca.SX,
+                 correction: ca.SX | None = None) -> tuple[ca.SX, ...]:
+        """Eq. 22 as CasADi expressions: the one definition every evaluation uses.
+
+        Returns
+        -------
+        tuple of casadi.SX
+            The unclipped tensions (plus ``correction``, if given), ``u0``, the
+            determinant of the tension system, the lengths and their rates.
+        """
+        fn = self.model.equilibrium_tensions if self.closed else \
+            self.model.equilibrium_tensions_open
+        u0, det = fn(x)
+        lam, dlam = self.model.lengths(x)
+        raw = u0 + k1 * (lam - lam_c) + k2 * dlam
+        if correction is not None:
+            raw = raw + correction
+        if not self.closed:
+            raw = ca.vertcat(raw[0:2], 0.0)
+        return raw, u0, det, lam, dlam
 
     def _build_law(self) -> CompiledFunction:
         """One CasADi function for the whole law: a single call per control step."""
@@ -90,13 +112,7 @@ class TensionLaw:
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
         lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
-        fn = self.model.equilibrium_tensions if self.closed else \
-            self.model.equilibrium_tensions_open
-        u0, det = fn(x)
-        lam, dlam = self.model.lengths(x)
-        raw = u0 + k1 * (lam - lam_c) + k2 * dlam
-        if not self.closed:
-            raw = ca.vertcat(raw[0:2], 0.0)
+        raw, u0, det, lam, dlam = self.symbolic(x, lam_c, k1, k2)
         clipped = ca.fmin(ca.fmax(raw, lo), hi)
         if not self.closed:
             clipped = ca.vertcat(clipped[0:2], 0.0)
@@ -164,3 +180,35 @@ class TensionLaw:
         lam, dlam = self.model.length_state(x)
         u0 = self.equilibrium(x)
         return lam - (np.asarray(u, dtype=float) - u0 - self.k2 * dlam) / self.k1
+
+    def commanded_lengths_with_rates(self, x: np.ndarray, u: np.ndarray, dx: np.ndarray,
+                                     du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Invert the law along a trajectory, with the exact rate of the result.
+
+        Parameters
+        ----------
+        x, dx : numpy.ndarray
+            States and their time derivatives (8, K).
+        u, du : numpy.ndarray
+            Tensions and their time derivatives (3, K).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            Commanded lengths and their rates, (3, K) each.
+        """
+        if self._inverse is None:
+            xs, us = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
+            dxs, dus = ca.SX.sym('dx', STATE_SIZE), ca.SX.sym('du', 3)
+            k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+            # Eq. 22 solved for Lambda_c: zero commanded length gives the law's offset.
+            raw, _, _, lam, _ = self.symbolic(xs, ca.SX.zeros(3), k1, k2)
+            lam_c = (raw - us) / k1
+            if not self.closed:
+                lam_c = ca.vertcat(lam_c[0:2], lam[2])  # tether 3 is slack: any length
+            rate = ca.jtimes(lam_c, ca.vertcat(xs, us), ca.vertcat(dxs, dus))
+            self._inverse = ca.Function('eq22_inverse', [xs, us, dxs, dus, k1, k2],
+                                        [lam_c, rate])
+        count = np.shape(x)[1]
+        lam_c, rate = self._inverse.map(count)(x, u, dx, du, self.k1, self.k2)
+        return np.asarray(lam_c), np.asarray(rate)

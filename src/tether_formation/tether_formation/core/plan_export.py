@@ -40,18 +40,18 @@ class PlanSI:
 
 
 def plan_in_si(result: PlanResult, scaling: Scaling) -> PlanSI:
-    """Convert a converged plan (with its commanded-length profile) to SI units."""
-    if result.solution is None or result.profile is None:
+    """Convert a converged plan, sampled on the control grid, to SI units."""
+    if result.solution is None or result.sampled is None:
         raise ValueError('plan has no converged solution to export')
-    sol, prof = result.solution, result.profile
+    plan = result.sampled
     model = FormationModel.from_masses(result.problem.masses)
-    lam, dlam = (np.asarray(v) for v in model.lengths.map(sol.states.shape[1])(sol.states))
+    lam, dlam = (np.asarray(v) for v in model.lengths.map(plan.times.size)(plan.states))
     return PlanSI(
-        times_s=np.asarray(scaling.to_seconds(sol.times)),
-        commanded_lengths_m=np.asarray(scaling.to_metres(prof.lengths)),
-        commanded_rates_m_s=np.asarray(scaling.to_metres_per_second(prof.rates)),
-        angles_rad=sol.states[0:2].T.copy(),
-        angle_rates_rad_s=np.asarray(scaling.to_rad_per_second(sol.states[4:6].T)),
+        times_s=np.asarray(scaling.to_seconds(plan.times)),
+        commanded_lengths_m=np.asarray(scaling.to_metres(plan.commanded)),
+        commanded_rates_m_s=np.asarray(scaling.to_metres_per_second(plan.commanded_rates)),
+        angles_rad=plan.states[0:2].T.copy(),
+        angle_rates_rad_s=np.asarray(scaling.to_rad_per_second(plan.states[4:6].T)),
         lengths_m=np.asarray(scaling.to_metres(lam.T)),
         length_rates_m_s=np.asarray(scaling.to_metres_per_second(dlam.T)),
-        tensions_n=np.asarray(scaling.to_newtons(sol.tensions.T)))
+        tensions_n=np.asarray(scaling.to_newtons(plan.tensions.T)))

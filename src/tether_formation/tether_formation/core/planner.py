@@ -17,14 +17,17 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .collocated import CollocatedPlan, sample_plan, SampledPlan
 from .control_law import REFERENCE_K1, REFERENCE_K2, SingularGeometryError, TensionLaw
+from .gain_schedule import LqrWeights
 from .guess import linear_guess
 from .model import FormationModel
 from .problem import ManeuverProblem
 from .state import boundary_from_state
+from .tracking import PlanTracker
 from .trajectory import LengthProfile
 from .transcription import HermiteSimpson, Solution
-from .validation import commanded_lengths, validate, Validation
+from .validation import validate, Validation
 
 Progress = Callable[[str], None]
 
@@ -45,8 +48,13 @@ class SearchSettings:
         Initial guess of a free final time.
     k1, k2 : float
         Gains of the law the plan will be flown with.
+    feedback : str
+        Libration feedback it will be flown with ('none' or 'lqr').
+    lqr_weights : LqrWeights
+        Weights of that feedback.
     control_period : float
-        Zero-order hold of the validation flight (tau).
+        Control period of the flight (tau): the commanded lengths and the reference are
+        sampled on this grid, and the validation flight holds the tensions over it.
     validation_tolerance : float
         Largest accepted state difference between flown and collocated trajectories.
     max_wall_time_s : float
@@ -61,6 +69,8 @@ class SearchSettings:
     tau_f_guess: float = 1.5
     k1: float = REFERENCE_K1
     k2: float = REFERENCE_K2
+    feedback: str = 'lqr'
+    lqr_weights: LqrWeights = LqrWeights()
     control_period: float = 1.1068e-3
     validation_tolerance: float = 0.02
     max_wall_time_s: float = 300.0
@@ -80,7 +90,8 @@ class PlanResult:
     problem: ManeuverProblem
     solution: Solution | None = None
     validation: Validation | None = None
-    profile: LengthProfile | None = None
+    validation_eq22: Validation | None = None
+    sampled: SampledPlan | None = None
     starts_tried: int = 0
     starts_converged: int = 0
     start_costs: list[float] = field(default_factory=list)
@@ -92,6 +103,11 @@ class PlanResult:
     def ok(self) -> bool:
         """Whether the plan converged and passed validation."""
         return self.status == 'converged'
+
+    @property
+    def profile(self) -> LengthProfile | None:
+        """The commanded lengths (nondimensional), once the plan converged."""
+        return None if self.sampled is None else self.sampled.profile
 
     def summary(self) -> dict[str, Any]:
         """Return the plan.json content (nondimensional)."""
@@ -124,11 +140,12 @@ class PlanResult:
                                 'boundary': boundary_from_state(sol.states[:, 0]).tolist()},
                 'end_state': {'boundary': boundary_from_state(sol.states[:, -1]).tolist()},
             })
-        if self.validation is not None:
-            v = self.validation
-            out['validation'] = {'max_state_error': v.max_state_error, 'tolerance': v.tolerance,
-                                 'passed': v.passed, 'control_period_tau': v.control_period,
-                                 'component_errors': v.component_errors.tolist()}
+        for key, v in (('validation', self.validation),
+                       ('validation_eq22', self.validation_eq22)):
+            if v is not None:
+                out[key] = v.summary()
+        if self.sampled is not None:
+            out['samples'] = int(self.sampled.times.size)
         return out
 
 
@@ -242,25 +259,35 @@ class Planner:
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best[0],
                             **common)
         if sol.converged:
-            law = TensionLaw(fine.model, s.k1, s.k2, 0.0, np.inf, closed=problem.closed)
-            result.profile = commanded_lengths(law, sol.states, sol.tensions, sol.times)
-            try:
-                result.validation = validate(fine.model, law, sol.times, sol.states,
-                                             sol.tensions, s.control_period,
-                                             s.validation_tolerance)
-            except (RuntimeError, SingularGeometryError) as exc:
-                # The flight itself broke down (stiff divergence, folded triangle).
-                result.status = 'validation_failed'
-                result.message = f'validation flight failed: {exc}'
-                say(result.message)
-            else:
-                say(f'validation: flown vs collocated max state error '
-                    f'{result.validation.max_state_error:.3e} (tolerance '
-                    f'{s.validation_tolerance:g})')
-            if result.validation is not None and not result.validation.passed:
-                result.status = 'validation_failed'
-                result.message = (f'flown trajectory departs from the plan by '
-                                  f'{result.validation.max_state_error:.3e} > '
-                                  f'{s.validation_tolerance:g}')
+            self._validate(result, fine.model, say)
         result.total_time_s = time.perf_counter() - t_start
         return result
+
+    def _validate(self, result: PlanResult, model: FormationModel, say: Progress) -> None:
+        """Sample the plan on the control grid and fly it with both laws."""
+        s, sol, problem = self.settings, result.solution, result.problem
+        law = TensionLaw(model, s.k1, s.k2, 0.0, np.inf, closed=problem.closed)
+        plan = CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
+        result.sampled = sample_plan(plan, law, s.control_period)
+        modes = [s.feedback] + (['none'] if s.feedback != 'none' else [])
+        for mode in modes:
+            try:
+                v = validate(PlanTracker(law, mode, s.lqr_weights), result.sampled,
+                             s.control_period, s.validation_tolerance)
+            except (RuntimeError, SingularGeometryError) as exc:
+                # The flight itself broke down (stiff divergence, folded triangle).
+                say(f'validation flight ({mode}) failed: {exc}')
+                if mode == s.feedback:
+                    result.status = 'validation_failed'
+                    result.message = f'validation flight failed: {exc}'
+                continue
+            say(f'validation ({mode}): flown vs planned max state error '
+                f'{v.max_state_error:.3e} (tolerance {s.validation_tolerance:g})')
+            if mode == 'none':
+                result.validation_eq22 = v
+            if mode == s.feedback:
+                result.validation = v
+                if not v.passed:
+                    result.status = 'validation_failed'
+                    result.message = (f'flown trajectory departs from the plan by '
+                                      f'{v.max_state_error:.3e} > {s.validation_tolerance:g}')

@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .state import TETHER_NAMES
+from .state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
 
 
 class TrajectoryError(ValueError):
@@ -158,3 +158,75 @@ def parse_length_trajectory(
             f'time_from_start not strictly increasing at point {bad} '
             f'({times[bad - 1]} then {times[bad]})')
     return LengthProfile(times, lengths, rates if with_rates else None)
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A validated optimal reference (formation/reference content), nondimensional.
+
+    Attributes
+    ----------
+    times : numpy.ndarray
+        tau from the plan's start (K,), strictly increasing from 0.
+    states : numpy.ndarray
+        States (8, K).
+    tensions : numpy.ndarray
+        Tensions (3, K).
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    tensions: np.ndarray
+
+
+def parse_reference(joint_names: Sequence[str],
+                    points: Sequence[tuple[float, Sequence[float], Sequence[float],
+                                           Sequence[float]]],
+                    scaling) -> Reference:
+    """Validate the content of a formation/reference trajectory (SI) and convert it.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        Must hold every name of :data:`JOINT_NAMES`.
+    points : sequence of (time_s, positions, velocities, efforts)
+        One entry per point, values in the order of ``joint_names``; efforts are the
+        tensions of the tethers (N), zero for the angles.
+    scaling : Scaling
+        SI to nondimensional units.
+
+    Raises
+    ------
+    TrajectoryError
+        With the first reason the reference is unacceptable.
+    """
+    names = list(joint_names)
+    missing = [n for n in JOINT_NAMES if n not in names]
+    if missing or len(set(names)) != len(names):
+        raise TrajectoryError(f'reference joints {names}: expected each of '
+                              f'{list(JOINT_NAMES)} once')
+    if len(points) < 2:
+        raise TrajectoryError(f'reference has {len(points)} points; at least 2 are needed')
+    order = [names.index(n) for n in JOINT_NAMES]
+    n_j = len(names)
+    times = np.empty(len(points))
+    pos = np.empty((len(points), 5))
+    vel = np.empty((len(points), 5))
+    eff = np.empty((len(points), 5))
+    for k, (t, p, v, e) in enumerate(points):
+        arrays = [np.asarray(a, dtype=float) for a in (p, v, e)]
+        if any(a.shape != (n_j,) for a in arrays):
+            raise TrajectoryError(f'reference point {k}: positions, velocities and efforts '
+                                  f'need {n_j} values each')
+        if not (np.isfinite(t) and all(_finite(a) for a in arrays)):
+            raise TrajectoryError(f'reference point {k}: NaN or Inf')
+        times[k] = t
+        pos[k], vel[k], eff[k] = (a[order] for a in arrays)
+    if times[0] != 0.0 or np.any(np.diff(times) <= 0.0):
+        raise TrajectoryError('reference time_from_start must start at 0 and increase '
+                              'strictly')
+    if np.any(pos[:, 2:] <= 0.0):
+        raise TrajectoryError('reference has a non-positive tether length')
+    states = np.array([state_from_joint_arrays(p, v, scaling) for p, v in zip(pos, vel)]).T
+    return Reference(np.asarray(scaling.to_tau(times)), states,
+                     np.asarray(scaling.to_u(eff[:, 2:5])).T)

@@ -1,11 +1,11 @@
-"""Commanded lengths from an optimal plan (inverse Eq. 22) and validation by propagation.
+"""Validation of a plan by flying it in simulation, with the law it will be flown with.
 
-The optimal tensions are turned into commanded lengths along the collocated state,
-``Lambda_c = Lambda - (u - u0 - k2 Lambda') / k1``. The plan is then flown in simulation
-as it will be flown over DDS: Eq. 22 evaluated once per control period on the exact
-dynamics, tensions held in between, the commanded lengths interpolated (cubic Hermite)
-between the collocation points. The largest state difference from the collocated
-trajectory is the validation error.
+The plan is sampled on the control grid from the collocation's own representation
+(:mod:`.collocated`), Eq. 22 is inverted along it into commanded lengths, and the closed
+loop (:class:`.tracking.PlanTracker`: Eq. 22, with or without the libration feedback) is
+flown on the exact dynamics, one command per control period with the tensions held in
+between, exactly as over DDS. The largest state difference from the plan is the
+validation error.
 """
 
 from __future__ import annotations
@@ -14,10 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .control_law import TensionLaw
+from .collocated import SampledPlan
 from .integrator import HeldTensionIntegrator
-from .model import FormationModel
-from .trajectory import LengthProfile
+from .tracking import fly, PlanTracker
 
 
 @dataclass(frozen=True)
@@ -27,7 +26,7 @@ class Validation:
     Attributes
     ----------
     max_state_error : float
-        Largest absolute difference, over the maneuver, between propagated and collocated
+        Largest absolute difference, over the maneuver, between propagated and planned
         states (rad, rev/orbit rates, L, w L mixed: all nondimensional and of order one).
     component_errors : numpy.ndarray
         The same per state component (8 values).
@@ -35,55 +34,38 @@ class Validation:
         The acceptance threshold.
     control_period : float
         Zero-order-hold period of the propagation (tau).
+    feedback : str
+        The libration feedback flown ('none' or 'lqr').
     times, states : numpy.ndarray
         The propagated trajectory.
+    gain_time_s : float
+        Wall time of the gain computation (0 without feedback).
+    saturated_steps : int
+        Control periods in which a tension was at a limit.
     """
 
     max_state_error: float
     component_errors: np.ndarray
     tolerance: float
     control_period: float
+    feedback: str
     times: np.ndarray
     states: np.ndarray
+    gain_time_s: float = 0.0
+    saturated_steps: int = 0
 
     @property
     def passed(self) -> bool:
         """Whether the plan flies as planned, within the tolerance."""
         return bool(self.max_state_error <= self.tolerance)
 
-
-def commanded_lengths(law: TensionLaw, states: np.ndarray, tensions: np.ndarray,
-                      times: np.ndarray) -> LengthProfile:
-    """Commanded-length profile (nondimensional) of a collocated plan.
-
-    Parameters
-    ----------
-    law : TensionLaw
-        The law (gains) the plan will be flown with.
-    states, tensions : numpy.ndarray
-        Collocated states (8, M) and tensions (3, M) at ``times`` (M,).
-    """
-    lam_c = np.array([law.commanded_lengths(states[:, k], tensions[:, k])
-                      for k in range(states.shape[1])])
-    rates = np.gradient(lam_c, times, axis=0, edge_order=2)
-    return LengthProfile(np.asarray(times, dtype=float), lam_c, rates)
-
-
-def fly(model: FormationModel, law: TensionLaw, profile: LengthProfile, x0: np.ndarray,
-        duration: float, control_period: float,
-        integrator: HeldTensionIntegrator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Propagate the sampled closed loop; returns times and states (8, K)."""
-    integrator = integrator or HeldTensionIntegrator(model)
-    steps = max(int(np.ceil(duration / control_period - 1e-9)), 1)
-    times = np.arange(steps + 1) * control_period
-    states = np.empty((8, steps + 1))
-    x = np.asarray(x0, dtype=float)
-    states[:, 0] = x
-    for k in range(steps):
-        lam_c, _ = profile.sample(times[k])
-        x = integrator.step(x, law.evaluate(x, lam_c).tensions, control_period)
-        states[:, k + 1] = x
-    return times, states
+    def summary(self) -> dict:
+        """JSON form (plan.json ``validation`` entries)."""
+        return {'max_state_error': self.max_state_error, 'tolerance': self.tolerance,
+                'passed': self.passed, 'control_period_tau': self.control_period,
+                'libration_feedback': self.feedback,
+                'component_errors': self.component_errors.tolist(),
+                'gain_time_s': self.gain_time_s, 'saturated_steps': self.saturated_steps}
 
 
 def state_deviation(t_flown: np.ndarray, x_flown: np.ndarray, t_plan: np.ndarray,
@@ -107,11 +89,34 @@ def state_deviation(t_flown: np.ndarray, x_flown: np.ndarray, t_plan: np.ndarray
     return np.max(np.abs(np.asarray(x_flown)[:, inside] - reference), axis=1)
 
 
-def validate(model: FormationModel, law: TensionLaw, times: np.ndarray, states: np.ndarray,
-             tensions: np.ndarray, control_period: float, tolerance: float) -> Validation:
-    """Fly the plan and compare with the collocated states at the propagation times."""
-    profile = commanded_lengths(law, states, tensions, times)
-    t_fly, x_fly = fly(model, law, profile, states[:, 0], float(times[-1]), control_period)
-    errors = state_deviation(t_fly, x_fly, times, states)
+def validate(tracker: PlanTracker, plan: SampledPlan, control_period: float,
+             tolerance: float, integrator: HeldTensionIntegrator | None = None) -> Validation:
+    """Fly a sampled plan with ``tracker`` and compare with the plan.
+
+    Parameters
+    ----------
+    tracker : PlanTracker
+        The law to fly (its plan is replaced by this one, its integral reset).
+    plan : SampledPlan
+        The plan on the control grid.
+    control_period, tolerance : float
+        Zero-order hold (tau) and acceptance threshold.
+    integrator : HeldTensionIntegrator, optional
+        The world flown in (default: the tracker's own model).
+
+    Raises
+    ------
+    RuntimeError, SingularGeometryError
+        If the flight itself breaks down (stiff divergence, folded triangle).
+    """
+    integrator = integrator or HeldTensionIntegrator(tracker.law.model)
+    tracker.reset_integral()
+    tracker.saturated_steps = 0
+    gain_time = tracker.set_plan(0.0, plan.profile, plan.reference, control_period)
+    duration = float(plan.times[-1])
+    steps = max(int(np.ceil(duration / control_period - 1e-9)), 1)
+    times = np.arange(steps + 1) * control_period
+    states = fly(tracker, integrator, plan.states[:, 0], times, control_period)
+    errors = state_deviation(times, states, plan.times, plan.states)
     return Validation(float(errors.max()), errors, float(tolerance), float(control_period),
-                      t_fly, x_fly)
+                      tracker.feedback, times, states, gain_time, tracker.saturated_steps)

@@ -152,8 +152,11 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         f"Plan: cost {plan['cost']:.6g}, {plan['starts']['converged']} of "
         f"{plan['starts']['tried']} starts converged, {plan['n_intervals']} intervals, "
         f"planned in {plan['total_time_s']:.2f} s, validation error "
-        f"{plan['validation']['max_state_error']:.2e} (tolerance "
-        f"{plan['validation']['tolerance']:g}).",
+        f"{plan['validation']['max_state_error']:.2e} with "
+        f"{plan['validation'].get('libration_feedback', 'none')} (tolerance "
+        f"{plan['validation']['tolerance']:g})"
+        + (f", {plan['validation_eq22']['max_state_error']:.2e} with Eq. 22 alone"
+           if 'validation_eq22' in plan else '') + '.',
         '',
         '## Plan against flight',
         '',
@@ -164,9 +167,8 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         f"largest error {be['max_at_plan_end']:.2e} (angle in rad); "
         + ', '.join(f'{k} {v:.1e}' for k, v in be['at_plan_end'].items()) + '.',
         f"- At the end of the run ({be['run_end_time_s']:.0f} s, after station keeping): "
-        f"largest error {be['max_at_run_end']:.2e}; station keeping holds the final "
-        'commanded lengths, which differ from the planned final lengths by the '
-        "law's tension offset.",
+        f"largest error {be['max_at_run_end']:.2e}; station keeping holds the plan's "
+        'final state (its lengths, the mean spin rate).',
         '',
         '![time histories](flight_histories.png)',
         '',

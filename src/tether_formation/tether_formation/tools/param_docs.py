@@ -12,7 +12,7 @@ import argparse
 from ..fault_relay_node import RELAY_SPECS
 from ..planner_node import NODE_SPECS as PLANNER_NODE_SPECS
 from ..recorder_node import RECORDER_SPECS
-from ..ros_common import FORMATION_SPECS
+from ..ros_common import FORMATION_SPECS, LAW_SPECS
 from ..ros_params import markdown_table
 from ..simulator_node import SIMULATOR_SPECS
 from ..tension_controller_node import CONTROLLER_SPECS
@@ -29,10 +29,13 @@ BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 
 def render() -> str:
     """Return the Markdown parameter reference."""
-    shared = {s.name for s in FORMATION_SPECS}
+    shared = {s.name for s in FORMATION_SPECS + LAW_SPECS}
     parts = ['Shared by the simulator, the controller, the planner and the recorder (put '
              'them under `/**:` in a parameter file):', '',
-             markdown_table(FORMATION_SPECS)]
+             markdown_table(FORMATION_SPECS), '',
+             'Shared by the tension controller, which flies plans with them, and the '
+             'planner, which makes and validates plans for them (put them under `/**:` too):',
+             '', markdown_table(LAW_SPECS)]
     for name, specs in NODES:
         own = [s for s in specs if s.name not in shared]
         parts += ['', f'`{name}`:', '', markdown_table(own)]

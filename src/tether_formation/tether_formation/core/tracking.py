@@ -1,0 +1,242 @@
+"""What flies a plan: Eq. 22 on the commanded lengths, plus the libration feedback.
+
+One object serves the planner's validation flight and the controller node, so that a
+plan is validated with exactly the law it is flown with. It is stepped once per control
+period with the time and the measured state (``command``); it keeps the integral of the
+length errors across plans, frozen while a tension saturates (no wind-up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .compiled import CompiledFunction
+from .control_law import SINGULAR_DETERMINANT, SingularGeometryError, TensionLaw
+from .gain_schedule import (
+    AUGMENTED_SIZE, compute_gain_schedule, GainSchedule, hold_state, LqrWeights,
+)
+from .model import STATE_SIZE
+from .trajectory import LengthProfile, Reference
+
+FEEDBACK_MODES = ('none', 'lqr')
+
+
+@dataclass(frozen=True)
+class TrackingOutput:
+    """One command.
+
+    Attributes
+    ----------
+    tensions : numpy.ndarray
+        Tensions to apply, within the limits.
+    correction : numpy.ndarray
+        The libration feedback's share before clipping (zero with ``none``).
+    commanded, commanded_rates : numpy.ndarray
+        The commanded lengths Eq. 22 used and their rates.
+    saturated : numpy.ndarray
+        Tethers whose tension hit a limit.
+    phase : str
+        'following' the plan or 'station keeping' after it.
+    """
+
+    tensions: np.ndarray
+    correction: np.ndarray
+    commanded: np.ndarray
+    commanded_rates: np.ndarray
+    saturated: np.ndarray
+    phase: str
+
+
+class PlanTracker:
+    """Eq. 22 with optional LQR libration feedback, for one plan at a time.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 (model, gains k1 and k2, tension limits).
+    feedback : str
+        'none' (Eq. 22 alone, as in the paper) or 'lqr'.
+    weights : LqrWeights
+        Weights of the libration feedback.
+    """
+
+    def __init__(self, law: TensionLaw, feedback: str = 'lqr',
+                 weights: LqrWeights = LqrWeights()) -> None:
+        self.law = law
+        self.set_feedback(feedback, weights)
+        self.profile: LengthProfile | None = None
+        self.schedule: GainSchedule | None = None
+        self.hold_lengths: np.ndarray | None = None
+        self.start = 0.0
+        self.integral = np.zeros(3)
+        self.saturated_steps = 0
+        self._last_tau: float | None = None
+        self._pending: np.ndarray | None = None
+        self._step = self._build_step()
+
+    def set_feedback(self, feedback: str, weights: LqrWeights) -> None:
+        """Choose the mode and weights (gains follow at the next :meth:`set_plan`)."""
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f'libration_feedback: {feedback!r} is not one of '
+                             f'{list(FEEDBACK_MODES)}')
+        self.feedback, self.weights = feedback, weights
+
+    def _build_step(self) -> CompiledFunction:
+        """Eq. 22 plus the correction from a gain and an error, as one compiled call."""
+        x, x_ref = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('x_ref', STATE_SIZE)
+        lam_c = ca.SX.sym('lambda_c', 3)
+        k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+        gain = ca.SX.sym('gain', 3, AUGMENTED_SIZE)
+        z = ca.SX.sym('z', 3)
+        lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
+        err = x - x_ref
+        # Angles may differ by whole turns between the plan and the flight.
+        err[0:2] = ca.atan2(ca.sin(err[0:2]), ca.cos(err[0:2]))
+        correction = -ca.mtimes(gain, ca.vertcat(err, z))
+        raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction)
+        clipped = ca.fmin(ca.fmax(raw, lo), hi)
+        if not self.law.closed:
+            clipped = ca.vertcat(clipped[0:2], 0.0)
+        return CompiledFunction(ca.Function(
+            'eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open',
+            [x, lam_c, k1, k2, lo, hi, x_ref, gain, z],
+            [clipped, raw, correction, det, lam]))
+
+    # ------------------------------------------------------------------ plans
+    def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
+                 hold_step: float) -> float:
+        """Fly a new plan from now on.
+
+        Parameters
+        ----------
+        start : float
+            Time (tau) of the plan's first point.
+        profile : LengthProfile
+            Commanded lengths (L) against tau.
+        reference : Reference or None
+            The optimal trajectory on the plan's grid; needed for the LQR and for holding
+            the final state afterwards (without it the final commanded lengths are held
+            and the feedback is off).
+        hold_step : float
+            Control period (tau) for the hold gains.
+
+        Returns
+        -------
+        float
+            Wall time of the gain computation, s (0 without feedback).
+        """
+        schedule = None
+        hold = None
+        if reference is not None:
+            if self.feedback == 'lqr':
+                schedule = compute_gain_schedule(self.law, reference.times, reference.states,
+                                                 reference.tensions, self.weights, hold_step)
+            hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
+        # The integral carries over: a model error does not change with the plan.
+        self.start, self.profile, self.schedule, self.hold_lengths = \
+            start, profile, schedule, hold
+        return schedule.compute_time_s if schedule is not None else 0.0
+
+    def reset_integral(self) -> None:
+        """Forget the integrated length errors."""
+        self.integral = np.zeros(3)
+        self._last_tau = self._pending = None
+
+    # ------------------------------------------------------------------ stepping
+    def commanded(self, tau: float) -> tuple[np.ndarray, np.ndarray, str]:
+        """Commanded lengths and rates at plan time ``tau`` (from its start), and the phase."""
+        profile = self.profile
+        if tau >= profile.duration:
+            lengths = profile.final_lengths if self.hold_lengths is None else \
+                self.hold_lengths.copy()
+            return lengths, np.zeros(3), 'station keeping'
+        lengths, rates = profile.sample(tau)
+        return lengths, rates, 'following'
+
+    def command(self, tau: float, x: np.ndarray) -> TrackingOutput:
+        """Tensions for the measured state ``x`` at time ``tau`` (a plan must be set).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate.
+        """
+        plan_tau = tau - self.start
+        lam_c, dlam_c, phase = self.commanded(plan_tau)
+        law = self.law
+        upper = law.u_max if np.isfinite(law.u_max) else 1e300
+        schedule = self.schedule
+        if schedule is None:
+            x_ref, gain = x, np.zeros((3, AUGMENTED_SIZE))
+        else:
+            x_ref, gain = schedule.at(plan_tau)
+        clipped, raw, correction, det, lam = self._step(
+            x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain.ravel(order='F'),
+            self.integral)
+        if not abs(float(det[0])) > SINGULAR_DETERMINANT:
+            raise SingularGeometryError(
+                f'tension system singular (det = {float(det[0]):.3e}): the triangle has '
+                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        saturated = (raw < law.u_min) | (raw > law.u_max)
+        if not law.closed:
+            saturated[2] = False
+        if np.any(saturated):
+            self.saturated_steps += 1
+        if schedule is not None:
+            self._integrate(tau, lam - self._reference_lengths(x_ref), np.any(saturated))
+        return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
+
+    def _reference_lengths(self, x_ref: np.ndarray) -> np.ndarray:
+        lam, _ = self.law.model.length_state(x_ref)
+        return lam
+
+    def _integrate(self, tau: float, error: np.ndarray, saturated: bool) -> None:
+        """Accumulate the length errors: each one over the period that it starts.
+
+        The recursion that made the gains integrates the error at the start of each
+        period over it; done here one step later, when the period's length is known,
+        the update is the same. A saturated step adds nothing: the correction could
+        not act, and integrating anyway would wind it up.
+        """
+        if not self.law.closed:
+            error = np.array([error[0], error[1], 0.0])
+        if self._last_tau is not None and self._pending is not None:
+            # A state answered twice (a resend) adds nothing the second time.
+            self.integral = self.integral + self._pending * (tau - self._last_tau)
+        self._pending = None if saturated else error
+        self._last_tau = tau
+
+
+def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float],
+        control_period: float) -> np.ndarray:
+    """Fly ``tracker`` on the exact dynamics, one command per control period.
+
+    Parameters
+    ----------
+    tracker : PlanTracker
+        With its plan set.
+    integrator : HeldTensionIntegrator
+        The dynamics of the world flown in.
+    x0 : numpy.ndarray
+        Initial state.
+    times : sequence of float
+        The command times (tau), ``control_period`` apart.
+    control_period : float
+        Zero-order hold of the tensions (tau).
+
+    Returns
+    -------
+    numpy.ndarray
+        States at ``times`` (8, K).
+    """
+    states = np.empty((STATE_SIZE, len(times)))
+    x = np.asarray(x0, dtype=float)
+    states[:, 0] = x
+    for k in range(len(times) - 1):
+        x = integrator.step(x, tracker.command(times[k], x).tensions, control_period)
+        states[:, k + 1] = x
+    return states
