@@ -11,6 +11,10 @@
 # 4. the demo (planned deployment flown over DDS): wall time, split into planning (the
 #    planner's time to a validated plan), flying (first to last state) and the rest
 #    (process start-up, discovery, report).
+# 5. the cost of the libration feedback: the demo's deployment flown with
+#    libration_feedback none and lqr, three times each, interleaved; the lockstep step
+#    rates (from summary.json) and their ratio (aim >= 0.9), and the controller's gain
+#    computation time per plan.
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
@@ -21,7 +25,7 @@ while [ $# -gt 0 ]; do
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
-        -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
 done
@@ -140,4 +144,44 @@ print('|---|---|')
 for key in ('total_s', 'planning_s', 'flying_s', 'other_s'):
     print(f'| {key[:-2]} | {entry[key]:.2f} |')
 print(f"| steps flown | {entry['steps']} ({entry['steps'] / entry['flying_s']:.0f} steps/s) |")
+PY
+echo "[bench] libration feedback: the deployment flown with none and lqr, interleaved"
+for rep in 1 2 3; do
+    for mode in none lqr; do
+        "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
+            --out "$out/feedback_${mode}_$rep" "tension_controller:libration_feedback:=$mode" \
+            > "$out/feedback_${mode}_$rep.log" 2>&1 \
+            || { tail -n 20 "$out/feedback_${mode}_$rep.log" >&2; exit 1; }
+    done
+done
+python - "$out" <<'PY'
+import glob, json, os, statistics, sys
+out = sys.argv[1]
+
+
+def runs(mode):
+    return [json.load(open(p)) for p in sorted(glob.glob(
+        os.path.join(out, f'feedback_{mode}_[0-9]', 'summary.json')))]
+
+
+rates = {m: [r['step_rate_hz'] for r in runs(m)] for m in ('none', 'lqr')}
+gains = [float(r['node_reports']['/tension_controller']['gain_computation_s'])
+         for r in runs('lqr')]
+entry = {'step_rate_hz': {m: statistics.median(v) for m, v in rates.items()},
+         'step_rate_hz_runs': rates, 'gain_computation_s': statistics.median(gains),
+         'deviation_from_plan': {m: statistics.median(
+             r['max_deviation_from_plan']['max'] for r in runs(m)) for m in rates}}
+entry['lqr_over_none'] = entry['step_rate_hz']['lqr'] / entry['step_rate_hz']['none']
+bench_path = os.path.join(out, 'bench.json')
+data = json.load(open(bench_path)) if os.path.exists(bench_path) else {}
+data['libration_feedback'] = entry
+json.dump(data, open(bench_path, 'w'), indent=2)
+print('| libration feedback (deployment, lockstep) | none | lqr |')
+print('|---|---|---|')
+print(f"| step rate, median of 3 | {entry['step_rate_hz']['none']:.0f} Hz | "
+      f"{entry['step_rate_hz']['lqr']:.0f} Hz |")
+print(f"| deviation from the plan | {entry['deviation_from_plan']['none']:.2e} | "
+      f"{entry['deviation_from_plan']['lqr']:.2e} |")
+print(f"| lqr / none step rate | | {entry['lqr_over_none']:.2f} (aim >= 0.9) |")
+print(f"| gain computation per plan | | {entry['gain_computation_s']:.2f} s |")
 PY

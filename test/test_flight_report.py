@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys
@@ -17,7 +16,7 @@ from tether_formation.core.run_record import RunRecord
 from tether_formation.report.flight_data import Flight, Trajectory
 from tether_formation.report.flight_report import analyse
 from tether_formation.tools.bag_reindex import main as reindex_main
-from tether_formation.tools.sweep import case_row
+from tether_formation.tools.sweep import case_row, markdown
 
 SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
 
@@ -100,23 +99,34 @@ def test_deviation_and_boundary_error_of_a_synthetic_flight():
     assert be['run_end_time_s'] == pytest.approx(SCALING.to_seconds(11.0))
 
 
-def test_sweep_row_units_and_peak_fractions():
+def test_sweep_row_units_peaks_and_target_errors():
     plan = {
-        'status': 'converged', 'cost': 8.6,
+        'status': 'converged', 'cost': 8.6, 'orbits': 1.0,
         'parameters': {'masses_kg': [100.0] * 3, 'altitude_km': 500.0,
-                       'reference_length_m': 10000.0},
+                       'reference_length_m': 10000.0, 'maneuver': 'deploy',
+                       'spin_rate': 2.0},
+        'end_conditions': {'vector': [-120.0, 2.0, 2.0, 1.0, 0.5, 0.0, 0.0]},
         'end_state': {'boundary': [-120.0, 2.0, 2.0, 1.0, 0.5, 0.0, 0.0]},
         'lengths': {'min': [0.1] * 3, 'max': [1.1, 0.6, 1.5]},
         'length_rates': {'min': [-0.2, -0.5, -0.1], 'max': [0.4, 0.3, 0.2]},
         'validation': {'max_state_error': 1e-3},
+        'validation_eq22': {'max_state_error': 2e-3},
     }
-    row = case_row('deploy_s2_o1', 'deploy', 2.0, 1.0, plan, None)
-    # Law of cosines for the final tether 3: 1 + 0.25 - 0.5 = 0.75.
-    assert row['peak_length_3'] == pytest.approx(1.5 / math.sqrt(0.75))
-    assert row['peak_length_1'] == pytest.approx(1.1)
-    assert row['peak_length_2'] == pytest.approx(1.2)
+    errors = {'theta_rel_deg': 0.3, 'spin_rate_1': 0.02, 'spin_rate_2': 0.01,
+              'length_1': 4e-3, 'length_2': 1e-3}
+    flight = {'run_state': 'finished', 'max_deviation_from_plan': {'max': 0.05},
+              'boundary_error': {'max_at_plan_end': 0.02, 'max_at_run_end': 0.01,
+                                 'at_plan_end': errors, 'at_run_end': errors}}
+    row = case_row('deploy_s2_o1', plan, {'flight_lqr_mismatch': flight})
+    # Peak lengths in L, the deployed length, for both directions.
+    assert row['peak_length_3'] == pytest.approx(1.5)
+    assert row['peak_length_2'] == pytest.approx(0.6)
     # SPEC.md: one unit of length rate is 1.107 m/s per km of L at 500 km.
     assert row['peak_reel_rate_m_s'] == pytest.approx(0.5 * 10.0 * 1.107, rel=1e-3)
+    assert row['flight_lqr_mismatch_spin_run_end'] == pytest.approx(0.02 / 2.0)
+    assert row['flight_lqr_mismatch_length_run_end'] == pytest.approx(4e-3)
+    assert row['flight_lqr_mismatch_angle_deg_plan_end'] == pytest.approx(0.3)
+    assert '1.00 %, 4.0e-03, 0.30' in markdown([row])
 
 
 def test_run_record_counts_states_left_without_a_command():

@@ -35,7 +35,8 @@ RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 SETTLE_S = 300.0
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
-          '/formation/reference', '/formation/satellites', '/clock', '/diagnostics'}
+          '/formation/reference', '/formation/plan_info', '/formation/satellites', '/clock',
+          '/diagnostics'}
 
 
 def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
@@ -196,13 +197,18 @@ def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
     summary = read_json(os.path.join(out, 'summary.json'))
     _assert_end_conditions(summary['boundary_error']['at_plan_end'])
     _assert_end_conditions(summary['boundary_error']['at_run_end'])
-    # Lockstep held the state while no controller answered, and the law has no memory:
-    # the flight is the undisturbed one, bit for bit, when the plan is the same.
+    # Lockstep held the state while no controller answered. The law's only memory is the
+    # integral of the length errors, which the new controller starts again from zero: in
+    # a world that is the model it holds ~1e-6, so the flight is the undisturbed one to
+    # that order (with libration_feedback none it is the same bit for bit).
     _, undisturbed = deployment
     assert summary['plan']['cost'] == undisturbed['plan']['cost']
     assert summary['steps'] == undisturbed['steps']
-    assert summary['final_state'] == undisturbed['final_state']
-    assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
+    for key in ('spin_rates', 'lengths', 'length_rates'):
+        assert summary['final_state'][key] == pytest.approx(
+            undisturbed['final_state'][key], abs=1e-6), key
+    assert summary['max_deviation_from_plan']['max'] == pytest.approx(
+        undisturbed['max_deviation_from_plan']['max'], abs=1e-6)
 
 
 FAULTS = ['state_relay:loss:=0.1', 'command_relay:loss:=0.1',

@@ -199,10 +199,14 @@ def test_a_saturated_correction_does_not_wind_up():
         assert np.all(out.tensions <= 0.5 * u0.min() + 1e-15)
     assert tracker.saturated_steps == 5
     np.testing.assert_array_equal(tracker.integral, np.zeros(3))
+    # Unsaturated, the error accumulates: once per period, over its length.
     tracker.law.set_limits(0.0, 1e3)
-    tracker.command(5 * PERIOD, stretched)
-    tracker.command(6 * PERIOD, stretched)
-    assert np.all(tracker.integral[:2] > 0.0)  # unsaturated: the error accumulates
+    slightly = x.copy()
+    slightly[2] += 1e-5
+    error = model.length_state(slightly)[0] - model.length_state(x)[0]
+    for k in (5, 6, 6, 7):  # state 6 answered twice: a resend adds nothing
+        assert not np.any(tracker.command(k * PERIOD, slightly).saturated)
+    np.testing.assert_allclose(tracker.integral, 2 * PERIOD * error, rtol=1e-9)
 
 
 def test_gain_schedule_is_continuous_into_the_hold(deploy5):

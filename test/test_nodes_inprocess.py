@@ -180,7 +180,17 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
                                                        time_from_start=duration(t)))
         node._on_trajectory(lengths)
         node._on_state(state)  # the held state, sent again by a lockstep simulator
-        assert len(sent) == 1 and node.profile_start == 0.0
+        # With libration_feedback lqr, a plan is its commanded lengths and its reference.
+        assert not sent and node.phase == 'waiting for a plan'
+        reference = JointTrajectory(joint_names=list(JOINT_NAMES))
+        for t in (0.0, 100.0):
+            reference.points.append(JointTrajectoryPoint(
+                positions=pos.tolist(), velocities=vel.tolist(),
+                effort=[0.0, 0.0, 1.0, 1.0, 1.0], time_from_start=duration(t)))
+        node._on_reference(reference)
+        node._on_state(state)
+        assert len(sent) == 1 and node.plan_start == 0.0
+        assert node.tracker.schedule is not None and node.gain_time_s > 0.0
         assert list(sent[0].position) == pytest.approx([10000.0] * 3)
     finally:
         node.destroy_node()

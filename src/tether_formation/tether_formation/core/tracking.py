@@ -174,6 +174,7 @@ class PlanTracker:
             x_ref, gain = x, np.zeros((3, AUGMENTED_SIZE))
         else:
             x_ref, gain = schedule.at(plan_tau)
+            self._accumulate(tau)
         clipped, raw, correction, det, lam = self._step(
             x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain.ravel(order='F'),
             self.integral)
@@ -187,28 +188,35 @@ class PlanTracker:
         if np.any(saturated):
             self.saturated_steps += 1
         if schedule is not None:
-            self._integrate(tau, lam - self._reference_lengths(x_ref), np.any(saturated))
+            self._hold_error(lam - self._reference_lengths(x_ref), np.any(saturated))
         return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
 
     def _reference_lengths(self, x_ref: np.ndarray) -> np.ndarray:
         lam, _ = self.law.model.length_state(x_ref)
         return lam
 
-    def _integrate(self, tau: float, error: np.ndarray, saturated: bool) -> None:
-        """Accumulate the length errors: each one over the period that it starts.
+    def _accumulate(self, tau: float) -> None:
+        """Add the last period's length error, over its length, before it is used.
 
-        The recursion that made the gains integrates the error at the start of each
-        period over it; done here one step later, when the period's length is known,
-        the update is the same. A saturated step adds nothing: the correction could
-        not act, and integrating anyway would wind it up.
+        As in the recursion that made the gains, the error at the start of each period
+        counts over the whole period. A state answered twice (a resend) adds nothing the
+        second time, so that it gets the same command.
+        """
+        if self._last_tau is not None and self._pending is not None and tau > self._last_tau:
+            self.integral = self.integral + self._pending * (tau - self._last_tau)
+            self._pending = None
+        if self._last_tau is None or tau > self._last_tau:
+            self._last_tau = tau
+
+    def _hold_error(self, error: np.ndarray, saturated: bool) -> None:
+        """Keep this period's length error for the next step; none while saturated.
+
+        A saturated step adds nothing: the correction could not act, and integrating
+        anyway would wind it up.
         """
         if not self.law.closed:
             error = np.array([error[0], error[1], 0.0])
-        if self._last_tau is not None and self._pending is not None:
-            # A state answered twice (a resend) adds nothing the second time.
-            self.integral = self.integral + self._pending * (tau - self._last_tau)
         self._pending = None if saturated else error
-        self._last_tau = tau
 
 
 def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float],

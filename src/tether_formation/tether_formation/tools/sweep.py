@@ -1,12 +1,15 @@
-"""The parametric study of deployment and retrieval: ``scripts/sweep.sh`` runs this module.
+"""The parametric study of the maneuvers: ``scripts/sweep.sh`` runs this module.
 
 ``python -m tether_formation.tools.sweep plan OUT [--config-dir DIR]`` plans every case
-(deploy and retrieve, spin rates 2, 5 and 8 rev/orbit, one and two orbits) with one
-planner whose search uses every core, into ``OUT/<case>/plan.json``.
-``python -m tether_formation.tools.sweep table OUT`` collects those plans, and the flights
-of ``OUT/<case>/flight/summary.json`` where present, into ``OUT/sweep.csv`` and
-``OUT/sweep.md``. ``python -m tether_formation.tools.sweep cases`` lists the cases, one
-``name maneuver spin_rate duration_orbits`` line each, for the shell to fly.
+(deploy and retrieve at 2, 5 and 8 rev/orbit over one and two orbits, the spin-up and the
+despin) into ``OUT/<case>/plan.json``, the search on every core.
+``python -m tether_formation.tools.sweep fly OUT [--modes none,lqr] [--mismatch]`` flies
+each planned case over DDS (``scripts/run_maneuver.sh``, one at a time: a lockstep flight
+keeps both cores busy) once per libration-feedback mode, into
+``OUT/<case>/<flight>/`` (``flight_lqr``, ``flight_none_mismatch``, ...); ``--mismatch``
+gives the simulator masses of 105, 100 and 95 kg while the planner and the controller
+assume 100 kg each. ``python -m tether_formation.tools.sweep table OUT`` collects the
+plans and the flights into ``OUT/sweep.csv`` and ``OUT/sweep.md``.
 """
 
 from __future__ import annotations
@@ -14,42 +17,53 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import itertools
 import math
 import os
+import subprocess
 import sys
 import time
+from typing import Sequence
 
 from ..core.planner import Planner
 from ..core.state import lambda_3
+from ..core.tracking import FEEDBACK_MODES
 from ..json_file import read_json, write_json
 from ..planner_config import load_planner_values, plan_record, problem_and_settings
 from ..report.flight_report import scaling_of
 
-MANEUVERS = ('deploy', 'retrieve')
 SPIN_RATES = (2.0, 5.0, 8.0)
 DURATIONS = (1.0, 2.0)
+MISMATCH_MASSES = (105.0, 100.0, 95.0)
+# The longest wall time of one flight (planning included), s.
+FLIGHT_TIMEOUT_S = 1800
 
 
-def cases() -> list[tuple[str, str, float, float]]:
-    """(name, maneuver, spin rate, duration in orbits) of every case, in table order."""
-    return [(f'{m}_s{spin:g}_o{orbits:g}', m, spin, orbits)
-            for m, spin, orbits in itertools.product(MANEUVERS, SPIN_RATES, DURATIONS)]
+def cases() -> list[tuple[str, str, list[str]]]:
+    """(name, maneuver file stem, planner overrides) of every case, in table order."""
+    out = [(f'{m}_s{spin:g}_o{orbits:g}', m,
+            [f'spin_rate:={spin}', f'duration_orbits:={orbits}'])
+           for m in ('deploy', 'retrieve') for spin in SPIN_RATES for orbits in DURATIONS]
+    return out + [('spin_up', 'spin_up', []), ('despin_reshape', 'despin_reshape', [])]
+
+
+def flight_name(mode: str, mismatch: bool) -> str:
+    """Directory of one flight of a case."""
+    return f'flight_{mode}' + ('_mismatch' if mismatch else '')
 
 
 def plan_all(out: str, config_dir: str) -> int:
     """Plan every case; returns the number that produced no validated plan."""
     failed = 0
-    planner = None
+    planners: dict = {}
     t0 = time.perf_counter()
     try:
-        for name, maneuver, spin, orbits in cases():
-            values = load_planner_values(os.path.join(config_dir, f'{maneuver}.yaml'),
-                                         [f'spin_rate:={spin}', f'duration_orbits:={orbits}'])
+        for name, stem, overrides in cases():
+            values = load_planner_values(os.path.join(config_dir, f'{stem}.yaml'), overrides)
             problem, settings = problem_and_settings(values)
-            if planner is None:
-                planner = Planner(settings)
-            result = planner.plan(problem)
+            # Each case with a planner of its own settings; cases that share them share it.
+            if settings not in planners:
+                planners[settings] = Planner(settings)
+            result = planners[settings].plan(problem)
             record = plan_record(result, values)
             write_json(os.path.join(out, name, 'plan.json'), record)
             failed += not result.ok
@@ -57,8 +71,42 @@ def plan_all(out: str, config_dir: str) -> int:
             print(f'[sweep {time.perf_counter() - t0:6.1f} s] {name}: {result.status}, '
                   f'cost {cost}', flush=True)
     finally:
-        if planner is not None:
+        for planner in planners.values():
             planner.close()
+    return failed
+
+
+def fly_all(out: str, config_dir: str, modes: Sequence[str], mismatch: bool,
+            script: str) -> int:
+    """Fly every validated case in each mode; returns the number of failed flights."""
+    failed = 0
+    for name, stem, overrides in cases():
+        plan_path = os.path.join(out, name, 'plan.json')
+        if not os.path.exists(plan_path) or read_json(plan_path).get('status') != 'converged':
+            print(f'[sweep] {name}: not flown (no validated plan)', flush=True)
+            continue
+        for mode in modes:
+            flight = flight_name(mode, mismatch)
+            run_dir = os.path.join(out, name, flight)
+            args = [script, os.path.join(config_dir, f'{stem}.yaml'), '--out', run_dir,
+                    '--timeout', str(FLIGHT_TIMEOUT_S),
+                    *(f'planner:{o}' for o in overrides),
+                    f'tension_controller:libration_feedback:={mode}']
+            if mismatch:
+                masses = ', '.join(f'{m:.1f}' for m in MISMATCH_MASSES)
+                args.append(f'simulator:masses_kg:=[{masses}]')
+            t0 = time.perf_counter()
+            os.makedirs(run_dir, exist_ok=True)
+            with open(os.path.join(out, name, f'{flight}.log'), 'w', encoding='utf-8') as log:
+                code = subprocess.run(args, stdout=log, stderr=subprocess.STDOUT).returncode
+            summary_path = os.path.join(run_dir, 'summary.json')
+            summary = read_json(summary_path) if os.path.exists(summary_path) else {}
+            dev = summary.get('max_deviation_from_plan', {}).get('max')
+            be = summary.get('boundary_error', {})
+            failed += code != 0
+            print(f'[sweep] {name} {flight}: exit {code} in {time.perf_counter() - t0:.0f} s; '
+                  f'deviation {_cell(dev)}, boundary error {_cell(be.get("max_at_plan_end"))} '
+                  f'(plan end) {_cell(be.get("max_at_run_end"))} (run end)', flush=True)
     return failed
 
 
@@ -67,86 +115,162 @@ def _final_lengths(plan: dict) -> list[float]:
     return [b[3], b[4], lambda_3(b[3], b[4], math.radians(b[0]))]
 
 
-def case_row(name: str, maneuver: str, spin: float, orbits: float, plan: dict,
-             flight: dict | None) -> dict[str, object]:
-    """One table row: the plan's figures and, if flown, the flight's agreement."""
-    row: dict[str, object] = {'case': name, 'maneuver': maneuver, 'spin_rate': spin,
-                              'orbits': orbits, 'status': plan['status']}
+def _target_errors(flight: dict, plan: dict, where: str) -> dict[str, float]:
+    """Spin (relative), length and relative-angle errors against the end conditions."""
+    errors = flight['boundary_error'][f'at_{where}']
+    target = plan['end_conditions']['vector']
+    spins = [errors[k] / abs(target[i]) for i, k in ((1, 'spin_rate_1'), (2, 'spin_rate_2'))
+             if k in errors and target[i]]
+    lengths = [errors[k] for k in ('length_1', 'length_2', 'lambda_3') if k in errors]
+    return {'spin': max(spins, default=math.nan), 'length': max(lengths, default=math.nan),
+            'angle_deg': errors.get('theta_rel_deg', math.nan)}
+
+
+def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, object]:
+    """One table row: the plan's figures and, per flight, its agreement with the plan."""
+    params = plan.get('parameters', {})
+    row: dict[str, object] = {'case': name, 'maneuver': params.get('maneuver'),
+                              'spin_rate': params.get('spin_rate'),
+                              'orbits': plan.get('orbits'), 'status': plan['status']}
     if 'cost' in plan:
-        scaling = scaling_of(plan['parameters'])
+        scaling = scaling_of(params)
         final = _final_lengths(plan)
         rates = plan['length_rates']
         peak = max(max(abs(v) for v in rates['min']), max(abs(v) for v in rates['max']))
         row.update({
             'cost': plan['cost'],
-            **{f'peak_length_{j + 1}': plan['lengths']['max'][j] / final[j] for j in range(3)},
+            # Over the deployed length L for both directions, so mirrored cases read alike.
+            **{f'peak_length_{j + 1}': plan['lengths']['max'][j] for j in range(3)},
             **{f'rate_min_{j + 1}': rates['min'][j] for j in range(3)},
             **{f'rate_max_{j + 1}': rates['max'][j] for j in range(3)},
+            'final_length': max(final),
             'peak_reel_rate_m_s': float(scaling.to_metres_per_second(peak)),
             'validation_error': plan.get('validation', {}).get('max_state_error'),
+            'validation_eq22': plan.get('validation_eq22', {}).get('max_state_error'),
         })
-    if flight is not None and 'max_deviation_from_plan' in flight:
-        row.update({'flown_deviation': flight['max_deviation_from_plan']['max'],
-                    'flown_boundary_error': flight['boundary_error']['max_at_plan_end']})
+    for flight, summary in flights.items():
+        if 'max_deviation_from_plan' not in summary:
+            row[f'{flight}_status'] = summary.get('run_state', 'failed')
+            continue
+        be = summary['boundary_error']
+        row.update({f'{flight}_status': summary.get('run_state'),
+                    f'{flight}_deviation': summary['max_deviation_from_plan']['max'],
+                    f'{flight}_be_plan_end': be['max_at_plan_end'],
+                    f'{flight}_be_run_end': be['max_at_run_end']})
+        for where in ('plan_end', 'run_end'):
+            for key, value in _target_errors(summary, plan, where).items():
+                row[f'{flight}_{key}_{where}'] = value
     return row
 
 
-COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
-           'peak_length_1', 'peak_length_2', 'peak_length_3',
-           'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3', 'rate_max_3',
-           'peak_reel_rate_m_s', 'validation_error', 'flown_deviation', 'flown_boundary_error')
+PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
+                'peak_length_1', 'peak_length_2', 'peak_length_3',
+                'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3',
+                'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22')
+FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
+                 'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
+                 'angle_deg_run_end')
 
 
-def _cell(value) -> str:
-    if value is None or value == '':
+def _cell(value, fmt: str = '.3g') -> str:
+    if value is None or value == '' or (isinstance(value, float) and math.isnan(value)):
         return '-'
     if isinstance(value, float):
-        return f'{value:.4g}'
+        return f'{value:{fmt}}'
     return str(value)
 
 
+def _flights_in(rows: list[dict]) -> list[str]:
+    found = {k[:-len('_status')] for r in rows for k in r if k.endswith('_status')
+             and k != 'status'}
+    order = [flight_name(m, mm) for mm in (False, True) for m in FEEDBACK_MODES]
+    return [f for f in order if f in found] + sorted(found - set(order))
+
+
 def markdown(rows: list[dict]) -> str:
-    """Return the sweep table in markdown."""
+    """Return the sweep tables in markdown: the plans, the nominal and mismatched flights."""
     out = io.StringIO()
-    out.write('Deployment (0.1 L to L) and retrieval (L to 0.1 L) at constant spin, '
-              'minimum acceleration. Peak length: largest planned length of each tether '
-              'over its final length. Length-rate ranges in w L, per tether. Validation '
-              'error: nondimensional state. Flown columns: deviation of the DDS flight '
-              'from its plan and largest end-condition error at the end of the plan '
-              '(empty when not flown).\n\n')
+    out.write('Deployment (0.1 L to L) and retrieval (L to 0.1 L) at constant spin, minimum '
+              'acceleration, and the two minimum-time maneuvers. Peak length: largest planned '
+              'length of each tether, in L (the deployed length) for both directions. '
+              'Length-rate ranges in w L. Validation: largest state error of the '
+              "planner's flight with the libration feedback (lqr) and with Eq. 22 alone.\n\n")
     header = ['case', 'cost', 'peak length 1/2/3', "Lambda_1' range", "Lambda_2' range",
-              "Lambda_3' range", 'peak reel rate m/s', 'validation error', 'flown deviation',
-              'flown boundary error', 'status']
-    out.write('| ' + ' | '.join(header) + ' |\n')
-    out.write('|' + '---|' * len(header) + '\n')
+              'peak reel rate m/s', 'validation lqr', 'validation Eq. 22', 'status']
+    out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
     for r in rows:
         if 'cost' in r:
             peaks = '/'.join(f"{r[f'peak_length_{j}']:.3f}" for j in (1, 2, 3))
-            ranges = [f"{r[f'rate_min_{j}']:.3f} .. {r[f'rate_max_{j}']:.3f}" for j in (1, 2, 3)]
+            ranges = [f"{r[f'rate_min_{j}']:.3f} .. {r[f'rate_max_{j}']:.3f}" for j in (1, 2)]
             cells = [r['case'], f"{r['cost']:.5g}", peaks, *ranges,
                      f"{r['peak_reel_rate_m_s']:.2f}", _cell(r['validation_error']),
-                     _cell(r.get('flown_deviation')), _cell(r.get('flown_boundary_error')),
-                     r['status']]
+                     _cell(r['validation_eq22']), r['status']]
         else:
-            cells = [r['case'], *['-'] * 9, r['status']]
+            cells = [r['case'], *['-'] * 7, r['status']]
         out.write('| ' + ' | '.join(str(c) for c in cells) + ' |\n')
+    flights = _flights_in(rows)
+    nominal = [f for f in flights if not f.endswith('_mismatch')]
+    mismatched = [f for f in flights if f.endswith('_mismatch')]
+    if nominal:
+        out.write('\nFlights over DDS, world = model: largest deviation from the plan '
+                  '(nondimensional state) and largest end-condition error at the end of the '
+                  'plan and of the run (after station keeping; the relative angle in rad).\n\n')
+        header = ['case'] + [f'{f[len("flight_"):]}: {c}' for f in nominal
+                             for c in ('deviation', 'end of plan', 'end of run')]
+        out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
+        for r in rows:
+            cells = [r['case']] + [_cell(r.get(f'{f}_{k}')) if f'{f}_deviation' in r else
+                                   (r.get(f'{f}_status', '-') if k == 'deviation' else '-')
+                                   for f in nominal
+                                   for k in ('deviation', 'be_plan_end', 'be_run_end')]
+            out.write('| ' + ' | '.join(cells) + ' |\n')
+    if mismatched:
+        masses = ', '.join(f'{m:g}' for m in MISMATCH_MASSES)
+        out.write(f"\nFlights over DDS with the simulator's masses {masses} kg (the planner "
+                  'and the controller assume 100 kg each): at the end of the plan and of the '
+                  'run, the largest spin-rate error relative to the target, the largest '
+                  'length error (L) and the relative-angle error (deg).\n\n')
+        header = ['case'] + [f'{f[len("flight_"):-len("_mismatch")]}: {c}' for f in mismatched
+                             for c in ('spin, length, angle (plan end)',
+                                       'spin, length, angle (run end)')]
+        out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
+        for r in rows:
+            cells = [r['case']]
+            for f in mismatched:
+                for where in ('plan_end', 'run_end'):
+                    if f'{f}_deviation' not in r:
+                        cells.append(r.get(f'{f}_status', '-') if where == 'plan_end' else '-')
+                        continue
+                    spin = r[f'{f}_spin_{where}']
+                    cells.append(f"{_cell(100.0 * spin, '.2f')} %, "
+                                 f"{_cell(r[f'{f}_length_{where}'], '.1e')}, "
+                                 f"{_cell(r[f'{f}_angle_deg_{where}'], '.2f')}")
+            out.write('| ' + ' | '.join(cells) + ' |\n')
     return out.getvalue()
 
 
 def table(out: str) -> list[dict]:
     """Write OUT/sweep.csv and OUT/sweep.md from the planned (and flown) cases."""
     rows = []
-    for name, maneuver, spin, orbits in cases():
+    for name, _stem, _ in cases():
         plan_path = os.path.join(out, name, 'plan.json')
         if not os.path.exists(plan_path):
-            rows.append({'case': name, 'maneuver': maneuver, 'spin_rate': spin,
-                         'orbits': orbits, 'status': 'not planned'})
+            rows.append({'case': name, 'status': 'not planned'})
             continue
-        flight_path = os.path.join(out, name, 'flight', 'summary.json')
-        flight = read_json(flight_path) if os.path.exists(flight_path) else None
-        rows.append(case_row(name, maneuver, spin, orbits, read_json(plan_path), flight))
+        flights = {}
+        for mismatch in (False, True):
+            for mode in FEEDBACK_MODES:
+                flight = flight_name(mode, mismatch)
+                path = os.path.join(out, name, flight, 'summary.json')
+                if os.path.exists(path):
+                    flights[flight] = read_json(path)
+                elif os.path.exists(os.path.join(out, name, f'{flight}.log')):
+                    flights[flight] = {'run_state': 'failed'}
+        rows.append(case_row(name, read_json(plan_path), flights))
+    flight_columns = [f'{f}_{k}' for f in _flights_in(rows) for k in FLIGHT_FIELDS]
     with open(os.path.join(out, 'sweep.csv'), 'w', newline='', encoding='utf-8') as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, restval='')
+        writer = csv.DictWriter(f, fieldnames=list(PLAN_COLUMNS) + flight_columns,
+                                restval='', extrasaction='ignore')
         writer.writeheader()
         writer.writerows(rows)
     with open(os.path.join(out, 'sweep.md'), 'w', encoding='utf-8') as f:
@@ -154,19 +278,36 @@ def table(out: str) -> list[dict]:
     return rows
 
 
+def _modes(text: str) -> list[str]:
+    modes = [m for m in text.split(',') if m]
+    unknown = [m for m in modes if m not in FEEDBACK_MODES]
+    if unknown or not modes:
+        raise argparse.ArgumentTypeError(
+            f'--modes: {unknown or text!r} not among {list(FEEDBACK_MODES)}')
+    return modes
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one step of the sweep."""
     parser = argparse.ArgumentParser(prog='sweep', description=__doc__.splitlines()[0])
-    parser.add_argument('step', choices=('plan', 'table', 'cases'))
+    parser.add_argument('step', choices=('plan', 'fly', 'table', 'cases'))
     parser.add_argument('out', nargs='?', default=os.path.join('results', 'sweep'))
     parser.add_argument('--config-dir', default='config')
+    parser.add_argument('--modes', type=_modes, default=list(FEEDBACK_MODES),
+                        help='libration-feedback modes to fly, comma separated')
+    parser.add_argument('--mismatch', action='store_true',
+                        help='simulator masses 105, 100, 95 kg')
+    parser.add_argument('--script', default=os.path.join('scripts', 'run_maneuver.sh'))
     args = parser.parse_args(argv)
     if args.step == 'cases':
-        for name, maneuver, spin, orbits in cases():
-            print(name, maneuver, spin, orbits)
+        for name, stem, overrides in cases():
+            print(name, stem, *overrides)
         return 0
     if args.step == 'plan':
         return 1 if plan_all(args.out, args.config_dir) else 0
+    if args.step == 'fly':
+        return 1 if fly_all(args.out, args.config_dir, args.modes, args.mismatch,
+                            args.script) else 0
     table(args.out)
     with open(os.path.join(args.out, 'sweep.md'), encoding='utf-8') as f:
         print(f.read())
