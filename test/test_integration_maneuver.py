@@ -63,11 +63,33 @@ def test_deployment_meets_its_end_conditions(deployment):
     _, summary = deployment
     assert summary['run_state'] == 'finished'
     _assert_end_conditions(summary['boundary_error']['at_plan_end'])
-    # After the settle time of station keeping too.
+    # After the settle time of station keeping too, which holds the plan's final state.
     _assert_end_conditions(summary['boundary_error']['at_run_end'])
+    be = summary['boundary_error']
+    assert be['max_at_plan_end'] < 1e-3 and be['max_at_run_end'] < 1e-3, be
     final = summary['final_state']
-    assert all(abs(lam - 1.0) < 0.01 for lam in final['lengths'][:2])
-    assert all(abs(w - 2.0) < 0.04 for w in final['spin_rates'])
+    assert all(abs(lam - 1.0) < 1e-3 for lam in final['lengths'][:2])
+    assert all(abs(w - 2.0) < 1e-3 for w in final['spin_rates'])
+
+
+def test_deployment_at_8_rev_per_orbit_flies_with_the_libration_feedback(tmp_path):
+    """Eq. 22 alone cannot fly this plan (its validation fails); with lqr it meets its
+    end conditions over DDS, within 1e-3 at the end of the plan and of the run."""
+    out = str(tmp_path)
+    run = _fly(out, 'planner:spin_rate:=8.0')
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = read_json(os.path.join(out, 'summary.json'))
+    plan = summary['plan']
+    assert plan['validation']['libration_feedback'] == 'lqr' and plan['validation']['passed']
+    assert not plan['validation_eq22']['passed'], plan['validation_eq22']
+    be = summary['boundary_error']
+    assert be['max_at_plan_end'] < 1e-3 and be['max_at_run_end'] < 1e-3, be
+    assert summary['max_deviation_from_plan']['max'] < 1e-3
+    assert summary['max_deviation_from_plan']['max'] == pytest.approx(
+        plan['validation']['max_state_error'], rel=0.02, abs=1e-5)
+    controller = summary['node_reports']['/tension_controller']
+    assert controller['feedback_active'] == 'True' and controller['plan_mismatch'] == ''
+    assert float(controller['gain_computation_s']) > 0.0
 
 
 def test_flight_agrees_with_the_planners_validation_flight(deployment):

@@ -1,0 +1,151 @@
+"""How the libration feedback's results depend on its weights (no DDS, the core's flights).
+
+``python -m tether_formation.tools.lqr_sensitivity OUT [--config-dir DIR] [--cases a,b]``
+plans the sweep's cases (:mod:`.sweep`), then flies each plan as the validation flight does
+(one command per control period on the exact dynamics, then a quarter orbit of station
+keeping) with the default weights and with each weight ten times smaller and ten times
+larger, in the world of the model and in one whose masses are 105, 100 and 95 kg. It
+writes ``OUT/lqr_sensitivity.json`` and ``OUT/lqr_sensitivity.md``: per variant, the
+largest deviation from the plan and end-condition error over the cases, and the cases
+that broke down.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, fields, replace
+import io
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from .sweep import cases, MISMATCH_MASSES
+from ..core import FormationModel, HeldTensionIntegrator, SingularGeometryError, TensionLaw
+from ..core.gain_schedule import LqrWeights
+from ..core.planner import Planner
+from ..core.tracking import fly, PlanTracker
+from ..core.validation import state_deviation
+from ..json_file import write_json
+from ..planner_config import load_planner_values, problem_and_settings
+
+# A quarter orbit of station keeping after each plan, as the maneuver files fly it.
+SETTLE_TAU = 0.5 * math.pi
+
+
+def _largest(errors: dict[str, float]) -> float:
+    return max((math.radians(v) if k.endswith('_deg') else v for k, v in errors.items()),
+               default=0.0)
+
+
+def fly_case(result, weights: LqrWeights, masses, control_period: float) -> dict:
+    """Fly one planned case with the LQR of ``weights`` in a world of ``masses``."""
+    model = FormationModel.from_masses(result.problem.masses)
+    plan = result.sampled
+    tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 1e3), 'lqr', weights)
+    tracker.set_plan(0.0, plan.profile, plan.reference, control_period)
+    world = HeldTensionIntegrator(FormationModel.from_masses(masses))
+    duration = float(plan.times[-1])
+    times = np.arange(int((duration + SETTLE_TAU) / control_period) + 1) * control_period
+    try:
+        states = fly(tracker, world, plan.states[:, 0], times, control_period)
+    except (RuntimeError, SingularGeometryError) as exc:
+        return {'broke_down': str(exc)}
+    end = int(np.searchsorted(times, duration))
+    deviation = state_deviation(times, states, plan.times, plan.states)
+    return {'deviation': float(deviation.max()),
+            'end_of_plan': _largest(result.problem.end.errors(states[:, end])),
+            'end_of_run': _largest(result.problem.end.errors(states[:, -1])),
+            'saturated_steps': tracker.saturated_steps}
+
+
+def variants() -> list[tuple[str, LqrWeights]]:
+    """Return the default weights, then each one scaled by 0.1 and 10."""
+    base = LqrWeights()
+    out = [('default', base)]
+    for f in fields(LqrWeights):
+        value = getattr(base, f.name)
+        for scale in (0.1, 10.0):
+            if value == 0.0:
+                if scale < 1.0:
+                    continue
+                out.append((f'{f.name} = 1', replace(base, **{f.name: 1.0})))
+            else:
+                out.append((f'{f.name} x {scale:g}', replace(base, **{f.name: value * scale})))
+    return out
+
+
+def markdown(results: dict) -> str:
+    """Return the sensitivity table in markdown."""
+    out = io.StringIO()
+    out.write('Largest over the cases: deviation from the plan (nondimensional state), '
+              'end-condition error at the end of the plan and after a quarter orbit of '
+              'station keeping; cases whose flight broke down are counted apart.\n\n')
+    out.write('| weights | model: deviation | model: end of plan | model: end of run | '
+              'model: broke down | masses 105/100/95: end of plan | masses: end of run | '
+              'masses: broke down |\n|---|---|---|---|---|---|---|---|\n')
+    for name, worlds in results['variants'].items():
+        cells = [name]
+        for world, keys in (('model', ('deviation', 'end_of_plan', 'end_of_run')),
+                            ('mismatch', ('end_of_plan', 'end_of_run'))):
+            flown = [r for r in worlds[world].values() if 'broke_down' not in r]
+            for key in keys:
+                cells.append(f'{max(r[key] for r in flown):.2e}' if flown else '-')
+            broke = [c for c, r in worlds[world].items() if 'broke_down' in r]
+            cells.append(', '.join(broke) if broke else '0')
+        out.write('| ' + ' | '.join(cells) + ' |\n')
+    return out.getvalue()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Plan the cases, fly every variant, write the tables."""
+    parser = argparse.ArgumentParser(prog='lqr_sensitivity',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('out', nargs='?', default=os.path.join('results', 'lqr_sensitivity'))
+    parser.add_argument('--config-dir', default='config')
+    parser.add_argument('--cases', help='comma-separated case names (default: all)')
+    args = parser.parse_args(argv)
+    wanted = set(args.cases.split(',')) if args.cases else None
+    t0 = time.perf_counter()
+    planned = {}
+    planners: dict = {}
+    try:
+        for name, stem, overrides in cases():
+            if wanted and name not in wanted:
+                continue
+            values = load_planner_values(os.path.join(args.config_dir, f'{stem}.yaml'),
+                                         overrides)
+            problem, settings = problem_and_settings(values)
+            planner = planners.setdefault(settings, Planner(settings))
+            result = planner.plan(problem)
+            print(f'[sensitivity {time.perf_counter() - t0:6.0f} s] planned {name}: '
+                  f'{result.status}', flush=True)
+            if result.sampled is not None:
+                planned[name] = (result, settings.control_period)
+    finally:
+        for planner in planners.values():
+            planner.close()
+    results = {'cases': sorted(planned), 'mismatch_masses': list(MISMATCH_MASSES),
+               'variants': {}}
+    for label, weights in variants():
+        worlds = {}
+        for world, masses in (('model', None), ('mismatch', MISMATCH_MASSES)):
+            worlds[world] = {
+                name: fly_case(result, weights, masses or result.problem.masses, period)
+                for name, (result, period) in planned.items()}
+        results['variants'][label] = worlds
+        results.setdefault('weights', {})[label] = asdict(weights)
+        print(f'[sensitivity {time.perf_counter() - t0:6.0f} s] flew {label}', flush=True)
+    os.makedirs(args.out, exist_ok=True)
+    write_json(os.path.join(args.out, 'lqr_sensitivity.json'), results)
+    text = markdown(results)
+    with open(os.path.join(args.out, 'lqr_sensitivity.md'), 'w', encoding='utf-8') as f:
+        f.write(text)
+    print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
