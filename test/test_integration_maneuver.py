@@ -73,8 +73,11 @@ def test_deployment_meets_its_end_conditions(deployment):
 
 
 def test_deployment_at_8_rev_per_orbit_flies_with_the_libration_feedback(tmp_path):
-    """Eq. 22 alone cannot fly this plan (its validation fails); with lqr it meets its
-    end conditions over DDS, within 1e-3 at the end of the plan and of the run."""
+    """Fly the deployment at 8 rev/orbit, which needs the libration feedback.
+
+    Eq. 22 alone cannot fly this plan (its validation fails); with lqr it meets its end
+    conditions over DDS, within 1e-3 at the end of the plan and of the run.
+    """
     out = str(tmp_path)
     run = _fly(out, 'planner:spin_rate:=8.0')
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]

@@ -27,6 +27,14 @@ class SingularGeometryError(ValueError):
     """Raised when ``u0`` cannot be computed because the triangle has degenerated."""
 
 
+def check_geometry(det: float) -> None:
+    """Raise :class:`SingularGeometryError` when the tension system's determinant is ~0."""
+    if not abs(det) > SINGULAR_DETERMINANT:
+        raise SingularGeometryError(
+            f'tension system singular (det = {det:.3e}): the triangle has degenerated, '
+            'theta_1 - theta_2 is near 0 or -180 deg')
+
+
 def _per_tether(name: str, value: float | Sequence[float]) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
     if not np.all(np.isfinite(arr)):
@@ -148,10 +156,7 @@ class TensionLaw:
         fn = self.model.equilibrium_tensions if self.closed else \
             self.model.equilibrium_tensions_open
         u0, det = fn(x)
-        if not abs(float(det)) > SINGULAR_DETERMINANT:
-            raise SingularGeometryError(
-                f'tension system singular (det = {float(det):.3e}): the triangle has '
-                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        check_geometry(float(det))
         return np.asarray(u0).ravel()
 
     def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
@@ -164,11 +169,7 @@ class TensionLaw:
         """
         upper = self.u_max if np.isfinite(self.u_max) else 1e300
         out = self._law(x, lambda_c, self.k1, self.k2, self.u_min, upper)
-        det = float(out[3][0])
-        if not abs(det) > SINGULAR_DETERMINANT:
-            raise SingularGeometryError(
-                f'tension system singular (det = {det:.3e}): the triangle has '
-                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        check_geometry(float(out[3][0]))
         clipped, raw = out[0], out[1]
         saturated = (raw < self.u_min) | (raw > self.u_max)
         if not self.closed:

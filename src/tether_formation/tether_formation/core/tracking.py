@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import CompiledFunction
-from .control_law import SINGULAR_DETERMINANT, SingularGeometryError, TensionLaw
+from .control_law import check_geometry, TensionLaw
 from .gain_schedule import (
     AUGMENTED_SIZE, compute_gain_schedule, GainSchedule, hold_state, LqrWeights,
 )
@@ -101,10 +101,11 @@ class PlanTracker:
         clipped = ca.fmin(ca.fmax(raw, lo), hi)
         if not self.law.closed:
             clipped = ca.vertcat(clipped[0:2], 0.0)
+        length_error = lam - self.law.model.lengths(x_ref)[0]
         return CompiledFunction(ca.Function(
             'eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open',
             [x, lam_c, k1, k2, lo, hi, x_ref, gain, z],
-            [clipped, raw, correction, det, lam]))
+            [clipped, raw, correction, det, length_error]))
 
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
@@ -175,25 +176,18 @@ class PlanTracker:
         else:
             x_ref, gain = schedule.at(plan_tau)
             self._accumulate(tau)
-        clipped, raw, correction, det, lam = self._step(
+        clipped, raw, correction, det, length_error = self._step(
             x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain.ravel(order='F'),
             self.integral)
-        if not abs(float(det[0])) > SINGULAR_DETERMINANT:
-            raise SingularGeometryError(
-                f'tension system singular (det = {float(det[0]):.3e}): the triangle has '
-                'degenerated, theta_1 - theta_2 is near 0 or -180 deg')
+        check_geometry(float(det[0]))
         saturated = (raw < law.u_min) | (raw > law.u_max)
         if not law.closed:
             saturated[2] = False
         if np.any(saturated):
             self.saturated_steps += 1
         if schedule is not None:
-            self._hold_error(lam - self._reference_lengths(x_ref), np.any(saturated))
+            self._hold_error(length_error, np.any(saturated))
         return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
-
-    def _reference_lengths(self, x_ref: np.ndarray) -> np.ndarray:
-        lam, _ = self.law.model.length_state(x_ref)
-        return lam
 
     def _accumulate(self, tau: float) -> None:
         """Add the last period's length error, over its length, before it is used.

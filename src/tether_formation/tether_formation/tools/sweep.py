@@ -38,10 +38,17 @@ MISMATCH_MASSES = (105.0, 100.0, 95.0)
 FLIGHT_TIMEOUT_S = 1800
 
 
+# Collocation intervals per orbit of a deployment or retrieval (the files' 100 for one):
+# at 8 rev/orbit, 100 intervals over two orbits leave a collocation error of 2e-3 in the
+# flights, 200 leave 2e-4.
+INTERVALS_PER_ORBIT = 100
+
+
 def cases() -> list[tuple[str, str, list[str]]]:
     """(name, maneuver file stem, planner overrides) of every case, in table order."""
     out = [(f'{m}_s{spin:g}_o{orbits:g}', m,
-            [f'spin_rate:={spin}', f'duration_orbits:={orbits}'])
+            [f'spin_rate:={spin}', f'duration_orbits:={orbits}',
+             f'n_intervals:={int(round(INTERVALS_PER_ORBIT * orbits))}'])
            for m in ('deploy', 'retrieve') for spin in SPIN_RATES for orbits in DURATIONS]
     return out + [('spin_up', 'spin_up', []), ('despin_reshape', 'despin_reshape', [])]
 
