@@ -153,6 +153,16 @@ def test_feedback_stabilises_a_perturbed_start_that_eq22_alone_does_not(deploy5)
     assert end['none'] > start_error, end
 
 
+def _hold_only(model: FormationModel) -> tuple[np.ndarray, LengthProfile, Reference]:
+    """Return an equilateral formation at 3 rev/orbit and a one-period plan holding it."""
+    x = hold_state(np.array([0.0, math.radians(120.0), 1.0, 1.0, 3.0, 3.0, 0.0, 0.0]))
+    u0 = TensionLaw(model).equilibrium(x)
+    reference = Reference(np.array([0.0, PERIOD]), np.column_stack([x, x]),
+                          np.column_stack([u0, u0]))
+    return x, LengthProfile(reference.times, np.tile(model.length_state(x)[0], (2, 1))), \
+        reference
+
+
 def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
     """Eq. 22 alone settles (u0_true - u0_model) / k1 off; with the integral, on target.
 
@@ -161,10 +171,7 @@ def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
     """
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
     truth = FormationModel.from_masses(MISMATCH)
-    x = hold_state(np.array([0.0, math.radians(120.0), 1.0, 1.0, 3.0, 3.0, 0.0, 0.0]))
-    reference = Reference(np.array([0.0, PERIOD]), np.column_stack([x, x]),
-                          np.column_stack([TensionLaw(model).equilibrium(x)] * 2))
-    profile = LengthProfile(reference.times, np.tile(model.length_state(x)[0], (2, 1)))
+    x, profile, reference = _hold_only(model)
     offsets = {}
     for mode in ('none', 'lqr'):
         tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 1e3), mode)
@@ -185,11 +192,8 @@ def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
 def test_a_saturated_correction_does_not_wind_up():
     """While a tension sits at its limit, the integral of the length errors is frozen."""
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
-    x = hold_state(np.array([0.0, math.radians(120.0), 1.0, 1.0, 3.0, 3.0, 0.0, 0.0]))
-    u0 = TensionLaw(model).equilibrium(x)
-    reference = Reference(np.array([0.0, PERIOD]), np.column_stack([x, x]),
-                          np.column_stack([u0, u0]))
-    profile = LengthProfile(reference.times, np.tile(model.length_state(x)[0], (2, 1)))
+    x, profile, reference = _hold_only(model)
+    u0 = reference.tensions[:, 0]
     tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 0.5 * u0.min()), 'lqr')
     tracker.set_plan(0.0, profile, reference, PERIOD)
     stretched = x.copy()
