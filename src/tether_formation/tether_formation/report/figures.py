@@ -110,3 +110,37 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
+                         flights: dict[str, tuple[np.ndarray, np.ndarray]], path: str,
+                         title: str) -> str:
+    """Draw the planned and flown libration rates of one maneuver, one flight per label.
+
+    Parameters
+    ----------
+    plan : (times, states)
+        The plan: tau (M,) and states (8, M), on the flights' clock.
+    flights : dict
+        Label -> (times, states) of each flight.
+    path, title : str
+        PNG file to write and its title.
+    """
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    t_plan, x_plan = plan
+    styles = ('--', ':', '-.')
+    for j, ax in enumerate(axes):
+        ax.plot(t_plan / (2.0 * math.pi), x_plan[4 + j], '-', color='k', lw=2.0,
+                label='plan')
+        for k, (label, (t, x)) in enumerate(flights.items()):
+            ax.plot(t / (2.0 * math.pi), x[4 + j], styles[k % len(styles)],
+                    color=_TETHER_COLOURS[k % 3], lw=1.2, label=f'flown, {label}')
+        ax.set_ylabel(f"theta_{j + 1}' [rev/orbit]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel('time [orbits]')
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -9,7 +9,9 @@ keeps both cores busy) once per libration-feedback mode, into
 ``OUT/<case>/<flight>/`` (``flight_lqr``, ``flight_none_mismatch``, ...); ``--mismatch``
 gives the simulator masses of 105, 100 and 95 kg while the planner and the controller
 assume 100 kg each. ``python -m tether_formation.tools.sweep table OUT`` collects the
-plans and the flights into ``OUT/sweep.csv`` and ``OUT/sweep.md``.
+plans and the flights into ``OUT/sweep.csv`` and ``OUT/sweep.md``;
+``python -m tether_formation.tools.sweep figure OUT --case deploy_s8_o1`` draws the
+planned and flown spin rates of one case, every flight of it in one figure.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from ..core.state import lambda_3
 from ..core.tracking import FEEDBACK_MODES
 from ..json_file import read_json, write_json
 from ..planner_config import load_planner_values, plan_record, problem_and_settings
+from ..report.figures import spin_rate_comparison
+from ..report.flight_data import load_flight
 from ..report.flight_report import scaling_of
 
 SPIN_RATES = (2.0, 5.0, 8.0)
@@ -285,6 +289,27 @@ def table(out: str) -> list[dict]:
     return rows
 
 
+def spin_figure(out: str, case: str, path: str) -> str:
+    """Draw the planned and flown spin rates of one case, every flight of it in one figure."""
+    plan = read_json(os.path.join(out, case, 'plan.json'))
+    scaling = scaling_of(plan['parameters'])
+    flights, reference = {}, None
+    for mismatch in (False, True):
+        for mode in FEEDBACK_MODES:
+            name = flight_name(mode, mismatch)
+            bag = os.path.join(out, case, name, 'bag')
+            if not os.path.isdir(bag):
+                continue
+            flight = load_flight(bag, scaling)
+            flights[name[len('flight_'):]] = (flight.flown.times - flight.plan_start,
+                                              flight.flown.states)
+            reference = reference or (flight.plan.times, flight.plan.states)
+    if reference is None:
+        raise ValueError(f'{case}: no flight to draw')
+    return spin_rate_comparison(reference, flights, path,
+                                f'{case}: planned and flown spin rates')
+
+
 def _modes(text: str) -> list[str]:
     modes = [m for m in text.split(',') if m]
     unknown = [m for m in modes if m not in FEEDBACK_MODES]
@@ -297,7 +322,7 @@ def _modes(text: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Run one step of the sweep."""
     parser = argparse.ArgumentParser(prog='sweep', description=__doc__.splitlines()[0])
-    parser.add_argument('step', choices=('plan', 'fly', 'table', 'cases'))
+    parser.add_argument('step', choices=('plan', 'fly', 'table', 'cases', 'figure'))
     parser.add_argument('out', nargs='?', default=os.path.join('results', 'sweep'))
     parser.add_argument('--config-dir', default='config')
     parser.add_argument('--modes', type=_modes, default=list(FEEDBACK_MODES),
@@ -305,6 +330,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--mismatch', action='store_true',
                         help='simulator masses 105, 100, 95 kg')
     parser.add_argument('--script', default=os.path.join('scripts', 'run_maneuver.sh'))
+    parser.add_argument('--case', default='deploy_s8_o1', help='figure: the case to draw')
+    parser.add_argument('--png', help='figure: the file (default OUT/<case>_spin_rates.png)')
     args = parser.parse_args(argv)
     if args.step == 'cases':
         for name, stem, overrides in cases():
@@ -315,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.step == 'fly':
         return 1 if fly_all(args.out, args.config_dir, args.modes, args.mismatch,
                             args.script) else 0
+    if args.step == 'figure':
+        print(spin_figure(args.out, args.case, args.png or os.path.join(
+            args.out, f'{args.case}_spin_rates.png')))
+        return 0
     table(args.out)
     with open(os.path.join(args.out, 'sweep.md'), encoding='utf-8') as f:
         print(f.read())
