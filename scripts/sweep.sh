@@ -4,12 +4,13 @@
 # and with --fly each one also flown over DDS in each libration-feedback mode
 # (scripts/run_maneuver.sh, one flight at a time: a lockstep flight keeps both cores busy).
 #
-#   scripts/sweep.sh [--fly] [--modes none,lqr] [--mismatch] [--out DIR]
+#   scripts/sweep.sh [--fly] [--modes none,lqr] [--mismatch] [--cases A,B] [--out DIR]
 #
 # --fly       fly every case with a validated plan, once per mode of --modes
 # --modes     libration feedback of the controller in the flights (default none,lqr)
 # --mismatch  fly with the simulator's masses 105, 100, 95 kg (the planner and the
 #             controller assume 100 kg each); implies --fly
+# --cases     fly only these cases (names as in sweep.md, e.g. deploy_s8_o1)
 # Output (default DIR results/sweep): DIR/sweep.csv, DIR/sweep.md, DIR/<case>/plan.json,
 # and DIR/<case>/flight_<mode>[_mismatch]/ (summary, report, figures, bag) per flight.
 # --fly reuses the plans already in DIR (delete them to plan again).
@@ -18,9 +19,10 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
 fly=0
 mismatch=()
+only=()
 modes=none,lqr
 out="$TF_ROOT/results/sweep"
 while [ $# -gt 0 ]; do
@@ -30,6 +32,8 @@ while [ $# -gt 0 ]; do
         --mismatch) fly=1; mismatch=(--mismatch); shift ;;
         --modes) [ $# -ge 2 ] || { echo 'sweep.sh: --modes needs a list' >&2; exit 2; }
                  modes=$2; shift 2 ;;
+        --cases) [ $# -ge 2 ] || { echo 'sweep.sh: --cases needs a list' >&2; exit 2; }
+                 only=(--cases "$2"); shift 2 ;;
         --out) [ $# -ge 2 ] || { echo 'sweep.sh: --out needs a directory' >&2; exit 2; }
                out=$2; shift 2 ;;
         *) echo "sweep.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
@@ -45,7 +49,7 @@ if [ "$fly" -eq 0 ] || [ ! -f "$out/spin_up/plan.json" ]; then
 fi
 if [ "$fly" -eq 1 ]; then
     python -m tether_formation.tools.sweep fly "$out" --config-dir "$TF_ROOT/config" \
-        --modes "$modes" "${mismatch[@]+"${mismatch[@]}"}" \
+        --modes "$modes" "${mismatch[@]+"${mismatch[@]}"}" "${only[@]+"${only[@]}"}" \
         --script "$TF_ROOT/scripts/run_maneuver.sh" || status=1
 fi
 python -m tether_formation.tools.sweep table "$out"

@@ -88,10 +88,12 @@ def plan_all(out: str, config_dir: str) -> int:
 
 
 def fly_all(out: str, config_dir: str, modes: Sequence[str], mismatch: bool,
-            script: str) -> int:
-    """Fly every validated case in each mode; returns the number of failed flights."""
+            script: str, only: Sequence[str] = ()) -> int:
+    """Fly every validated case (or those named) in each mode; returns the failed count."""
     failed = 0
     for name, stem, overrides in cases():
+        if only and name not in only:
+            continue
         plan_path = os.path.join(out, name, 'plan.json')
         if not os.path.exists(plan_path) or read_json(plan_path).get('status') != 'converged':
             print(f'[sweep] {name}: not flown (no validated plan)', flush=True)
@@ -330,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--mismatch', action='store_true',
                         help='simulator masses 105, 100, 95 kg')
     parser.add_argument('--script', default=os.path.join('scripts', 'run_maneuver.sh'))
+    parser.add_argument('--cases', type=lambda text: [c for c in text.split(',') if c],
+                        default=[], help='fly: only these cases (comma separated)')
     parser.add_argument('--case', default='deploy_s8_o1', help='figure: the case to draw')
     parser.add_argument('--png', help='figure: the file (default OUT/<case>_spin_rates.png)')
     args = parser.parse_args(argv)
@@ -340,8 +344,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.step == 'plan':
         return 1 if plan_all(args.out, args.config_dir) else 0
     if args.step == 'fly':
+        unknown = sorted(set(args.cases) - {c[0] for c in cases()})
+        if unknown:
+            parser.error(f'--cases: unknown {unknown}')
         return 1 if fly_all(args.out, args.config_dir, args.modes, args.mismatch,
-                            args.script) else 0
+                            args.script, args.cases) else 0
     if args.step == 'figure':
         print(spin_figure(args.out, args.case, args.png or os.path.join(
             args.out, f'{args.case}_spin_rates.png')))
