@@ -25,7 +25,9 @@ change; the Riccati matrix grows along it while the gains, which never see it, c
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, fields
+from functools import cached_property
 import math
 import time
 
@@ -263,21 +265,38 @@ class GainSchedule:
         x[0:2] += x[4:6] * (tau - self.duration)
         return x
 
-    def at(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
-        """Return the reference state and gain at plan time ``tau`` (gains held per period)."""
+    def at(self, tau: float, flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference state and gain at plan time ``tau`` (gains held per period).
+
+        ``flat``: the gain as its 33 entries in column-major order (what the compiled
+        tracker takes), instead of a (3, 11) matrix.
+        """
+        times, rows, plan_gains, hold_gains = self._tables(flat)
         if tau >= self.duration:
             x = self.hold_reference(tau)
             if self.hold_period <= 0.0:
-                return x, self.hold_gains[0]
+                return x, hold_gains[0]
             phase = ((tau - self.duration) % self.hold_period) / self.hold_period
-            index = min(int(phase * self.hold_gains.shape[0]), self.hold_gains.shape[0] - 1)
-            return x, self.hold_gains[index]
+            return x, hold_gains[min(int(phase * len(hold_gains)), len(hold_gains) - 1)]
         tau = max(tau, 0.0)
-        k = int(np.searchsorted(self.times, tau, side='right')) - 1
-        t0, t1 = self.times[k], self.times[k + 1]
-        s = (tau - t0) / (t1 - t0)
-        x = self.states[:, k] + s * (self.states[:, k + 1] - self.states[:, k])
-        return x, self.gains[k]
+        k = bisect.bisect_right(times, tau) - 1
+        s = (tau - times[k]) / (times[k + 1] - times[k])
+        return rows[k] + s * (rows[k + 1] - rows[k]), plan_gains[k]
+
+    def _tables(self, flat: bool) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+        if flat:
+            return self._flat_tables
+        return self._flat_tables[0], self._flat_tables[1], self.gains, self.hold_gains
+
+    @cached_property
+    def _flat_tables(self) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+        # The controller looks the reference up at every state: a list bisects fastest,
+        # contiguous rows interpolate fastest, and flattened gains need no copy.
+        def column_major(g: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(g.transpose(0, 2, 1).reshape(g.shape[0], -1))
+
+        return (self.times.tolist(), np.ascontiguousarray(self.states.T),
+                column_major(self.gains), column_major(self.hold_gains))
 
 
 def hold_state(final: np.ndarray) -> np.ndarray:

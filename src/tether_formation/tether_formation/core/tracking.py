@@ -23,6 +23,7 @@ from .model import STATE_SIZE
 from .trajectory import LengthProfile, Reference
 
 FEEDBACK_MODES = ('none', 'lqr')
+_NO_GAIN = np.zeros(3 * AUGMENTED_SIZE)
 
 
 @dataclass(frozen=True)
@@ -172,21 +173,21 @@ class PlanTracker:
         upper = law.u_max if np.isfinite(law.u_max) else 1e300
         schedule = self.schedule
         if schedule is None:
-            x_ref, gain = x, np.zeros((3, AUGMENTED_SIZE))
+            x_ref, gain = x, _NO_GAIN
         else:
-            x_ref, gain = schedule.at(plan_tau)
+            x_ref, gain = schedule.at(plan_tau, flat=True)
             self._accumulate(tau)
         clipped, raw, correction, det, length_error = self._step(
-            x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain.ravel(order='F'),
-            self.integral)
+            x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)
         check_geometry(float(det[0]))
         saturated = (raw < law.u_min) | (raw > law.u_max)
         if not law.closed:
             saturated[2] = False
-        if np.any(saturated):
+        any_saturated = bool(saturated.any())
+        if any_saturated:
             self.saturated_steps += 1
         if schedule is not None:
-            self._hold_error(length_error, np.any(saturated))
+            self._hold_error(length_error, any_saturated)
         return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
 
     def _accumulate(self, tau: float) -> None:

@@ -8,7 +8,9 @@ and after the last it holds the end values.
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -48,30 +50,40 @@ class LengthProfile:
         """Lengths held after the last point."""
         return self.lengths[-1].copy()
 
+    @cached_property
+    def _pieces(self) -> tuple[list[float], np.ndarray, np.ndarray]:
+        """Point times, interval lengths and per-interval polynomial coefficients.
+
+        On interval i, with ``s`` from 0 to 1, the value is ``[1, s, s^2, s^3] @ c[i]``
+        (the cubic Hermite of the end values and rates; linear without rates). Computed
+        once: the controller samples the profile at every state.
+        """
+        h = np.diff(self.times)
+        p0, p1 = self.lengths[:-1], self.lengths[1:]
+        coeffs = np.zeros((h.size, 4, 3))
+        coeffs[:, 0] = p0
+        if self.rates is None:
+            coeffs[:, 1] = p1 - p0
+        else:
+            m0, m1 = self.rates[:-1] * h[:, None], self.rates[1:] * h[:, None]
+            coeffs[:, 1] = m0
+            coeffs[:, 2] = -3.0 * p0 - 2.0 * m0 + 3.0 * p1 - m1
+            coeffs[:, 3] = 2.0 * p0 + m0 - 2.0 * p1 + m1
+        return self.times.tolist(), h, coeffs
+
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Commanded lengths and rates at time ``t`` from start (ends held, rate zero)."""
-        times = self.times
+        times, steps, coeffs = self._pieces
         if t <= times[0]:
             return self.lengths[0].copy(), np.zeros(3)
         if t >= times[-1]:
             return self.lengths[-1].copy(), np.zeros(3)
-        i = int(np.searchsorted(times, t, side='right')) - 1
-        h = times[i + 1] - times[i]
+        i = bisect.bisect_right(times, t) - 1
+        h = steps[i]
         s = (t - times[i]) / h
-        p0, p1 = self.lengths[i], self.lengths[i + 1]
-        if self.rates is None:
-            return p0 + s * (p1 - p0), (p1 - p0) / h
-        m0, m1 = self.rates[i] * h, self.rates[i + 1] * h
-        h00 = 2 * s ** 3 - 3 * s ** 2 + 1
-        h10 = s ** 3 - 2 * s ** 2 + s
-        h01 = -2 * s ** 3 + 3 * s ** 2
-        h11 = s ** 3 - s ** 2
-        value = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
-        d00 = 6 * s ** 2 - 6 * s
-        d10 = 3 * s ** 2 - 4 * s + 1
-        d01 = -6 * s ** 2 + 6 * s
-        d11 = 3 * s ** 2 - 2 * s
-        rate = (d00 * p0 + d10 * m0 + d01 * p1 + d11 * m1) / h
+        c = coeffs[i]
+        value = np.array([1.0, s, s * s, s * s * s]) @ c
+        rate = np.array([0.0, 1.0, 2.0 * s, 3.0 * s * s]) @ c / h
         return value, rate
 
 
