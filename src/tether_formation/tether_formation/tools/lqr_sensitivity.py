@@ -53,12 +53,26 @@ def fly_case(result, weights: LqrWeights, masses, control_period: float) -> dict
         states = fly(tracker, world, plan.states[:, 0], times, control_period)
     except (RuntimeError, SingularGeometryError) as exc:
         return {'broke_down': str(exc)}
-    end = int(np.searchsorted(times, duration))
+    at_end = np.array([np.interp(duration, times, row) for row in states])
     deviation = state_deviation(times, states, plan.times, plan.states)
+    errors = {'end_of_plan': result.problem.end.errors(at_end),
+              'end_of_run': result.problem.end.errors(states[:, -1])}
     return {'deviation': float(deviation.max()),
-            'end_of_plan': _largest(result.problem.end.errors(states[:, end])),
-            'end_of_run': _largest(result.problem.end.errors(states[:, -1])),
+            **{k: _largest(v) for k, v in errors.items()},
+            **{f'{k}_errors': v for k, v in errors.items()},
+            'within_targets': {k: _within_targets(v, result.problem.end)
+                               for k, v in errors.items()},
             'saturated_steps': tracker.saturated_steps}
+
+
+def _within_targets(errors: dict[str, float], end) -> bool:
+    """The issue's targets under a model error: spin 1 %, lengths 5e-3 L, angle 0.5 deg."""
+    spins = [errors[k] / abs(v) for k, v in (('spin_rate_1', end.spin_rates[0]),
+                                             ('spin_rate_2', end.spin_rates[1]))
+             if k in errors and v]
+    lengths = [errors[k] for k in ('length_1', 'length_2', 'lambda_3') if k in errors]
+    return (max(spins, default=0.0) <= 0.01 and max(lengths, default=0.0) <= 5e-3
+            and errors.get('theta_rel_deg', 0.0) <= 0.5)
 
 
 def variants() -> list[tuple[str, LqrWeights]]:
@@ -80,21 +94,31 @@ def variants() -> list[tuple[str, LqrWeights]]:
 def markdown(results: dict) -> str:
     """Return the sensitivity table in markdown."""
     out = io.StringIO()
-    out.write('Largest over the cases: deviation from the plan (nondimensional state), '
-              'end-condition error at the end of the plan and after a quarter orbit of '
-              'station keeping; cases whose flight broke down are counted apart.\n\n')
-    out.write('| weights | model: deviation | model: end of plan | model: end of run | '
-              'model: broke down | masses 105/100/95: end of plan | masses: end of run | '
-              'masses: broke down |\n|---|---|---|---|---|---|---|---|\n')
+    count = len(results['cases'])
+    out.write(f'{count} cases: {", ".join(results["cases"])}. World = model: the largest '
+              'deviation from the plan over the cases, and the cases whose end-condition '
+              'errors are all within 1e-3 at the end of the plan and after a quarter orbit of '
+              'station keeping. Masses 105, 100, 95 kg: the cases within 1 % of the target '
+              'spin, 5e-3 L of the target lengths and 0.5 deg of the target relative angle. '
+              'Broken-down flights count as outside.\n\n')
+    out.write('| weights | model: deviation | model: within 1e-3 (plan end, run end) | '
+              'masses: within targets (plan end, run end) | broke down |\n'
+              '|---|---|---|---|---|\n')
     for name, worlds in results['variants'].items():
-        cells = [name]
-        for world, keys in (('model', ('deviation', 'end_of_plan', 'end_of_run')),
-                            ('mismatch', ('end_of_plan', 'end_of_run'))):
-            flown = [r for r in worlds[world].values() if 'broke_down' not in r]
-            for key in keys:
-                cells.append(f'{max(r[key] for r in flown):.2e}' if flown else '-')
-            broke = [c for c, r in worlds[world].items() if 'broke_down' in r]
-            cells.append(', '.join(broke) if broke else '0')
+        model, mismatch = worlds['model'], worlds['mismatch']
+        flown = [r for r in model.values() if 'broke_down' not in r]
+
+        def within(world, test) -> str:
+            return ', '.join(
+                str(sum(1 for r in world.values() if 'broke_down' not in r and test(r, key)))
+                for key in ('end_of_plan', 'end_of_run'))
+
+        broke = sorted(f'{c} ({w})' for w, rows in worlds.items() for c, r in rows.items()
+                       if 'broke_down' in r)
+        cells = [name, f'{max(r["deviation"] for r in flown):.2e}' if flown else '-',
+                 within(model, lambda r, k: r[k] <= 1e-3),
+                 within(mismatch, lambda r, k: r['within_targets'][k]),
+                 ', '.join(broke) or '-']
         out.write('| ' + ' | '.join(cells) + ' |\n')
     return out.getvalue()
 
