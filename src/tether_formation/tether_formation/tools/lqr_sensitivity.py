@@ -66,7 +66,7 @@ def fly_case(result, weights: LqrWeights, masses, control_period: float) -> dict
 
 
 def _within_targets(errors: dict[str, float], end) -> bool:
-    """The issue's targets under a model error: spin 1 %, lengths 5e-3 L, angle 0.5 deg."""
+    """Return whether errors meet the targets of a mismatch: spin 1 %, 5e-3 L, 0.5 deg."""
     spins = [errors[k] / abs(v) for k, v in (('spin_rate_1', end.spin_rates[0]),
                                              ('spin_rate_2', end.spin_rates[1]))
              if k in errors and v]
