@@ -237,3 +237,15 @@ def test_plan_contract_round_trip_and_differences():
     assert 'libration_feedback none' in changed[0]
     with pytest.raises(ValueError, match='lacks'):
         PlanContract.from_labelled_values(labels[1:], values[1:])
+
+
+def test_mismatch_targets_are_relative_spin_absolute_length_and_angle():
+    from tether_formation.core.problem import Boundary
+    from tether_formation.tools.lqr_sensitivity import _within_targets
+    end = Boundary.from_vector([-120.0, 5.0, 5.0, 1.0, 1.0, 0.0, 0.0])
+    good = {'spin_rate_1': 0.049, 'spin_rate_2': 0.0, 'length_1': 4.9e-3,
+            'theta_rel_deg': 0.49}
+    assert _within_targets(good, end)
+    assert not _within_targets({**good, 'spin_rate_2': 0.051}, end)  # 1.02 % of 5
+    assert not _within_targets({**good, 'length_1': 5.1e-3}, end)
+    assert not _within_targets({**good, 'theta_rel_deg': 0.51}, end)
