@@ -128,18 +128,23 @@ def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
     """
     fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     t_plan, x_plan = plan
-    styles = ('--', ':', '-.')
+    styles = ('--', ':', '-.', (0, (5, 1, 1, 1)))
+    colours = ('tab:red', 'tab:green', 'tab:blue', 'tab:orange', 'tab:purple')
     for j, ax in enumerate(axes):
         ax.plot(t_plan / (2.0 * math.pi), x_plan[4 + j], '-', color='k', lw=2.0,
                 label='plan')
         for k, (label, (t, x)) in enumerate(flights.items()):
-            ax.plot(t / (2.0 * math.pi), x[4 + j], styles[k % len(styles)],
-                    color=_TETHER_COLOURS[k % 3], lw=1.2, label=f'flown, {label}')
+            ax.plot(t / (2.0 * math.pi), x[4 + j], linestyle=styles[k % len(styles)],
+                    color=colours[k % len(colours)], lw=1.2, label=f'flown, {label}')
+        # The plan's range: a flight that diverges leaves the axes instead of hiding it.
+        lo, hi = float(np.min(x_plan[4 + j])), float(np.max(x_plan[4 + j]))
+        margin = 0.25 * max(hi - lo, 1.0)
+        ax.set_ylim(lo - margin, hi + margin)
         ax.set_ylabel(f"theta_{j + 1}' [rev/orbit]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
     axes[1].set_xlabel('time [orbits]')
-    fig.suptitle(title)
+    fig.suptitle(title + ' (a flight that diverges leaves the axes)')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
