@@ -58,6 +58,11 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
 )
 
 
+# States seen before their spacing counts as the control period (its minimum: a lost
+# state doubles one spacing).
+_SPACINGS_FOR_PERIOD = 20
+
+
 def _limits_ordered(values: dict) -> str | None:
     if values['tension_max'] <= values['tension_min']:
         return (f'tension_max ({values["tension_max"]}) must exceed tension_min '
@@ -90,6 +95,7 @@ class TensionControllerNode(ManagedNode):
         self.last_state_time: float | None = None
         self.last_state_wall: float | None = None
         self.state_period_s: float | None = None
+        self.spacings_seen = 0
         self.counts = {'commands': 0, 'rejected_states': 0, 'rejected_trajectories': 0,
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
@@ -211,8 +217,9 @@ class TensionControllerNode(ManagedNode):
         if self.active is None or self.active[0] not in self.contracts:
             return
         values = self.params.values()
+        period = self.state_period_s if self.spacings_seen >= _SPACINGS_FOR_PERIOD else None
         differences = self.contracts[self.active[0]].differences(
-            values['k1'], values['k2'], self.state_period_s, values['libration_feedback'],
+            values['k1'], values['k2'], period, values['libration_feedback'],
             weights_from(values))
         mismatch = '; '.join(differences)
         if mismatch and mismatch != self.plan_mismatch:
@@ -243,9 +250,13 @@ class TensionControllerNode(ManagedNode):
                 f'{self.last_state_time:.3f} s')
             return
         if self.last_state_time is not None and t > self.last_state_time:
+            # The control period is the shortest spacing seen: a lost state makes one
+            # spacing twice as long.
             period = t - self.last_state_time
-            if self.state_period_s is None:
+            self.spacings_seen += 1
+            if self.state_period_s is None or period < self.state_period_s - 1e-9:
                 self.state_period_s = period
+            if self.spacings_seen == _SPACINGS_FOR_PERIOD:
                 self._check_contract()
         self.last_state_time, self.last_state_wall = t, time.monotonic()
         if self.hold is None:
