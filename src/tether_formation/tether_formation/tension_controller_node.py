@@ -209,9 +209,16 @@ class TensionControllerNode(ManagedNode):
         self.gain_time_s = self.tracker.set_plan(
             self.scaling.to_tau(self.plan_start), profile, reference, hold_step)
 
+    def _holding(self, t: float) -> bool:
+        """Whether sim time ``t`` is before any plan in force (the held lengths apply)."""
+        return self.active is None or self.plan_start is None or t < self.plan_start
+
     def _commanded_now(self) -> np.ndarray:
-        lam_c, _, _ = self._commanded(self.last_state_time)
-        return lam_c
+        """Commanded lengths (nondimensional) at the last state's time."""
+        t = self.last_state_time
+        if self._holding(t):
+            return self.hold.copy()
+        return self.tracker.commanded(self.scaling.to_tau(t - self.plan_start))[0]
 
     def _check_contract(self) -> None:
         if self.active is None or self.active[0] not in self.contracts:
@@ -227,12 +234,6 @@ class TensionControllerNode(ManagedNode):
         self.plan_mismatch = mismatch
 
     # ------------------------------------------------------------------ control
-    def _commanded(self, t: float) -> tuple[np.ndarray, np.ndarray, str]:
-        """Commanded lengths and rates (nondimensional) at sim time ``t`` and the phase."""
-        if self.active is None or self.plan_start is None or t < self.plan_start:
-            return self.hold.copy(), np.zeros(3), 'holding'
-        return self.tracker.commanded(self.scaling.to_tau(t - self.plan_start))
-
     def _on_state(self, msg: JointState) -> None:
         try:
             x, _, _ = measured_state(msg, self.scaling)
@@ -270,7 +271,7 @@ class TensionControllerNode(ManagedNode):
             self.plan_start = t  # a plan stamped zero starts with this state
             self._set_plan(*self.active[1:])
         try:
-            if self.active is None or t < self.plan_start:
+            if self._holding(t):
                 lam_c, dlam_c, phase = self.hold.copy(), np.zeros(3), 'holding'
                 out = self.law.evaluate(x, lam_c)
                 tensions, saturated, correction = out.tensions, out.saturated, np.zeros(3)
