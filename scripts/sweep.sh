@@ -4,10 +4,11 @@
 # and with --fly each one also flown over DDS in each libration-feedback mode
 # (scripts/run_maneuver.sh, one flight at a time: a lockstep flight keeps both cores busy).
 #
-#   scripts/sweep.sh [--fly] [--modes none,lqr] [--mismatch] [--cases A,B] [--out DIR]
+#   scripts/sweep.sh [--fly] [--modes M,...] [--mismatch] [--cases A,B] [--out DIR]
 #
 # --fly       fly every case with a validated plan, once per mode of --modes
-# --modes     libration feedback of the controller in the flights (default none,lqr)
+# --modes     the flights: libration feedback none or lqr, or lqr_replan (lqr with
+#             replanning from the measured state); default none,lqr,lqr_replan
 # --mismatch  fly with the simulator's masses 105, 100, 95 kg (the planner and the
 #             controller assume 100 kg each); implies --fly
 # --cases     fly only these cases (names as in sweep.md, e.g. deploy_s8_o1)
@@ -23,7 +24,7 @@ usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
 fly=0
 mismatch=()
 only=()
-modes=none,lqr
+modes=none,lqr,lqr_replan
 out="$TF_ROOT/results/sweep"
 while [ $# -gt 0 ]; do
     case "$1" in

@@ -6,11 +6,20 @@ in a background thread, so the node keeps answering services and publishing prog
 /diagnostics. Only a converged and validated plan is published (formation/commanded_lengths
 and formation/reference, transient_local); any other outcome is reported and the last
 good plan stays in force.
+
+With ``replan_period_s`` > 0 the planner replans the plan in force from the first
+formation/state stamped at or after each replan time (the plan's stamp plus the period),
+to the same end conditions over the time that remains, and publishes the result stamped
+with that state's time. A replan that fails publishes the remainder of the plan in force
+stamped the same way, so a controller waiting at the replan time always gets an answer.
+The next replan time travels in formation/plan_info; no replan is scheduled that would
+leave less than ``replan_min_horizon_s`` of the plan.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import math
 import threading
 import time
@@ -27,6 +36,7 @@ from .core.plan_contract import PlanContract
 from .core.plan_export import plan_in_si, PlanSI
 from .core.planner import Planner, PlanResult
 from .core.problem import Boundary
+from .core.replanning import remainder, Replanner, ReplanSchedule
 from .core.state import boundary_from_state
 from .json_file import write_json
 from .planner_config import plan_contract, plan_record, PLANNER_SPECS, problem_and_settings
@@ -52,9 +62,34 @@ NODE_SPECS = PLANNER_SPECS + (
               'the plan. 0 stamps zero: the controller starts the plan at the next state it '
               'gets, so a controller restarted mid-maneuver would start it again. '
               '(start_from measured stamps the measured state.)', 's', low=0.0, high=1e9),
+    ParamSpec('replan_period_s', 0.0,
+              'Simulated time from the start of each plan to its replan from the measured '
+              'state (0: no replanning)', 's', low=0.0, high=1e9),
+    ParamSpec('replan_min_horizon_s', 600.0,
+              'No replan is scheduled that would leave less of the plan than this; the '
+              'last plan is then flown to its end', 's', low=0.0, high=1e9),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
 )
+
+
+@dataclass
+class PlanInForce:
+    """The published plan the next replan starts from.
+
+    Attributes
+    ----------
+    result : PlanResult
+        Its solution (a failed replan keeps the previous one, with its start).
+    start_s : float
+        Simulated time of the solution's start, s.
+    next_replan_s : float or None
+        When it is replanned (None: never).
+    """
+
+    result: PlanResult
+    start_s: float
+    next_replan_s: float | None
 
 
 def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, JointTrajectory]:
@@ -112,7 +147,11 @@ class PlannerNode(ManagedNode):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.measured: tuple[np.ndarray, object] | None = None
         self.last_good: PlanResult | None = None
-        self.plans = {'requested': 0, 'published': 0, 'failed': 0}
+        self.plans = {'requested': 0, 'published': 0, 'failed': 0, 'replans': 0,
+                      'replans_failed': 0}
+        self.in_force: PlanInForce | None = None
+        self._replanner: Replanner | None = None
+        self._record: dict | None = None
         self._worker: threading.Thread | None = None
         self._busy = False
         self._lock = threading.Lock()
@@ -134,6 +173,10 @@ class PlannerNode(ManagedNode):
             self.diagnostics.error(f'ignored state: {exc}')
             return
         self.measured = (x, msg.header.stamp)
+        force = self.in_force
+        if force is not None and force.next_replan_s is not None and \
+                seconds(msg.header.stamp) >= force.next_replan_s:
+            self.start_replanning(force, x, msg.header.stamp)
         if self._plan_on_first_state:
             self._plan_on_first_state = False
             self.start_planning('start-up, from the first measured state')
@@ -210,34 +253,116 @@ class PlannerNode(ManagedNode):
             self.plans['failed'] += 1
             return
         scaling = self.scaling
-        lengths, reference = trajectory_messages(plan_in_si(result, scaling), stamp_msg)
-        self.lengths_pub.publish(lengths)
-        self.reference_pub.publish(reference)
-        self.info_pub.publish(plan_info_message(
-            plan_contract(result, values, seconds(stamp_msg))))
+        start_s = seconds(stamp_msg)
+        self._record = plan_record(result, values)
+        self._record['replans'] = []
+        self._publish(result, stamp_msg, values, PlanInForce(
+            result, start_s, self._schedule(values).next_replan(
+                start_s, start_s + scaling.to_seconds(result.solution.tau_f))))
         self.last_good = result
-        self._write_plan_file(result, values)
+        self._write_plan_file(values)
         progress(f'published: tau_f {result.solution.tau_f:.6g} '
                  f'({scaling.to_seconds(result.solution.tau_f):.1f} s), cost '
                  f'{result.solution.cost:.6g}, validation error '
                  f'{result.validation.max_state_error:.3e}')
+        if values['replan_period_s'] > 0.0:
+            self._replanner_for(settings).prepare(problem)
         # Counters last: whoever sees them change may start the next plan at once.
         self._busy = False
         self.plans['published'] += 1
 
-    def _write_plan_file(self, result: PlanResult, values: dict) -> None:
+    def _publish(self, result: PlanResult, stamp_msg, values: dict,
+                 force: PlanInForce) -> None:
+        """Send a plan (its samples) stamped ``stamp_msg`` and put ``force`` in force."""
+        lengths, reference = trajectory_messages(plan_in_si(result, self.scaling), stamp_msg)
+        next_s = force.next_replan_s
+        self.in_force = force
+        self.lengths_pub.publish(lengths)
+        self.reference_pub.publish(reference)
+        self.info_pub.publish(plan_info_message(plan_contract(
+            result, values, seconds(stamp_msg), 0.0 if next_s is None else next_s)))
+
+    @staticmethod
+    def _schedule(values: dict) -> ReplanSchedule:
+        return ReplanSchedule(values['replan_period_s'], values['replan_min_horizon_s'])
+
+    def _replanner_for(self, settings) -> Replanner:
+        if self._replanner is None or self._replanner.settings != settings:
+            self._replanner = Replanner(settings)
+        return self._replanner
+
+    # ------------------------------------------------------------------ replanning
+    def start_replanning(self, force: PlanInForce, x: np.ndarray, stamp_msg) -> None:
+        """Replan ``force`` from the state ``x`` stamped ``stamp_msg``, in the background."""
+        with self._lock:
+            if self._busy:
+                return  # due again at the next state (a waiting controller resends it)
+            force.next_replan_s = None  # once per replan time, whatever happens
+            self._busy = True
+            values = self.params.values()
+            self._worker = threading.Thread(target=self._replan,
+                                            args=(force, x, stamp_msg, values), daemon=True)
+            self._worker.start()
+
+    def _replan(self, force: PlanInForce, x: np.ndarray, stamp_msg, values: dict) -> None:
+        try:
+            self._replan_and_publish(force, x, stamp_msg, values)
+        except Exception as exc:  # a planner bug must not take the node down
+            self.diagnostics.error(f'replanning crashed: {exc!r}')
+        finally:
+            self._busy = False
+
+    def _replan_and_publish(self, force: PlanInForce, x: np.ndarray, stamp_msg,
+                            values: dict) -> None:
+        t = seconds(stamp_msg)
+        s = self.scaling
+        name = force.result.problem.name
+        elapsed = s.to_tau(t - force.start_s)
+        _, settings = problem_and_settings(values)
+        result = self._replanner_for(settings).replan(
+            force.result, elapsed, x,
+            lambda message: self.get_logger().info(f'[{name}] {message}'))
+        end_s = force.start_s + s.to_seconds(force.result.solution.tau_f)
+        next_s = self._schedule(values).next_replan(t, end_s)
+        entry = {'time_s': t, 'status': result.status, 'message': result.message,
+                 'total_time_s': result.total_time_s}
+        if result.solution is not None:
+            entry.update({'cost_to_go': result.solution.cost,
+                          'iterations': result.solution.iterations,
+                          'solve_time_s': result.solution.solve_time_s})
+        if result.ok:
+            entry['validation_error'] = result.validation.max_state_error
+            self._publish(result, stamp_msg, values, PlanInForce(result, t, next_s))
+            self.last_good = result
+            self.plans['replans'] += 1
+        else:
+            # The plan in force stays, sent again from now so the controller stops waiting.
+            self._publish(remainder(force.result, elapsed, settings), stamp_msg, values,
+                          PlanInForce(force.result, force.start_s, next_s))
+            self.plans['replans_failed'] += 1
+            self.diagnostics.error(
+                f'replan at {t:.3f} s failed: {result.status}: {result.message}; the plan '
+                'in force stays (its remainder was sent again)')
+        if self._record is not None:
+            self._record['replans'].append(entry)
+            self._write_plan_file(values)
+
+    def _write_plan_file(self, values: dict) -> None:
         path = values['plan_file']
-        if not path:
+        if not path or self._record is None:
             return
         try:
-            write_json(path, plan_record(result, values))
+            write_json(path, self._record)
         except OSError as exc:
             self.diagnostics.error(f'plan_file: cannot write {path}: {exc}')
 
     # ------------------------------------------------------------------ reporting
     def _publish_diagnostics(self) -> None:
         self.diagnostics.update_status('OK', 'planning' if self._busy else 'idle')
-        values = {'progress': self._progress, **self.plans}
+        force = self.in_force
+        values = {'progress': self._progress, **self.plans,
+                  'next_replan_s': force.next_replan_s
+                  if force is not None and force.next_replan_s is not None else 0.0}
         good = self.last_good
         if good is not None:
             values.update({'last_plan': good.problem.name, 'last_tau_f': good.solution.tau_f,

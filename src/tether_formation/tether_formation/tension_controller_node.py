@@ -10,6 +10,14 @@ trajectory the controller holds the lengths it first measured (or, with
 ``wait_for_plan``, sends nothing); after a plan it holds the plan's final state (its final
 commanded lengths when no reference came with it). What each plan was made for arrives on
 formation/plan_info; a difference from this controller's law is reported.
+
+A plan whose plan_info names a replan time (``next_replan_s``) is replanned by the planner
+from the first state stamped at or after it. The controller does not answer such a state
+until the replan (stamped at or after that time, with its plan_info) has arrived, for at
+most ``replan_wait_s`` of wall time: a lockstep flight then stays deterministic, and a
+replan that never comes is reported and the current plan flown on. Each switch between
+plans is bumpless: the commanded lengths and rates stay continuous, the difference fading
+out over ``replan_blend_s``.
 """
 
 from __future__ import annotations
@@ -53,6 +61,14 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               '/clock is stale or the stamp is wrong (0: no check). Keep it above the '
               "simulator's control_period_s times the steps it takes per clock_period_s",
               's', low=0.0, high=1e9),
+    ParamSpec('replan_wait_s', 60.0,
+              'Wall time to hold a state at a replan time (plan_info next_replan_s) for the '
+              'replan; then the current plan is flown on (0: never wait: free-running '
+              'flights)', 's', low=0.0, high=86400.0),
+    ParamSpec('replan_blend_s', 60.0,
+              'Simulated time over which the difference between the old and the new '
+              'commanded lengths fades out at a switch of plans (0: switch at once)', 's',
+              low=0.0, high=1e6),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
 )
@@ -99,7 +115,11 @@ class TensionControllerNode(ManagedNode):
         self.counts = {'commands': 0, 'rejected_states': 0, 'rejected_trajectories': 0,
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
-                       'states_ahead_of_clock': 0}
+                       'states_ahead_of_clock': 0, 'replans_received': 0,
+                       'replan_timeouts': 0}
+        # A state held at a replan time: (replan time s, message, wall time it began).
+        self.waiting: tuple[float, JointState, float] | None = None
+        self.replan_given_up: float | None = None
         self.gain_time_s = 0.0
         self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
@@ -168,6 +188,7 @@ class TensionControllerNode(ManagedNode):
         self.contracts = self._pending(self.contracts)
         self.contracts[contract.start_time_s] = contract
         self._check_contract()
+        self._resume()
 
     def _pending(self, parts: dict) -> dict:
         """Return the entries that may belong to the plan in force or a later one."""
@@ -200,6 +221,7 @@ class TensionControllerNode(ManagedNode):
             + ('with its reference' if reference is not None else 'without a reference')
             + (f'; LQR gains in {self.gain_time_s:.3f} s' if self.tracker.schedule else ''))
         self._check_contract()
+        self._resume()
 
     def _set_plan(self, profile: LengthProfile, reference: Reference | None) -> None:
         # The hold gains need the control period: the states' spacing once measured,
@@ -207,7 +229,8 @@ class TensionControllerNode(ManagedNode):
         hold_step = self.scaling.to_tau(self.state_period_s) if self.state_period_s else (
             float(profile.times[1] - profile.times[0]) if profile.times.size > 1 else 1e-3)
         self.gain_time_s = self.tracker.set_plan(
-            self.scaling.to_tau(self.plan_start), profile, reference, hold_step)
+            self.scaling.to_tau(self.plan_start), profile, reference, hold_step,
+            blend=self.scaling.to_tau(self.params.value('replan_blend_s')))
 
     def _holding(self, t: float) -> bool:
         """Whether sim time ``t`` is before any plan in force (the held lengths apply)."""
@@ -219,6 +242,51 @@ class TensionControllerNode(ManagedNode):
         if self._holding(t):
             return self.hold.copy()
         return self.tracker.commanded(self.scaling.to_tau(t - self.plan_start))[0]
+
+    # ------------------------------------------------------------------ replans
+    def _replan_due(self) -> float | None:
+        """Replan time of the plan in force (from its plan_info), or None."""
+        if self.active is None:
+            return None
+        contract = self.contracts.get(self.active[0])
+        if contract is None or contract.next_replan_s <= 0.0:
+            return None
+        return contract.next_replan_s
+
+    def _hold_for_replan(self, t: float, msg: JointState) -> bool:
+        """Whether the state at ``t`` waits for a replan (then it is kept to answer later)."""
+        due = self._replan_due()
+        wait = self.params.value('replan_wait_s')
+        if due is None or t < due or wait <= 0.0 or self.replan_given_up == due:
+            return False
+        now = time.monotonic()
+        began = self.waiting[2] if self.waiting is not None and self.waiting[0] == due \
+            else now
+        if now - began > wait:
+            self.counts['replan_timeouts'] += 1
+            self.replan_given_up = due
+            self.waiting = None
+            self.diagnostics.error(
+                f'the replan due at {due:.3f} s has not arrived within replan_wait_s '
+                f'{wait} s; flying on the current plan')
+            return False
+        if self.waiting is None:
+            self.get_logger().info(f'holding the state at {t:.3f} s for the replan due at '
+                                   f'{due:.3f} s')
+        self.waiting = (due, msg, began)
+        self.phase = 'waiting for a replan'
+        return True
+
+    def _resume(self) -> None:
+        """Answer a state held for a replan once that replan and its plan_info are in force."""
+        if self.waiting is None or self.active is None:
+            return
+        due, msg, _ = self.waiting
+        if self.active[0] < due or self.active[0] not in self.contracts:
+            return
+        self.waiting = None
+        self.counts['replans_received'] += 1
+        self._on_state(msg)
 
     def _check_contract(self) -> None:
         if self.active is None or self.active[0] not in self.contracts:
@@ -270,6 +338,8 @@ class TensionControllerNode(ManagedNode):
         if self.active is not None and self.plan_start is None:
             self.plan_start = t  # a plan stamped zero starts with this state
             self._set_plan(*self.active[1:])
+        if self._hold_for_replan(t, msg):
+            return
         try:
             if self._holding(t):
                 lam_c, dlam_c, phase = self.hold.copy(), np.zeros(3), 'holding'
@@ -338,6 +408,7 @@ class TensionControllerNode(ManagedNode):
             'length_integral': self.tracker.integral,
             'last_correction': self.last_correction,
             'plan_mismatch': self.plan_mismatch,
+            'next_replan_s': self._replan_due() or 0.0,
             'last_state_time_s': self.last_state_time if self.last_state_time else 0.0,
             'tensions_n': self.scaling.to_newtons(self.last_tensions),
             'trajectory_duration_s': self.scaling.to_seconds(profile.duration)

@@ -153,15 +153,17 @@ class SampledPlan:
         return Reference(self.times, self.states, self.tensions)
 
 
-def sample_plan(plan: CollocatedPlan, law: TensionLaw, step: float) -> SampledPlan:
+def sample_plan(plan: CollocatedPlan, law: TensionLaw, step: float,
+                start: float = 0.0) -> SampledPlan:
     """Sample a plan every ``step`` (the control period) and invert Eq. 22 along it.
 
     With the samples on the controller's own grid, Eq. 22 is evaluated at the samples
     themselves, where it gives the tension to hold over the period that starts there;
-    between samples the commanded lengths are cubic with their exact rates.
+    between samples the commanded lengths are cubic with their exact rates. ``start``
+    (tau) samples only what remains of the plan from then on, with times counted from it.
     """
-    times = sample_times(plan.duration, step)
-    x, dx, _, du = plan.evaluate(times)
-    u = plan.held_tensions(times, step)
+    times = sample_times(plan.duration - start, step)
+    x, dx, _, du = plan.evaluate(start + times)
+    u = plan.held_tensions(start + times, step)
     lam_c, dlam_c = law.commanded_lengths_with_rates(x, u, dx, du)
     return SampledPlan(times, x, u, lam_c.T, dlam_c.T)

@@ -259,35 +259,54 @@ class Planner:
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best[0],
                             **common)
         if sol.converged:
-            self._validate(result, fine.model, say)
+            validate_result(result, self.settings, say)
         result.total_time_s = time.perf_counter() - t_start
         return result
 
-    def _validate(self, result: PlanResult, model: FormationModel, say: Progress) -> None:
-        """Sample the plan on the control grid and fly it with both laws."""
-        s, sol, problem = self.settings, result.solution, result.problem
-        law = TensionLaw(model, s.k1, s.k2, 0.0, np.inf, closed=problem.closed)
-        plan = CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
-        result.sampled = sample_plan(plan, law, s.control_period)
-        modes = [s.feedback] + (['none'] if s.feedback != 'none' else [])
-        for mode in modes:
-            try:
-                v = validate(PlanTracker(law, mode, s.lqr_weights), result.sampled,
-                             s.control_period, s.validation_tolerance)
-            except (RuntimeError, SingularGeometryError) as exc:
-                # The flight itself broke down (stiff divergence, folded triangle).
-                say(f'validation flight ({mode}) failed: {exc}')
-                if mode == s.feedback:
-                    result.status = 'validation_failed'
-                    result.message = f'validation flight failed: {exc}'
-                continue
-            say(f'validation ({mode}): flown vs planned max state error '
-                f'{v.max_state_error:.3e} (tolerance {s.validation_tolerance:g})')
-            if mode == 'none':
-                result.validation_eq22 = v
+
+def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
+    """Eq. 22 as a plan is inverted and validated with (the planner's model, no limits)."""
+    model = FormationModel.from_masses(problem.masses)
+    return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
+
+
+def collocated(result: PlanResult) -> CollocatedPlan:
+    """Return the continuous representation of a converged plan."""
+    sol = result.solution
+    model = FormationModel.from_masses(result.problem.masses)
+    return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
+
+
+def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
+                    with_eq22: bool = True) -> None:
+    """Sample a converged plan on the control grid and fly it with the configured law.
+
+    Sets ``result.sampled``, ``result.validation`` and (``with_eq22``, when the feedback
+    is not already Eq. 22 alone) ``result.validation_eq22``; a flight that departs or
+    breaks down turns the status into 'validation_failed'.
+    """
+    s = settings
+    law = flight_law(result.problem, s)
+    result.sampled = sample_plan(collocated(result), law, s.control_period)
+    modes = [s.feedback] + (['none'] if s.feedback != 'none' and with_eq22 else [])
+    for mode in modes:
+        try:
+            v = validate(PlanTracker(law, mode, s.lqr_weights), result.sampled,
+                         s.control_period, s.validation_tolerance)
+        except (RuntimeError, SingularGeometryError) as exc:
+            # The flight itself broke down (stiff divergence, folded triangle).
+            say(f'validation flight ({mode}) failed: {exc}')
             if mode == s.feedback:
-                result.validation = v
-                if not v.passed:
-                    result.status = 'validation_failed'
-                    result.message = (f'flown trajectory departs from the plan by '
-                                      f'{v.max_state_error:.3e} > {s.validation_tolerance:g}')
+                result.status = 'validation_failed'
+                result.message = f'validation flight failed: {exc}'
+            continue
+        say(f'validation ({mode}): flown vs planned max state error '
+            f'{v.max_state_error:.3e} (tolerance {s.validation_tolerance:g})')
+        if mode == 'none':
+            result.validation_eq22 = v
+        if mode == s.feedback:
+            result.validation = v
+            if not v.passed:
+                result.status = 'validation_failed'
+                result.message = (f'flown trajectory departs from the plan by '
+                                  f'{v.max_state_error:.3e} > {s.validation_tolerance:g}')

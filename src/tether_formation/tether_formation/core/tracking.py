@@ -73,6 +73,8 @@ class PlanTracker:
         self.schedule: GainSchedule | None = None
         self.hold_lengths: np.ndarray | None = None
         self.start = 0.0
+        # Bumpless transfer: (duration, length offset, rate offset) at the last switch.
+        self.blend: tuple[float, np.ndarray, np.ndarray] | None = None
         self.integral = np.zeros(3)
         self.saturated_steps = 0
         self._last_tau: float | None = None
@@ -110,7 +112,7 @@ class PlanTracker:
 
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
-                 hold_step: float) -> float:
+                 hold_step: float, blend: float = 0.0) -> float:
         """Fly a new plan from now on.
 
         Parameters
@@ -125,6 +127,11 @@ class PlanTracker:
             and the feedback is off).
         hold_step : float
             Control period (tau) for the hold gains.
+        blend : float
+            Bumpless transfer from the plan in force (tau; 0: switch at once). The
+            difference between the old and the new commanded lengths and rates at
+            ``start`` is added to the new ones and faded out over this time along a cubic,
+            so the commanded lengths and their rates stay continuous through the switch.
 
         Returns
         -------
@@ -138,9 +145,18 @@ class PlanTracker:
                 schedule = compute_gain_schedule(self.law, reference.times, reference.states,
                                                  reference.tensions, self.weights, hold_step)
             hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
+        transfer = None
+        if blend > 0.0 and self.profile is not None:
+            old, old_rates, _ = self.commanded(start - self.start)
+            new, new_rates = profile.sample(0.0)
+            offset, rate_offset = old - new, old_rates - new_rates
+            # Tether 3 of an open formation has no commanded length.
+            offset[~np.isfinite(offset)] = 0.0
+            rate_offset[~np.isfinite(rate_offset)] = 0.0
+            transfer = (float(blend), offset, rate_offset)
         # The integral carries over: a model error does not change with the plan.
-        self.start, self.profile, self.schedule, self.hold_lengths = \
-            start, profile, schedule, hold
+        self.start, self.profile, self.schedule, self.hold_lengths, self.blend = \
+            start, profile, schedule, hold, transfer
         return schedule.compute_time_s if schedule is not None else 0.0
 
     def reset_integral(self) -> None:
@@ -155,9 +171,19 @@ class PlanTracker:
         if tau >= profile.duration:
             lengths = profile.final_lengths if self.hold_lengths is None else \
                 self.hold_lengths.copy()
-            return lengths, np.zeros(3), 'station keeping'
-        lengths, rates = profile.sample(tau)
-        return lengths, rates, 'following'
+            lengths, rates, phase = lengths, np.zeros(3), 'station keeping'
+        else:
+            lengths, rates = profile.sample(tau)
+            phase = 'following'
+        if self.blend is not None and 0.0 <= tau < self.blend[0]:
+            span, offset, rate_offset = self.blend
+            s = tau / span
+            # Cubic Hermite from (offset, rate offset) at the switch to (0, 0).
+            lengths = lengths + (2 * s**3 - 3 * s**2 + 1) * offset \
+                + (s**3 - 2 * s**2 + s) * span * rate_offset
+            rates = rates + (6 * s**2 - 6 * s) / span * offset \
+                + (3 * s**2 - 4 * s + 1) * rate_offset
+        return lengths, rates, phase
 
     def command(self, tau: float, x: np.ndarray) -> TrackingOutput:
         """Tensions for the measured state ``x`` at time ``tau`` (a plan must be set).

@@ -72,9 +72,9 @@ class LengthProfile:
         return self.times.tolist(), h, coeffs
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Commanded lengths and rates at time ``t`` from start (ends held, rate zero)."""
+        """Commanded lengths and rates at time ``t`` from start (held, rate zero, outside)."""
         times, steps, coeffs = self._pieces
-        if t <= times[0]:
+        if t < times[0] or len(times) == 1:
             return self.lengths[0].copy(), np.zeros(3)
         if t >= times[-1]:
             return self.lengths[-1].copy(), np.zeros(3)

@@ -58,6 +58,9 @@ class Solution:
         The raw NLP solution (for warm starts).
     lam_g, lam_x : numpy.ndarray or None
         Constraint and bound multipliers (for primal-dual warm starts).
+    g_layout : tuple
+        How the constraints of the NLP that produced it are laid out (to move the
+        multipliers onto another grid or horizon).
     """
 
     status: str
@@ -73,6 +76,7 @@ class Solution:
     decision: np.ndarray
     lam_g: np.ndarray | None = None
     lam_x: np.ndarray | None = None
+    g_layout: tuple = ()
 
     @property
     def converged(self) -> bool:
@@ -98,13 +102,18 @@ class HermiteSimpson:
         search, which solves many times). True: MX graph of calls to the model's mapped
         SX functions, so derivatives are built per interval (about six times faster to
         build at 100 intervals, half as fast per iteration: a single refinement solve).
+    from_state : bool
+        The replanning form: the whole start state and a fixed final time are inputs of
+        each :meth:`solve` (bounds and an NLP parameter), so one NLP and one solver
+        serve every replan; the problem's start conditions are not used.
     """
 
     def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
                  max_iter: int = 3000, max_wall_time_s: float = 600.0,
-                 mapped: bool = False) -> None:
+                 mapped: bool = False, from_state: bool = False) -> None:
         self.problem = problem
         self.mapped = bool(mapped)
+        self.from_state = bool(from_state)
         self.n = int(n_intervals or problem.n_intervals)
         self.model = FormationModel.from_masses(problem.masses)
         self.max_iter, self.max_wall_time_s = max_iter, max_wall_time_s
@@ -118,7 +127,12 @@ class HermiteSimpson:
         xm = sym.sym('Xm', STATE_SIZE, n)
         u = sym.sym('U', 3, n + 1)
         free_time = p.final_time is None
-        tf = sym.sym('tf') if free_time else sym(p.final_time)
+        # The replanning form takes a fixed final time as a parameter.
+        param = sym.sym('T') if self.from_state and not free_time else sym(0, 1)
+        if free_time:
+            tf = sym.sym('tf')
+        else:
+            tf = param if self.from_state else sym(p.final_time)
         h = tf / n
         um = 0.5 * (u[:, :-1] + u[:, 1:])
         f_nodes = model.dynamics.map(n + 1)(x, u)
@@ -129,7 +143,7 @@ class HermiteSimpson:
 
         g, lbg, ubg = [], [], []
         # How each block of constraints is laid out, for moving multipliers between grids:
-        # (rows, where: 'interval' | 'node' | 'end', scales with h).
+        # (rows, where: 'interval' | 'node' | 'start' | 'end', scales with h).
         self._g_layout: list[tuple[int, str, bool]] = []
 
         def add(expr, lo, hi, rows, where, scaled):
@@ -149,12 +163,13 @@ class HermiteSimpson:
             lam3m = model.lengths.map(n)(xm)[0][2, :]
             add(lam3, p.min_length, np.inf, 1, 'node', True)
             add(lam3m, p.min_length, np.inf, 1, 'interval', True)
-        for col, bnd in ((x[:, 0], p.start), (x[:, n], p.end)):
+        ends = [] if self.from_state else [(x[:, 0], p.start, 'start')]
+        for col, bnd, where in ends + [(x[:, n], p.end, 'end')]:
             if bnd.theta_rel_deg is not None:
                 add(col[0] - col[1], math.radians(bnd.theta_rel_deg),
-                    math.radians(bnd.theta_rel_deg), 1, 'end', False)
+                    math.radians(bnd.theta_rel_deg), 1, where, False)
             if bnd.lambda_3 is not None:
-                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3, 1, 'end', False)
+                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3, 1, where, False)
 
         # Decision vector and its bounds.
         parts = [ca.vec(x), ca.vec(xm), ca.vec(u)] + ([tf] if free_time else [])
@@ -162,7 +177,8 @@ class HermiteSimpson:
         lbx_x = np.full((STATE_SIZE, n + 1), -np.inf)
         ubx_x = np.full((STATE_SIZE, n + 1), np.inf)
         lbx_x[2:4, :] = p.min_length
-        for col, bnd in ((0, p.start), (n, p.end)):
+        ends = [] if self.from_state else [(0, p.start)]
+        for col, bnd in ends + [(n, p.end)]:
             fixed = {4: bnd.spin_rates[0], 5: bnd.spin_rates[1], 2: bnd.lengths[0],
                      3: bnd.lengths[1], 6: bnd.length_rates[0], 7: bnd.length_rates[1]}
             if bnd.theta_1_deg is not None:
@@ -197,13 +213,14 @@ class HermiteSimpson:
             g_mid = integrand(xm, um, f_mid, n)
             cost = h / 6.0 * ca.sum2(g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:])
 
-        self._w = w
+        self._w, self._p = w, param
         self._shapes = (n, free_time)
         self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g)}
+        nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g), 'p': param}
         self._nlp = nlp
-        self._unpack = ca.Function('unpack', [w], [x, xm, u, tf])
+        self._unpack = ca.Function('unpack', [w, param], [x, xm, u, tf])
+        self._g = ca.Function('g', [w, param], [nlp['g']])
 
     def solver(self, progress: Callable[[int, float, float], None] | None = None,
                warm: bool = False):
@@ -246,24 +263,51 @@ class HermiteSimpson:
             parts.append([tau_f])
         return np.concatenate(parts)
 
-    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Node states, midpoint states, node tensions and tau_f of a decision vector."""
-        x, xm, u, tf = (np.asarray(v) for v in self._unpack(w))
+    def unpack(self, w: np.ndarray, final_time: float | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Node states, midpoint states, node tensions and tau_f of a decision vector.
+
+        ``final_time``: the fixed final time of the replanning form.
+        """
+        x, xm, u, tf = (np.asarray(v) for v in self._unpack(w, self._param(final_time)))
         return x, xm, u, float(np.asarray(tf).ravel()[0])
+
+    def _param(self, final_time: float | None) -> list[float]:
+        """Return the NLP parameter: the fixed final time of the replanning form, or none."""
+        if self._p.numel() == 0:
+            return []
+        if final_time is None or not final_time > 0.0:
+            raise ValueError(f'the replanning form needs a final time > 0, got {final_time}')
+        return [float(final_time)]
+
+    def bounds(self, start_state: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the decision vector (the replanning form: with the start state fixed)."""
+        if not self.from_state:
+            return self.lbx, self.ubx
+        if start_state is None or np.shape(start_state) != (STATE_SIZE,):
+            raise ValueError('the replanning form needs the start state (8 values)')
+        lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        lbx[:STATE_SIZE] = ubx[:STATE_SIZE] = np.asarray(start_state, dtype=float)
+        return lbx, ubx
 
     # ------------------------------------------------------------------ solve
     def solve(self, guess: np.ndarray,
               progress: Callable[[int, float, float], None] | None = None,
               solver=None, lam_g0: np.ndarray | None = None,
-              lam_x0: np.ndarray | None = None) -> Solution:
+              lam_x0: np.ndarray | None = None, start_state: np.ndarray | None = None,
+              final_time: float | None = None) -> Solution:
         """Solve from the decision vector ``guess``; failure is a status, not an error.
 
         ``lam_g0``, ``lam_x0``: multipliers for a solver built with ``warm=True``.
+        ``start_state``, ``final_time``: the inputs of the replanning form.
         """
         solver = solver or self.solver(progress)
         t0 = time.perf_counter()
-        args = {'x0': guess, 'lbx': self.lbx, 'ubx': self.ubx, 'lbg': self.lbg,
-                'ubg': self.ubg}
+        lbx, ubx = self.bounds(start_state)
+        param = self._param(final_time)
+        args = {'x0': guess, 'lbx': lbx, 'ubx': ubx, 'lbg': self.lbg, 'ubg': self.ubg,
+                'p': param}
         if lam_g0 is not None and lam_x0 is not None:
             args.update(lam_g0=lam_g0, lam_x0=lam_x0)
         try:
@@ -283,13 +327,14 @@ class HermiteSimpson:
             lam_g = np.asarray(out['lam_g']).ravel()
             lam_x = np.asarray(out['lam_x']).ravel()
         status = 'converged' if message in _CONVERGED else _STATUS.get(message, 'failed')
-        x, xm, u, tf = self.unpack(w)
+        x, xm, u, tf = self.unpack(w, final_time)
         times, states, tensions = interleave(x, xm, u, tf)
         return Solution(
             status=status, message=message, cost=cost, tau_f=tf,
             iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
-            constraint_violation=self.violation(w), times=times, states=states,
-            tensions=tensions, decision=w, lam_g=lam_g, lam_x=lam_x)
+            constraint_violation=self.violation(w, start_state, final_time), times=times,
+            states=states, tensions=tensions, decision=w, lam_g=lam_g, lam_x=lam_x,
+            g_layout=tuple(self._g_layout))
 
     def resample(self, other: 'HermiteSimpson', w: np.ndarray, lam_g: np.ndarray | None = None,
                  lam_x: np.ndarray | None = None
@@ -302,52 +347,90 @@ class HermiteSimpson:
         by the ratio of interval lengths, the defect multipliers (costates) are not.
         """
         x, xm, u, tf = other.unpack(w)
-        t_c, states, tensions = interleave(x, xm, u, tf)
-        s_c = t_c / tf
-        s_f = np.linspace(0.0, 1.0, 2 * self.n + 1)
+        return self.move(interleave(x, xm, u, tf), lam_g, lam_x, tuple(other._g_layout))
+
+    def move(self, trajectory: tuple[np.ndarray, ...], lam_g: np.ndarray | None = None,
+             lam_x: np.ndarray | None = None, layout: tuple = (),
+             window: tuple[float, float] = (0.0, 1.0)
+             ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Move the part ``window`` (in normalised time) of a solution here.
+
+        Parameters
+        ----------
+        trajectory : tuple of numpy.ndarray
+            Its times, states and tensions at nodes and midpoints (:func:`interleave`), on
+            any grid, of the same problem in either form.
+        lam_g, lam_x : numpy.ndarray or None
+            Its multipliers.
+        layout : tuple
+            The constraint layout of the NLP it came from (``Solution.g_layout``).
+        window : pair of float
+            The fraction of its horizon that becomes this NLP's whole horizon: (0, 1) to
+            change grids, (elapsed / tau_f, 1) for the remainder of a plan (a replan: by
+            the principle of optimality the tail of an optimum is the optimum of the tail,
+            so its primal and dual values are the natural warm start).
+
+        Returns
+        -------
+        tuple
+            Decision vector and, when both were given, the multipliers on this NLP.
+        """
+        times, states, tensions = trajectory
+        tf = float(times[-1])
+        a, b = window
+        s_c = times / tf
+        s_f = a + (b - a) * np.linspace(0.0, 1.0, 2 * self.n + 1)
         xs = np.array([np.interp(s_f, s_c, row) for row in states])
         us = np.array([np.interp(s_f, s_c, row) for row in tensions])
-        w_new = self.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], tf)
-        if lam_g is None or lam_x is None or len(other._g_layout) != len(self._g_layout):
+        w_new = self.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], (b - a) * tf)
+        if lam_g is None or lam_x is None or not layout:
             return w_new, None, None
-        ratio = other.n / self.n
-        nc, nf = other.n, self.n
+        nc, nf = (times.size - 1) // 2, self.n
+        ratio = (b - a) * nc / nf  # new interval length over old
+
+        def at(grid_c: np.ndarray, grid_f: np.ndarray, block: np.ndarray) -> np.ndarray:
+            return np.array([np.interp(a + (b - a) * grid_f, grid_c, r) for r in block])
+
         grids = {'interval': ((np.arange(nc) + 0.5) / nc, (np.arange(nf) + 0.5) / nf),
                  'node': (np.arange(nc + 1) / nc, np.arange(nf + 1) / nf)}
+        keep_start = any(where == 'start' for _, where, _ in self._g_layout)
         parts, offset = [], 0
-        for rows, where, scaled in other._g_layout:
-            if where == 'end':
-                parts.append(lam_g[offset:offset + rows])
+        for rows, where, scaled in layout:
+            if where in ('start', 'end'):
+                if where == 'end' or keep_start:
+                    parts.append(lam_g[offset:offset + rows])
                 offset += rows
                 continue
             coarse_t, fine_t = grids[where]
             block = lam_g[offset:offset + rows * coarse_t.size].reshape(coarse_t.size, rows).T
             offset += rows * coarse_t.size
-            moved = np.array([np.interp(fine_t, coarse_t, r) for r in block])
-            parts.append((moved * (ratio if scaled else 1.0)).T.ravel())
+            parts.append((at(coarse_t, fine_t, block) * (ratio if scaled else 1.0)).T.ravel())
         lg = np.concatenate(parts)
+        if lg.size != self.lbg.size:
+            return w_new, None, None
         o1 = STATE_SIZE * (nc + 1)
         o2 = o1 + STATE_SIZE * nc
         o3 = o2 + 3 * (nc + 1)
         t_node, f_node = grids['node']
         t_mid, f_mid = grids['interval']
         lx_nodes = lam_x[:o1].reshape(nc + 1, STATE_SIZE).T
-        interior = np.array([np.interp(f_node[1:-1], t_node[1:-1], r)
-                             for r in lx_nodes[:, 1:-1]]) * ratio
-        lx_nodes = np.hstack([lx_nodes[:, :1], interior, lx_nodes[:, -1:]])
-        lx_mid = np.array([np.interp(f_mid, t_mid, r)
-                           for r in lam_x[o1:o2].reshape(nc, STATE_SIZE).T]) * ratio
-        lx_u = np.array([np.interp(f_node, t_node, r)
-                         for r in lam_x[o2:o3].reshape(nc + 1, 3).T]) * ratio
+        # The end nodes' multipliers belong to their boundary conditions, not to a time.
+        interior = at(t_node[1:-1], f_node[1:-1], lx_nodes[:, 1:-1]) * ratio
+        first = lx_nodes[:, :1] if a == 0.0 else np.zeros((STATE_SIZE, 1))
+        lx_nodes = np.hstack([first, interior, lx_nodes[:, -1:]])
+        lx_mid = at(t_mid, f_mid, lam_x[o1:o2].reshape(nc, STATE_SIZE).T) * ratio
+        lx_u = at(t_node, f_node, lam_x[o2:o3].reshape(nc + 1, 3).T) * ratio
         lx = np.concatenate([lx_nodes.T.ravel(), lx_mid.T.ravel(), lx_u.T.ravel(),
                              lam_x[o3:]])
         return w_new, lg, lx
 
-    def violation(self, w: np.ndarray) -> float:
+    def violation(self, w: np.ndarray, start_state: np.ndarray | None = None,
+                  final_time: float | None = None) -> float:
         """Largest violation of constraints and bounds at ``w``."""
-        g = np.asarray(ca.Function('g', [self._w], [self._nlp['g']])(w)).ravel()
+        g = np.asarray(self._g(w, self._param(final_time))).ravel()
+        lbx, ubx = self.bounds(start_state)
         viol_g = np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)
-        viol_x = np.maximum(self.lbx - w, 0.0) + np.maximum(w - self.ubx, 0.0)
+        viol_x = np.maximum(lbx - w, 0.0) + np.maximum(w - ubx, 0.0)
         return float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0)))
 
 

@@ -39,12 +39,18 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class Flight:
-    """What a run's bag holds: the flown trajectory and the last plan published."""
+    """What a run's bag holds: the flown trajectory and the plans published.
+
+    ``plan`` and ``plan_start`` (tau of its first point on the flown clock) are the last
+    plan; ``plans`` holds every plan with its start, in the order received (a replanned
+    flight has one per replan).
+    """
 
     flown: Trajectory
     plan: Trajectory | None
-    plan_start: float | None  # tau of the plan's first point on the flown clock
+    plan_start: float | None
     plans_received: int
+    plans: tuple[tuple[float, Trajectory], ...] = ()
 
 
 def _column_order(names, wanted) -> list[int]:
@@ -99,14 +105,15 @@ def load_flight(bag_path: str, scaling: Scaling) -> Flight:
     flown = _trajectory(scaling.to_tau(np.asarray(t)), pos, vel, eff, scaling)
     if not plans:
         return Flight(flown, None, None, 0)
-    ref = plans[-1]
-    order = _column_order(ref.joint_names, JOINT_NAMES)
-    plan = _trajectory(
-        scaling.to_tau(np.array([_stamp_s(p.time_from_start) for p in ref.points])),
-        [np.asarray(p.positions)[order] for p in ref.points],
-        [np.asarray(p.velocities)[order] for p in ref.points],
-        [np.asarray(p.effort)[order] for p in ref.points], scaling)
-    # A plan stamped zero starts at the first state its controller answered: the first one.
-    start = _stamp_s(ref.header.stamp)
-    plan_start = scaling.to_tau(start) if start > 0.0 else float(flown.times[0])
-    return Flight(flown, plan, plan_start, len(plans))
+    read = []
+    for ref in plans:
+        order = _column_order(ref.joint_names, JOINT_NAMES)
+        plan = _trajectory(
+            scaling.to_tau(np.array([_stamp_s(p.time_from_start) for p in ref.points])),
+            [np.asarray(p.positions)[order] for p in ref.points],
+            [np.asarray(p.velocities)[order] for p in ref.points],
+            [np.asarray(p.effort)[order] for p in ref.points], scaling)
+        # A plan stamped zero starts at the first state its controller answered: the first.
+        start = _stamp_s(ref.header.stamp)
+        read.append((scaling.to_tau(start) if start > 0.0 else float(flown.times[0]), plan))
+    return Flight(flown, read[-1][1], read[-1][0], len(plans), tuple(read))

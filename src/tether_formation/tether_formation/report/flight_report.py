@@ -49,6 +49,26 @@ def _largest(errors: dict[str, float]) -> float:
                default=0.0)
 
 
+def deviation_from_plans(flight: Flight) -> np.ndarray:
+    """Largest difference per state component from the plan in force at each time.
+
+    Each plan is in force from its start until the next one starts (a replan), the last
+    one to its end.
+    """
+    flown = flight.flown
+    plans = flight.plans or ((flight.plan_start, flight.plan),)
+    worst = np.zeros(8)
+    for k, (start, plan) in enumerate(plans):
+        until = plans[k + 1][0] if k + 1 < len(plans) else np.inf
+        inside = flown.times < until
+        if not np.any(inside & (flown.times >= start)):
+            continue  # replaced before its start
+        t_plan = plan.times + start
+        worst = np.maximum(worst, state_deviation(
+            flown.times[inside], flown.states[:, inside], t_plan, plan.states))
+    return worst
+
+
 def analyse(flight: Flight, end: Boundary, scaling: Scaling) -> dict[str, Any]:
     """Deviation from the plan, boundary errors and peak values of a flown run.
 
@@ -64,7 +84,7 @@ def analyse(flight: Flight, end: Boundary, scaling: Scaling) -> dict[str, Any]:
         raise ValueError('the bag holds no plan on formation/reference')
     plan, flown = flight.plan, flight.flown
     t_plan = plan.times + flight.plan_start
-    deviation = state_deviation(flown.times, flown.states, t_plan, plan.states)
+    deviation = deviation_from_plans(flight)
     at_plan_end = end.errors(_state_at(flight, float(t_plan[-1])))
     at_run_end = end.errors(flown.states[:, -1])
     steps = flown.tensions[:, 1:]  # the first state carries no applied tension

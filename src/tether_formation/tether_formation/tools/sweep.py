@@ -3,9 +3,10 @@
 ``python -m tether_formation.tools.sweep plan OUT [--config-dir DIR]`` plans every case
 (deploy and retrieve at 2, 5 and 8 rev/orbit over one and two orbits, the spin-up and the
 despin) into ``OUT/<case>/plan.json``, the search on every core.
-``python -m tether_formation.tools.sweep fly OUT [--modes none,lqr] [--mismatch]`` flies
-each planned case over DDS (``scripts/run_maneuver.sh``, one at a time: a lockstep flight
-keeps both cores busy) once per libration-feedback mode, into
+``python -m tether_formation.tools.sweep fly OUT [--modes none,lqr,lqr_replan]
+[--mismatch]`` flies each planned case over DDS (``scripts/run_maneuver.sh``, one at a
+time: a lockstep flight keeps both cores busy) once per mode (``lqr_replan``: lqr with
+the planner replanning from the measured state), into
 ``OUT/<case>/<flight>/`` (``flight_lqr``, ``flight_none_mismatch``, ...); ``--mismatch``
 gives the simulator masses of 105, 100 and 95 kg while the planner and the controller
 assume 100 kg each. ``python -m tether_formation.tools.sweep table OUT`` collects the
@@ -35,6 +36,12 @@ from ..report.figures import spin_rate_comparison
 from ..report.flight_data import load_flight
 from ..report.flight_report import scaling_of
 
+# The flown modes: the libration-feedback modes, and lqr with replanning.
+SWEEP_MODES = (*FEEDBACK_MODES, 'lqr_replan')
+# Replanning in the lqr_replan flights: every 0.05 orbit at 500 km, none that would leave
+# less than 0.08 orbit (the planner's replan_period_s and replan_min_horizon_s).
+REPLAN_PERIOD_S = 285.0
+REPLAN_MIN_HORIZON_S = 450.0
 SPIN_RATES = (2.0, 5.0, 8.0)
 DURATIONS = (1.0, 2.0)
 MISMATCH_MASSES = (105.0, 100.0, 95.0)
@@ -55,6 +62,15 @@ def cases() -> list[tuple[str, str, list[str]]]:
              f'n_intervals:={int(round(INTERVALS_PER_ORBIT * orbits))}'])
            for m in ('deploy', 'retrieve') for spin in SPIN_RATES for orbits in DURATIONS]
     return out + [('spin_up', 'spin_up', []), ('despin_reshape', 'despin_reshape', [])]
+
+
+def mode_overrides(mode: str) -> list[str]:
+    """run_maneuver.sh overrides that fly a sweep mode."""
+    if mode == 'lqr_replan':
+        return ['tension_controller:libration_feedback:=lqr',
+                f'planner:replan_period_s:={REPLAN_PERIOD_S}',
+                f'planner:replan_min_horizon_s:={REPLAN_MIN_HORIZON_S}']
+    return [f'tension_controller:libration_feedback:={mode}']
 
 
 def flight_name(mode: str, mismatch: bool) -> str:
@@ -103,8 +119,7 @@ def fly_all(out: str, config_dir: str, modes: Sequence[str], mismatch: bool,
             run_dir = os.path.join(out, name, flight)
             args = [script, os.path.join(config_dir, f'{stem}.yaml'), '--out', run_dir,
                     '--timeout', str(FLIGHT_TIMEOUT_S),
-                    *(f'planner:{o}' for o in overrides),
-                    f'tension_controller:libration_feedback:={mode}']
+                    *(f'planner:{o}' for o in overrides), *mode_overrides(mode)]
             if mismatch:
                 masses = ', '.join(f'{m:.1f}' for m in MISMATCH_MASSES)
                 args.append(f'simulator:masses_kg:=[{masses}]')
@@ -196,7 +211,7 @@ def _cell(value, fmt: str = '.3g') -> str:
 def _flights_in(rows: list[dict]) -> list[str]:
     found = {k[:-len('_status')] for r in rows for k in r if k.endswith('_status')
              and k != 'status'}
-    order = [flight_name(m, mm) for mm in (False, True) for m in FEEDBACK_MODES]
+    order = [flight_name(m, mm) for mm in (False, True) for m in SWEEP_MODES]
     return [f for f in order if f in found] + sorted(found - set(order))
 
 
@@ -272,7 +287,7 @@ def table(out: str) -> list[dict]:
             continue
         flights = {}
         for mismatch in (False, True):
-            for mode in FEEDBACK_MODES:
+            for mode in SWEEP_MODES:
                 flight = flight_name(mode, mismatch)
                 path = os.path.join(out, name, flight, 'summary.json')
                 if os.path.exists(path):
@@ -297,7 +312,7 @@ def spin_figure(out: str, case: str, path: str) -> str:
     scaling = scaling_of(plan['parameters'])
     flights, reference = {}, None
     for mismatch in (False, True):
-        for mode in FEEDBACK_MODES:
+        for mode in SWEEP_MODES:
             name = flight_name(mode, mismatch)
             bag = os.path.join(out, case, name, 'bag')
             if not os.path.isdir(bag):
@@ -314,10 +329,10 @@ def spin_figure(out: str, case: str, path: str) -> str:
 
 def _modes(text: str) -> list[str]:
     modes = [m for m in text.split(',') if m]
-    unknown = [m for m in modes if m not in FEEDBACK_MODES]
+    unknown = [m for m in modes if m not in SWEEP_MODES]
     if unknown or not modes:
         raise argparse.ArgumentTypeError(
-            f'--modes: {unknown or text!r} not among {list(FEEDBACK_MODES)}')
+            f'--modes: {unknown or text!r} not among {list(SWEEP_MODES)}')
     return modes
 
 
@@ -327,8 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('step', choices=('plan', 'fly', 'table', 'cases', 'figure'))
     parser.add_argument('out', nargs='?', default=os.path.join('results', 'sweep'))
     parser.add_argument('--config-dir', default='config')
-    parser.add_argument('--modes', type=_modes, default=list(FEEDBACK_MODES),
-                        help='libration-feedback modes to fly, comma separated')
+    parser.add_argument('--modes', type=_modes, default=list(SWEEP_MODES),
+                        help='modes to fly, comma separated: libration feedback none or lqr, '
+                        'lqr_replan (lqr with replanning)')
     parser.add_argument('--mismatch', action='store_true',
                         help='simulator masses 105, 100, 95 kg')
     parser.add_argument('--script', default=os.path.join('scripts', 'run_maneuver.sh'))
