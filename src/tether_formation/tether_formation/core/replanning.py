@@ -84,8 +84,8 @@ class Replanner:
         self._nlps: dict[ManeuverProblem, tuple[HermiteSimpson, Any, Any]] = {}
         self.builds = 0
 
-    def prepare(self, problem: ManeuverProblem) -> HermiteSimpson:
-        """Build (once) the replanning NLP of a problem and its solvers."""
+    def solvers(self, problem: ManeuverProblem) -> tuple[HermiteSimpson, Any, Any]:
+        """Return the replanning NLP of a problem with its warm and cold IPOPT (built once)."""
         key = structure_of(problem)
         if key not in self._nlps:
             s = self.settings
@@ -93,7 +93,11 @@ class Replanner:
                                  mapped=True, from_state=True)
             self._nlps[key] = (nlp, nlp.solver(warm=True), nlp.solver())
             self.builds += 1
-        return self._nlps[key][0]
+        return self._nlps[key]
+
+    def prepare(self, problem: ManeuverProblem) -> None:
+        """Build the replanning NLP of a problem ahead of its first replan."""
+        self.solvers(problem)
 
     def replan(self, current: PlanResult, elapsed: float, x: np.ndarray,
                progress: Progress | None = None) -> PlanResult:
@@ -142,8 +146,7 @@ class Replanner:
         reasons = problem.problems()
         if reasons:
             return PlanResult('invalid_problem', '; '.join(reasons), problem)
-        nlp = self.prepare(base)
-        _, warm_solver, cold_solver = self._nlps[structure_of(base)]
+        nlp, warm_solver, cold_solver = self.solvers(base)
         window = (elapsed / sol.tau_f, 1.0)
         guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
                                        sol.lam_x, sol.g_layout, window)

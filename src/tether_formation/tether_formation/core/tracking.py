@@ -20,6 +20,7 @@ from .gain_schedule import (
     AUGMENTED_SIZE, compute_gain_schedule, GainSchedule, hold_state, LqrWeights,
 )
 from .model import STATE_SIZE
+from .state import wrap_angle
 from .trajectory import LengthProfile, Reference
 
 FEEDBACK_MODES = ('none', 'lqr')
@@ -52,6 +53,46 @@ class TrackingOutput:
     phase: str
 
 
+@dataclass(frozen=True)
+class Transfer:
+    """A bumpless switch between plans: what is faded out after it.
+
+    Attributes
+    ----------
+    span : float
+        Duration of the fade (tau).
+    offset, rate_offset : numpy.ndarray
+        Old minus new commanded lengths and rates at the switch.
+    ref_offset : numpy.ndarray or None
+        Old minus new reference state at the switch (None without feedback).
+    """
+
+    span: float
+    offset: np.ndarray
+    rate_offset: np.ndarray
+    ref_offset: np.ndarray | None
+
+    def active(self, tau: float) -> bool:
+        """Whether plan time ``tau`` lies in the fade."""
+        return 0.0 <= tau < self.span
+
+    def lengths(self, tau: float, lengths: np.ndarray,
+                rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add the fading offset: a cubic Hermite from (offset, rate offset) to zero."""
+        s, h = tau / self.span, self.span
+        return (lengths + (2 * s**3 - 3 * s**2 + 1) * self.offset
+                + (s**3 - 2 * s**2 + s) * h * self.rate_offset,
+                rates + (6 * s**2 - 6 * s) / h * self.offset
+                + (3 * s**2 - 4 * s + 1) * self.rate_offset)
+
+    def reference(self, tau: float, x_ref: np.ndarray) -> np.ndarray:
+        """Add the fading reference offset (smoothstep from one to zero)."""
+        if self.ref_offset is None:
+            return x_ref
+        s = tau / self.span
+        return x_ref + (2 * s**3 - 3 * s**2 + 1) * self.ref_offset
+
+
 class PlanTracker:
     """Eq. 22 with optional LQR libration feedback, for one plan at a time.
 
@@ -73,8 +114,7 @@ class PlanTracker:
         self.schedule: GainSchedule | None = None
         self.hold_lengths: np.ndarray | None = None
         self.start = 0.0
-        # Bumpless transfer: (duration, length offset, rate offset) at the last switch.
-        self.blend: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.blend: Transfer | None = None
         self.integral = np.zeros(3)
         self.saturated_steps = 0
         self._last_tau: float | None = None
@@ -129,9 +169,9 @@ class PlanTracker:
             Control period (tau) for the hold gains.
         blend : float
             Bumpless transfer from the plan in force (tau; 0: switch at once). The
-            difference between the old and the new commanded lengths and rates at
-            ``start`` is added to the new ones and faded out over this time along a cubic,
-            so the commanded lengths and their rates stay continuous through the switch.
+            differences between the old and the new commanded lengths, their rates and
+            the reference at ``start`` are added to the new ones and faded out over this
+            time along cubics, so the command stays continuous through the switch.
 
         Returns
         -------
@@ -153,7 +193,13 @@ class PlanTracker:
             # Tether 3 of an open formation has no commanded length.
             offset[~np.isfinite(offset)] = 0.0
             rate_offset[~np.isfinite(rate_offset)] = 0.0
-            transfer = (float(blend), offset, rate_offset)
+            ref_offset = None
+            if self.schedule is not None and schedule is not None:
+                # The reference moves with the commanded lengths, or the feedback would
+                # fight Eq. 22 through the transfer.
+                ref_offset = self.schedule.at(start - self.start)[0] - schedule.at(0.0)[0]
+                ref_offset[0:2] = wrap_angle(ref_offset[0:2])
+            transfer = Transfer(float(blend), offset, rate_offset, ref_offset)
         # The integral carries over: a model error does not change with the plan.
         self.start, self.profile, self.schedule, self.hold_lengths, self.blend = \
             start, profile, schedule, hold, transfer
@@ -175,14 +221,8 @@ class PlanTracker:
         else:
             lengths, rates = profile.sample(tau)
             phase = 'following'
-        if self.blend is not None and 0.0 <= tau < self.blend[0]:
-            span, offset, rate_offset = self.blend
-            s = tau / span
-            # Cubic Hermite from (offset, rate offset) at the switch to (0, 0).
-            lengths = lengths + (2 * s**3 - 3 * s**2 + 1) * offset \
-                + (s**3 - 2 * s**2 + s) * span * rate_offset
-            rates = rates + (6 * s**2 - 6 * s) / span * offset \
-                + (3 * s**2 - 4 * s + 1) * rate_offset
+        if self.blend is not None and self.blend.active(tau):
+            lengths, rates = self.blend.lengths(tau, lengths, rates)
         return lengths, rates, phase
 
     def command(self, tau: float, x: np.ndarray) -> TrackingOutput:
@@ -202,6 +242,8 @@ class PlanTracker:
             x_ref, gain = x, _NO_GAIN
         else:
             x_ref, gain = schedule.at(plan_tau, flat=True)
+            if self.blend is not None and self.blend.active(plan_tau):
+                x_ref = self.blend.reference(plan_tau, x_ref)
             self._accumulate(tau)
         clipped, raw, correction, det, length_error = self._step(
             x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)

@@ -73,9 +73,9 @@ def mode_overrides(mode: str) -> list[str]:
     return [f'tension_controller:libration_feedback:={mode}']
 
 
-def flight_name(mode: str, mismatch: bool) -> str:
-    """Directory of one flight of a case."""
-    return f'flight_{mode}' + ('_mismatch' if mismatch else '')
+def flight_name(mode: str, mismatch: bool, tag: str = '') -> str:
+    """Directory of one flight of a case (``tag``: of flights with extra overrides)."""
+    return f'flight_{mode}' + (f'_{tag}' if tag else '') + ('_mismatch' if mismatch else '')
 
 
 def plan_all(out: str, config_dir: str) -> int:
@@ -104,8 +104,12 @@ def plan_all(out: str, config_dir: str) -> int:
 
 
 def fly_all(out: str, config_dir: str, modes: Sequence[str], mismatch: bool,
-            script: str, only: Sequence[str] = ()) -> int:
-    """Fly every validated case (or those named) in each mode; returns the failed count."""
+            script: str, only: Sequence[str] = (), extra: Sequence[str] = (),
+            tag: str = '') -> int:
+    """Fly every validated case (or those named) in each mode; returns the failed count.
+
+    ``extra``: run_maneuver.sh overrides of every flight, which are then named ``tag``.
+    """
     failed = 0
     for name, stem, overrides in cases():
         if only and name not in only:
@@ -115,11 +119,11 @@ def fly_all(out: str, config_dir: str, modes: Sequence[str], mismatch: bool,
             print(f'[sweep] {name}: not flown (no validated plan)', flush=True)
             continue
         for mode in modes:
-            flight = flight_name(mode, mismatch)
+            flight = flight_name(mode, mismatch, tag)
             run_dir = os.path.join(out, name, flight)
             args = [script, os.path.join(config_dir, f'{stem}.yaml'), '--out', run_dir,
                     '--timeout', str(FLIGHT_TIMEOUT_S),
-                    *(f'planner:{o}' for o in overrides), *mode_overrides(mode)]
+                    *(f'planner:{o}' for o in overrides), *mode_overrides(mode), *extra]
             if mismatch:
                 masses = ', '.join(f'{m:.1f}' for m in MISMATCH_MASSES)
                 args.append(f'simulator:masses_kg:=[{masses}]')
@@ -286,14 +290,13 @@ def table(out: str) -> list[dict]:
             rows.append({'case': name, 'status': 'not planned'})
             continue
         flights = {}
-        for mismatch in (False, True):
-            for mode in SWEEP_MODES:
-                flight = flight_name(mode, mismatch)
-                path = os.path.join(out, name, flight, 'summary.json')
-                if os.path.exists(path):
-                    flights[flight] = read_json(path)
-                elif os.path.exists(os.path.join(out, name, f'{flight}.log')):
-                    flights[flight] = {'run_state': 'failed'}
+        for log in sorted(os.listdir(os.path.join(out, name))):
+            if not (log.startswith('flight_') and log.endswith('.log')):
+                continue
+            flight = log[:-len('.log')]
+            path = os.path.join(out, name, flight, 'summary.json')
+            flights[flight] = read_json(path) if os.path.exists(path) else \
+                {'run_state': 'failed'}
         rows.append(case_row(name, read_json(plan_path), flights))
     flight_columns = [f'{f}_{k}' for f in _flights_in(rows) for k in FLIGHT_FIELDS]
     with open(os.path.join(out, 'sweep.csv'), 'w', newline='', encoding='utf-8') as f:
@@ -350,6 +353,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--script', default=os.path.join('scripts', 'run_maneuver.sh'))
     parser.add_argument('--cases', type=lambda text: [c for c in text.split(',') if c],
                         default=[], help='fly: only these cases (comma separated)')
+    parser.add_argument('--set', dest='extra', action='append', default=[],
+                        help='fly: an override of every flight (node:name:=value), '
+                        'repeatable; needs --tag')
+    parser.add_argument('--tag', default='',
+                        help='fly: name of the flights with --set (flight_<mode>_<tag>...)')
     parser.add_argument('--case', default='deploy_s8_o1', help='figure: the case to draw')
     parser.add_argument('--png', help='figure: the file (default OUT/<case>_spin_rates.png)')
     args = parser.parse_args(argv)
@@ -363,8 +371,11 @@ def main(argv: list[str] | None = None) -> int:
         unknown = sorted(set(args.cases) - {c[0] for c in cases()})
         if unknown:
             parser.error(f'--cases: unknown {unknown}')
+        if bool(args.extra) != bool(args.tag):
+            parser.error('--set and --tag go together (flights with other overrides need '
+                         'another name)')
         return 1 if fly_all(args.out, args.config_dir, args.modes, args.mismatch,
-                            args.script, args.cases) else 0
+                            args.script, args.cases, args.extra, args.tag) else 0
     if args.step == 'figure':
         print(spin_figure(args.out, args.case, args.png or os.path.join(
             args.out, f'{args.case}_spin_rates.png')))
