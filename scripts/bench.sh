@@ -15,6 +15,10 @@
 #    libration_feedback none and lqr, three times each, interleaved; the lockstep step
 #    rates (from summary.json) and their ratio (aim >= 0.9), and the controller's gain
 #    computation time per plan.
+# 6. replanning: the deployment at 5 rev/orbit flown offline with the simulator's masses
+#    105, 100, 95 kg and a replan every 285 s (as the lqr_replan sweep flies it): the
+#    replan's solve and total time, the gain computation, against the first plan and
+#    against the period (a replan must cost far less than the time between replans).
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
@@ -25,7 +29,7 @@ while [ $# -gt 0 ]; do
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
-        -h|--help) sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
 done
@@ -185,3 +189,5 @@ print(f"| deviation from the plan | {entry['deviation_from_plan']['none']:.2e} |
 print(f"| lqr / none step rate | | {entry['lqr_over_none']:.2f} (aim >= 0.9) |")
 print(f"| gain computation per plan | | {entry['gain_computation_s']:.2f} s |")
 PY
+echo "[bench] replanning: the mismatched deployment at 5 rev/orbit, a replan every 285 s"
+python -m tether_formation.tools.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"

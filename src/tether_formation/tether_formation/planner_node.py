@@ -68,6 +68,10 @@ NODE_SPECS = PLANNER_SPECS + (
     ParamSpec('replan_min_horizon_s', 600.0,
               'No replan is scheduled that would leave less of the plan than this; the '
               'last plan is then flown to its end', 's', low=0.0, high=1e9),
+    ParamSpec('replan_max_wall_time_s', 10.0,
+              'IPOPT wall-time limit of a replan (a waiting flight waits this long at most '
+              'before the remainder of the plan in force is sent instead)', 's',
+              low=1e-4, high=86400.0),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
 )
@@ -266,7 +270,7 @@ class PlannerNode(ManagedNode):
                  f'{result.solution.cost:.6g}, validation error '
                  f'{result.validation.max_state_error:.3e}')
         if values['replan_period_s'] > 0.0:
-            self._replanner_for(settings).prepare(problem)
+            self._replanner_for(values).prepare(problem)
         # Counters last: whoever sees them change may start the next plan at once.
         self._busy = False
         self.plans['published'] += 1
@@ -286,7 +290,10 @@ class PlannerNode(ManagedNode):
     def _schedule(values: dict) -> ReplanSchedule:
         return ReplanSchedule(values['replan_period_s'], values['replan_min_horizon_s'])
 
-    def _replanner_for(self, settings) -> Replanner:
+    def _replanner_for(self, values: dict) -> Replanner:
+        _, settings = problem_and_settings(values)
+        settings = dataclasses.replace(settings,
+                                       max_wall_time_s=values['replan_max_wall_time_s'])
         if self._replanner is None or self._replanner.settings != settings:
             self._replanner = Replanner(settings)
         return self._replanner
@@ -318,8 +325,8 @@ class PlannerNode(ManagedNode):
         s = self.scaling
         name = force.result.problem.name
         elapsed = s.to_tau(t - force.start_s)
-        _, settings = problem_and_settings(values)
-        result = self._replanner_for(settings).replan(
+        replanner = self._replanner_for(values)
+        result = replanner.replan(
             force.result, elapsed, x,
             lambda message: self.get_logger().info(f'[{name}] {message}'))
         end_s = force.start_s + s.to_seconds(force.result.solution.tau_f)
@@ -337,7 +344,8 @@ class PlannerNode(ManagedNode):
             self.plans['replans'] += 1
         else:
             # The plan in force stays, sent again from now so the controller stops waiting.
-            self._publish(remainder(force.result, elapsed, settings), stamp_msg, values,
+            kept = remainder(force.result, elapsed, replanner.settings)
+            self._publish(kept, stamp_msg, values,
                           PlanInForce(force.result, force.start_s, next_s))
             self.plans['replans_failed'] += 1
             self.diagnostics.error(

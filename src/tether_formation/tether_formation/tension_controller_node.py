@@ -16,8 +16,8 @@ from the first state stamped at or after it. The controller does not answer such
 until the replan (stamped at or after that time, with its plan_info) has arrived, for at
 most ``replan_wait_s`` of wall time: a lockstep flight then stays deterministic, and a
 replan that never comes is reported and the current plan flown on. Each switch between
-plans is bumpless: the commanded lengths and rates stay continuous, the difference fading
-out over ``replan_blend_s``.
+plans is bumpless: the commanded lengths, their rates and the reference stay continuous,
+the differences fading out over ``replan_blend_s``.
 """
 
 from __future__ import annotations
@@ -66,8 +66,9 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               'replan; then the current plan is flown on (0: never wait: free-running '
               'flights)', 's', low=0.0, high=86400.0),
     ParamSpec('replan_blend_s', 60.0,
-              'Simulated time over which the difference between the old and the new '
-              'commanded lengths fades out at a switch of plans (0: switch at once)', 's',
+              'Simulated time over which the differences between the old and the new '
+              'commanded lengths, their rates and the reference fade out at a switch of '
+              'plans, so the command stays continuous (0: switch at once)', 's',
               low=0.0, high=1e6),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
