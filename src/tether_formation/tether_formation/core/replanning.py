@@ -216,7 +216,7 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     first : PlanResult
         The validated plan, started at time 0 from its first state.
     tracker : PlanTracker
-        The law flown (its plan is replaced, its integral reset).
+        The law flown (reset first).
     world : HeldTensionIntegrator
         The dynamics flown in (another model than the plan's for a model error).
     replanner : Replanner
@@ -229,8 +229,7 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         Bumpless transfer time at each switch (tau).
     """
     step = replanner.settings.control_period
-    tracker.reset_integral()
-    tracker.profile = None
+    tracker.reset()
     tracker.set_plan(0.0, first.sampled.profile, first.sampled.reference, step)
     force, force_start = first, 0.0
     end = first.solution.tau_f

@@ -205,10 +205,12 @@ class PlanTracker:
             start, profile, schedule, hold, transfer
         return schedule.compute_time_s if schedule is not None else 0.0
 
-    def reset_integral(self) -> None:
-        """Forget the integrated length errors."""
+    def reset(self) -> None:
+        """Forget the plan in force and the integral: the next plan is a first one."""
         self.integral = np.zeros(3)
         self._last_tau = self._pending = None
+        self.profile = self.schedule = self.hold_lengths = self.blend = None
+        self.saturated_steps = 0
 
     # ------------------------------------------------------------------ stepping
     def commanded(self, tau: float) -> tuple[np.ndarray, np.ndarray, str]:

@@ -96,7 +96,7 @@ def validate(tracker: PlanTracker, plan: SampledPlan, control_period: float,
     Parameters
     ----------
     tracker : PlanTracker
-        The law to fly (its plan is replaced by this one, its integral reset).
+        The law to fly (reset first: this plan is its first).
     plan : SampledPlan
         The plan on the control grid.
     control_period, tolerance : float
@@ -110,8 +110,7 @@ def validate(tracker: PlanTracker, plan: SampledPlan, control_period: float,
         If the flight itself breaks down (stiff divergence, folded triangle).
     """
     integrator = integrator or HeldTensionIntegrator(tracker.law.model)
-    tracker.reset_integral()
-    tracker.saturated_steps = 0
+    tracker.reset()
     gain_time = tracker.set_plan(0.0, plan.profile, plan.reference, control_period)
     duration = float(plan.times[-1])
     steps = max(int(np.ceil(duration / control_period - 1e-9)), 1)

@@ -321,9 +321,10 @@ def spin_figure(out: str, case: str, path: str) -> str:
             if not os.path.isdir(bag):
                 continue
             flight = load_flight(bag, scaling)
-            flights[name[len('flight_'):]] = (flight.flown.times - flight.plan_start,
-                                              flight.flown.states)
-            reference = reference or (flight.plan.times, flight.plan.states)
+            # Against the first plan: a replanned flight's last plan starts late.
+            start, first = flight.plans[0]
+            flights[name[len('flight_'):]] = (flight.flown.times - start, flight.flown.states)
+            reference = reference or (first.times, first.states)
     if reference is None:
         raise ValueError(f'{case}: no flight to draw')
     return spin_rate_comparison(reference, flights, path,
