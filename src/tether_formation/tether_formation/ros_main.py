@@ -62,7 +62,14 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except RuntimeError:
+                if rclpy.ok():
+                    raise
+                # The EventsExecutor can fail to hand a callback its message while Ctrl-C
+                # takes the context down: that is the shutdown, not an error.
+                break
         code = node.exit_code or 0
     except ConfigurationError as exc:
         print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
