@@ -84,10 +84,11 @@ def test_replan_from_the_plans_own_state_is_its_tail(deploy5):
     assert new.ok, new.message
     assert new.solution.tau_f == pytest.approx(sol.tau_f - elapsed, rel=1e-12)
     np.testing.assert_allclose(new.solution.states[:, 0], x, atol=1e-12)
-    # Two collocations of one optimum, on grids 0.7 times apart: measured 4e-5 apart.
+    # Two collocations of one optimum on different grids: measured 6.1e-5 apart in cost
+    # and 5.1e-4 in the state.
     assert new.solution.cost == pytest.approx(_tail_cost(deploy5, node), rel=5e-4)
     tail = collocated(deploy5).evaluate(elapsed + new.solution.times)[0]
-    assert np.max(np.abs(tail - new.solution.states)) < 5e-3
+    assert np.max(np.abs(tail - new.solution.states)) < 2e-3
 
 
 def test_one_nlp_warm_started_serves_every_replan(deploy5):
@@ -183,7 +184,7 @@ def test_mismatched_deployment_with_replanning_meets_its_end_conditions(deploy5)
     """Masses 105, 100, 95 kg in the world, 100 kg each in the plans and the law.
 
     Targets: spin rates within 1 % of 5 rev/orbit, lengths within 5e-3 L and the relative
-    angle within 0.5 deg at the end of the plan. The LQR alone (measured: 7.9e-3 L)
+    angle within 0.5 deg at the end of the plan. The LQR alone (measured: 8.3e-3 L)
     misses the length target, so it is the replanning that meets it.
     """
     model = FormationModel.from_masses(deploy5.problem.masses)
