@@ -4,6 +4,12 @@ TF_ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 TF_VENV=${TF_VENV:-$TF_ROOT/.venv}
 export TF_ROOT TF_VENV
 
+tf_usage() {
+    # A script's usage is its header: the comment lines after the shebang, up to the
+    # first line that is not a comment.
+    awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$1"
+}
+
 tf_activate() {
     # The venv, then ROS (system install if any) and the workspace overlay.
     set +u

@@ -29,7 +29,7 @@ while [ $# -gt 0 ]; do
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
-        -h|--help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) tf_usage "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
 done

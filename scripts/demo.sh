@@ -13,6 +13,7 @@
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
+case "${1:-}" in -h|--help) tf_usage "$0"; exit 0 ;; esac
 tf_ensure_setup
 "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
     --out "$TF_ROOT/results/demo" "$@"

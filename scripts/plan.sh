@@ -9,7 +9,7 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 if [ $# -eq 0 ] || [ "$1" = -h ] || [ "$1" = --help ]; then
-    sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'
+    tf_usage "$0"
     [ $# -eq 0 ] && exit 2 || exit 0
 fi
 [ -f "$1" ] || { echo "plan.sh: CONFIG '$1' does not exist" >&2; exit 2; }

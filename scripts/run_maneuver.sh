@@ -32,7 +32,7 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 
-usage() { sed -n '2,32p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { tf_usage "$0"; }
 die() { echo "run_maneuver.sh: $*" >&2; exit 2; }
 
 config=''

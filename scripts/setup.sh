@@ -14,7 +14,7 @@ for arg in "$@"; do
     case "$arg" in
         --quiet) quiet=1 ;;
         --force) force=1 ;;
-        -h|--help) sed -n '2,6p' "$0"; exit 0 ;;
+        -h|--help) tf_usage "$0"; exit 0 ;;
         *) echo "setup.sh: unknown argument '$arg' (expected --quiet or --force)" >&2; exit 2 ;;
     esac
 done

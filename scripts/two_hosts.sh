@@ -14,7 +14,7 @@ source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 die() { echo "two_hosts.sh: $*" >&2; exit 2; }
 
 if [ $# -eq 0 ] || [ "$1" = -h ] || [ "$1" = --help ]; then
-    sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'
+    tf_usage "$0"
     [ $# -eq 0 ] && exit 2 || exit 0
 fi
 [ -f "$1" ] || die "CONFIG '$1' does not exist"

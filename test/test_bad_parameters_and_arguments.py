@@ -248,6 +248,23 @@ SCRIPT_CASES = [
 ]
 
 
+SCRIPTS = sorted(n for n in os.listdir(os.path.join(ROOT, 'scripts'))
+                 if n.endswith('.sh') and not n.startswith('_'))
+
+
+@pytest.mark.parametrize('name', SCRIPTS)
+def test_help_is_the_scripts_header_and_does_nothing_else(name):
+    """--help prints the header comment, without the comment marks or any shell code."""
+    run = subprocess.run([_script(name), '--help'], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert run.returncode == 0, run.stdout[-1500:] + run.stderr[-1500:]
+    with open(_script(name), encoding='utf-8') as f:
+        header = f.read().splitlines()[1]  # the first line after the shebang
+    assert run.stdout.splitlines()[0] == header.lstrip('#').strip()
+    assert 'set -euo pipefail' not in run.stdout and 'shellcheck' not in run.stdout
+    assert not any(line.startswith('#') for line in run.stdout.splitlines())
+
+
 @pytest.mark.parametrize('argv, reason', SCRIPT_CASES,
                          ids=[' '.join(os.path.basename(a) for a in c[0]) for c in SCRIPT_CASES])
 def test_bad_script_argument_exits_2_naming_it(tmp_path, argv, reason):
