@@ -18,7 +18,6 @@ import subprocess
 from process_helpers import CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid
 import pytest
 from std_msgs.msg import Float64MultiArray
-from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
 from tether_formation.ros_common import PLAN_INFO_TOPIC, PLAN_QOS
 
@@ -41,14 +40,9 @@ def _fly(config: str, out: str, *args: str) -> subprocess.CompletedProcess:
     return run
 
 
-def _last_values(out: str, node: str) -> dict[str, str]:
-    """Key/values of the last /diagnostics status of ``node`` in a run's bag."""
-    last = {}
-    for _, _, msg in read_bag(os.path.join(out, 'bag'), ['/diagnostics']):
-        for status in msg.status:
-            if status.name == node:
-                last = {kv.key: kv.value for kv in status.values}
-    return last
+def _reports(out: str, node: str) -> dict[str, str]:
+    """The last /diagnostics key/values of ``node`` (the recorder's summary keeps them)."""
+    return read_json(os.path.join(out, 'summary.json'))['node_reports'][node]
 
 
 @pytest.fixture(scope='module')
@@ -71,7 +65,7 @@ def test_mismatched_deployment_with_replanning_meets_its_end_conditions(mismatch
     assert [r['status'] for r in replans] == ['converged'] * 18
     assert [r['time_s'] for r in replans] == [1.0 + 285.0 * k for k in range(1, 19)]
     assert summary['plans_received'] == 19
-    controller = _last_values(out, '/tension_controller')
+    controller = _reports(out, '/tension_controller')
     assert controller['replans_received'] == '18' and controller['replan_timeouts'] == '0'
 
 
@@ -87,10 +81,10 @@ def test_replans_that_fail_keep_the_plan_in_force(tmp_path):
     _fly(SPIN_UP, out, *SPIN_UP_REPLANS, 'planner:replan_max_wall_time_s:=0.0001')
     replans = read_json(os.path.join(out, 'plan.json'))['replans']
     assert [r['status'] for r in replans] == ['time_limit', 'time_limit']
-    controller = _last_values(out, '/tension_controller')
+    controller = _reports(out, '/tension_controller')
     # The remainder answered each replan time: nobody waited out a timeout.
     assert controller['replans_received'] == '2' and controller['replan_timeouts'] == '0'
-    planner = _last_values(out, '/planner')
+    planner = _reports(out, '/planner')
     assert planner['replans_failed'] == '2' and planner['replans'] == '0'
     summary = read_json(os.path.join(out, 'summary.json'))
     assert summary['plans_received'] == 3
@@ -130,7 +124,7 @@ def test_a_replan_that_never_comes_is_waited_out(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, output[-3000:]
-    controller = _last_values(out, '/tension_controller')
+    controller = _reports(out, '/tension_controller')
     assert int(controller['replan_timeouts']) >= 1
     assert 'has not arrived within replan_wait_s' in controller['last_error']
     # Flown on the plan in force, and on the late replan once it came: still on target.

@@ -197,7 +197,7 @@ class PlanTracker:
             if self.schedule is not None and schedule is not None:
                 # The reference moves with the commanded lengths, or the feedback would
                 # fight Eq. 22 through the transfer.
-                ref_offset = self.schedule.at(start - self.start)[0] - schedule.at(0.0)[0]
+                ref_offset = self._reference(start - self.start)[0] - schedule.at(0.0)[0]
                 ref_offset[0:2] = wrap_angle(ref_offset[0:2])
             transfer = Transfer(float(blend), offset, rate_offset, ref_offset)
         # The integral carries over: a model error does not change with the plan.
@@ -227,6 +227,13 @@ class PlanTracker:
             lengths, rates = self.blend.lengths(tau, lengths, rates)
         return lengths, rates, phase
 
+    def _reference(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference state (with a transfer's fading offset) and flat gain at plan time."""
+        x_ref, gain = self.schedule.at(plan_tau, flat=True)
+        if self.blend is not None and self.blend.active(plan_tau):
+            x_ref = self.blend.reference(plan_tau, x_ref)
+        return x_ref, gain
+
     def command(self, tau: float, x: np.ndarray) -> TrackingOutput:
         """Tensions for the measured state ``x`` at time ``tau`` (a plan must be set).
 
@@ -243,9 +250,7 @@ class PlanTracker:
         if schedule is None:
             x_ref, gain = x, _NO_GAIN
         else:
-            x_ref, gain = schedule.at(plan_tau, flat=True)
-            if self.blend is not None and self.blend.active(plan_tau):
-                x_ref = self.blend.reference(plan_tau, x_ref)
+            x_ref, gain = self._reference(plan_tau)
             self._accumulate(tau)
         clipped, raw, correction, det, length_error = self._step(
             x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)

@@ -17,10 +17,8 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
-from ..core import FormationModel, HeldTensionIntegrator, TensionLaw
-from ..core.planner import Planner
+from ..core import FormationModel, HeldTensionIntegrator
+from ..core.planner import flight_law, Planner
 from ..core.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from ..core.tracking import PlanTracker
 from ..planner_config import load_planner_values, problem_and_settings
@@ -44,9 +42,8 @@ def bench_replanning(config: str, overrides: list[str], period_s: float,
     plan_s = time.perf_counter() - t0
     if not first.ok:
         raise SystemExit(f'bench_replan: the plan failed: {first.status}: {first.message}')
-    model = FormationModel.from_masses(problem.masses)
-    tracker = PlanTracker(TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf),
-                          settings.feedback, settings.lqr_weights)
+    tracker = PlanTracker(flight_law(problem, settings), settings.feedback,
+                          settings.lqr_weights)
     schedule = ReplanSchedule(scaling.to_tau(period_s), scaling.to_tau(min_horizon_s))
     flight = fly_with_replanning(
         first, tracker, HeldTensionIntegrator(FormationModel.from_masses(MISMATCH)),
