@@ -41,7 +41,7 @@ def _fly(config: str, out: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def _reports(out: str, node: str) -> dict[str, str]:
-    """The last /diagnostics key/values of ``node`` (the recorder's summary keeps them)."""
+    """Return the last /diagnostics key/values of ``node`` (kept in summary.json)."""
     return read_json(os.path.join(out, 'summary.json'))['node_reports'][node]
 
 

@@ -228,7 +228,7 @@ class PlanTracker:
         return lengths, rates, phase
 
     def _reference(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
-        """Reference state (with a transfer's fading offset) and flat gain at plan time."""
+        """Return the reference state (with a transfer's fading offset) and flat gain."""
         x_ref, gain = self.schedule.at(plan_tau, flat=True)
         if self.blend is not None and self.blend.active(plan_tau):
             x_ref = self.blend.reference(plan_tau, x_ref)
