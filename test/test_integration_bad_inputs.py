@@ -114,8 +114,10 @@ def running_system(tmp_path):
     domain = next_domain()
     probe = Probe(domain)
     fast = write_params(str(tmp_path / 'fast.yaml'), {
+        # A command timeout is 0.1 s of wall time at 100x: under load one fires between a
+        # bad message and its report and takes last_error. This test is about bad input.
         'simulator': {'mode': 'free_running', 'real_time_factor': 100.0, 'end_time_s': 0.0,
-                      'diagnostics_period_s': 0.2},
+                      'diagnostics_period_s': 0.2, 'command_timeout_s': 1000.0},
         'tension_controller': {'diagnostics_period_s': 0.2},
         'recorder': {'output_dir': str(tmp_path / 'record')},
     })
