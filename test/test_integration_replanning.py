@@ -18,6 +18,7 @@ import subprocess
 from process_helpers import CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid
 import pytest
 from std_msgs.msg import Float64MultiArray
+from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
 from tether_formation.ros_common import PLAN_INFO_TOPIC, PLAN_QOS
 
@@ -41,8 +42,17 @@ def _fly(config: str, out: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def _reports(out: str, node: str) -> dict[str, str]:
-    """Return the last /diagnostics key/values of ``node`` (kept in summary.json)."""
-    return read_json(os.path.join(out, 'summary.json'))['node_reports'][node]
+    """Return the key/values of the last /diagnostics status of ``node`` in a run's bag.
+
+    Read from the bag: summary.json's node_reports lacked the controller's timeout count
+    in one CI run (not yet explained); the bag holds every report.
+    """
+    last = {}
+    for _, _, msg in read_bag(os.path.join(out, 'bag'), ['/diagnostics']):
+        for status in msg.status:
+            if status.name == node:
+                last = {kv.key: kv.value for kv in status.values}
+    return last
 
 
 @pytest.fixture(scope='module')
