@@ -1,22 +1,26 @@
 """The planner's parameters: one schema for the planner node and the offline plan.sh.
 
-Maneuver files are ROS parameter files. The offline tool reads the ``/**`` and
-``planner`` sections itself (no DDS), validates them with the same schema as the node,
-and builds the same problem and search settings.
+Maneuver files are ROS parameter files. The offline tools read their shared and
+``planner`` sections with rclpy's parser (no DDS), validate them with the same schema as
+the node, and build the same problem and search settings.
 """
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 from typing import Any, Mapping, Sequence
 
-import yaml
+from rclpy.parameter import (
+    get_parameter_value, parameter_dict_from_yaml_file, parameter_value_to_python,
+)
 
 from .core.maneuvers import build_problem, MANEUVERS
 from .core.plan_contract import PlanContract
 from .core.planner import PlanResult, SearchSettings
 from .core.problem import ManeuverProblem
+from .param_files import is_shared_section, read_sections, unknown_name_reason
 from .ros_common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
 from .ros_params import ConfigurationError, ParamSpec
 
@@ -78,6 +82,39 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
 )
 
 
+# The node's own parameters besides those of the plan (the offline tools take only those).
+PLANNER_NODE_SPECS = PLANNER_SPECS + (
+    ParamSpec('plan_on_start', True,
+              'Plan once at start-up (with start_from measured: on the first state)'),
+    ParamSpec('plan_file', '',
+              'Write the figures of each published plan (plan.json content) to this file; '
+              'empty: none'),
+    ParamSpec('failure_file', '',
+              'Write the status and reason of each plan that was not published (JSON) to '
+              'this file; empty: none'),
+    ParamSpec('start_from', 'config',
+              'Plan from the configured start (config) or the latest formation/state '
+              '(measured)', choices=('config', 'measured')),
+    ParamSpec('start_time_s', 0.0,
+              'Simulated time at which a plan from the configured start begins, stamped on '
+              'the plan. 0 stamps zero: the controller starts the plan at the next state it '
+              'gets, so a controller restarted mid-maneuver would start it again. '
+              '(start_from measured stamps the measured state.)', 's', low=0.0, high=1e9),
+    ParamSpec('replan_period_s', 0.0,
+              'Simulated time from the start of each plan to its replan from the measured '
+              'state (0: no replanning)', 's', low=0.0, high=1e9),
+    ParamSpec('replan_min_horizon_s', 600.0,
+              'No replan is scheduled that would leave less of the plan than this; the '
+              'last plan is then flown to its end', 's', low=0.0, high=1e9),
+    ParamSpec('replan_max_wall_time_s', 10.0,
+              'IPOPT wall-time limit of a replan (a waiting flight waits this long at most '
+              'before the remainder of the plan in force is sent instead)', 's',
+              low=1e-4, high=86400.0),
+    ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
+              low=0.05, high=60.0),
+)
+
+
 def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, SearchSettings]:
     """Return the problem and search settings a set of planner parameter values asks for."""
     scaling = scaling_from(values)
@@ -102,17 +139,6 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
     return build_problem(config), settings
 
 
-def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    flat = {}
-    for key, value in tree.items():
-        name = f'{prefix}{key}'
-        if isinstance(value, Mapping):
-            flat.update(_flatten(value, name + '.'))
-        else:
-            flat[name] = value
-    return flat
-
-
 def _coerce(spec: ParamSpec, value: Any, where: str) -> Any:
     """Apply ROS typing rules: a double needs a decimal point, arrays hold doubles."""
     kind = type(spec.default)
@@ -130,9 +156,25 @@ def _coerce(spec: ParamSpec, value: Any, where: str) -> Any:
     return value
 
 
+def _section_values(path: str, section: str) -> dict[str, Any]:
+    """Return one section of a parameter file as rclpy parses it (names dotted)."""
+    try:
+        messages = parameter_dict_from_yaml_file(path, target_nodes=[section])
+    except (RuntimeError, TypeError, ValueError) as exc:  # rclpy's refusals of bad entries
+        raise ConfigurationError(f'{path} [{section}]: {exc}') from exc
+    values = {}
+    for name, message in messages.items():
+        value = parameter_value_to_python(message.value)
+        values[name] = list(value) if isinstance(value, (list, tuple, array.array)) else value
+    return values
+
+
 def load_planner_values(path: str, overrides: Sequence[str] = (),
                         node: str = 'planner') -> dict[str, Any]:
     """Read, merge (``/**`` then the node's section, then overrides) and validate.
+
+    The file is parsed by rclpy, as the planner node would be given it. Entries of the
+    shared section that the planner does not declare are left to the other nodes.
 
     Parameters
     ----------
@@ -140,32 +182,42 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
         ROS parameter file.
     overrides : sequence of str
         ``name:=value`` strings (YAML values, as on the ros2 command line).
+    node : str
+        The section to read besides the shared one.
 
     Raises
     ------
     ConfigurationError
-        For an unreadable file, unknown or mistyped names, or invalid values.
+        For an unreadable file, a name of the node's section that the planner node does
+        not declare, an override that names no planner parameter, or an invalid value.
     """
     try:
-        with open(path, encoding='utf-8') as f:
-            document = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigurationError(f'cannot read parameter file {path}: {exc}') from exc
-    if not isinstance(document, Mapping):
-        raise ConfigurationError(f'{path}: not a ROS parameter file')
+        sections = read_sections(path)
+    except ValueError as exc:
+        raise ConfigurationError(str(exc)) from exc
     specs = {s.name: s for s in PLANNER_SPECS}
+    node_names = {s.name for s in PLANNER_NODE_SPECS} | {'use_sim_time'}
     values = {s.name: s.default for s in PLANNER_SPECS}
-    for section in ('/**', node, '/' + node):
-        params = (document.get(section) or {}).get('ros__parameters', {})
-        for name, value in _flatten(params).items():
-            if name in specs:
-                values[name] = _coerce(specs[name], value, f'{path} [{section}] ')
+    for section in sections:
+        shared = is_shared_section(section)
+        if not shared and section.lstrip('/') != node:
+            continue
+        given = _section_values(path, section)
+        unknown = set(given) - node_names
+        if unknown and not shared:
+            raise ConfigurationError(unknown_name_reason(
+                node, unknown, node_names, f'section {section!r} of {path}'))
+        for name in given.keys() & specs.keys():
+            values[name] = _coerce(specs[name], given[name], f'{path} [{section}] ')
     for rule in overrides:
         name, sep, text = rule.partition(':=')
         if not sep or name not in specs:
             raise ConfigurationError(
                 f'override {rule!r}: expected name:=value with a planner parameter name')
-        values[name] = _coerce(specs[name], yaml.safe_load(text), 'override ')
+        values[name] = _coerce(
+            specs[name], parameter_value_to_python(get_parameter_value(text)), 'override ')
+        if isinstance(values[name], (tuple, array.array)):
+            values[name] = list(values[name])
     errors = [f'{n}: {r}' for n, r in ((n, specs[n].validate(v)) for n, v in values.items())
               if r]
     if errors:

@@ -39,43 +39,16 @@ from .core.problem import Boundary
 from .core.replanning import remainder, Replanner, ReplanSchedule
 from .core.state import boundary_from_state
 from .json_file import write_json
-from .planner_config import plan_contract, plan_record, PLANNER_SPECS, problem_and_settings
+from .planner_config import (
+    plan_contract, plan_record, PLANNER_NODE_SPECS, problem_and_settings,
+)
 from .ros_common import (
     Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
     REFERENCE_TOPIC, scaling_from, seconds, stamp, STATE_TOPIC, StateMessageError,
     STREAM_QOS,
 )
 from .ros_main import ManagedNode, run
-from .ros_params import ParameterSet, ParamSpec
-
-NODE_SPECS = PLANNER_SPECS + (
-    ParamSpec('plan_on_start', True,
-              'Plan once at start-up (with start_from measured: on the first state)'),
-    ParamSpec('plan_file', '',
-              'Write the figures of each published plan (plan.json content) to this file; '
-              'empty: none'),
-    ParamSpec('start_from', 'config',
-              'Plan from the configured start (config) or the latest formation/state '
-              '(measured)', choices=('config', 'measured')),
-    ParamSpec('start_time_s', 0.0,
-              'Simulated time at which a plan from the configured start begins, stamped on '
-              'the plan. 0 stamps zero: the controller starts the plan at the next state it '
-              'gets, so a controller restarted mid-maneuver would start it again. '
-              '(start_from measured stamps the measured state.)', 's', low=0.0, high=1e9),
-    ParamSpec('replan_period_s', 0.0,
-              'Simulated time from the start of each plan to its replan from the measured '
-              'state (0: no replanning)', 's', low=0.0, high=1e9),
-    ParamSpec('replan_min_horizon_s', 600.0,
-              'No replan is scheduled that would leave less of the plan than this; the '
-              'last plan is then flown to its end', 's', low=0.0, high=1e9),
-    ParamSpec('replan_max_wall_time_s', 10.0,
-              'IPOPT wall-time limit of a replan (a waiting flight waits this long at most '
-              'before the remainder of the plan in force is sent instead)', 's',
-              low=1e-4, high=86400.0),
-    ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
-              low=0.05, high=60.0),
-)
-
+from .ros_params import ParameterSet
 
 @dataclass
 class PlanInForce:
@@ -136,7 +109,7 @@ class PlannerNode(ManagedNode):
     def __init__(self, **kwargs) -> None:
         super().__init__('planner', **kwargs)
         # The cross-check refuses a maneuver that cannot be posed, at start-up and later.
-        self.params = ParameterSet(self, NODE_SPECS, on_change=self._on_params,
+        self.params = ParameterSet(self, PLANNER_NODE_SPECS, on_change=self._on_params,
                                    cross_check=_problem_reason)
         self.scaling = scaling_from(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
@@ -156,6 +129,7 @@ class PlannerNode(ManagedNode):
         self.in_force: PlanInForce | None = None
         self._replanner: Replanner | None = None
         self._record: dict | None = None
+        self._failures: list[dict] = []
         self._worker: threading.Thread | None = None
         self._busy = False
         self._lock = threading.Lock()
@@ -246,6 +220,7 @@ class PlannerNode(ManagedNode):
             result = self._planner.plan(problem, progress)
         except Exception as exc:  # a planner bug must not take the node down
             self.diagnostics.error(f'planning crashed: {exc!r}')
+            self._write_failure_file(values, problem.name, 'crashed', repr(exc))
             self._busy = False
             self.plans['failed'] += 1
             return
@@ -253,6 +228,7 @@ class PlannerNode(ManagedNode):
             self.diagnostics.error(
                 f'plan {problem.name} not published: {result.status}: {result.message}; '
                 'the last good plan stays in force')
+            self._write_failure_file(values, problem.name, result.status, result.message)
             self._busy = False
             self.plans['failed'] += 1
             return
@@ -363,6 +339,19 @@ class PlannerNode(ManagedNode):
             write_json(path, self._record)
         except OSError as exc:
             self.diagnostics.error(f'plan_file: cannot write {path}: {exc}')
+
+    def _write_failure_file(self, values: dict, name: str, status: str, message: str) -> None:
+        # A record that readers (the flight supervisor) can act on without parsing the log.
+        path = values['failure_file']
+        if not path:
+            return
+        self._failures.append({'problem': name, 'status': status,
+                                         'message': message, 'published': False})
+        try:
+            write_json(path, {'failures': self._failures,
+                              'plan_in_force': self.last_good is not None})
+        except OSError as exc:
+            self.diagnostics.error(f'failure_file: cannot write {path}: {exc}')
 
     # ------------------------------------------------------------------ reporting
     def _publish_diagnostics(self) -> None:

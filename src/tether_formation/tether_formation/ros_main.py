@@ -13,7 +13,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from .ros_common import make_executor
-from .ros_params import ConfigurationError
+from .ros_params import ConfigurationError, set_command_line
 
 
 def _first_line(exc: Exception) -> str:
@@ -50,6 +50,7 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
     Returns the process exit status: the node's own, 0 after Ctrl-C or SIGTERM, 2 when a
     parameter is invalid at start-up.
     """
+    set_command_line(args)
     try:
         rclpy.init(args=args)
     except Exception as exc:  # rcl reports a malformed command line or params file here

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import sys
 from typing import Any, Callable, Iterable, Sequence
 
 from rcl_interfaces.msg import (
@@ -17,6 +18,17 @@ from rcl_interfaces.msg import (
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from .param_files import shared_names, unknown_name_reason
+
+# The command line rclpy was initialised with (ros_main.run sets it; sys.argv otherwise).
+_command_line: list[str] | None = None
+
+
+def set_command_line(argv: Sequence[str] | None) -> None:
+    """Record the command line rclpy is initialised with, for the unknown-name check."""
+    global _command_line
+    _command_line = None if argv is None else list(argv)
 
 
 _TYPE_NAMES = {
@@ -217,11 +229,25 @@ class ParameterSet:
             reason = cross_check(self.values())
             if reason:
                 errors.append(reason)
+        unknown = self._unknown_overrides()
+        if unknown:
+            errors.append(unknown_name_reason(
+                node.get_name(), unknown, self.specs, 'its own parameter-file section or '
+                'a node:name:=value override'))
         if errors:
             raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
         node.add_pre_set_parameters_callback(self._report_descriptor_refusals)
         node.add_on_set_parameters_callback(self._validate_request)
         node.add_post_set_parameters_callback(self._applied)
+
+    def _unknown_overrides(self) -> list[str]:
+        # rclpy keeps every start-up override aimed at this node, shared or not, in
+        # _parameter_overrides (it has no public accessor); the shared ones are recovered
+        # from the command line.
+        overrides = getattr(self._node, '_parameter_overrides', {})
+        shared = shared_names(sys.argv if _command_line is None else _command_line)
+        return sorted(n for n in overrides
+                      if n not in shared and not self._node.has_parameter(n))
 
     def value(self, name: str) -> Any:
         """Return the current value of a declared parameter (cached: hot paths read it)."""

@@ -9,21 +9,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..fault_relay_node import RELAY_SPECS
-from ..planner_node import NODE_SPECS as PLANNER_NODE_SPECS
-from ..recorder_node import RECORDER_SPECS
+from ..node_schemas import EXECUTABLE_SPECS
 from ..ros_common import FORMATION_SPECS, LAW_SPECS
 from ..ros_params import markdown_table
-from ..simulator_node import SIMULATOR_SPECS
-from ..tension_controller_node import CONTROLLER_SPECS
-
-NODES = (
-    ('simulator', SIMULATOR_SPECS),
-    ('tension_controller', CONTROLLER_SPECS),
-    ('planner', PLANNER_NODE_SPECS),
-    ('recorder', RECORDER_SPECS),
-    ('fault_relay', RELAY_SPECS),
-)
 BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 
 
@@ -36,7 +24,7 @@ def render() -> str:
              'Shared by the tension controller, which flies plans with them, and the '
              'planner, which makes and validates plans for them (put them under `/**:` too):',
              '', markdown_table(LAW_SPECS)]
-    for name, specs in NODES:
+    for name, specs in EXECUTABLE_SPECS.items():
         own = [s for s in specs if s.name not in shared]
         parts += ['', f'`{name}`:', '', markdown_table(own)]
     return '\n'.join(parts) + '\n'

@@ -1,0 +1,199 @@
+"""Which nodes a flight starts, with which parameters: the overrides file and its checks.
+
+Each override is written into the section of every node it applies to, because
+node-specific entries win over shared ones in ROS parameter files. Every name is checked
+against the schema of the node it is aimed at before anything starts, so a misspelt
+parameter stops the flight with the names that do exist instead of flying without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import difflib
+import os
+import subprocess
+from typing import Any
+
+import yaml
+
+from ..node_schemas import declared_names
+from ..param_files import is_shared_section, read_sections, unknown_name_reason
+from .options import FlightOptions, UsageError
+
+
+@dataclass(frozen=True)
+class NodeLaunch:
+    """One node of a flight: its name, executable and name remappings."""
+
+    name: str
+    executable: str
+    remaps: tuple[str, ...] = ()
+
+    def ros_arguments(self) -> list[str]:
+        """Return the ``-r`` arguments of its remappings."""
+        args: list[str] = []
+        for rule in self.remaps:
+            args += ['-r', rule]
+        return args
+
+
+# The order nodes start in: the listeners first, the simulator (which starts the run once
+# they all listen) last.
+_STATE_RELAY = NodeLaunch('state_relay', 'fault_relay', (
+    '__node:=state_relay', 'input:=formation/state', 'output:=relayed/formation/state'))
+_COMMAND_RELAY = NodeLaunch('command_relay', 'fault_relay', (
+    '__node:=command_relay', 'input:=relayed/formation/tension_cmd',
+    'output:=formation/tension_cmd'))
+# The simulator first, so that no new step starts while the others flush their records.
+STOP_ORDER = ('simulator', 'tension_controller', 'planner', 'recorder', 'state_relay',
+              'command_relay')
+
+
+def maneuver_of(config: str) -> str:
+    """Return the maneuver a parameter file plans ('' when it has no planner section).
+
+    Raises
+    ------
+    UsageError
+        If the file is not a readable ROS parameter file.
+    """
+    try:
+        sections = read_sections(config)
+    except ValueError as exc:
+        raise UsageError(f"CONFIG '{config}' is not a readable YAML parameter file: "
+                         f'{exc}') from exc
+    for key in ('planner', '/planner'):
+        if key in sections:
+            return str(sections[key].get('maneuver', 'spin_up'))
+    return ''
+
+
+def flight_nodes(maneuver: str, relay: bool) -> list[NodeLaunch]:
+    """Return the nodes of a flight in start order."""
+    nodes = [NodeLaunch('recorder', 'recorder')]
+    if maneuver:
+        nodes.append(NodeLaunch('planner', 'planner'))
+    controller = ('formation/state:=relayed/formation/state',
+                  'formation/tension_cmd:=relayed/formation/tension_cmd') if relay else ()
+    nodes += [NodeLaunch('tension_controller', 'tension_controller', controller),
+              NodeLaunch('simulator', 'simulator')]
+    return ([_STATE_RELAY, _COMMAND_RELAY] if relay else []) + nodes
+
+
+def _yaml_value(override) -> Any:
+    try:
+        return yaml.safe_load(override.text)
+    except yaml.YAMLError as exc:
+        raise UsageError(f"override '{override}': the value is not YAML: {exc}") from exc
+
+
+def run_parameters(options: FlightOptions, maneuver: str,
+                   nodes: list[NodeLaunch]) -> dict[str, dict[str, Any]]:
+    """Return ``node -> {name: value}``: what the flight sets, then the user's overrides.
+
+    Raises
+    ------
+    UsageError
+        If an override names a node that is not in the flight, or a parameter that the
+        node it is aimed at (or, untargeted, every node) does not declare.
+    """
+    names = [n.name for n in nodes]
+    listeners = len([n for n in nodes if n.executable != 'fault_relay']) - 1
+    values: dict[str, dict[str, Any]] = {n: {} for n in names}
+    values['recorder']['output_dir'] = options.out
+    values['simulator']['start_after_subscribers'] = listeners
+    if maneuver:
+        from_plan = options.start == 'plan'
+        values['planner'].update({
+            'plan_file': os.path.join(options.out, 'plan.json'),
+            'failure_file': os.path.join(options.out, 'plan_failure.json'),
+            'start_from': 'config' if from_plan else 'measured'})
+        values['simulator'].update({'stop_after_plan': True,
+                                    'initial.source': 'plan' if from_plan else 'config'})
+        values['tension_controller']['wait_for_plan'] = True
+    executables = {n.name: n.executable for n in nodes}
+    for override in options.overrides:
+        value = _yaml_value(override)
+        if override.node is not None:
+            if override.node not in values:
+                raise UsageError(f"override '{override}' names unknown node "
+                                 f"'{override.node}' (one of: {' '.join(names)})")
+            declared = declared_names(executables[override.node])
+            if override.name not in declared:
+                raise UsageError(unknown_name_reason(
+                    override.node, [override.name], declared, f"override '{override}'"))
+            values[override.node][override.name] = value
+            continue
+        targets = [n for n in names if override.name in declared_names(executables[n])]
+        if not targets:
+            every = set().union(*(declared_names(e) for e in executables.values()))
+            near = difflib.get_close_matches(override.name, sorted(every), n=3)
+            hint = f' (did you mean {", ".join(near)}?)' if near else ''
+            raise UsageError(f"override '{override}': no node of this flight "
+                             f"({' '.join(names)}) declares {override.name!r}{hint}")
+        for node in targets:
+            values[node][override.name] = value
+    return values
+
+
+def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
+    """Check a parameter file's names against the flight's nodes.
+
+    Returns the warnings (sections that name no node of the flight).
+
+    Raises
+    ------
+    UsageError
+        If a node's own section names a parameter that node does not declare, or a shared
+        entry names one that no node of the flight declares.
+    """
+    sections = read_sections(config)
+    executables = {n.name: n.executable for n in nodes}
+    # A relay's section may exist in a file flown without --relay: check it as a relay.
+    executables.setdefault('state_relay', 'fault_relay')
+    executables.setdefault('command_relay', 'fault_relay')
+    warnings = []
+    everyone = frozenset().union(*(declared_names(e) for e in executables.values()))
+    for key, params in sections.items():
+        node = key.strip('/')
+        if is_shared_section(key):
+            unknown = set(params) - everyone
+            if unknown:
+                raise UsageError(f'{config}: the shared section {key!r} sets '
+                                 f'{", ".join(sorted(unknown))}, which no node declares')
+        elif node in executables:
+            declared = declared_names(executables[node])
+            unknown = set(params) - declared
+            if unknown:
+                raise UsageError(unknown_name_reason(
+                    node, unknown, declared, f'its section of {config}'))
+        else:
+            warnings.append(f'{config}: section {key!r} names no node of this flight '
+                            f'({" ".join(executables)}); its entries are not used')
+    return warnings
+
+
+def write_overrides(path: str, config: str, values: dict[str, dict[str, Any]]) -> None:
+    """Write the overrides parameter file (sections with no entries are left out)."""
+    document = {node: {'ros__parameters': params} for node, params in values.items()
+                if params}
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(f'# Written by the flight supervisor: command-line overrides of '
+                f'{os.path.basename(config)}.\n')
+        yaml.safe_dump(document, f, default_flow_style=None, sort_keys=False)
+
+
+def check_netns(netns: dict[str, str], nodes: list[NodeLaunch]) -> None:
+    """Refuse a network namespace for a node not in the flight, or one that does not exist."""
+    names = [n.name for n in nodes]
+    for node, namespace in netns.items():
+        if node not in names:
+            raise UsageError(f"--netns names unknown node '{node}' (one of: {' '.join(names)})")
+        try:
+            found = subprocess.run(['ip', 'netns', 'exec', namespace, 'true'],
+                                   capture_output=True, check=False).returncode == 0
+        except OSError:  # no ip command
+            found = False
+        if not found:
+            raise UsageError(f'--netns {node}={namespace}: no such network namespace '
+                             '(or not root)')

@@ -1,0 +1,124 @@
+"""ROS parameter files and ``--ros-args`` overrides: which names are shared, which unknown.
+
+A parameter file has one section per node name and a shared ``/**`` section. rclpy
+silently ignores an entry that names no declared parameter, so a misspelt name would fly
+as if it had not been written. The nodes and the flight supervisor refuse such an entry
+when it is aimed at one node (its own section, a ``node:name:=value`` override); shared
+entries stay shared, since each node takes only the names it declares.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+
+def is_shared_section(key: str) -> bool:
+    """Tell whether a parameter-file section applies to any node (``/**``, ``/ns/*``)."""
+    return key.rstrip('/').rsplit('/', 1)[-1] in ('*', '**')
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Return the dotted parameter names and values of a nested ``ros__parameters`` tree."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def read_sections(path: str) -> dict[str, dict[str, Any]]:
+    """Return ``section -> {dotted name: value}`` of a ROS parameter file.
+
+    Raises
+    ------
+    ValueError
+        If the file cannot be read or is not a ROS parameter file (the message says why).
+    """
+    try:
+        with open(path, encoding='utf-8') as f:
+            document = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f'cannot read parameter file {path}: {exc}') from exc
+    if not isinstance(document, Mapping):
+        raise ValueError(f'{path}: not a ROS parameter file')
+    sections = {}
+    for key, body in document.items():
+        params = body.get('ros__parameters') if isinstance(body, Mapping) else None
+        if not isinstance(params, Mapping):
+            raise ValueError(f'{path}: section {key!r} has no ros__parameters mapping')
+        sections[str(key)] = flatten(params)
+    return sections
+
+
+def _ros_args(argv: Sequence[str]) -> list[tuple[str, str]]:
+    """Return the (flag, value) pairs of ``--params-file`` and ``-p`` in ``--ros-args``."""
+    pairs = []
+    inside = False
+    items = list(argv)
+    i = 0
+    while i < len(items):
+        arg = items[i]
+        if arg == '--ros-args':
+            inside = True
+        elif arg == '--':
+            inside = False
+        elif inside and arg in ('--params-file', '-p', '--param') and i + 1 < len(items):
+            pairs.append((arg, items[i + 1]))
+            i += 1
+        i += 1
+    return pairs
+
+
+def shared_names(argv: Sequence[str]) -> set[str]:
+    """Return the parameter names a command line sets for every node.
+
+    Those are the entries of the shared sections of its parameter files and the
+    ``-p name:=value`` overrides that name no node. An unreadable file contributes
+    nothing: rcl has refused it already.
+    """
+    names: set[str] = set()
+    for flag, value in _ros_args(argv):
+        if flag == '--params-file':
+            try:
+                sections = read_sections(value)
+            except ValueError:
+                continue
+            for key, params in sections.items():
+                if is_shared_section(key):
+                    names.update(params)
+        else:
+            rule = value.partition(':=')[0]
+            if ':' not in rule:
+                names.add(rule)
+    return names
+
+
+def unknown_name_reason(node: str, unknown: Iterable[str], declared: Iterable[str],
+                        where: str) -> str:
+    """Return the refusal of parameter names that ``node`` does not declare.
+
+    Parameters
+    ----------
+    node : str
+        The node's name.
+    unknown : iterable of str
+        The names it does not declare.
+    declared : iterable of str
+        The names it does declare (listed, nearest matches first).
+    where : str
+        Where the names were given, e.g. ``'its section of config/deploy.yaml'``.
+    """
+    known = sorted(declared)
+    parts = []
+    for name in sorted(unknown):
+        near = difflib.get_close_matches(name, known, n=3)
+        hint = f' (did you mean {", ".join(near)}?)' if near else ''
+        parts.append(f'{name!r}{hint}')
+    return (f'{node} declares no parameter {", ".join(parts)} given in {where}; its '
+            f'parameters are: {", ".join(known)}')
