@@ -50,6 +50,7 @@ from .ros_common import (
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet
 
+
 @dataclass
 class PlanInForce:
     """The published plan the next replan starts from.
@@ -345,8 +346,7 @@ class PlannerNode(ManagedNode):
         path = values['failure_file']
         if not path:
             return
-        self._failures.append({'problem': name, 'status': status,
-                                         'message': message, 'published': False})
+        self._failures.append({'problem': name, 'status': status, 'message': message})
         try:
             write_json(path, {'failures': self._failures,
                               'plan_in_force': self.last_good is not None})

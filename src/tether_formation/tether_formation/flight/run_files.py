@@ -16,9 +16,9 @@ from typing import Any
 
 import yaml
 
+from .options import FlightOptions, UsageError
 from ..node_schemas import declared_names
 from ..param_files import is_shared_section, read_sections, unknown_name_reason
-from .options import FlightOptions, UsageError
 
 
 @dataclass(frozen=True)
