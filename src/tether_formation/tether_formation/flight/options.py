@@ -9,7 +9,7 @@ import re
 START_MODES = ('plan', 'measured')
 _OVERRIDE = re.compile(r'^(?:(?P<node>[a-z_]+):)?(?P<name>[A-Za-z_][A-Za-z0-9_.]*):=(?P<text>.+)$')
 _NETNS = re.compile(r'^(?P<node>[a-z_]+)=(?P<ns>[A-Za-z0-9_.-]+)$')
-_NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
+_NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*/?$')
 
 
 class UsageError(ValueError):

@@ -28,6 +28,8 @@ from .run_files import (
 # watches.
 _ECHOED = ('planner', 'simulator')
 _POLL_S = 0.2
+# How long the recorder may take to record the final state after the simulator exits.
+RECORDER_END_WAIT_S = 10.0
 EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 1, 2, 124, 130
 
 
@@ -211,8 +213,9 @@ class Flight:
                            f"published: {last['status']}: {last['message']}")
 
     def _finish(self, sim_status: int) -> int:
-        recorder = self.processes['recorder']
-        recorder.wait(10.0)  # it stops by itself once it has the simulator's final state
+        if sim_status != EXIT_USAGE:
+            # The recorder stops by itself once it has the simulator's final state.
+            self.processes['recorder'].wait(RECORDER_END_WAIT_S)
         self._stop([n for n in STOP_ORDER if n != 'simulator'])
         if sim_status == EXIT_USAGE:
             self._say('run_maneuver.sh: the simulator rejected its parameters:', self.stderr)
