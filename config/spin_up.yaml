@@ -18,6 +18,9 @@
     k1: 100.0
     k2: 10.0
     libration_feedback: lqr
+    # Simulated time between states: the simulator steps with it, the planner samples
+    # and validates its plans with it.
+    control_period_s: 1.0
 
 planner:
   ros__parameters:
@@ -32,7 +35,6 @@ planner:
       tau_f_guess: 1.5
       coarse_intervals: 40
     validation:
-      control_period_s: 1.0
       tolerance: 0.02
 
 # How scripts/run_maneuver.sh flies this file: the plan, then station keeping for
@@ -47,7 +49,6 @@ simulator:
       spin_rates: [1.0, 1.0]
       lengths: [1.0, 1.0]
       length_rates: [0.0, 0.0]
-    control_period_s: 1.0
     mode: lockstep
     # A quarter orbit at 500 km.
     settle_time_s: 1419.0

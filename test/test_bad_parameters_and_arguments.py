@@ -203,6 +203,11 @@ OFFLINE_CASES = [
      'n_intervals: 2 is below the minimum'),
     ('planner:\n  ros__parameters:\n    maneuver: deploy\n', ['intervals:=200'],
      "override 'intervals:=200'"),
+    ('planner:\n  ros__parameters:\n    maneuver: deploy\n    n_intervls: 50\n', [],
+     "planner declares no parameter 'n_intervls' (did you mean n_intervals"),
+    ('/**:\n  ros__parameters:\n    tension_min: 0.0\n'
+     'planner:\n  ros__parameters:\n    maneuver: deploy\n', ['n_intervals:=2'],
+     'n_intervals: 2 is below the minimum'),  # a shared entry of another node is fine
 ]
 
 

@@ -95,6 +95,23 @@ def test_bad_startup_parameters_name_the_parameter(tmp_path, override, reason):
         SimulatorNode(cli_args=params_args(STATION_KEEPING, bad))
 
 
+def test_undeclared_names_aimed_at_a_node_are_refused_and_shared_ones_are_not(tmp_path):
+    # A shared entry another node declares is fine; the node's own misspelt one is not.
+    shared = write_params(str(tmp_path / 'shared.yaml'), {'/**': {'k1': 50.0}})
+    node = SimulatorNode(cli_args=params_args(STATION_KEEPING, shared))
+    node.destroy_node()
+    bad = write_params(str(tmp_path / 'bad.yaml'), {'simulator': {'end_tme_s': 5.0}})
+    with pytest.raises(ConfigurationError,
+                       match=r"simulator declares no parameter 'end_tme_s' \(did you mean "
+                             r'end_time_s'):
+        SimulatorNode(cli_args=params_args(STATION_KEEPING, bad))
+    with pytest.raises(ConfigurationError, match="no parameter 'bogus'"):
+        SimulatorNode(cli_args=[*params_args(STATION_KEEPING), '-p', 'simulator:bogus:=1.0'])
+    with pytest.raises(ConfigurationError, match="no parameter 'typo'"):
+        SimulatorNode(cli_args=params_args(STATION_KEEPING),
+                      parameter_overrides=[Parameter('typo', value=1.0)])
+
+
 def test_controller_answers_a_state_with_eq22_in_newtons(controller):
     sent = []
     controller.cmd_pub.publish = lambda msg: sent.append(

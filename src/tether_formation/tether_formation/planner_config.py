@@ -73,9 +73,10 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               low=0.1, high=86400.0),
     ParamSpec('search.max_iter', 3000, 'IPOPT iteration limit per solve', '',
               low=1, high=100000),
-    ParamSpec('validation.control_period_s', 1.0,
+    ParamSpec('control_period_s', 1.0,
               'Control period the plan is sampled on (commanded lengths and reference) and '
-              'validated with (match the simulator)', 's', low=1e-3, high=600.0),
+              "validated with: the simulator's control_period_s (state it once, under "
+              '/**)', 's', low=1e-3, high=600.0),
     ParamSpec('validation.tolerance', 0.02,
               'Largest accepted state difference between flown and collocated plans',
               'nondimensional', low=1e-9, high=10.0),
@@ -133,7 +134,7 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
         workers=values['search.workers'], tau_f_guess=values['search.tau_f_guess'],
         k1=values['k1'], k2=values['k2'], feedback=values['libration_feedback'],
         lqr_weights=weights_from(values),
-        control_period=scaling.to_tau(values['validation.control_period_s']),
+        control_period=scaling.to_tau(values['control_period_s']),
         validation_tolerance=values['validation.tolerance'],
         max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'])
     return build_problem(config), settings
@@ -231,7 +232,7 @@ def plan_contract(result: PlanResult, values: Mapping[str, Any], start_time_s: f
     eq22 = result.validation_eq22
     return PlanContract(
         start_time_s=start_time_s, k1=values['k1'], k2=values['k2'],
-        control_period_s=values['validation.control_period_s'],
+        control_period_s=values['control_period_s'],
         libration_feedback=values['libration_feedback'], weights=weights_from(values),
         validation_error=result.validation.max_state_error,
         validation_error_eq22=eq22.max_state_error if eq22 is not None else math.nan,
@@ -249,6 +250,6 @@ def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]
         'k1': values['k1'], 'k2': values['k2'],
         'libration_feedback': values['libration_feedback'],
         'lqr_weights': dataclasses.asdict(weights_from(values)),
-        'control_period_s': values['validation.control_period_s']}
+        'control_period_s': values['control_period_s']}
     record['parameters'] = dict(values)
     return record

@@ -36,6 +36,12 @@ class ManagedNode(Node):
 
     exit_code: int | None = None
 
+    def __init__(self, node_name: str, **kwargs) -> None:
+        # rclpy does not keep a node's own command line; ParameterSet needs it to tell
+        # shared parameter-file entries from ones aimed at this node.
+        self.cli_args: list[str] = list(kwargs.get('cli_args') or [])
+        super().__init__(node_name, **kwargs)
+
     def request_exit(self, code: int) -> None:
         """Leave the spin loop with ``code`` as the process exit status."""
         self.exit_code = code

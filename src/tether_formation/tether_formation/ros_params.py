@@ -246,6 +246,7 @@ class ParameterSet:
         # from the command line.
         overrides = getattr(self._node, '_parameter_overrides', {})
         shared = shared_names(sys.argv if _command_line is None else _command_line)
+        shared |= shared_names(['--ros-args', *getattr(self._node, 'cli_args', [])])
         return sorted(n for n in overrides
                       if n not in shared and not self._node.has_parameter(n))
 
