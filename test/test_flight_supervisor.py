@@ -16,14 +16,13 @@ import textwrap
 import time
 
 import pytest
-import yaml
-
 from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
     check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters, write_overrides,
 )
 from tether_formation.param_files import shared_names
+import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_DIR = os.path.join(ROOT, 'config')
@@ -140,7 +139,7 @@ def test_argument_errors_name_the_argument():
 
 
 # ------------------------------------------------------------------ stopping processes
-_SLOW_STOPPER = textwrap.dedent('''
+_SLOW_STOPPER = textwrap.dedent("""
     import os, signal, sys, time
     marker, delay, obey = sys.argv[1], float(sys.argv[2]), sys.argv[3] == 'obey'
     def on_int(signum, frame):
@@ -158,7 +157,7 @@ _SLOW_STOPPER = textwrap.dedent('''
     open(marker + '.ready', 'w').close()
     while True:
         time.sleep(0.05)
-''')
+""")
 
 
 def _child(tmp_path, name: str, delay: float, obey: bool) -> NodeProcess:
@@ -192,9 +191,9 @@ def test_stop_interrupts_every_node_first_then_kills_the_one_that_ignores_it(tmp
 
 
 # ------------------------------------------------------------------ whole flights, stand-ins
-_STAND_IN = textwrap.dedent('''\
+_STAND_IN = textwrap.dedent("""\
     #!{python}
-    """Plays one node of a flight for the supervisor tests; STAND_IN_CASE says which part."""
+    # Plays one node of a flight for the supervisor tests; STAND_IN_CASE says which part.
     import json, os, signal, sys, time
     import yaml
     name = os.path.basename(sys.argv[0])
@@ -242,12 +241,12 @@ _STAND_IN = textwrap.dedent('''\
         sys.exit(0)
     while True:
         time.sleep(0.05)
-''')
+""")
 
 
 @pytest.fixture
 def stand_ins(tmp_path):
-    """An install prefix whose executables are stand-ins."""
+    """Return an install prefix whose executables are stand-ins."""
     prefix = tmp_path / 'prefix'
     exe_dir = prefix / 'lib' / 'tether_formation'
     exe_dir.mkdir(parents=True)
@@ -302,8 +301,8 @@ def _assert_all_stopped(out: str) -> None:
     ('bad_parameters', [STATION_KEEPING], 2, '[FATAL] invalid parameters: mode: a stand-in'),
     ('hangs', [STATION_KEEPING, '--timeout', '1'], 124, 'run exceeded --timeout 1 s'),
 ])
-def test_each_failure_has_its_exit_status_and_stops_every_node(stand_ins, tmp_path, case,
-                                                                argv, status, says):
+def test_each_failure_has_its_exit_status_and_stops_every_node(
+        stand_ins, tmp_path, case, argv, status, says):
     run, out = _fly(stand_ins, tmp_path, case, *argv)
     assert run.returncode == status, run.stdout[-2000:] + run.stderr[-2000:]
     assert says in run.stderr
