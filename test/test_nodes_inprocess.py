@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
+from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
 from tether_formation.core.state import joint_arrays
 from tether_formation.json_file import read_json
 from tether_formation.recorder_node import RecorderNode
@@ -22,6 +26,7 @@ from tether_formation.tension_controller_node import TensionControllerNode
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+SEVEN_BOUNDARY = [-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0]
 
 
 @pytest.fixture(scope='module', autouse=True)
@@ -260,6 +265,135 @@ def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
         assert node.diagnostics.level == 'ERROR'
         summary = read_json(node.write_summary())
         assert 'No space left on device' in summary['bag']['error']
+    finally:
+        node.on_shutdown()
+        node.destroy_node()
+
+
+class _Lines:
+    """A stand-in logger that keeps the error lines."""
+
+    def __init__(self) -> None:
+        self.errors: list[str] = []
+
+    def error(self, line: str) -> None:
+        self.errors.append(line)
+
+    def info(self, line: str) -> None:
+        pass
+
+    warning = info
+
+
+def _simulator(tmp_path, **values) -> SimulatorNode:
+    override = write_params(str(tmp_path / 'sim.yaml'), {'simulator': {
+        'start_after_subscribers': 0, **values}})
+    return SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
+
+
+def test_a_flood_of_bad_commands_logs_a_line_a_second_per_kind(tmp_path):
+    node = _simulator(tmp_path)
+    try:
+        lines = _Lines()
+        node.get_logger = lambda: lines
+        published = []
+        node.diagnostics._pub.publish = published.append
+        bad = [_command(0.0), _command(0.0), _command(1e6)]
+        bad[0].name[2] = 'boom'
+        bad[1].effort[1] = math.nan
+        start = time.monotonic()
+        for k in range(3000):
+            node._on_command(bad[k % 3])
+        elapsed = time.monotonic() - start
+        # Three kinds (malformed names and NaN are one kind: malformed commands).
+        assert 2 <= len(lines.errors) <= 2 * (1 + math.ceil(elapsed))
+        assert node.diagnostics.error_count == 3000
+        assert node.counts['rejected'] == 2000 and node.counts['future'] == 1000
+        node._on_diagnostics()
+        values = {kv.key: kv.value for kv in published[-1].status[0].values}
+        assert values['rejected_commands'] == '2000' and values['future_commands'] == '1000'
+        assert values['error_count'] == '3000' and 'after the current state' in \
+            values['last_error']
+        assert node.run_state == 'waiting' and node.step_index == 0
+    finally:
+        node.destroy_node()
+
+
+def _statuses(node) -> list[RunStatus]:
+    out = []
+    node.status_pub.publish = lambda msg: out.append(RunStatus.from_labelled_values(
+        [d.label for d in msg.layout.dim], list(msg.data)))
+    return out
+
+
+def test_simulator_publishes_each_change_of_its_run_on_run_status(tmp_path):
+    node = _simulator(tmp_path, end_time_s=2000003.5, start_time_s=2000000.5)
+    try:
+        sent = _statuses(node)
+        t0 = 2000000.5
+        for k in range(3):
+            node._on_command(_command(t0 + k))
+        end_ns = 2_000_003_500_000_000
+        assert sent == [RunStatus(RunState.RUNNING, EndReason.NONE, end_ns - 3 * 10**9, 0),
+                        RunStatus(RunState.FINISHED, EndReason.END_TIME, end_ns, 3)]
+    finally:
+        node.destroy_node()
+    node = _simulator(tmp_path)
+    try:
+        sent = _statuses(node)
+        node._on_command(_command(0.0, tensions_n=-1.0))
+        assert [(s.state, s.end_reason, s.stamp_ns) for s in sent] == [
+            (RunState.HALTED, EndReason.TENSION_VIOLATION, 0)]
+    finally:
+        node.destroy_node()
+
+
+def _run_status_msg(status: RunStatus) -> Float64MultiArray:
+    labels, values = status.labelled_values()
+    msg = Float64MultiArray(data=values)
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
+    return msg
+
+
+def _diag(name: str, **values: str) -> DiagnosticArray:
+    return DiagnosticArray(status=[DiagnosticStatus(
+        name=name, message='ok', values=[KeyValue(key=k, value=v) for k, v in values.items()])])
+
+
+def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
+    override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
+        'output_dir': str(tmp_path / 'out'), 'bag': {'enabled': False}}})
+    node = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
+    try:
+        exits = []
+        node.request_exit = exits.append
+        node._on_diagnostics(_diag('/tension_controller', replan_timeouts='0'))
+        node._on_diagnostics(_diag('/simulator', run_state='running', steps='2'))
+        # Malformed: refused, changes nothing.
+        bad = _run_status_msg(RunStatus(RunState.FINISHED, EndReason.END_TIME, 0, 0))
+        bad.data[0] = 17.0
+        node._on_run_status(bad)
+        assert 'run state code 17' in node.diagnostics.last_error
+        assert node.stop_deadline is None and node.run_state == 'unknown'
+        final_ns = 11_354_000_000_001
+        node._on_run_status(_run_status_msg(
+            RunStatus(RunState.FINISHED, EndReason.END_TIME, final_ns, 11354)))
+        assert node.final_stamp_ns == final_ns
+        assert node.awaited_reports == {'/tension_controller', '/simulator'}
+        x = state_from_boundary(SEVEN_BOUNDARY, 0.0)
+        node.record.add_state(final_ns, x, np.ones(3), np.zeros(3), np.zeros(3), 0.0)
+        node._check_stop()
+        assert not exits  # the last reports are not in yet
+        node._on_diagnostics(_diag('/tension_controller', replan_timeouts='1'))
+        node._check_stop()
+        assert not exits
+        node._on_diagnostics(_diag('/simulator', run_state='finished', steps='11354'))
+        node._check_stop()
+        assert exits == [0]
+        summary = read_json(node.write_summary())
+        assert summary['run_state'] == 'finished' and summary['end_reason'] == 'end_time'
+        assert summary['steps'] == 11354
+        assert summary['node_reports']['/tension_controller']['replan_timeouts'] == '1'
     finally:
         node.on_shutdown()
         node.destroy_node()

@@ -174,7 +174,7 @@ class PlannerNode(ManagedNode):
         try:
             x, _, _ = measured_state(msg, self.scaling)
         except StateMessageError as exc:
-            self.diagnostics.error(f'ignored state: {exc}')
+            self.diagnostics.error(f'ignored state: {exc}', kind='state')
             return
         self.measured = (x, msg.header.stamp)
         force = self.in_force

@@ -4,6 +4,11 @@ Records the formation topics, /clock and /diagnostics into ``<output_dir>/bag`` 
 storage, the bytes as DDS delivered them). It also matches each formation/tension_cmd
 with the state it answers and, on shutdown (Ctrl-C, SIGTERM or the end of the
 simulator's run), closes the bag and writes ``<output_dir>/summary.json``.
+
+The end of the run comes on formation/run_status (typed and latched, not parsed out of
+/diagnostics): the recorder then waits, for at most FINAL_STATE_WAIT_S, for the final
+state it names and for one more report of every node that reported lately, so that
+node_reports in the summary holds each node's counts at the end.
 """
 
 from __future__ import annotations
@@ -24,12 +29,14 @@ from visualization_msgs.msg import MarkerArray
 
 from .bag_file import BagTopic, BagWriter
 from .core import TETHER_NAMES
+from .core.run_protocol import EndReason, RunState, RunStatus
 from .core.run_record import RunRecord
 from .json_file import write_json
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, LEVELS,
-    MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, scaling_from,
-    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
+    RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -37,15 +44,20 @@ from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 # Deep queue: the recorder must not drop states when it falls briefly behind.
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE)
+# Longest wall wait after the end for the final state and the nodes' last reports, s.
 FINAL_STATE_WAIT_S = 3.0
+# A node that reported within this wall time before the end is waited for, s.
+REPORTING_NODE_S = 5.0
 
 RECORDER_SPECS = FORMATION_SPECS + (
     ParamSpec('output_dir', 'results/run', 'Directory of summary.json', read_only=True),
     ParamSpec('simulator_name', '/simulator',
-              'Fully qualified name of the simulator whose /diagnostics end the record',
+              'Fully qualified name of the simulator whose /diagnostics give the halt '
+              'reason in summary.json (the end itself comes on formation/run_status)',
               read_only=True),
     ParamSpec('stop_with_simulator', True,
-              'Exit once the simulator reports its run finished or halted'),
+              'Exit once formation/run_status says the run finished or halted (after the '
+              'final state and the last reports, at most 3 s later)'),
     ParamSpec('start_after_command_publishers', 1,
               'Subscribe to formation/state (and so count as a listener for a simulator that '
               'waits for its listeners) only once formation/tension_cmd has this many '
@@ -68,6 +80,7 @@ _RECORDED = (
     (LENGTHS_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (PLAN_INFO_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
+    (RUN_STATUS_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
     (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
     (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
     (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),
@@ -104,17 +117,23 @@ class RecorderNode(ManagedNode):
         self.scaling = scaling_from(p)
         self.record = RunRecord()
         self.run_state = 'unknown'
+        self.end_reason = EndReason.NONE
+        self.steps: int | None = None
         self.halt_reason = ''
         self.sim_values: dict[str, str] = {}
         self.final_stamp_ns: int | None = None
         self.stop_deadline: float | None = None
+        # After the end: the nodes whose next report is still awaited.
+        self.awaited_reports: set[str] = set()
+        self.report_wall: dict[str, float] = {}
         self.written = False
         self.bag: BagWriter | None = None
         self.bag_error = ''
         self.reports: dict[str, dict[str, str]] = {}
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
-        handlers = {TENSION_TOPIC: self._on_command, DIAGNOSTICS_TOPIC: self._on_diagnostics}
+        handlers = {TENSION_TOPIC: self._on_command, DIAGNOSTICS_TOPIC: self._on_diagnostics,
+                    RUN_STATUS_TOPIC: self._on_run_status}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
         # summary needs is deserialised. formation/state may have to wait (see below).
         self._state_subscribed = False
@@ -174,7 +193,7 @@ class RecorderNode(ManagedNode):
         try:
             x, position, velocity = measured_state(msg, self.scaling)
         except StateMessageError as exc:
-            self.diagnostics.error(f'ignored state: {exc}')
+            self.diagnostics.error(f'ignored state: {exc}', kind='state')
             return
         tensions = np.zeros(3)
         if len(msg.effort) == len(msg.name):
@@ -197,30 +216,62 @@ class RecorderNode(ManagedNode):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         name = self.params.value('simulator_name')
+        now = time.monotonic()
         for status in msg.status:
             self.reports[status.name] = {
                 'level': _LEVEL_NAMES.get(_level(status.level), str(status.level)),
                 'message': status.message, **{kv.key: kv.value for kv in status.values}}
+            self.report_wall[status.name] = now
             if status.name != name:
+                self.awaited_reports.discard(status.name)
                 continue
+            # For people: the reason in words (the end itself is on run_status).
             self.sim_values = {kv.key: kv.value for kv in status.values}
-            self.run_state = self.sim_values.get('run_state', self.run_state)
             self.halt_reason = self.sim_values.get('halt_reason', self.halt_reason)
-            if (self.run_state in ('finished', 'halted') and self.stop_deadline is None
-                    and self.params.value('stop_with_simulator')):
-                self.final_stamp_ns = int(round(float(self.sim_values['sim_time_s']) * 1e9))
-                self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
+            if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
+                self.awaited_reports.discard(status.name)
+
+    def _on_run_status(self, msg: Float64MultiArray) -> None:
+        try:
+            status = RunStatus.from_labelled_values([d.label for d in msg.layout.dim],
+                                                    list(msg.data))
+        except ValueError as exc:
+            self.diagnostics.error(f'rejected run_status: {exc}', kind='run_status')
+            return
+        self.run_state, self.end_reason, self.steps = \
+            status.state.value, status.end_reason, status.steps
+        if (status.state.ended and self.stop_deadline is None
+                and self.params.value('stop_with_simulator')):
+            self.final_stamp_ns = status.stamp_ns
+            self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
+            self._await_last_reports()
+
+    def _await_last_reports(self) -> None:
+        # Counters change until the end (a replan timeout in the last second, say) but
+        # /diagnostics comes once a period: wait for one report after the end from each
+        # node that reports, and the simulator's final one.
+        now = time.monotonic()
+        me = self.get_fully_qualified_name()
+        self.awaited_reports = {n for n, wall in self.report_wall.items()
+                                if n != me and now - wall < REPORTING_NODE_S}
+        if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
+            self.awaited_reports.discard(self.params.value('simulator_name'))
 
     def _check_stop(self) -> None:
         self._subscribe_to_states_when_ready()
-        # Stop once the simulator's final state is in, or after a bounded wait for it.
+        # Stop once the simulator's final state and the last reports are in, or after a
+        # bounded wait for them.
         if self.stop_deadline is None:
             return
         have_final = (self.record.last_stamp is not None
                       and self.record.last_stamp >= self.final_stamp_ns)
-        if have_final or time.monotonic() > self.stop_deadline:
+        if (have_final and not self.awaited_reports) or time.monotonic() > self.stop_deadline:
             if not have_final:
                 self.diagnostics.error("the simulator's final state never arrived")
+            elif self.awaited_reports:
+                self.get_logger().warning(
+                    'no report after the end from ' + ', '.join(sorted(self.awaited_reports))
+                    + ': their node_reports in summary.json may miss the last counts')
             self.request_exit(0)
 
     def _publish_diagnostics(self) -> None:
@@ -236,9 +287,12 @@ class RecorderNode(ManagedNode):
         os.makedirs(out_dir, exist_ok=True)
         summary = self.record.summary()
         summary['states_recorded'] = summary.pop('states')
-        if 'steps' in self.sim_values:
+        if self.steps is not None and self.end_reason != EndReason.NONE:
+            summary['steps'] = self.steps  # exact, from the run's end on run_status
+        elif 'steps' in self.sim_values:  # an interrupted run: the latest report's count
             summary['steps'] = int(self.sim_values['steps'])
         summary['run_state'] = self.run_state
+        summary['end_reason'] = self.end_reason.value
         summary['halt_reason'] = self.halt_reason
         if self.bag is not None:
             summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',

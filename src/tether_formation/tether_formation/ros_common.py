@@ -22,6 +22,7 @@ from .core import (
     TETHER_NAMES,
 )
 from .core.gain_schedule import LqrWeights
+from .core.log_throttle import LogThrottle
 from .core.tracking import FEEDBACK_MODES
 from .ros_params import ParamSpec
 
@@ -30,6 +31,7 @@ TENSION_TOPIC = 'formation/tension_cmd'
 LENGTHS_TOPIC = 'formation/commanded_lengths'
 REFERENCE_TOPIC = 'formation/reference'
 PLAN_INFO_TOPIC = 'formation/plan_info'
+RUN_STATUS_TOPIC = 'formation/run_status'
 MARKERS_TOPIC = 'formation/satellites'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
@@ -273,6 +275,9 @@ def tension_names_order(names: Sequence[str]) -> list[int]:
 
 # How long a rejected input keeps an otherwise healthy node at WARN, s (wall).
 RECENT_ERROR_S = 5.0
+# Shortest wall time between two log lines of one kind of error, s: a flood of bad input
+# logs a line a second with its count; /diagnostics keeps the exact counts.
+ERROR_LOG_PERIOD_S = 1.0
 LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
           'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
 
@@ -303,25 +308,37 @@ class Diagnostics:
         self.last_error = ''
         self.error_count = 0
         self._last_error_wall = -math.inf
+        self._throttle = LogThrottle(ERROR_LOG_PERIOD_S)
 
     def update_status(self, level: str, message: str, **values: Any) -> None:
         """Set the summary (level one of OK, WARN, ERROR, STALE) and update values."""
         self.level, self.message = level, message
         self.values.update(values)
 
-    def error(self, reason: str) -> None:
-        """Record an error, shown as last_error until the next one, and log it."""
+    def error(self, reason: str, kind: str | None = None) -> None:
+        """Record an error, shown as last_error until the next one, and log it.
+
+        Errors of one ``kind`` (default: the reason itself) are logged at most once per
+        ERROR_LOG_PERIOD_S, the line saying how many it stands for; ``error_count`` and
+        ``last_error`` take every error.
+        """
+        now = time.monotonic()
         self.last_error = reason
         self.error_count += 1
-        self._last_error_wall = time.monotonic()
-        self._node.get_logger().error(reason)
+        self._last_error_wall = now
+        line = self._throttle.offer(reason if kind is None else kind, reason, now)
+        if line is not None:
+            self._node.get_logger().error(line)
 
     def publish(self, stamp_msg: Time | None = None) -> None:
         """Publish the current status now.
 
         An OK status is raised to WARN while an error is recent (RECENT_ERROR_S), so that
-        a rejected input is visible on /diagnostics and not only in the log.
+        a rejected input is visible on /diagnostics and not only in the log. Errors
+        held back by the log limit are logged now if their period is over.
         """
+        for line in self._throttle.flush(time.monotonic()):
+            self._node.get_logger().error(line)
         level, message = self.level, self.message
         if level == 'OK' and time.monotonic() - self._last_error_wall < RECENT_ERROR_S:
             level, message = 'WARN', f'{message}; {self.last_error}'

@@ -6,6 +6,11 @@ Free-running mode integrates one control period every ``control_period_s /
 real_time_factor`` of wall time with the latest command held; once that command is older
 than ``command_timeout_s`` of simulated time the run pauses until a command answers the
 current state.
+
+The rules for commands, pauses and resends are those of
+:class:`tether_formation.core.run_protocol.RunProtocol`; this node keeps the timers and
+the I/O. Each change of the run's state (and its end, with the reason and the final
+state's stamp) goes out on the latched formation/run_status.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -25,10 +31,11 @@ from .core import (
     HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
     state_violations, tension_violations,
 )
+from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, float_array, formation_from, FORMATION_SPECS, MARKERS_TOPIC,
-    ORBITAL_FRAME, PLAN_QOS, reference_start, REFERENCE_TOPIC, stamp, stamp_ns, STATE_TOPIC,
-    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    ORBITAL_FRAME, PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp,
+    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -118,23 +125,20 @@ class SimulatorNode(ManagedNode):
             p['limits.min_length'], math.radians(p['limits.fold_margin_deg']),
             p['closed_formation'])
         self.lockstep = p['mode'] == 'lockstep'
-        self.period_ns = int(round(p['control_period_s'] * 1e9))
-        self.dt = self.scaling.to_tau(self.period_ns * 1e-9)
+        period_ns = int(round(p['control_period_s'] * 1e9))
+        self.dt = self.scaling.to_tau(period_ns * 1e-9)
         boundary = [p['initial.theta_rel_deg'], *p['initial.spin_rates'],
                     *p['initial.lengths'], *p['initial.length_rates']]
         self.x = state_from_boundary(boundary, math.radians(p['initial.theta_1_deg']))
-        self.epoch_ns = int(round(p['start_time_s'] * 1e9))
-        self.step_index = 0
         self.applied = np.zeros(3)
-        self.held: np.ndarray | None = None
-        self.last_command_ns = -1
-        self.pending = True
         self.from_plan = p['initial.source'] == 'plan'
-        self.run_state = 'waiting_for_plan' if self.from_plan else 'waiting'
+        # The run states and the rules for commands, ticks and resends.
+        self.protocol: RunProtocol[np.ndarray] = RunProtocol(
+            self.lockstep, period_ns, int(round(p['start_time_s'] * 1e9)), self.from_plan,
+            on_change=self._publish_run_status)
+        self.rejected = 0  # malformed commands and plans (the protocol counts the rest)
         self.plan_end_ns: int | None = None
         self.halt_reason = ''
-        self.counts = {'rejected': 0, 'stale': 0, 'duplicate': 0, 'future': 0, 'resends': 0,
-                       'late_command_steps': 0, 'command_timeouts': 0}
         self.next_marker_wall = 0.0
         self.next_clock_wall = 0.0
         self.next_progress = 0.1
@@ -148,6 +152,8 @@ class SimulatorNode(ManagedNode):
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        # Latched: a recorder or supervisor that joins late still learns how the run ended.
+        self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
         self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
         if self.from_plan or p['stop_after_plan']:
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
@@ -164,6 +170,7 @@ class SimulatorNode(ManagedNode):
             self.free_timer = self.create_timer(
                 p['control_period_s'] / p['real_time_factor'], self._on_free_tick, clock=steady)
 
+        self._publish_run_status(self.protocol.status())
         if not self.from_plan:
             self._start()
         end = 'settle_time_s after the plan' if p['stop_after_plan'] else \
@@ -179,7 +186,8 @@ class SimulatorNode(ManagedNode):
         self.lengths = self.model.length_state(self.x)
         initial = state_violations(self.model, self.x, self.limits)
         if initial:
-            self._halt('initial state inadmissible: ' + '; '.join(initial))
+            self._halt('initial state inadmissible: ' + '; '.join(initial),
+                       EndReason.INITIAL_STATE)
         elif self._listeners_ready():
             self._publish_state()
 
@@ -187,10 +195,11 @@ class SimulatorNode(ManagedNode):
         try:
             x0, duration_s, start_s = reference_start(msg, self.scaling)
         except StateMessageError as exc:
-            self.counts['rejected'] += 1
-            self.diagnostics.error(f'rejected plan on formation/reference: {exc}')
+            self.rejected += 1
+            self.diagnostics.error(f'rejected plan on formation/reference: {exc}',
+                                   kind='plan')
             return
-        if self.run_state in ('finished', 'halted'):
+        if self.run_state.ended:
             return
         # A plan stamped zero starts with the run (or now, if the run is under way).
         start_ns = int(round(start_s * 1e9)) if start_s > 0.0 else self.time_ns
@@ -200,11 +209,9 @@ class SimulatorNode(ManagedNode):
             self.get_logger().info(
                 f'plan of {duration_s:.1f} s starting at {start_ns * 1e-9:.3f} s; the run '
                 f'ends at {self.plan_end_ns * 1e-9:.3f} s')
-        if self.run_state == 'waiting_for_plan':
+        if self.run_state == RunState.WAITING_FOR_PLAN:
             self.x = x0
-            if start_s > 0.0:
-                self.epoch_ns = start_ns
-            self.run_state = 'waiting'
+            self.protocol.plan_arrived(start_ns if start_s > 0.0 else None)
             self.get_logger().info(
                 f'initial state from the plan: {np.round(x0, 6).tolist()}')
             self._start()
@@ -213,7 +220,34 @@ class SimulatorNode(ManagedNode):
     @property
     def time_ns(self) -> int:
         """Simulated time of the current state, ns."""
-        return self.epoch_ns + self.step_index * self.period_ns
+        return self.protocol.time_ns
+
+    @property
+    def epoch_ns(self) -> int:
+        """Simulated time of the first state, ns."""
+        return self.protocol.epoch_ns
+
+    @property
+    def step_index(self) -> int:
+        """Integration steps taken."""
+        return self.protocol.step_index
+
+    @property
+    def run_state(self) -> RunState:
+        """State of the run."""
+        return self.protocol.state
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Counters of refused commands, resends, late steps and timeouts."""
+        return {'rejected': self.rejected, **self.protocol.counts}
+
+    def _publish_run_status(self, status: RunStatus) -> None:
+        labels, values = status.labelled_values()
+        msg = Float64MultiArray(data=values)
+        msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1)
+                          for label in labels]
+        self.status_pub.publish(msg)
 
     def _end_ns(self) -> int:
         if self.params.value('stop_after_plan'):
@@ -224,7 +258,7 @@ class SimulatorNode(ManagedNode):
     def _publish_state(self) -> None:
         t = stamp(self.time_ns * 1e-9)
         now = time.monotonic()
-        final = self.run_state in ('finished', 'halted')
+        final = self.run_state.ended
         if now >= self.next_clock_wall or final:
             self.clock_pub.publish(ClockMsg(clock=t))
             self.next_clock_wall = now + self.params.value('clock_period_s')
@@ -280,71 +314,50 @@ class SimulatorNode(ManagedNode):
             if not np.all(np.isfinite(effort)):
                 raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
         except ValueError as exc:
-            self.counts['rejected'] += 1
-            self.diagnostics.error(f'rejected tension command: {exc}')
+            self.rejected += 1
+            self.diagnostics.error(f'rejected tension command: {exc}', kind='malformed')
             return None
         return self.scaling.to_u(effort)
 
     def _on_command(self, msg: JointState) -> None:
-        if self.run_state in ('finished', 'halted', 'waiting_for_plan'):
+        if not self.protocol.accepting:
             return
         u = self._parse_command(msg)
         if u is None:
             return
         cmd_ns = stamp_ns(msg.header.stamp)
-        if cmd_ns > self.time_ns:
-            self.counts['future'] += 1
+        verdict = self.protocol.classify(cmd_ns)
+        if verdict == Verdict.FUTURE:
             self.diagnostics.error(
                 f'rejected tension command stamped {cmd_ns * 1e-9:.3f} s, after the '
-                f'current state at {self.time_ns * 1e-9:.3f} s')
-            return
-        if self.lockstep:
-            if cmd_ns < self.time_ns:
-                self.counts['stale'] += 1
-                return
-            if not self.pending:
-                self.counts['duplicate'] += 1
-                return
-        elif cmd_ns < self.last_command_ns:
-            self.counts['stale'] += 1
-            return
-        elif cmd_ns == self.last_command_ns:
-            self.counts['duplicate'] += 1
-            return
+                f'current state at {self.time_ns * 1e-9:.3f} s', kind='future')
+        if verdict != Verdict.ACCEPTED:
+            return  # stale and duplicate commands are only counted
         push = tension_violations(u)
         if push:
-            self._halt('; '.join(push))
+            self._halt('; '.join(push), EndReason.TENSION_VIOLATION)
             return
-        self.last_command_ns = cmd_ns
-        if self.run_state == 'waiting':
-            self.run_state = 'running'
+        was = self.run_state
+        entered, step = self.protocol.accept(cmd_ns, u)
+        if entered == RunState.RUNNING and was == RunState.WAITING:
             self.wall_run_start = time.monotonic()
-        elif self.run_state == 'paused' and cmd_ns == self.time_ns:
-            self.run_state = 'running'
+        elif entered == RunState.RUNNING:
             self.get_logger().info(f'command at {cmd_ns * 1e-9:.3f} s: the run goes on')
-        if self.lockstep:
-            self.pending = False
+        if step:
             self._advance(u)
-        else:
-            self.held = u
 
     def _on_free_tick(self) -> None:
-        if self.run_state == 'running' and self.held is not None:
-            age_ns = self.time_ns - self.last_command_ns
-            timeout_ns = int(round(self.params.value('command_timeout_s') * 1e9))
-            if 0 < timeout_ns < age_ns:
-                # Better a paused simulation than one flown on a command this old.
-                self.run_state = 'paused'
-                self.counts['command_timeouts'] += 1
-                self.diagnostics.error(
-                    f'command timeout: the latest command answers {age_ns * 1e-9:.3f} s '
-                    f'ago (command_timeout_s {timeout_ns * 1e-9}); paused at '
-                    f'{self.time_ns * 1e-9:.3f} s until a command answers this state')
-                return
-            if age_ns > 0:
-                self.counts['late_command_steps'] += 1
-            self._advance(self.held)
-        elif self.run_state == 'waiting' and self._listeners_ready():
+        timeout_ns = int(round(self.params.value('command_timeout_s') * 1e9))
+        tick = self.protocol.tick(timeout_ns)
+        if tick == Tick.PAUSE:
+            self.diagnostics.error(
+                f'command timeout: the latest command answers '
+                f'{self.protocol.command_age_ns * 1e-9:.3f} s ago (command_timeout_s '
+                f'{timeout_ns * 1e-9}); paused at {self.time_ns * 1e-9:.3f} s until a '
+                'command answers this state', kind='timeout')
+        elif tick == Tick.STEP:
+            self._advance(self.protocol.held)
+        elif tick == Tick.REPEAT and self._listeners_ready():
             self._publish_state()  # time stands still until the first command
 
     # ------------------------------------------------------------------ integration
@@ -352,22 +365,22 @@ class SimulatorNode(ManagedNode):
         try:
             x_next, lam, dlam = self.integrator.step_observed(self.x, u, self.dt)
         except RuntimeError as exc:
-            self._halt(f'integration failed: {exc}')
+            self._halt(f'integration failed: {exc}', EndReason.INTEGRATION_FAILED)
             return
         self.x, self.lengths = x_next, (lam, dlam)
         self.applied = np.asarray(u, dtype=float).copy()
-        self.step_index += 1
+        self.protocol.stepped()
         violations = state_violations(self.model, self.x, self.limits, lam)
         end_ns = self._end_ns()
         if violations:
-            self._halt('; '.join(violations))
+            self._halt('; '.join(violations), EndReason.STATE_VIOLATION)
             return
-        if 0 <= end_ns <= self.time_ns:
-            self.run_state = 'finished'
+        finished = self.protocol.finish_if_due(
+            end_ns, EndReason.PLAN_END if self.params.value('stop_after_plan')
+            else EndReason.END_TIME)
         self._report_progress(end_ns)
-        self.pending = True
         self._publish_state()
-        if self.run_state == 'finished':
+        if finished:
             wall = time.monotonic() - (self.wall_run_start or time.monotonic())
             rate = self.step_index / wall if wall > 0.0 else 0.0
             self._finish(0, f'run complete at {self.time_ns * 1e-9:.3f} s: '
@@ -378,7 +391,7 @@ class SimulatorNode(ManagedNode):
             return
         elapsed_ns = self.time_ns - self.epoch_ns
         fraction = elapsed_ns / (end_ns - self.epoch_ns)
-        if fraction >= self.next_progress or self.run_state == 'finished':
+        if fraction >= self.next_progress or self.run_state == RunState.FINISHED:
             orbits = elapsed_ns * 1e-9 / self.scaling.orbit_period_s
             total = (end_ns - self.epoch_ns) * 1e-9 / self.scaling.orbit_period_s
             self.get_logger().info(
@@ -387,9 +400,9 @@ class SimulatorNode(ManagedNode):
             while self.next_progress <= fraction:
                 self.next_progress += 0.1
 
-    def _halt(self, reason: str) -> None:
-        self.run_state = 'halted'
+    def _halt(self, reason: str, why: EndReason) -> None:
         self.halt_reason = reason
+        self.protocol.halt(why)
         self.diagnostics.error(f'run stopped at {self.time_ns * 1e-9:.3f} s: {reason}')
         self._publish_state()
         self._finish(1, f'halted: {reason}')
@@ -409,15 +422,9 @@ class SimulatorNode(ManagedNode):
         if self.exit_after is not None and time.monotonic() >= self.exit_after:
             self.request_exit(self._exit_code_pending)
             return
-        if self.run_state == 'waiting_for_plan' or (
-                self.run_state == 'waiting' and not self._listeners_ready()):
-            return
-        unanswered = (self.lockstep and self.pending
-                      and self.run_state in ('waiting', 'running')) or self.run_state == 'paused'
-        if unanswered and time.monotonic() - self.last_publish_wall > self.params.value(
-                'lockstep_resend_s'):
-            if self.run_state != 'waiting':
-                self.counts['resends'] += 1
+        if self.protocol.resend_due(time.monotonic() - self.last_publish_wall,
+                                    self.params.value('lockstep_resend_s'),
+                                    self._listeners_ready()):
             self._publish_state()
 
     def _listeners_ready(self) -> bool:
@@ -425,34 +432,36 @@ class SimulatorNode(ManagedNode):
             'start_after_subscribers')
 
     def _on_diagnostics(self) -> None:
-        if self.run_state == 'waiting_for_plan':
+        if self.run_state == RunState.WAITING_FOR_PLAN:
             self.diagnostics.update_status('OK', 'waiting for the plan on formation/reference')
-        elif self.run_state == 'waiting' and not self._listeners_ready():
+        elif self.run_state == RunState.WAITING and not self._listeners_ready():
             self.diagnostics.update_status(
                 'OK', f'waiting for {self.params.value("start_after_subscribers")} '
                 f'subscribers of formation/state ({self.state_pub.get_subscription_count()})')
-        elif self.run_state == 'waiting':
+        elif self.run_state == RunState.WAITING:
             self.diagnostics.update_status('OK', 'waiting for the first tension command')
-        elif self.run_state == 'running':
+        elif self.run_state == RunState.RUNNING:
             self.diagnostics.update_status('OK', 'running')
-        elif self.run_state == 'paused':
+        elif self.run_state == RunState.PAUSED:
             self.diagnostics.update_status(
                 'WARN', f'paused at {self.time_ns * 1e-9:.3f} s: command timeout')
         sim_s = self.time_ns * 1e-9
         elapsed_s = (self.time_ns - self.epoch_ns) * 1e-9
         wall = time.monotonic() - (self.wall_run_start or time.monotonic())
+        counts = self.counts
         self.diagnostics.values.update({
-            'run_state': self.run_state, 'mode': 'lockstep' if self.lockstep else 'free_running',
+            'run_state': self.run_state.value,
+            'mode': 'lockstep' if self.lockstep else 'free_running',
             'sim_time_s': sim_s, 'steps': self.step_index,
             'orbits': elapsed_s / self.scaling.orbit_period_s,
             'achieved_real_time_factor': elapsed_s / wall if wall > 0.0 else 0.0,
-            'rejected_commands': self.counts['rejected'],
-            'stale_commands': self.counts['stale'],
-            'duplicate_commands': self.counts['duplicate'],
-            'future_commands': self.counts['future'],
-            'state_resends': self.counts['resends'],
-            'late_command_steps': self.counts['late_command_steps'],
-            'command_timeouts': self.counts['command_timeouts'],
+            'rejected_commands': counts['rejected'],
+            'stale_commands': counts['stale'],
+            'duplicate_commands': counts['duplicate'],
+            'future_commands': counts['future'],
+            'state_resends': counts['resends'],
+            'late_command_steps': counts['late_command_steps'],
+            'command_timeouts': counts['command_timeouts'],
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
             'halt_reason': self.halt_reason,
         })

@@ -35,6 +35,7 @@ from .core import (
     TrajectoryError,
 )
 from .core.plan_contract import PlanContract
+from .core.replan_gate import GateDecision, ReplanGate
 from .core.tracking import PlanTracker
 from .core.trajectory import parse_reference, Reference
 from .ros_common import (
@@ -116,11 +117,9 @@ class TensionControllerNode(ManagedNode):
         self.counts = {'commands': 0, 'rejected_states': 0, 'rejected_trajectories': 0,
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
-                       'states_ahead_of_clock': 0, 'replans_received': 0,
-                       'replan_timeouts': 0}
-        # A state held at a replan time: (replan time s, message, wall time it began).
-        self.waiting: tuple[float, JointState, float] | None = None
-        self.replan_given_up: float | None = None
+                       'states_ahead_of_clock': 0}
+        # Holds the state at a replan time (counts replans_received, replan_timeouts).
+        self.replan_gate: ReplanGate[JointState] = ReplanGate()
         self.gain_time_s = 0.0
         self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
@@ -154,7 +153,8 @@ class TensionControllerNode(ManagedNode):
             profile = parse_length_trajectory(msg.joint_names, points, required)
         except TrajectoryError as exc:
             self.counts['rejected_trajectories'] += 1
-            self.diagnostics.error(f'rejected commanded-length trajectory: {exc}')
+            self.diagnostics.error(f'rejected commanded-length trajectory: {exc}',
+                                   kind='trajectory')
             return
         s = self.scaling
         self.profile = (seconds(msg.header.stamp), LengthProfile(
@@ -173,7 +173,7 @@ class TensionControllerNode(ManagedNode):
             reference = parse_reference(msg.joint_names, points, self.scaling)
         except TrajectoryError as exc:
             self.counts['rejected_references'] += 1
-            self.diagnostics.error(f'rejected reference: {exc}')
+            self.diagnostics.error(f'rejected reference: {exc}', kind='reference')
             return
         self.references = self._pending(self.references)
         self.references[seconds(msg.header.stamp)] = reference
@@ -184,7 +184,7 @@ class TensionControllerNode(ManagedNode):
             contract = PlanContract.from_labelled_values(
                 [d.label for d in msg.layout.dim], list(msg.data))
         except ValueError as exc:
-            self.diagnostics.error(f'rejected plan_info: {exc}')
+            self.diagnostics.error(f'rejected plan_info: {exc}', kind='plan_info')
             return
         self.contracts = self._pending(self.contracts)
         self.contracts[contract.start_time_s] = contract
@@ -258,36 +258,26 @@ class TensionControllerNode(ManagedNode):
         """Whether the state at ``t`` waits for a replan (then it is kept to answer later)."""
         due = self._replan_due()
         wait = self.params.value('replan_wait_s')
-        if due is None or t < due or wait <= 0.0 or self.replan_given_up == due:
+        decision = self.replan_gate.offer(t, due, wait, msg, time.monotonic())
+        if decision == GateDecision.PASS:
             return False
-        now = time.monotonic()
-        began = self.waiting[2] if self.waiting is not None and self.waiting[0] == due \
-            else now
-        if now - began > wait:
-            self.counts['replan_timeouts'] += 1
-            self.replan_given_up = due
-            self.waiting = None
+        if decision == GateDecision.TIMED_OUT:
             self.diagnostics.error(
                 f'the replan due at {due:.3f} s has not arrived within replan_wait_s '
                 f'{wait} s; flying on the current plan')
             return False
-        if self.waiting is None:
+        if decision == GateDecision.HOLD_NEW:
             self.get_logger().info(f'holding the state at {t:.3f} s for the replan due at '
                                    f'{due:.3f} s')
-        self.waiting = (due, msg, began)
         self.phase = 'waiting for a replan'
         return True
 
     def _resume(self) -> None:
         """Answer a state held for a replan once that replan and its plan_info are in force."""
-        if self.waiting is None or self.active is None:
-            return
-        due, msg, _ = self.waiting
-        if self.active[0] < due or self.active[0] not in self.contracts:
-            return
-        self.waiting = None
-        self.counts['replans_received'] += 1
-        self._on_state(msg)
+        stamp_s = None if self.active is None else self.active[0]
+        msg = self.replan_gate.release(stamp_s, stamp_s in self.contracts)
+        if msg is not None:
+            self._on_state(msg)
 
     def _check_contract(self) -> None:
         if self.active is None or self.active[0] not in self.contracts:
@@ -308,7 +298,7 @@ class TensionControllerNode(ManagedNode):
             x, _, _ = measured_state(msg, self.scaling)
         except StateMessageError as exc:
             self.counts['rejected_states'] += 1
-            self.diagnostics.error(f'rejected state: {exc}')
+            self.diagnostics.error(f'rejected state: {exc}', kind='state')
             return
         t = seconds(msg.header.stamp)
         if self._ahead_of_clock(t):
@@ -317,7 +307,7 @@ class TensionControllerNode(ManagedNode):
             self.counts['rejected_states'] += 1
             self.diagnostics.error(
                 f'rejected state stamped {t:.3f} s, older than the last one at '
-                f'{self.last_state_time:.3f} s')
+                f'{self.last_state_time:.3f} s', kind='old state')
             return
         if self.last_state_time is not None and t > self.last_state_time:
             # The control period is the shortest spacing seen: a lost state makes one
@@ -352,7 +342,7 @@ class TensionControllerNode(ManagedNode):
                 tensions, saturated, correction = cmd.tensions, cmd.saturated, cmd.correction
         except SingularGeometryError as exc:
             self.counts['singular_states'] += 1
-            self.diagnostics.error(f'no command at {t:.3f} s: {exc}')
+            self.diagnostics.error(f'no command at {t:.3f} s: {exc}', kind='singular')
             return
         if np.any(saturated):
             self.counts['saturated_commands'] += 1
@@ -381,7 +371,8 @@ class TensionControllerNode(ManagedNode):
         self.counts['states_ahead_of_clock'] += 1
         self.diagnostics.error(
             f'rejected state stamped {t:.3f} s, {t - now:.3f} s ahead of /clock at '
-            f'{now:.3f} s (clock_lead_limit_s {limit}): /clock is stale or the stamp wrong')
+            f'{now:.3f} s (clock_lead_limit_s {limit}): /clock is stale or the stamp wrong',
+            kind='ahead of clock')
         return True
 
     # ------------------------------------------------------------------ reporting
@@ -399,6 +390,7 @@ class TensionControllerNode(ManagedNode):
         else:
             self.diagnostics.update_status('OK', self.phase)
         self.diagnostics.values.update(self.counts)
+        self.diagnostics.values.update(self.replan_gate.counts)
         profile = self.tracker.profile
         self.diagnostics.values.update({
             'k1': self.law.k1[0], 'k2': self.law.k2[0],
