@@ -2,7 +2,8 @@
 
 Table-driven: each case publishes one bad message to a running system and checks that
 (1) the receiving node reports the reason on /diagnostics, (2) it is still running and
-(3) it kept its last good state, command and plan.
+(3) it kept its last good state, command and plan. A flood of bad messages on every
+subscribed topic must not flood the logs or stop the lockstep run.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import time
 
 from builtin_interfaces.msg import Duration
 from process_helpers import (
@@ -17,7 +19,9 @@ from process_helpers import (
 )
 import pytest
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.core import JOINT_NAMES, TETHER_NAMES
+from tether_formation.core.run_protocol import RUN_STATUS_LABELS
 from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -200,4 +204,121 @@ def test_tether_commanded_to_push_stops_the_run(tmp_path):
         assert 'tether_1 commanded to push' in sim.log()
     finally:
         sim.stop(signal.SIGKILL)
+        probe.close()
+
+
+def _bad_plan_info():
+    msg = Float64MultiArray(data=[1.0, 2.0])
+    msg.layout.dim = [MultiArrayDimension(label='k1', size=1, stride=1)]
+    return msg
+
+
+def _bad_run_status():
+    msg = Float64MultiArray(data=[99.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1)
+                      for label in RUN_STATUS_LABELS]
+    return msg
+
+
+# Every topic a node of the closed loop subscribes to, with messages each refused: topic,
+# message class, QoS, messages (cycled), nodes that reject them.
+FLOOD = [
+    ('formation/tension_cmd', JointState, STREAM_QOS,
+     [_cmd(names=('tether_1', 'tether_2', 'boom')), _cmd(effort=(NAN, 1.0, 1.0)),
+      _cmd(t=1e8)], ('simulator',)),
+    ('formation/state', JointState, STREAM_QOS,
+     [_state(position=(NAN, -2.0, L, L, L)), _state(names=('a', 'b', 'c', 'd', 'e'))],
+     ('tension_controller', 'recorder')),
+    ('formation/commanded_lengths', JointTrajectory, PLAN_QOS, [_traj(times=(0.0, 5.0, 5.0))],
+     ('tension_controller',)),
+    ('formation/reference', JointTrajectory, PLAN_QOS, [JointTrajectory()],
+     ('tension_controller', 'simulator')),
+    ('formation/plan_info', Float64MultiArray, PLAN_QOS, [_bad_plan_info()],
+     ('tension_controller',)),
+    ('formation/run_status', Float64MultiArray, PLAN_QOS, [_bad_run_status()], ('recorder',)),
+]
+FLOOD_S = 5.0
+
+
+def _steps_and_wall(diag, probe, seconds: float) -> tuple[int, float]:
+    """Return the simulator's steps at the end of a spin of ``seconds``, and that time."""
+    probe.spin_for(seconds)
+    return int(diag.values('/simulator')['steps']), time.monotonic()
+
+
+def _error_lines(proc: NodeProcess) -> int:
+    return sum(1 for line in proc.log().splitlines() if '[ERROR]' in line)
+
+
+def test_a_flood_of_bad_input_is_counted_not_logged(tmp_path):
+    """Bad messages on every subscribed topic as fast as one publisher goes, for 5 s.
+
+    The log gets at most a line a second per kind of rejection; /diagnostics keeps every
+    count; the lockstep run keeps stepping (its rate under the flood against the rate
+    just before it, in the same run).
+    """
+    domain = next_domain()
+    probe = Probe(domain)
+    params = write_params(str(tmp_path / 'flood.yaml'), {
+        # Runs until stopped (no plan comes), subscribed to formation/reference too.
+        'simulator': {'end_time_s': 0.0, 'stop_after_plan': True, 'start_after_subscribers': 2,
+                      'diagnostics_period_s': 0.2},
+        'tension_controller': {'diagnostics_period_s': 0.2},
+        'recorder': {'output_dir': str(tmp_path / 'record'), 'bag': {'enabled': False}},
+    })
+    procs = {name: NodeProcess(name, domain, str(tmp_path), [STATION_KEEPING, params])
+             for name in ('tension_controller', 'recorder', 'simulator')}
+    try:
+        diag = DiagnosticsWatch(probe)
+        pubs = [(probe.node.create_publisher(cls, topic, qos), msgs)
+                for topic, cls, qos, msgs, _ in FLOOD]
+        probe.wait_for(lambda: int(diag.values('/simulator').get('steps', '0')) > 500, 60.0,
+                       'the lockstep run to be under way')
+        errors_before = {n: _error_lines(p) for n, p in procs.items()}
+        s0, w0 = _steps_and_wall(diag, probe, 0.5)
+        s1, w1 = _steps_and_wall(diag, probe, FLOOD_S)
+        sent = [0] * len(FLOOD)
+        end = time.monotonic() + FLOOD_S
+        s2, w2 = _steps_and_wall(diag, probe, 0.0)
+        while time.monotonic() < end:
+            for k, (pub, msgs) in enumerate(pubs):
+                for _ in range(20 if k == 0 else 5):
+                    pub.publish(msgs[sent[k] % len(msgs)])
+                    sent[k] += 1
+            probe.executor.spin_once(timeout_sec=0.0)
+        s3, w3 = _steps_and_wall(diag, probe, 0.0)
+        probe.spin_for(2.0)  # the nodes work off their queues and report
+        assert all(p.alive() for p in procs.values())
+        rate_before = (s1 - s0) / (w1 - w0)
+        rate_flood = (s3 - s2) / (w3 - w2)
+        sim = {k: int(v) for k, v in diag.values('/simulator').items()
+               if k in ('rejected_commands', 'future_commands', 'error_count', 'steps')}
+        ctl = diag.values('/tension_controller')
+        rec = diag.values('/recorder')
+        lines = {n: _error_lines(p) - errors_before[n] for n, p in procs.items()}
+        print(f'sent {sent}; simulator {sim}; controller rejected states '
+              f'{ctl["rejected_states"]}, errors {ctl["error_count"]}; recorder errors '
+              f'{rec["error_count"]}; error lines {lines}; steps/s {rate_before:.0f} before, '
+              f'{rate_flood:.0f} under the flood')
+        # Every rejection counted on /diagnostics: the simulator refused nothing else.
+        assert sim['error_count'] == sim['rejected_commands'] + sim['future_commands']
+        assert sim['rejected_commands'] > 0 and sim['future_commands'] > 0
+        assert int(ctl['rejected_states']) > 0 and int(ctl['rejected_trajectories']) > 0
+        # Kinds per node: simulator 3 (malformed, future, plan), controller 4 (state,
+        # trajectory, reference, plan_info), recorder 2 (state, run_status); a line a
+        # second each, plus the first and the last of each kind.
+        for name, kinds in (('simulator', 3), ('tension_controller', 4), ('recorder', 2)):
+            assert lines[name] <= kinds * (FLOOD_S + 4.0), (name, lines[name])
+        assert sim['error_count'] > 20 * lines['simulator']
+        assert int(ctl['error_count']) > 20 * lines['tension_controller']
+        # Still stepping, at a rate not collapsed by the flood (one shared machine: loose).
+        assert rate_flood > 0.1 * rate_before, (rate_flood, rate_before)
+        s4, _ = _steps_and_wall(diag, probe, 1.0)
+        assert s4 > s3 and diag.values('/simulator')['run_state'] == 'running'
+        for name in ('simulator', 'tension_controller', 'recorder'):
+            assert procs[name].stop(signal.SIGINT, timeout=10.0) == 0, procs[name].log()[-2000:]
+    finally:
+        for p in procs.values():
+            if p.alive():
+                p.stop(signal.SIGKILL)
         probe.close()
