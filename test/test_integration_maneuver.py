@@ -28,6 +28,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
 from tether_formation.bag_file import bag_counts, read_bag
+from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
 from tether_formation.json_file import read_json
 
 pytestmark = pytest.mark.integration
@@ -35,8 +36,8 @@ RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 SETTLE_S = 300.0
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
-          '/formation/reference', '/formation/plan_info', '/formation/satellites', '/clock',
-          '/diagnostics'}
+          '/formation/reference', '/formation/plan_info', '/formation/run_status',
+          '/formation/satellites', '/clock', '/diagnostics'}
 
 
 def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
@@ -115,12 +116,21 @@ def test_bag_reads_back_with_every_topic(deployment):
     assert set(counts) == TOPICS
     assert counts == summary['bag']['messages']
     stamps = set()
+    statuses = []
     read = dict.fromkeys(TOPICS, 0)
     for topic, _, msg in read_bag(bag):
         read[topic] += 1
         if topic == '/formation/state':
             stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        elif topic == '/formation/run_status':
+            statuses.append(RunStatus.from_labelled_values(
+                [d.label for d in msg.layout.dim], list(msg.data)))
     assert read == counts
+    # The run's end as the recorder stopped on it: the final state's exact stamp.
+    assert statuses[-1].state == RunState.FINISHED
+    assert statuses[-1].end_reason == EndReason.PLAN_END
+    assert statuses[-1].steps == summary['steps']
+    assert (statuses[-1].stamp_ns // 10**9, statuses[-1].stamp_ns % 10**9) == max(stamps)
     # One state per step and the initial one (resends of a held state share a stamp).
     assert len(stamps) == summary['steps'] + 1 == summary['states_recorded']
     assert counts['/formation/tension_cmd'] >= summary['steps']

@@ -18,7 +18,6 @@ import subprocess
 from process_helpers import CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid
 import pytest
 from std_msgs.msg import Float64MultiArray
-from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
 from tether_formation.ros_common import PLAN_INFO_TOPIC, PLAN_QOS
 
@@ -42,17 +41,14 @@ def _fly(config: str, out: str, *args: str) -> subprocess.CompletedProcess:
 
 
 def _reports(out: str, node: str) -> dict[str, str]:
-    """Return the key/values of the last /diagnostics status of ``node`` in a run's bag.
+    """Return the key/values of the last /diagnostics status of ``node`` in summary.json.
 
-    Read from the bag: summary.json's node_reports lacked the controller's timeout count
-    in one CI run (not yet explained); the bag holds every report.
+    These are the counts at the end of the run: the recorder waits for one report after
+    the end from every node. (It used to stop at the final state, before the controller's
+    next report, so a replan timeout in the last second of a flight was in neither
+    node_reports nor the bag.)
     """
-    last = {}
-    for _, _, msg in read_bag(os.path.join(out, 'bag'), ['/diagnostics']):
-        for status in msg.status:
-            if status.name == node:
-                last = {kv.key: kv.value for kv in status.values}
-    return last
+    return read_json(os.path.join(out, 'summary.json'))['node_reports'][node]
 
 
 @pytest.fixture(scope='module')

@@ -15,7 +15,8 @@ A plan whose plan_info names a replan time (``next_replan_s``) is replanned by t
 from the first state stamped at or after it. The controller does not answer such a state
 until the replan (stamped at or after that time, with its plan_info) has arrived, for at
 most ``replan_wait_s`` of wall time: a lockstep flight then stays deterministic, and a
-replan that never comes is reported and the current plan flown on. Each switch between
+replan that never comes is reported and the current plan flown on (the rules are
+:class:`tether_formation.core.replan_gate.ReplanGate`'s). Each switch between
 plans is bumpless: the commanded lengths, their rates and the reference stay continuous,
 the differences fading out over ``replan_blend_s``.
 """
