@@ -275,6 +275,7 @@ def test_a_flood_of_bad_input_is_counted_not_logged(tmp_path):
         probe.wait_for(lambda: int(diag.values('/simulator').get('steps', '0')) > 500, 60.0,
                        'the lockstep run to be under way')
         errors_before = {n: _error_lines(p) for n, p in procs.items()}
+        counting_since = time.monotonic()
         s0, w0 = _steps_and_wall(diag, probe, 0.5)
         s1, w1 = _steps_and_wall(diag, probe, FLOOD_S)
         sent = [0] * len(FLOOD)
@@ -296,6 +297,7 @@ def test_a_flood_of_bad_input_is_counted_not_logged(tmp_path):
         ctl = diag.values('/tension_controller')
         rec = diag.values('/recorder')
         lines = {n: _error_lines(p) - errors_before[n] for n, p in procs.items()}
+        counted_s = time.monotonic() - counting_since
         print(f'sent {sent}; simulator {sim}; controller rejected states '
               f'{ctl["rejected_states"]}, errors {ctl["error_count"]}; recorder errors '
               f'{rec["error_count"]}; error lines {lines}; steps/s {rate_before:.0f} before, '
@@ -306,13 +308,14 @@ def test_a_flood_of_bad_input_is_counted_not_logged(tmp_path):
         assert int(ctl['rejected_states']) > 0 and int(ctl['rejected_trajectories']) > 0
         # Kinds per node: simulator 3 (malformed, future, plan), controller 4 (state,
         # trajectory, reference, plan_info), recorder 2 (state, run_status); a line a
-        # second each, plus the first and the last of each kind.
+        # second each while the lines were counted, plus the first of each kind.
         for name, kinds in (('simulator', 3), ('tension_controller', 4), ('recorder', 2)):
-            assert lines[name] <= kinds * (FLOOD_S + 4.0), (name, lines[name])
+            assert lines[name] <= kinds * (math.ceil(counted_s) + 1), (name, lines[name])
         assert sim['error_count'] > 20 * lines['simulator']
         assert int(ctl['error_count']) > 20 * lines['tension_controller']
-        # Still stepping, at a rate not collapsed by the flood (one shared machine: loose).
-        assert rate_flood > 0.1 * rate_before, (rate_flood, rate_before)
+        # Still stepping, at a rate not collapsed by the flood (measured: about 0.2 here,
+        # with one core busy publishing; 0.03 when every rejection was logged).
+        assert rate_flood > 0.08 * rate_before, (rate_flood, rate_before)
         s4, _ = _steps_and_wall(diag, probe, 1.0)
         assert s4 > s3 and diag.values('/simulator')['run_state'] == 'running'
         for name in ('simulator', 'tension_controller', 'recorder'):
