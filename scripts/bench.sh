@@ -8,9 +8,9 @@
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), and the
 #    refinement solve time against n_intervals 100, 200, 400, 800.
-# 4. the demo (planned deployment flown over DDS): wall time, split into planning (the
-#    planner's time to a validated plan), flying (first to last state) and the rest
-#    (process start-up, discovery, report).
+# 4. the demo (planned deployment flown over DDS): wall time, split by the supervisor's
+#    timeline (run.json) into start-up, planning (the planner's time to a validated
+#    plan), flying (first to last state), stopping and the report.
 # 5. the cost of the libration feedback: the demo's deployment flown with
 #    libration_feedback none and lqr, three times each, interleaved; the lockstep step
 #    rates (from summary.json) and their ratio (aim >= 0.9), and the controller's gain
@@ -49,15 +49,11 @@ round_trip() {
     wait $echo_pid || true
 }
 closed_loop() {
-    # Simulator and controller alone (the physical loop), two orbits of station keeping.
-    local log="$out/closed_loop_$1.log"
-    "$(tf_exe tension_controller)" --ros-args --params-file "$TF_ROOT/config/station_keeping.yaml" \
-        > "$out/closed_loop_controller_$1.log" 2>&1 &
-    local ctl=$!
-    "$(tf_exe simulator)" --ros-args --params-file "$TF_ROOT/config/station_keeping.yaml" \
-        > "$log" 2>&1 || { kill -INT $ctl; wait $ctl || true; tail -n 20 "$log" >&2; return 1; }
-    kill -INT $ctl
-    wait $ctl || true
+    # Simulator and controller alone (the physical loop, no recorder), two orbits of
+    # station keeping; the supervisor's run.json has the step rate from run_status.
+    "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" --no-record \
+        --out "$out/closed_loop_$1" > "$out/closed_loop_$1.log" 2>&1 \
+        || { tail -n 20 "$out/closed_loop_$1.log" >&2; return 1; }
 }
 # Interleaved repetitions; the medians are reported (the machine's speed drifts).
 for rep in 1 2 3; do
@@ -72,7 +68,7 @@ echo "[bench] closed loop with the recorder listening: station keeping, two orbi
     || { tail -n 20 "$out/closed_loop.log" >&2; exit 1; }
 
 python - "$out" <<'PY'
-import glob, json, os, platform, re, statistics, sys
+import glob, json, os, platform, statistics, sys
 out = sys.argv[1]
 
 
@@ -80,15 +76,13 @@ def median_of(pattern, key):
     return statistics.median(json.load(open(p))[key] for p in glob.glob(os.path.join(out, pattern)))
 
 
-def loop_rate(path):
-    text = open(path).read()
-    return float(re.search(r'\(([0-9.]+) steps/s\)', text).group(1))
 
 
 events = {'dds_round_trip_hz': median_of('round_trip_events_*.json', 'dds_round_trip_hz')}
 single = {'dds_round_trip_hz': median_of('round_trip_single_threaded_*.json',
                                          'dds_round_trip_hz')}
-loops = [loop_rate(p) for p in sorted(glob.glob(os.path.join(out, 'closed_loop_[0-9].log')))]
+loops = [json.load(open(p))['run']['step_rate_hz']
+         for p in sorted(glob.glob(os.path.join(out, 'closed_loop_[0-9]', 'run.json')))]
 loop = json.load(open(os.path.join(out, 'closed_loop', 'summary.json')))
 loop_hz = statistics.median(loops)
 result = {
@@ -135,18 +129,31 @@ import json, os, sys
 bench_path, demo, t0, t1 = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 summary = json.load(open(os.path.join(demo, 'summary.json')))
 plan = json.load(open(os.path.join(demo, 'plan.json')))
+# The supervisor's timeline (run.json): seconds from its start to each milestone.
+at = json.load(open(os.path.join(demo, 'run.json')))['timeline_s']
 total = t1 - t0
 entry = {'total_s': total, 'planning_s': plan['total_time_s'],
-         'flying_s': summary['wall_time_s'], 'steps': summary['steps'],
-         'simulated_s': summary['sim_time_s']}
+         'flying_s': at['run_ended'] - at['run_started'], 'steps': summary['steps'],
+         'simulated_s': summary['sim_time_s'], 'timeline_s': at,
+         'split_s': {
+             'setup and supervisor start (before its clock)': total - at['done'],
+             'node start-up and discovery (before planning)':
+                 at['plan_published'] - plan['total_time_s'],
+             'planning': plan['total_time_s'],
+             'plan to first step': at['run_started'] - at['plan_published'],
+             'flying': at['run_ended'] - at['run_started'],
+             'run end to nodes stopped': at['nodes_stopped'] - at['run_ended'],
+             'flight report': at['report_written'] - at['nodes_stopped'],
+             'supervisor exit': at['done'] - at['report_written']}}
 entry['other_s'] = total - entry['planning_s'] - entry['flying_s']
 data = json.load(open(bench_path)) if os.path.exists(bench_path) else {}
 data['demo'] = entry
 json.dump(data, open(bench_path, 'w'), indent=2)
 print('| demo (deploy, 1 orbit + settle) | s |')
 print('|---|---|')
-for key in ('total_s', 'planning_s', 'flying_s', 'other_s'):
-    print(f'| {key[:-2]} | {entry[key]:.2f} |')
+for key, value in entry['split_s'].items():
+    print(f'| {key} | {value:.2f} |')
+print(f"| total | {total:.2f} (neither planning nor flying: {entry['other_s']:.2f}) |")
 print(f"| steps flown | {entry['steps']} ({entry['steps'] / entry['flying_s']:.0f} steps/s) |")
 PY
 echo "[bench] libration feedback: the deployment flown with none and lqr, interleaved"

@@ -307,6 +307,10 @@ def test_each_failure_has_its_exit_status_and_stops_every_node(
     assert run.returncode == status, run.stdout[-2000:] + run.stderr[-2000:]
     assert says in run.stderr
     _assert_all_stopped(out)
+    with open(os.path.join(out, 'run.json'), encoding='utf-8') as f:
+        record = json.load(f)
+    assert record['exit_status'] == status
+    assert sorted(record['nodes']) == sorted(_started(out))
 
 
 def test_interrupted_flight_exits_130_and_stops_every_node(stand_ins, tmp_path):
@@ -341,3 +345,19 @@ def test_respawn_restarts_the_controller_and_the_flight_goes_on(stand_ins, tmp_p
     assert 'tension_controller exited (status 3); restarting it (--respawn)' in run.stderr
     assert len(_started(out)['tension_controller']) == 2
     _assert_all_stopped(out)
+
+
+def test_flight_without_the_recorder_needs_no_summary(stand_ins, tmp_path):
+    run, out = _fly(stand_ins, tmp_path, 'ends', STATION_KEEPING, '--no-record')
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert sorted(_started(out)) == ['simulator', 'tension_controller']
+    with open(os.path.join(out, 'overrides.yaml'), encoding='utf-8') as f:
+        written = yaml.safe_load(f)
+    # The controller is the only listener the simulator waits for.
+    assert written['simulator']['ros__parameters']['start_after_subscribers'] == 1
+    with open(os.path.join(out, 'run.json'), encoding='utf-8') as f:
+        record = json.load(f)
+    assert record['nodes']['simulator'] == [0] and record['exit_status'] == 0
+    timeline = list(record['timeline_s'])
+    assert timeline.index('nodes_started') < timeline.index('simulator_exited') \
+        < timeline.index('nodes_stopped')

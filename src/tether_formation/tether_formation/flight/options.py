@@ -49,6 +49,7 @@ class FlightOptions:
     timeout_s: int = 1800
     respawn: bool = False
     relay: bool = False
+    record: bool = True
     namespace: str = ''
     netns: dict[str, str] = field(default_factory=dict)
     overrides: tuple[Override, ...] = ()
@@ -80,6 +81,7 @@ def parse_arguments(argv: list[str], root: str) -> FlightOptions:
     start = 'plan'
     timeout_s = 1800
     respawn = relay = False
+    record = True
     namespace = ''
     netns: dict[str, str] = {}
     overrides: list[Override] = []
@@ -110,6 +112,8 @@ def parse_arguments(argv: list[str], root: str) -> FlightOptions:
             respawn = True
         elif arg == '--relay':
             relay = True
+        elif arg == '--no-record':
+            record = False
         elif arg == '--netns':
             match = _NETNS.match(argv[i + 1]) if i + 1 < len(argv) else None
             if match is None:
@@ -136,5 +140,5 @@ def parse_arguments(argv: list[str], root: str) -> FlightOptions:
     return FlightOptions(
         config=os.path.abspath(config),
         out=os.path.abspath(out or os.path.join(root, 'results', name)), start=start,
-        timeout_s=timeout_s, respawn=respawn, relay=relay, namespace=namespace,
+        timeout_s=timeout_s, respawn=respawn, relay=relay, record=record, namespace=namespace,
         netns=netns, overrides=tuple(overrides))

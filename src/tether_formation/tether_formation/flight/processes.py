@@ -46,6 +46,9 @@ class NodeProcess:
         self._echo = echo
         self._env = env
         self._copier: threading.Thread | None = None
+        # Exit statuses of its runs so far (a respawned node has more than one).
+        self.statuses: list[int] = []
+        self._runs = 0
         self.popen = self._start()
 
     @property
@@ -54,6 +57,7 @@ class NodeProcess:
         return self.launch.name
 
     def _start(self) -> subprocess.Popen:
+        self._runs += 1
         log = open(self.log_path, 'ab')
         try:
             if self._echo is None:
@@ -84,7 +88,13 @@ class NodeProcess:
 
     def poll(self) -> int | None:
         """Return its exit status, or None while it runs."""
-        return self.popen.poll()
+        return self._noted(self.popen.poll())
+
+    def _noted(self, status: int | None) -> int | None:
+        # Each run's status once, however often it is asked for.
+        if status is not None and len(self.statuses) < self._runs:
+            self.statuses.append(status)
+        return status
 
     def interrupt(self) -> None:
         """Send SIGINT (what Ctrl-C sends): the node flushes its records and exits."""
@@ -99,7 +109,7 @@ class NodeProcess:
             return None
         if self._copier is not None:
             self._copier.join(1.0)
-        return status
+        return self._noted(status)
 
     def kill(self) -> int:
         """Kill it and return its status."""

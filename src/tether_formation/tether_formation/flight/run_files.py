@@ -68,9 +68,9 @@ def maneuver_of(config: str) -> str:
     return ''
 
 
-def flight_nodes(maneuver: str, relay: bool) -> list[NodeLaunch]:
-    """Return the nodes of a flight in start order."""
-    nodes = [NodeLaunch('recorder', 'recorder')]
+def flight_nodes(maneuver: str, relay: bool, record: bool = True) -> list[NodeLaunch]:
+    """Return the nodes of a flight in start order (``record``: with the recorder)."""
+    nodes = [NodeLaunch('recorder', 'recorder')] if record else []
     if maneuver:
         nodes.append(NodeLaunch('planner', 'planner'))
     controller = ('formation/state:=relayed/formation/state',
@@ -100,7 +100,8 @@ def run_parameters(options: FlightOptions, maneuver: str,
     names = [n.name for n in nodes]
     listeners = len([n for n in nodes if n.executable != 'fault_relay']) - 1
     values: dict[str, dict[str, Any]] = {n: {} for n in names}
-    values['recorder']['output_dir'] = options.out
+    if 'recorder' in values:
+        values['recorder']['output_dir'] = options.out
     values['simulator']['start_after_subscribers'] = listeners
     if maneuver:
         from_plan = options.start == 'plan'
@@ -137,9 +138,9 @@ def run_parameters(options: FlightOptions, maneuver: str,
 
 
 def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
-    """Check a parameter file's names against the flight's nodes.
+    """Check a parameter file's names against the schemas of the suite's nodes.
 
-    Returns the warnings (sections that name no node of the flight).
+    Returns the warnings (sections that name no node of the suite).
 
     Raises
     ------
@@ -148,10 +149,10 @@ def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
         entry names one that no node of the flight declares.
     """
     sections = read_sections(config)
-    executables = {n.name: n.executable for n in nodes}
-    # A relay's section may exist in a file flown without --relay: check it as a relay.
-    executables.setdefault('state_relay', 'fault_relay')
-    executables.setdefault('command_relay', 'fault_relay')
+    # A file may hold sections of suite nodes this flight does not start (a recorder's
+    # with --no-record, a relay's without --relay): check them against their schemas too.
+    executables = {n.name: n.executable for n in flight_nodes('maneuver', True)}
+    executables.update({n.name: n.executable for n in nodes})
     warnings = []
     everyone = frozenset().union(*(declared_names(e) for e in executables.values()))
     for key, params in sections.items():
@@ -168,7 +169,7 @@ def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
                 raise UsageError(unknown_name_reason(
                     node, unknown, declared, f'its section of {config}'))
         else:
-            warnings.append(f'{config}: section {key!r} names no node of this flight '
+            warnings.append(f'{config}: section {key!r} names no node of the suite '
                             f'({" ".join(executables)}); its entries are not used')
     return warnings
 

@@ -23,6 +23,8 @@ from .run_files import (
     check_config, check_netns, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
     STOP_ORDER, write_overrides,
 )
+from .run_watch import RunWatch
+from ..json_file import write_json
 
 # Nodes whose output is copied to the terminal: their progress lines are what a user
 # watches.
@@ -94,9 +96,12 @@ class Flight:
         self.stdout = stdout or sys.stdout
         self.stderr = stderr or sys.stderr
         self.maneuver = maneuver_of(options.config)
-        self.nodes = flight_nodes(self.maneuver, options.relay)
+        self.nodes = flight_nodes(self.maneuver, options.relay, options.record)
         self.overrides_path = os.path.join(options.out, 'overrides.yaml')
         self.processes: dict[str, NodeProcess] = {}
+        self.watch: RunWatch | None = None
+        self._t0 = time.monotonic()
+        self._times: dict[str, float] = {}
 
     # ---------------------------------------------------------------- preparation
     def prepare(self) -> None:
@@ -134,28 +139,40 @@ class Flight:
     def run(self) -> int:
         """Fly: start the nodes, watch them until the run ends, stop them, report.
 
-        Returns the exit status (see the module docstring).
+        Returns the exit status (see the module docstring). ``run.json`` in the output
+        directory records it with the run's timeline, whatever the outcome.
         """
+        self._t0 = time.monotonic()
+        status = self._run()
+        self._mark('done')
+        if os.path.isdir(self.options.out):
+            self._write_record(status)
+        return status
+
+    def _run(self) -> int:
         try:
             self.prepare()
         except UsageError as exc:
             self._say(f'run_maneuver.sh: {exc}', self.stderr)
             return EXIT_USAGE
-        environ = dict(os.environ)
-        environ.setdefault('ROS_DOMAIN_ID', str(random.randint(10, 99)))
-        environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        environ.setdefault('PYTHONUNBUFFERED', '1')
+        # The nodes inherit these; the supervisor's own listener needs them too.
+        os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(10, 99)))
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        os.environ.setdefault('PYTHONUNBUFFERED', '1')
         self._say(f'[run] {os.path.basename(self.options.config)} -> {self.options.out} '
-                  f'(ROS_DOMAIN_ID={environ["ROS_DOMAIN_ID"]})')
+                  f'(ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]})')
         previous = signal.signal(signal.SIGTERM, _interrupt)
+        self.watch = RunWatch(self.options.namespace, int(os.environ['ROS_DOMAIN_ID']))
         try:
             for node in self.nodes:
                 log = os.path.join(self.options.out, 'logs', f'{node.name}.log')
                 open(log, 'w').close()
                 self.processes[node.name] = NodeProcess(
                     node, self.command(node), log,
-                    self.stdout if node.name in _ECHOED else None, environ)
-            sim_status = self._watch()
+                    self.stdout if node.name in _ECHOED else None)
+            self._mark('nodes_started')
+            sim_status = self._wait_for_simulator()
+            self._mark('simulator_exited')
         except FlightFailed as exc:
             self._say(f'run_maneuver.sh: {exc}', self.stderr)
             self._stop(STOP_ORDER)
@@ -168,7 +185,35 @@ class Flight:
             signal.signal(signal.SIGTERM, previous)
         return self._finish(sim_status)
 
-    def _watch(self) -> int:
+    def _mark(self, milestone: str) -> None:
+        self._times.setdefault(milestone, time.monotonic())
+
+    def _write_record(self, status: int) -> None:
+        """Write run.json: the exit status, each node's exit statuses and the timeline."""
+        times = dict(self._times)
+        final = None
+        if self.watch is not None:
+            self.watch.close()
+            times.update(self.watch.milestones)
+            final = self.watch.last_status
+        timeline = {k: round(v - self._t0, 4) for k, v in sorted(times.items(),
+                                                                 key=lambda kv: kv[1])}
+        record = {'exit_status': status, 'config': self.options.config,
+                  'nodes': {n: p.statuses for n, p in self.processes.items()},
+                  'timeline_s': timeline}
+        if final is not None:
+            record['run'] = {'state': str(final.state), 'end_reason': str(final.end_reason),
+                             'sim_time_s': final.stamp_ns / 1e9, 'steps': final.steps}
+            if 'run_started' in times and 'run_ended' in times:
+                flying = times['run_ended'] - times['run_started']
+                record['run']['flying_wall_s'] = flying
+                record['run']['step_rate_hz'] = final.steps / flying if flying > 0 else None
+        try:
+            write_json(self._path('run.json'), record)
+        except OSError as exc:
+            self._say(f'run_maneuver.sh: cannot write run.json: {exc}', self.stderr)
+
+    def _wait_for_simulator(self) -> int:
         """Return the simulator's exit status once it has exited."""
         simulator = self.processes['simulator']
         deadline = time.monotonic() + self.options.timeout_s
@@ -213,10 +258,11 @@ class Flight:
                            f"published: {last['status']}: {last['message']}")
 
     def _finish(self, sim_status: int) -> int:
-        if sim_status != EXIT_USAGE:
+        if sim_status != EXIT_USAGE and 'recorder' in self.processes:
             # The recorder stops by itself once it has the simulator's final state.
             self.processes['recorder'].wait(RECORDER_END_WAIT_S)
         self._stop([n for n in STOP_ORDER if n != 'simulator'])
+        self._mark('nodes_stopped')
         if sim_status == EXIT_USAGE:
             self._say('run_maneuver.sh: the simulator rejected its parameters:', self.stderr)
             for process in self.processes.values():
@@ -224,6 +270,8 @@ class Flight:
                     if 'FATAL' in line:
                         self._say(line, self.stderr)
             return EXIT_USAGE
+        if not self.options.record:
+            return sim_status  # no bag and no summary: run.json holds what is known
         try:
             with open(self._path('summary.json'), encoding='utf-8') as f:
                 summary = json.load(f)
@@ -241,11 +289,15 @@ class Flight:
                 return EXIT_FAILED
             if self._report() != 0:
                 return EXIT_FAILED
+            self._mark('report_written')
         return sim_status
 
     def _report(self) -> int:
         from ..tools.flight_report import main as flight_report
-        return flight_report([self.options.out, '--start', self.options.start])
+        args = [self.options.out, '--start', self.options.start]
+        if self.options.namespace:
+            args += ['--namespace', self.options.namespace]
+        return flight_report(args)
 
     def _stop(self, order: Sequence[str]) -> None:
         running = [self.processes[n] for n in order if n in self.processes]
