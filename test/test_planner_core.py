@@ -6,6 +6,7 @@ re-integration of the optimal tensions, and failures as statuses.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -127,19 +128,19 @@ def test_malformed_problem_is_a_status(planner):
     result = planner.plan(bad)
     assert result.status == 'invalid_problem'
     assert 'both fixed' in result.message
-    impossible = bad.with_changes(end=Boundary.from_vector(
+    impossible = dataclasses.replace(bad, end=Boundary.from_vector(
         [None, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=2.5))
     assert 'cannot close a triangle' in planner.plan(impossible).message
-    timed = bad.with_changes(end=Boundary.from_vector([-120.0] + [1.0] * 4 + [0.0] * 2),
-                             final_time=1.0)
+    timed = dataclasses.replace(
+        bad, end=Boundary.from_vector([-120.0] + [1.0] * 4 + [0.0] * 2), final_time=1.0)
     assert 'min_time needs a free final time' in planner.plan(timed).message
 
 
 def test_infeasible_request_is_a_status_not_a_crash(planner):
     """Deploy ten-fold in a hundredth of an orbit with tensions capped near zero."""
     problem = build_problem({'maneuver': 'deploy', 'duration_orbits': 1.0,
-                             'n_intervals': 20}).with_changes(
-        final_time=0.06, tension_bounds=(0.01, 0.02))
+                             'n_intervals': 20})
+    problem = dataclasses.replace(problem, final_time=0.06, tension_bounds=(0.01, 0.02))
     result = planner.plan(problem)
     assert not result.ok
     assert result.status in ('infeasible', 'failed', 'iteration_limit', 'validation_failed')

@@ -8,8 +8,6 @@ from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
-# rcl's own error type, which rclpy raises when the middleware refuses to create a node.
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from .ros_common import make_executor
@@ -58,7 +56,14 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
     node = None
     code = 0
     try:
-        node = factory()
+        try:
+            node = factory()
+        except RuntimeError as exc:
+            # rclpy's RCLError (the middleware refused the node: security, for one) has no
+            # public name in Jazzy; its public base is RuntimeError.
+            print(f'[FATAL] cannot create the node: {_first_line(exc)}{_security_hint()}',
+                  file=sys.stderr, flush=True)
+            return 2
         executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and node.exit_code is None:
@@ -73,10 +78,6 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         code = node.exit_code or 0
     except ConfigurationError as exc:
         print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
-        code = 2
-    except _rclpy.RCLError as exc:  # the middleware refused the node (security, for one)
-        print(f'[FATAL] cannot create the node: {_first_line(exc)}{_security_hint()}',
-              file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0

@@ -64,11 +64,6 @@ def _polar(angle: ca.SX) -> tuple[ca.SX, ca.SX]:
     return e_r, e_t
 
 
-def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
-    """Scalar (z) component of the planar cross product."""
-    return a[0] * b[1] - a[1] * b[0]
-
-
 @dataclass
 class FormationModel:
     """Symbolic model of the formation for one set of mass fractions.

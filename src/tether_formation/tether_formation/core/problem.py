@@ -6,7 +6,7 @@ never how it is solved: :mod:`.transcription` turns it into a nonlinear programm
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import math
 from typing import Optional, Sequence
 
@@ -165,10 +165,6 @@ class ManeuverProblem:
     final_time_bounds: tuple[float, float] = (0.05, 50.0)
     closed: bool = True
     n_intervals: int = 100
-
-    def with_changes(self, **changes) -> 'ManeuverProblem':
-        """Return a copy with some fields replaced."""
-        return replace(self, **changes)
 
     def problems(self) -> list[str]:
         """Reasons the problem is malformed or contradictory (empty when it is fine)."""
