@@ -74,3 +74,43 @@ def test_law_of_cosines_helpers():
         theta_rel_for_lambda_3(1.0, 1.0, 2.5)
     assert wrap_angle(3 * math.pi) == pytest.approx(math.pi)
     assert wrap_angle(-math.pi) == pytest.approx(math.pi)
+
+
+def test_joint_order_finds_each_wanted_name_and_leaves_out_an_optional_one():
+    from tether_formation.core.state import joint_order
+    names = ['tether_2', 'theta_2', 'tether_1', 'theta_1']
+    wanted = ('theta_1', 'theta_2', 'tether_1', 'tether_2', 'tether_3')
+    assert joint_order(names, wanted, wanted[:4]) == [3, 1, 2, 0, None]
+    # Allowed extra names are skipped, not counted.
+    assert joint_order(['x', 'tether_3', 'tether_1', 'tether_2'], wanted[2:],
+                       others=True) == [2, 3, 1]
+
+
+@pytest.mark.parametrize('names, kwargs, reason', [
+    ([], {}, 'state has no joint names; expected exactly the names'),
+    (['tether_1', 'boom', 'tether_3'], {}, "unknown joint names ['boom']"),
+    (['tether_1', 'tether_1', 'tether_2'], {}, 'duplicate joint names'),
+    (['tether_1', 'tether_3'], {}, "missing joint names ['tether_2']"),
+    (['tether_1', 'tether_3', 'tether_3'], {'others': True}, 'duplicate joint names'),
+    (['tether_2'], {'required': ('tether_1',)},
+     "missing joint names ['tether_1']; expected the names ['tether_1'], "
+     "optionally ['tether_2', 'tether_3']"),
+    (['boom', 'tether_2'], {'others': True},
+     "missing joint names ['tether_1', 'tether_3']; expected each of"),
+])
+def test_joint_order_names_the_reason(names, kwargs, reason):
+    from tether_formation.core.state import joint_order, JointNameError
+    with pytest.raises(JointNameError) as err:
+        joint_order(names, ('tether_1', 'tether_2', 'tether_3'), what='state', **kwargs)
+    assert reason in str(err.value)
+
+
+def test_tension_names_order_maps_each_value_to_its_tether():
+    from tether_formation.ros_common import tension_names_order
+    values = np.array([30.0, 10.0, 20.0])  # for tether_3, tether_1, tether_2
+    order = tension_names_order(['tether_3', 'tether_1', 'tether_2'])
+    tensions = np.empty(3)
+    tensions[order] = values
+    np.testing.assert_array_equal(tensions, [10.0, 20.0, 30.0])
+    with pytest.raises(ValueError, match='expected exactly the names'):
+        tension_names_order(['tether_1', 'tether_2'])

@@ -22,6 +22,8 @@ from .core import (
     TETHER_NAMES,
 )
 from .core.gain_schedule import LqrWeights
+from .core.stamps import seconds
+from .core.state import joint_order, JointNameError
 from .core.tracking import FEEDBACK_MODES
 from .ros_params import ParamSpec
 
@@ -123,8 +125,7 @@ def weights_from(values: Mapping[str, Any]) -> LqrWeights:
 
 def scaling_from(values: Mapping[str, Any]) -> Scaling:
     """Return the scaling given by the values of :data:`FORMATION_SPECS`."""
-    return Scaling.create(values['masses_kg'], values['altitude_km'],
-                          values['reference_length_m'])
+    return Scaling.from_parameters(values)
 
 
 def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
@@ -146,11 +147,6 @@ def stamp(seconds_value: float) -> Time:
 def duration(seconds_value: float) -> Duration:
     """Return the builtin_interfaces/Duration of a time span in seconds (>= 0)."""
     return Duration(**_sec_nanosec(seconds_value))
-
-
-def seconds(msg_stamp: Time | Duration) -> float:
-    """Seconds of a builtin_interfaces/Time or Duration."""
-    return msg_stamp.sec + 1e-9 * msg_stamp.nanosec
 
 
 def stamp_ns(msg_stamp: Time) -> int:
@@ -187,27 +183,20 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
         if not (pos[2:5] > 0.0).all():
             raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
         return pos.copy(), vel.copy()
-    if not names:
-        raise StateMessageError('state has no joint names')
-    unknown = sorted(set(names) - set(JOINT_NAMES))
-    if unknown:
-        raise StateMessageError(f'unknown joint names {unknown}')
-    if len(set(names)) != len(names):
-        raise StateMessageError(f'duplicate joint names in {names}')
-    required = JOINT_NAMES[:4]
-    missing = [n for n in required if n not in names]
-    if missing:
-        raise StateMessageError(f'missing joint names {missing}')
+    try:  # tether_3 is optional: an open formation has none
+        order = joint_order(names, JOINT_NAMES, JOINT_NAMES[:4], what='state')
+    except JointNameError as exc:
+        raise StateMessageError(str(exc)) from None
     if len(msg.position) != len(names) or len(msg.velocity) != len(names):
         raise StateMessageError(
             f'{len(names)} names but {len(msg.position)} positions and '
             f'{len(msg.velocity)} velocities')
     pos = np.full(5, np.nan)
     vel = np.full(5, np.nan)
-    for i, n in enumerate(names):
-        pos[JOINT_NAMES.index(n)] = msg.position[i]
-        vel[JOINT_NAMES.index(n)] = msg.velocity[i]
-    used = [JOINT_NAMES.index(n) for n in names]
+    used = [j for j, i in enumerate(order) if i is not None]
+    for j in used:
+        pos[j] = msg.position[order[j]]
+        vel[j] = msg.velocity[order[j]]
     if not np.all(np.isfinite(pos[used])) or not np.all(np.isfinite(vel[used])):
         raise StateMessageError('NaN or Inf in positions or velocities')
     if np.any(pos[2:4] <= 0.0) or (np.isfinite(pos[4]) and pos[4] <= 0.0):
@@ -259,16 +248,21 @@ def reference_start(msg: JointTrajectory,
 
 
 def tension_names_order(names: Sequence[str]) -> list[int]:
-    """Return indices into TETHER_NAMES of a tension message's names (validated)."""
+    """Return indices into TETHER_NAMES of a tension message's names (validated).
+
+    Raises
+    ------
+    JointNameError
+        (a ValueError) unless the names are the three tethers, each once.
+    """
     names = list(names)
     if names == _TETHER_LIST:
         return _TETHER_ORDER
-    unknown = sorted(set(names) - set(TETHER_NAMES))
-    if unknown:
-        raise ValueError(f'unknown joint names {unknown}; expected {list(TETHER_NAMES)}')
-    if sorted(names) != sorted(TETHER_NAMES):
-        raise ValueError(f'expected exactly the names {list(TETHER_NAMES)}, got {names}')
-    return [TETHER_NAMES.index(n) for n in names]
+    order = joint_order(names, TETHER_NAMES, what='command')
+    tethers = [0, 0, 0]  # the inverse permutation: the tether of each of the values
+    for tether, position in enumerate(order):
+        tethers[position] = tether
+    return tethers
 
 
 # How long a rejected input keeps an otherwise healthy node at WARN, s (wall).

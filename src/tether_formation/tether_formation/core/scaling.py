@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 import math
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -65,6 +65,15 @@ class Scaling:
                reference_length_m: float) -> 'Scaling':
         """Build a scaling from plain numbers (validated)."""
         return cls(tuple(masses_kg), float(altitude_km), float(reference_length_m))
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> 'Scaling':
+        """Build from the formation parameters: masses_kg, altitude_km, reference_length_m.
+
+        The nodes' parameter values and the ``parameters`` of a plan.json both hold them.
+        """
+        return cls.create(values['masses_kg'], values['altitude_km'],
+                          values['reference_length_m'])
 
     @cached_property
     def rate(self) -> float:

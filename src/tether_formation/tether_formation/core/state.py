@@ -20,6 +20,66 @@ BOUNDARY_NAMES = (
     'theta_rel_deg', 'dtheta_1', 'dtheta_2', 'Lambda_1', 'Lambda_2', 'dLambda_1', 'dLambda_2')
 
 
+class JointNameError(ValueError):
+    """A message's joint names do not fit what it must carry; the message says why."""
+
+
+def joint_order(names: Sequence[str], wanted: Sequence[str],
+                required: Sequence[str] | None = None, others: bool = False,
+                what: str = 'message') -> list[int | None]:
+    """Return where each of ``wanted`` stands in a message's joint names.
+
+    The one check of joint names for every message the suite reads (states, commands,
+    trajectories, references, bag records).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The message's joint names, in the order of its values.
+    wanted : sequence of str
+        The names the caller reads, in the order it wants them.
+    required : sequence of str or None
+        The names that must be present (default: all of ``wanted``); the others of
+        ``wanted`` are optional.
+    others : bool
+        Whether names outside ``wanted`` are allowed (and ignored).
+    what : str
+        What carries the names, for the message of an empty list.
+
+    Returns
+    -------
+    list of int or None
+        For each of ``wanted``, its index in ``names`` (None for an optional name that
+        is absent).
+
+    Raises
+    ------
+    JointNameError
+        For no names, unknown (unless ``others``), duplicate or missing names; the
+        message ends with what was expected.
+    """
+    names = list(names)
+    wanted = list(wanted)
+    required = wanted if required is None else list(required)
+    if others:
+        expected = f'each of {required} once'
+    elif required == wanted:
+        expected = f'exactly the names {wanted}'
+    else:
+        expected = f'the names {required}, optionally {[n for n in wanted if n not in required]}'
+    if not names:
+        raise JointNameError(f'{what} has no joint names; expected {expected}')
+    unknown = [] if others else sorted(set(names) - set(wanted))
+    if unknown:
+        raise JointNameError(f'unknown joint names {unknown}; expected {expected}')
+    if len(set(names)) != len(names):
+        raise JointNameError(f'duplicate joint names in {names}; expected {expected}')
+    missing = [n for n in required if n not in names]
+    if missing:
+        raise JointNameError(f'missing joint names {missing}; expected {expected}')
+    return [names.index(n) if n in names else None for n in wanted]
+
+
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle in radians into ``(-pi, pi]``."""
     wrapped = np.mod(np.asarray(angle) + math.pi, 2.0 * math.pi) - math.pi

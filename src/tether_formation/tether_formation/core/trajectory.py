@@ -15,7 +15,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from .state import (
+    JOINT_NAMES, joint_order, JointNameError, state_from_joint_arrays, TETHER_NAMES,
+)
 
 
 class TrajectoryError(ValueError):
@@ -119,17 +121,10 @@ def parse_length_trajectory(
         With the first reason the trajectory is unacceptable.
     """
     names = list(joint_names)
-    if not names:
-        raise TrajectoryError('trajectory has no joint names')
-    unknown = sorted(set(names) - set(TETHER_NAMES))
-    if unknown:
-        raise TrajectoryError(
-            f'unknown joint names {unknown}; expected a subset of {list(TETHER_NAMES)}')
-    if len(set(names)) != len(names):
-        raise TrajectoryError(f'duplicate joint names in {names}')
-    missing = [n for n in required if n not in names]
-    if missing:
-        raise TrajectoryError(f'missing joint names {missing}')
+    try:
+        joint_order(names, TETHER_NAMES, required, what='trajectory')
+    except JointNameError as exc:
+        raise TrajectoryError(str(exc)) from None
     if len(points) == 0:
         raise TrajectoryError('trajectory has no points')
 
@@ -212,15 +207,13 @@ def parse_reference(joint_names: Sequence[str],
     TrajectoryError
         With the first reason the reference is unacceptable.
     """
-    names = list(joint_names)
-    missing = [n for n in JOINT_NAMES if n not in names]
-    if missing or len(set(names)) != len(names):
-        raise TrajectoryError(f'reference joints {names}: expected each of '
-                              f'{list(JOINT_NAMES)} once')
+    try:
+        order = joint_order(joint_names, JOINT_NAMES, others=True, what='reference')
+    except JointNameError as exc:
+        raise TrajectoryError(f'reference: {exc}') from None
     if len(points) < 2:
         raise TrajectoryError(f'reference has {len(points)} points; at least 2 are needed')
-    order = [names.index(n) for n in JOINT_NAMES]
-    n_j = len(names)
+    n_j = len(joint_names)
     times = np.empty(len(points))
     pos = np.empty((len(points), 5))
     vel = np.empty((len(points), 5))

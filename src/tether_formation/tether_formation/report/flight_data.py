@@ -8,6 +8,8 @@ import numpy as np
 
 from ..bag_file import read_bag
 from ..core import JOINT_NAMES, Scaling, state_from_joint_arrays
+from ..core.stamps import seconds
+from ..core.state import joint_order
 
 STATE = '/formation/state'
 REFERENCE = '/formation/reference'
@@ -53,14 +55,6 @@ class Flight:
     plans: tuple[tuple[float, Trajectory], ...] = ()
 
 
-def _column_order(names, wanted) -> list[int]:
-    names = list(names)
-    missing = [n for n in wanted if n not in names]
-    if missing:
-        raise ValueError(f'bag message lacks joints {missing}')
-    return [names.index(n) for n in wanted]
-
-
 def _trajectory(times, positions, velocities, efforts, scaling: Scaling) -> Trajectory:
     pos, vel = np.asarray(positions), np.asarray(velocities)
     states = np.array([state_from_joint_arrays(p, v, scaling) for p, v in zip(pos, vel)]).T
@@ -69,10 +63,6 @@ def _trajectory(times, positions, velocities, efforts, scaling: Scaling) -> Traj
         tensions=np.asarray(scaling.to_u(np.asarray(efforts)[:, 2:5])).T,
         lengths=np.asarray(scaling.to_lambda(pos[:, 2:5])).T,
         length_rates=np.asarray(scaling.to_lambda_rate(vel[:, 2:5])).T)
-
-
-def _stamp_s(stamp) -> float:
-    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 def load_flight(bag_path: str, scaling: Scaling) -> Flight:
@@ -90,10 +80,10 @@ def load_flight(bag_path: str, scaling: Scaling) -> Flight:
         if topic == REFERENCE:
             plans.append(msg)
             continue
-        stamp = _stamp_s(msg.header.stamp)
+        stamp = seconds(msg.header.stamp)
         if last_stamp is not None and stamp <= last_stamp:
             continue  # a resent state
-        order = _column_order(msg.name, JOINT_NAMES)
+        order = joint_order(msg.name, JOINT_NAMES, others=True, what='state')
         t.append(stamp)
         pos.append(np.asarray(msg.position)[order])
         vel.append(np.asarray(msg.velocity)[order])
@@ -107,13 +97,13 @@ def load_flight(bag_path: str, scaling: Scaling) -> Flight:
         return Flight(flown, None, None, 0)
     read = []
     for ref in plans:
-        order = _column_order(ref.joint_names, JOINT_NAMES)
+        order = joint_order(ref.joint_names, JOINT_NAMES, others=True, what='reference')
         plan = _trajectory(
-            scaling.to_tau(np.array([_stamp_s(p.time_from_start) for p in ref.points])),
+            scaling.to_tau(np.array([seconds(p.time_from_start) for p in ref.points])),
             [np.asarray(p.positions)[order] for p in ref.points],
             [np.asarray(p.velocities)[order] for p in ref.points],
             [np.asarray(p.effort)[order] for p in ref.points], scaling)
         # A plan stamped zero starts at the first state its controller answered: the first.
-        start = _stamp_s(ref.header.stamp)
+        start = seconds(ref.header.stamp)
         read.append((scaling.to_tau(start) if start > 0.0 else float(flown.times[0]), plan))
     return Flight(flown, read[-1][1], read[-1][0], len(plans), tuple(read))

@@ -28,12 +28,6 @@ START_MODES = {
 }
 
 
-def scaling_of(parameters: dict) -> Scaling:
-    """Scaling of the formation parameters recorded in plan.json."""
-    return Scaling.create(parameters['masses_kg'], parameters['altitude_km'],
-                          parameters['reference_length_m'])
-
-
 def _state_at(flight: Flight, tau: float) -> np.ndarray:
     f = flight.flown
     return np.array([np.interp(tau, f.times, f.states[i]) for i in range(8)])

@@ -15,9 +15,10 @@ import sys
 
 from ..core.model import FormationModel
 from ..core.problem import Boundary
+from ..core.scaling import Scaling
 from ..json_file import read_json, write_json
 from ..report.flight_data import load_flight
-from ..report.flight_report import analyse, figures, report_markdown, scaling_of
+from ..report.flight_report import analyse, figures, report_markdown
 
 
 def write_flight_report(run_dir: str, start_mode: str) -> dict:
@@ -25,7 +26,7 @@ def write_flight_report(run_dir: str, start_mode: str) -> dict:
     summary = read_json(os.path.join(run_dir, 'summary.json'))
     plan = read_json(os.path.join(run_dir, 'plan.json'))
     parameters = plan['parameters']
-    scaling = scaling_of(parameters)
+    scaling = Scaling.from_parameters(parameters)
     flight = load_flight(os.path.join(run_dir, 'bag'), scaling)
     analysis = analyse(flight, Boundary.from_dict(plan['end_conditions']), scaling)
     model = FormationModel.from_masses(parameters['masses_kg'])

@@ -28,13 +28,14 @@ import time
 from typing import Sequence
 
 from ..core.planner import Planner
+from ..core.scaling import Scaling
 from ..core.state import lambda_3
 from ..core.tracking import FEEDBACK_MODES
 from ..json_file import read_json, write_json
 from ..planner_config import load_planner_values, plan_record, problem_and_settings
 from ..report.figures import spin_rate_comparison
 from ..report.flight_data import load_flight
-from ..report.flight_report import scaling_of
+
 
 # The flown modes: the libration-feedback modes, and lqr with replanning.
 SWEEP_MODES = (*FEEDBACK_MODES, 'lqr_replan')
@@ -165,7 +166,7 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
                               'spin_rate': params.get('spin_rate'),
                               'orbits': plan.get('orbits'), 'status': plan['status']}
     if 'cost' in plan:
-        scaling = scaling_of(params)
+        scaling = Scaling.from_parameters(params)
         final = _final_lengths(plan)
         rates = plan['length_rates']
         peak = max(max(abs(v) for v in rates['min']), max(abs(v) for v in rates['max']))
@@ -312,7 +313,7 @@ def table(out: str) -> list[dict]:
 def spin_figure(out: str, case: str, path: str) -> str:
     """Draw the planned and flown spin rates of one case, every flight of it in one figure."""
     plan = read_json(os.path.join(out, case, 'plan.json'))
-    scaling = scaling_of(plan['parameters'])
+    scaling = Scaling.from_parameters(plan['parameters'])
     flights, reference = {}, None
     for mismatch in (False, True):
         for mode in SWEEP_MODES:
