@@ -197,3 +197,31 @@ def test_solver_reports_iteration_progress():
     assert sol.converged
     assert reports and reports[-1][0] <= sol.iterations + 5
     assert reports[-1][1] < reports[0][1] or reports[0][1] < 1e-8
+
+
+@pytest.mark.parametrize('config', [{'maneuver': 'spin_up', 'n_intervals': 6},
+                                    {'maneuver': 'deploy', 'n_intervals': 5}])
+def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
+    """Unpacked bound vectors hold the problem's bounds in the right rows and columns."""
+    from tether_formation.core.transcription import HermiteSimpson
+    problem = build_problem(config)
+    nlp = HermiteSimpson(problem)
+    layout = nlp.layout
+    n = problem.n_intervals
+    assert layout.size == nlp.lbx.size == 8 * (2 * n + 1) + 3 * (n + 1) + (
+        problem.final_time is None)
+    x, xm, u, tf = layout.unpack(nlp.lbx, problem.final_time)
+    assert x.shape == (8, n + 1) and xm.shape == (8, n) and u.shape == (3, n + 1)
+    assert np.all(x[2:4, 1:-1] == problem.min_length) and np.all(xm[2:4] == problem.min_length)
+    np.testing.assert_array_equal(x[4:6, 0], problem.start.spin_rates)
+    np.testing.assert_array_equal(x[2:4, -1], problem.end.lengths)
+    assert np.all(u == problem.tension_bounds[0])
+    assert tf == (problem.final_time_bounds[0] if problem.final_time is None
+                  else problem.final_time)
+    np.testing.assert_array_equal(layout.pack(x, xm, u, tf), nlp.lbx)
+    # The relative-angle path constraint: one row at every node, then every midpoint.
+    blocks = layout.split_constraints(nlp.ubg)
+    shapes = [(where, b.shape) for where, _, b in blocks[2:4]]
+    assert shapes == [('node', (1, n + 1)), ('interval', (1, n))]
+    assert np.all(blocks[2][2] == math.radians(problem.theta_rel_bounds_deg[1]))
+    assert sum(b.size for _, _, b in blocks) == nlp.ubg.size

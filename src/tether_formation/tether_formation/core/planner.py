@@ -155,25 +155,41 @@ _SOLVER_CACHE: dict[tuple, Any] = {}
 
 
 def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
-         with_solver: bool = True, mapped: bool = False,
-         warm: bool = False) -> tuple[HermiteSimpson, Any]:
-    """Return the (cached) NLP of a problem on ``n`` intervals and, if asked, its solver."""
+         mapped: bool = False, warm: bool = False) -> tuple[HermiteSimpson, Any]:
+    """Return the (cached) NLP of a problem on ``n`` intervals and its solver."""
     key = (problem, n, settings.max_iter, settings.max_wall_time_s, mapped)
     if key not in _NLP_CACHE:
         _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
                                          settings.max_wall_time_s, mapped)
     nlp = _NLP_CACHE[key]
     solver_key = key + (warm,)
-    if with_solver and solver_key not in _SOLVER_CACHE:
+    if solver_key not in _SOLVER_CACHE:
         _SOLVER_CACHE[solver_key] = nlp.solver(warm=warm)
-    return nlp, _SOLVER_CACHE.get(solver_key)
+    return nlp, _SOLVER_CACHE[solver_key]
 
 
-def _solve_start(args: tuple) -> tuple:
+@dataclass(frozen=True)
+class StartResult:
+    """The coarse-grid solve from one initial orientation (what a worker sends back).
+
+    Attributes
+    ----------
+    theta_1 : float
+        Initial orientation of tether 1, rad.
+    solution : Solution
+        The solve; its layout lets the main process move it onto the fine grid without
+        building the coarse NLP itself.
+    """
+
+    theta_1: float
+    solution: Solution
+
+
+def _solve_start(args: tuple[ManeuverProblem, SearchSettings, float]) -> StartResult:
     problem, settings, theta_0 = args
     nlp, solver = _nlp(problem, settings.coarse_intervals, settings)
     sol = nlp.solve(linear_guess(nlp, theta_0, settings.tau_f_guess), solver=solver)
-    return theta_0, sol.status, sol.cost, sol.decision, sol.iterations, sol.lam_g, sol.lam_x
+    return StartResult(theta_0, sol)
 
 
 # ---------------------------------------------------------------------- planning
@@ -231,24 +247,25 @@ class Planner:
         wait = self._map_async(_solve_start, [(problem, s, th) for th in thetas])
         # Build the fine NLP and its solver while the workers search. It is solved once,
         # from a good guess, so the form that is quick to build wins.
-        coarse, _ = _nlp(problem, s.coarse_intervals, s, with_solver=False)
         fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True, warm=True)
-        results = wait()
+        results: list[StartResult] = wait()
         search_time = time.perf_counter() - t_start
-        converged = [r for r in results if r[1] == 'converged']
-        costs = sorted(float(r[2]) for r in converged)
+        converged = [r for r in results if r.solution.converged]
+        costs = sorted(float(r.solution.cost) for r in converged)
         say(f'{len(converged)} of {len(results)} starts converged'
             + (f', costs {costs[0]:.6g} .. {costs[-1]:.6g}' if costs else ''))
         common = {'starts_tried': len(results), 'starts_converged': len(converged),
                   'start_costs': costs, 'search_time_s': search_time}
         if not converged:
-            statuses = sorted({r[1] for r in results})
+            statuses = sorted({r.solution.status for r in results})
             status = 'infeasible' if 'infeasible' in statuses else statuses[0]
             return PlanResult(status, f'no start converged ({", ".join(statuses)})', problem,
                               total_time_s=time.perf_counter() - t_start, **common)
-        best = min(converged, key=lambda r: r[2])
-        say(f'refining the best (cost {best[2]:.6g}) on {problem.n_intervals} intervals')
-        guess, lam_g, lam_x = fine.resample(coarse, best[3], best[5], best[6])
+        best = min(converged, key=lambda r: r.solution.cost)
+        start = best.solution
+        say(f'refining the best (cost {start.cost:.6g}) on {problem.n_intervals} intervals')
+        guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
+                                            start.lam_x)
         sol = fine.solve(guess, solver=fine_solver, lam_g0=lam_g, lam_x0=lam_x)
         if not sol.converged:
             say(f'primal-dual warm start ended {sol.status}; retrying from the primal guess')
@@ -256,7 +273,7 @@ class Planner:
             sol = fine.solve(guess, solver=cold_solver)
         say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
             f'{sol.tau_f:.6g}, {sol.iterations} iterations')
-        result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best[0],
+        result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
                             **common)
         if sol.converged:
             validate_result(result, self.settings, say)

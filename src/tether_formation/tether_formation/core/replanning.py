@@ -149,7 +149,7 @@ class Replanner:
         nlp, warm_solver, cold_solver = self.solvers(base)
         window = (elapsed / sol.tau_f, 1.0)
         guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
-                                       sol.lam_x, sol.g_layout, window)
+                                       sol.lam_x, sol.layout, window)
         inputs = {'start_state': x0, 'final_time': remaining if fixed_time else None}
         new = None
         if lam_g is not None:

@@ -22,12 +22,116 @@ from .model import FormationModel, STATE_SIZE
 from .problem import ManeuverProblem
 
 _CONVERGED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
+# IPOPT calls the progress callback every this many iterations.
+_PROGRESS_STEP = 5
 _STATUS = {
     'Infeasible_Problem_Detected': 'infeasible',
     'Maximum_Iterations_Exceeded': 'iteration_limit',
     'Maximum_CpuTime_Exceeded': 'time_limit',
     'Maximum_WallTime_Exceeded': 'time_limit',
 }
+
+
+@dataclass(frozen=True)
+class NlpLayout:
+    """Where the parts of a collocation NLP's decision vector and constraints lie.
+
+    The decision vector holds the node states (8, N+1), the midpoint states (8, N) and
+    the node tensions (3, N+1), each column after column, then the final time when it is
+    free. The constraints are blocks of ``rows`` values at every interval, at every node,
+    or once at the start or end; the multipliers of both follow the same layout.
+
+    Attributes
+    ----------
+    n : int
+        Collocation intervals.
+    free_time : bool
+        Whether the final time is the last decision variable.
+    constraints : tuple of (int, str, bool)
+        The constraint blocks in order: rows, where ('interval', 'node', 'start' or
+        'end') and whether its size scales with the interval length.
+    """
+
+    n: int
+    free_time: bool
+    constraints: tuple[tuple[int, str, bool], ...] = ()
+
+    @property
+    def nodes(self) -> slice:
+        """Return the node states' part of the decision vector."""
+        return slice(0, STATE_SIZE * (self.n + 1))
+
+    @property
+    def midpoints(self) -> slice:
+        """Return the midpoint states' part of the decision vector."""
+        return slice(self.nodes.stop, self.nodes.stop + STATE_SIZE * self.n)
+
+    @property
+    def tensions(self) -> slice:
+        """Return the node tensions' part of the decision vector."""
+        return slice(self.midpoints.stop, self.midpoints.stop + 3 * (self.n + 1))
+
+    @property
+    def size(self) -> int:
+        """Length of the decision vector."""
+        return self.tensions.stop + int(self.free_time)
+
+    def pack(self, states: np.ndarray, mid_states: np.ndarray, tensions: np.ndarray,
+             tau_f: float) -> np.ndarray:
+        """Decision vector from node states (8, N+1), midpoint states (8, N), tensions."""
+        parts = [np.ravel(states, order='F'), np.ravel(mid_states, order='F'),
+                 np.ravel(tensions, order='F')]
+        if self.free_time:
+            parts.append([tau_f])
+        return np.concatenate(parts)
+
+    def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Node states, midpoint states, tensions and the rest (final time) of a vector.
+
+        Also splits the bound multipliers, which follow the same layout.
+        """
+        w = np.asarray(w, dtype=float).ravel()
+        if w.size != self.size:
+            raise ValueError(f'a vector of {w.size} values does not fit a layout of '
+                             f'{self.size} ({self.n} intervals)')
+        n = self.n
+        return (w[self.nodes].reshape(n + 1, STATE_SIZE).T,
+                w[self.midpoints].reshape(n, STATE_SIZE).T,
+                w[self.tensions].reshape(n + 1, 3).T, w[self.tensions.stop:])
+
+    def unpack(self, w: np.ndarray, tau_f: float | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Node states, midpoint states, node tensions and tau_f of a decision vector.
+
+        ``tau_f``: the final time when it is fixed (not part of the vector).
+        """
+        x, xm, u, rest = self.split(w)
+        if self.free_time:
+            tau_f = rest[0]
+        elif tau_f is None:
+            raise ValueError('a fixed-time layout needs the final time to unpack')
+        return x, xm, u, float(tau_f)
+
+    def split_constraints(self, g: np.ndarray) -> list[tuple[str, bool, np.ndarray]]:
+        """Cut constraint values (or their multipliers) into blocks.
+
+        Returns
+        -------
+        list of (str, bool, numpy.ndarray)
+            Per block: where, whether it scales with the interval length, and its values,
+            (rows, points) with a column per interval or node (one for start and end).
+        """
+        out, offset = [], 0
+        points_of = {'interval': self.n, 'node': self.n + 1}
+        for rows, where, scaled in self.constraints:
+            points = points_of.get(where, 1)
+            out.append((where, scaled,
+                        np.asarray(g[offset:offset + rows * points]).reshape(points, rows).T))
+            offset += rows * points
+        if offset != np.size(g):
+            raise ValueError(f'{np.size(g)} constraint values do not fit a layout of '
+                             f'{offset} ({self.n} intervals)')
+        return out
 
 
 @dataclass
@@ -58,8 +162,8 @@ class Solution:
         The raw NLP solution (for warm starts).
     lam_g, lam_x : numpy.ndarray or None
         Constraint and bound multipliers (for primal-dual warm starts).
-    g_layout : tuple
-        How the constraints of the NLP that produced it are laid out (to move the
+    layout : NlpLayout or None
+        How the NLP that produced it is laid out (to move the solution and its
         multipliers onto another grid or horizon).
     """
 
@@ -76,7 +180,7 @@ class Solution:
     decision: np.ndarray
     lam_g: np.ndarray | None = None
     lam_x: np.ndarray | None = None
-    g_layout: tuple = ()
+    layout: NlpLayout | None = None
 
     @property
     def converged(self) -> bool:
@@ -144,14 +248,14 @@ class HermiteSimpson:
         g, lbg, ubg = [], [], []
         # How each block of constraints is laid out, for moving multipliers between grids:
         # (rows, where: 'interval' | 'node' | 'start' | 'end', scales with h).
-        self._g_layout: list[tuple[int, str, bool]] = []
+        blocks: list[tuple[int, str, bool]] = []
 
         def add(expr, lo, hi, rows, where, scaled):
             expr = ca.vec(expr)
             g.append(expr)
             lbg.append(np.full(expr.numel(), lo))
             ubg.append(np.full(expr.numel(), hi))
-            self._g_layout.append((rows, where, scaled))
+            blocks.append((rows, where, scaled))
 
         add(defect_mid, 0.0, 0.0, STATE_SIZE, 'interval', True)
         add(defect, 0.0, 0.0, STATE_SIZE, 'interval', False)
@@ -214,12 +318,11 @@ class HermiteSimpson:
             cost = h / 6.0 * ca.sum2(g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:])
 
         self._w, self._p = w, param
-        self._shapes = (n, free_time)
+        self.layout = NlpLayout(n, free_time, tuple(blocks))
         self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g), 'p': param}
         self._nlp = nlp
-        self._unpack = ca.Function('unpack', [w, param], [x, xm, u, tf])
         self._g = ca.Function('g', [w, param], [nlp['g']])
 
     def solver(self, progress: Callable[[int, float, float], None] | None = None,
@@ -250,18 +353,14 @@ class HermiteSimpson:
             # is collected and IPOPT fails at its first report.
             self._progress_callback = _Progress(progress, self._nlp, self)
             opts['iteration_callback'] = self._progress_callback
-            opts['iteration_callback_step'] = 5
+            opts['iteration_callback_step'] = _PROGRESS_STEP
         return ca.nlpsol('hermite_simpson', 'ipopt', self._nlp, opts)
 
     # ------------------------------------------------------------------ guesses
     def pack(self, states: np.ndarray, mid_states: np.ndarray, tensions: np.ndarray,
              tau_f: float) -> np.ndarray:
         """Decision vector from node states (8, N+1), midpoint states (8, N), tensions."""
-        parts = [states.ravel(order='F'), mid_states.ravel(order='F'),
-                 tensions.ravel(order='F')]
-        if self._shapes[1]:
-            parts.append([tau_f])
-        return np.concatenate(parts)
+        return self.layout.pack(states, mid_states, tensions, tau_f)
 
     def unpack(self, w: np.ndarray, final_time: float | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -269,8 +368,10 @@ class HermiteSimpson:
 
         ``final_time``: the fixed final time of the replanning form.
         """
-        x, xm, u, tf = (np.asarray(v) for v in self._unpack(w, self._param(final_time)))
-        return x, xm, u, float(np.asarray(tf).ravel()[0])
+        if self.layout.free_time:
+            return self.layout.unpack(w)
+        fixed = self._param(final_time)[0] if self.from_state else self.problem.final_time
+        return self.layout.unpack(w, fixed)
 
     def _param(self, final_time: float | None) -> list[float]:
         """Return the NLP parameter: the fixed final time of the replanning form, or none."""
@@ -334,23 +435,25 @@ class HermiteSimpson:
             iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
             constraint_violation=self.violation(w, start_state, final_time), times=times,
             states=states, tensions=tensions, decision=w, lam_g=lam_g, lam_x=lam_x,
-            g_layout=tuple(self._g_layout))
+            layout=self.layout)
 
-    def resample(self, other: 'HermiteSimpson', w: np.ndarray, lam_g: np.ndarray | None = None,
-                 lam_x: np.ndarray | None = None
+    def resample(self, other: 'HermiteSimpson | NlpLayout', w: np.ndarray,
+                 lam_g: np.ndarray | None = None, lam_x: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Move a solution of the same problem on another grid onto this one.
 
+        ``other`` is the NLP it came from, or just its layout (``Solution.layout``).
         States and tensions are interpolated in normalised time. Multipliers, if given,
         are interpolated too; those of constraints whose size is proportional to the
         interval length (midpoint defects, path constraints, interior bounds) are scaled
         by the ratio of interval lengths, the defect multipliers (costates) are not.
         """
-        x, xm, u, tf = other.unpack(w)
-        return self.move(interleave(x, xm, u, tf), lam_g, lam_x, tuple(other._g_layout))
+        source = other.layout if isinstance(other, HermiteSimpson) else other
+        x, xm, u, tf = source.unpack(w, self.problem.final_time)
+        return self.move(interleave(x, xm, u, tf), lam_g, lam_x, source)
 
     def move(self, trajectory: tuple[np.ndarray, ...], lam_g: np.ndarray | None = None,
-             lam_x: np.ndarray | None = None, layout: tuple = (),
+             lam_x: np.ndarray | None = None, layout: NlpLayout | None = None,
              window: tuple[float, float] = (0.0, 1.0)
              ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """Move the part ``window`` (in normalised time) of a solution here.
@@ -362,8 +465,9 @@ class HermiteSimpson:
             any grid, of the same problem in either form.
         lam_g, lam_x : numpy.ndarray or None
             Its multipliers.
-        layout : tuple
-            The constraint layout of the NLP it came from (``Solution.g_layout``).
+        layout : NlpLayout or None
+            The layout of the NLP it came from (``Solution.layout``), needed to move the
+            multipliers.
         window : pair of float
             The fraction of its horizon that becomes this NLP's whole horizon: (0, 1) to
             change grids, (elapsed / tau_f, 1) for the remainder of a plan (a replan: by
@@ -383,9 +487,12 @@ class HermiteSimpson:
         xs = np.array([np.interp(s_f, s_c, row) for row in states])
         us = np.array([np.interp(s_f, s_c, row) for row in tensions])
         w_new = self.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], (b - a) * tf)
-        if lam_g is None or lam_x is None or not layout:
+        if lam_g is None or lam_x is None or layout is None:
             return w_new, None, None
-        nc, nf = (times.size - 1) // 2, self.n
+        if times.size != 2 * layout.n + 1:
+            raise ValueError(f'a trajectory of {times.size} points does not fit the layout '
+                             f'of {layout.n} intervals')
+        nc, nf = layout.n, self.n
         ratio = (b - a) * nc / nf  # new interval length over old
 
         def at(grid_c: np.ndarray, grid_f: np.ndarray, block: np.ndarray) -> np.ndarray:
@@ -393,35 +500,28 @@ class HermiteSimpson:
 
         grids = {'interval': ((np.arange(nc) + 0.5) / nc, (np.arange(nf) + 0.5) / nf),
                  'node': (np.arange(nc + 1) / nc, np.arange(nf + 1) / nf)}
-        keep_start = any(where == 'start' for _, where, _ in self._g_layout)
-        parts, offset = [], 0
-        for rows, where, scaled in layout:
+        keep_start = any(where == 'start' for _, where, _ in self.layout.constraints)
+        parts = []
+        for where, scaled, block in layout.split_constraints(lam_g):
             if where in ('start', 'end'):
                 if where == 'end' or keep_start:
-                    parts.append(lam_g[offset:offset + rows])
-                offset += rows
+                    parts.append(block.T.ravel())
                 continue
             coarse_t, fine_t = grids[where]
-            block = lam_g[offset:offset + rows * coarse_t.size].reshape(coarse_t.size, rows).T
-            offset += rows * coarse_t.size
             parts.append((at(coarse_t, fine_t, block) * (ratio if scaled else 1.0)).T.ravel())
         lg = np.concatenate(parts)
         if lg.size != self.lbg.size:
             return w_new, None, None
-        o1 = STATE_SIZE * (nc + 1)
-        o2 = o1 + STATE_SIZE * nc
-        o3 = o2 + 3 * (nc + 1)
         t_node, f_node = grids['node']
         t_mid, f_mid = grids['interval']
-        lx_nodes = lam_x[:o1].reshape(nc + 1, STATE_SIZE).T
+        lx_nodes, lx_mid, lx_u, lx_rest = layout.split(lam_x)
         # The end nodes' multipliers belong to their boundary conditions, not to a time.
         interior = at(t_node[1:-1], f_node[1:-1], lx_nodes[:, 1:-1]) * ratio
         first = lx_nodes[:, :1] if a == 0.0 else np.zeros((STATE_SIZE, 1))
         lx_nodes = np.hstack([first, interior, lx_nodes[:, -1:]])
-        lx_mid = at(t_mid, f_mid, lam_x[o1:o2].reshape(nc, STATE_SIZE).T) * ratio
-        lx_u = at(t_node, f_node, lam_x[o2:o3].reshape(nc + 1, 3).T) * ratio
-        lx = np.concatenate([lx_nodes.T.ravel(), lx_mid.T.ravel(), lx_u.T.ravel(),
-                             lam_x[o3:]])
+        lx_mid = at(t_mid, f_mid, lx_mid) * ratio
+        lx_u = at(t_node, f_node, lx_u) * ratio
+        lx = self.layout.pack(lx_nodes, lx_mid, lx_u, lx_rest[0] if lx_rest.size else 0.0)
         return w_new, lg, lx
 
     def violation(self, w: np.ndarray, start_state: np.ndarray | None = None,
@@ -452,6 +552,7 @@ class _Progress(ca.Callback):
 
     def __init__(self, report: Callable[[int, float, float], None], nlp: dict,
                  owner: HermiteSimpson) -> None:
+        """Wrap ``report`` for the NLP ``nlp`` of ``owner`` (called every few iterations)."""
         ca.Callback.__init__(self)
         self._report = report
         self._nx = nlp['x'].numel()
@@ -483,7 +584,7 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):  # noqa: A003
-        self._iter += 5
+        self._iter += _PROGRESS_STEP
         g = np.asarray(arg[ca.nlpsol_out().index('g')]).ravel()
         owner = self._owner
         infeasibility = float(np.max(np.maximum(owner.lbg - g, 0.0)
