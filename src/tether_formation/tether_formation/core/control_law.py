@@ -88,6 +88,9 @@ class TensionLaw:
                  u_max: float = np.inf, closed: bool = True) -> None:
         self.model = model
         self.closed = bool(closed)
+        # u0 and the determinant of its linear system: the one source of both.
+        self._equilibrium = (model.equilibrium_tensions if self.closed
+                             else model.equilibrium_tensions_open)
         self.set_gains(k1, k2)
         self.set_limits(u_min, u_max)
         self._law = self._build_law()
@@ -103,9 +106,7 @@ class TensionLaw:
             The unclipped tensions (plus ``correction``, if given), ``u0``, the
             determinant of the tension system, the lengths and their rates.
         """
-        fn = self.model.equilibrium_tensions if self.closed else \
-            self.model.equilibrium_tensions_open
-        u0, det = fn(x)
+        u0, det = self._equilibrium(x)
         lam, dlam = self.model.lengths(x)
         raw = u0 + k1 * (lam - lam_c) + k2 * dlam
         if correction is not None:
@@ -153,9 +154,7 @@ class TensionLaw:
         SingularGeometryError
             If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
         """
-        fn = self.model.equilibrium_tensions if self.closed else \
-            self.model.equilibrium_tensions_open
-        u0, det = fn(x)
+        u0, det = self._equilibrium(x)
         check_geometry(float(det))
         return np.asarray(u0).ravel()
 
