@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import os
 
 import numpy as np
@@ -12,13 +12,19 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
+from tether_formation.core.maneuvers import (
+    ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
+)
+from tether_formation.core.planner import SearchSettings
+from tether_formation.core.problem import ManeuverProblem
 from tether_formation.core.state import joint_arrays
 from tether_formation.json_file import read_json
-from tether_formation.recorder_node import RecorderNode
+from tether_formation.planner_config import PLANNER_SPECS, problem_and_settings
+from tether_formation.recorder_node import RECORDER_SPECS, RecorderNode
 from tether_formation.ros_common import duration, seconds as stamp_seconds, stamp
 from tether_formation.ros_params import ConfigurationError, markdown_table
 from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
-from tether_formation.tension_controller_node import TensionControllerNode
+from tether_formation.tension_controller_node import CONTROLLER_SPECS, TensionControllerNode
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
@@ -115,10 +121,44 @@ def test_controller_answers_a_state_with_eq22_in_newtons(controller):
     np.testing.assert_allclose(sent[0][2], 10000.0, rtol=1e-12)
 
 
-def test_parameter_table_renders():
-    table = markdown_table(SIMULATOR_SPECS)
-    assert '`control_period_s`' in table and 'unit: s' in table
-    assert math.isfinite(len(table))
+@pytest.mark.parametrize('specs', [SIMULATOR_SPECS, CONTROLLER_SPECS, RECORDER_SPECS],
+                         ids=['simulator', 'tension_controller', 'recorder'])
+def test_parameter_table_has_a_row_per_parameter_with_its_name_default_and_unit(specs):
+    lines = markdown_table(specs).splitlines()
+    assert lines[:2] == ['| name | default | read-only | description |', '|---|---|---|---|']
+    rows = [[cell.strip() for cell in line.strip('|').split(' | ')] for line in lines[2:]]
+    assert len(rows) == len(specs)
+    for spec, (name, default, read_only, description) in zip(specs, rows):
+        assert name == f'`{spec.name}`'
+        assert default == f'`{spec.default}`'
+        assert read_only == ('yes' if spec.read_only else 'no')
+        assert description.startswith(spec.description)
+        if spec.unit:
+            assert f'unit: {spec.unit}' in description
+        if spec.low is not None:
+            assert f'range: [{spec.low}, {spec.high}]' in description
+
+
+def test_planner_parameter_defaults_are_the_core_defaults():
+    """The schema's defaults build the problem and settings the core builds with none."""
+    values = {s.name: s.default for s in PLANNER_SPECS}
+    for maneuver in MANEUVERS:
+        problem, settings = problem_and_settings(dict(values, maneuver=maneuver))
+        config = {'maneuver': maneuver}
+        if maneuver == 'reconfigure':  # which has no default conditions in the core
+            config.update(start=values['start'], end=values['end'])
+        if problem.cost == 'acceleration':
+            # The one default that differs: the schema has a single tension_bounds (the
+            # minimum-time maneuvers'); the core lets acceleration-cost maneuvers pull
+            # harder (the maneuver files set it).
+            assert tuple(values['tension_bounds']) == ManeuverProblem.tension_bounds
+            assert build_problem(config).tension_bounds == ACCELERATION_TENSION_BOUNDS
+            config['tension_bounds'] = values['tension_bounds']
+        assert problem == build_problem(config)
+    # The control period is given in seconds: 1 s at 500 km, rounded in the core.
+    assert settings.control_period == pytest.approx(SearchSettings.control_period, rel=1e-4)
+    assert dataclasses.replace(settings, control_period=SearchSettings.control_period) == \
+        SearchSettings()
 
 
 def _reference(points, stamp_s=0.0):

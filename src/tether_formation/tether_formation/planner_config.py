@@ -13,10 +13,11 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
+from .core import maneuvers
 from .core.maneuvers import build_problem, MANEUVERS
 from .core.plan_contract import PlanContract
 from .core.planner import PlanResult, SearchSettings
-from .core.problem import ManeuverProblem
+from .core.problem import ManeuverProblem, NOMINAL_BOUNDARY
 from .ros_common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
 from .ros_params import ConfigurationError, ParamSpec
 
@@ -32,47 +33,51 @@ def _finite_or_nan(value: Sequence[float]) -> str | None:
 
 PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('maneuver', 'spin_up', 'Which maneuver to plan', choices=MANEUVERS),
-    ParamSpec('spin_rate', 2.0, 'Spin rate of deploy / retrieve', 'rev/orbit',
+    ParamSpec('spin_rate', maneuvers.SPIN_RATE, 'Spin rate of deploy / retrieve', 'rev/orbit',
               low=-50.0, high=50.0),
-    ParamSpec('duration_orbits', 1.0, 'Duration of deploy / retrieve', 'orbits',
-              low=0.05, high=20.0),
-    ParamSpec('final_lambda_3', 1.5, 'Tether 3 length at the end of despin_reshape', 'L',
-              low=0.05, high=1.99),
-    ParamSpec('start', [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+    ParamSpec('duration_orbits', maneuvers.DURATION_ORBITS, 'Duration of deploy / retrieve',
+              'orbits', low=0.05, high=20.0),
+    ParamSpec('final_lambda_3', maneuvers.FINAL_LAMBDA_3,
+              'Tether 3 length at the end of despin_reshape', 'L', low=0.05, high=1.99),
+    ParamSpec('start', list(NOMINAL_BOUNDARY),
               'reconfigure: start [theta_rel_deg, spin 1, spin 2, Lambda 1, Lambda 2, '
               'rate 1, rate 2]; NaN = free', size=7, check=_finite_or_nan),
-    ParamSpec('end', [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+    ParamSpec('end', list(NOMINAL_BOUNDARY),
               'reconfigure: end conditions, same layout; NaN = free', size=7,
               check=_finite_or_nan),
-    ParamSpec('cost', 'acceleration', 'reconfigure: cost', choices=('min_time',
-                                                                    'acceleration')),
+    ParamSpec('cost', maneuvers.RECONFIGURE_COST, 'reconfigure: cost',
+              choices=('min_time', 'acceleration')),
     ParamSpec('final_time', 0.0, 'reconfigure: fixed final time (<= 0: free)', 'tau',
               low=-1.0, high=200.0),
-    ParamSpec('n_intervals', 100, 'Collocation intervals of the final solve', '',
-              low=4, high=5000),
-    ParamSpec('tension_bounds', [0.01, 2.0], 'Lower and upper tension bound', 'm w^2 L',
-              size=2, low=0.0, high=1e6, check=_pair_increasing),
-    ParamSpec('weights', [1.0, 1.0], 'W1 (angular) and W2 (length) acceleration weights',
-              '', size=2, low=0.0, high=1e6),
-    ParamSpec('min_length', 0.01, 'Path constraint on every tether length', 'L',
-              low=1e-4, high=0.99),
-    ParamSpec('theta_rel_bounds_deg', [-179.0, -1.0], 'Path bounds on theta_1 - theta_2',
-              'deg', size=2, low=-180.0, high=0.0, check=_pair_increasing),
-    ParamSpec('search.starts', 6, 'Initial orientations tried', '', low=1, high=200),
-    ParamSpec('search.coarse_intervals', 40, 'Collocation intervals of the search', '',
-              low=4, high=2000),
-    ParamSpec('search.workers', 0, 'Parallel solver processes (0: one per core)', '',
-              low=0, high=256),
-    ParamSpec('search.tau_f_guess', 1.5, 'Initial guess of a free final time', 'tau',
-              low=0.01, high=200.0),
-    ParamSpec('search.max_wall_time_s', 300.0, 'IPOPT wall-time limit per solve', 's',
-              low=0.1, high=86400.0),
-    ParamSpec('search.max_iter', 3000, 'IPOPT iteration limit per solve', '',
+    ParamSpec('n_intervals', ManeuverProblem.n_intervals,
+              'Collocation intervals of the final solve', '', low=4, high=5000),
+    ParamSpec('tension_bounds', list(ManeuverProblem.tension_bounds),
+              'Lower and upper tension bound', 'm w^2 L', size=2, low=0.0, high=1e6,
+              check=_pair_increasing),
+    ParamSpec('weights', list(ManeuverProblem.weights),
+              'W1 (angular) and W2 (length) acceleration weights', '', size=2, low=0.0,
+              high=1e6),
+    ParamSpec('min_length', ManeuverProblem.min_length,
+              'Path constraint on every tether length', 'L', low=1e-4, high=0.99),
+    ParamSpec('theta_rel_bounds_deg', list(ManeuverProblem.theta_rel_bounds_deg),
+              'Path bounds on theta_1 - theta_2', 'deg', size=2, low=-180.0, high=0.0,
+              check=_pair_increasing),
+    ParamSpec('search.starts', SearchSettings.starts, 'Initial orientations tried', '',
+              low=1, high=200),
+    ParamSpec('search.coarse_intervals', SearchSettings.coarse_intervals,
+              'Collocation intervals of the search', '', low=4, high=2000),
+    ParamSpec('search.workers', SearchSettings.workers,
+              'Parallel solver processes (0: one per core)', '', low=0, high=256),
+    ParamSpec('search.tau_f_guess', SearchSettings.tau_f_guess,
+              'Initial guess of a free final time', 'tau', low=0.01, high=200.0),
+    ParamSpec('search.max_wall_time_s', SearchSettings.max_wall_time_s,
+              'IPOPT wall-time limit per solve', 's', low=0.1, high=86400.0),
+    ParamSpec('search.max_iter', SearchSettings.max_iter, 'IPOPT iteration limit per solve', '',
               low=1, high=100000),
     ParamSpec('validation.control_period_s', 1.0,
               'Control period the plan is sampled on (commanded lengths and reference) and '
               'validated with (match the simulator)', 's', low=1e-3, high=600.0),
-    ParamSpec('validation.tolerance', 0.02,
+    ParamSpec('validation.tolerance', SearchSettings.validation_tolerance,
               'Largest accepted state difference between flown and collocated plans',
               'nondimensional', low=1e-9, high=10.0),
 )

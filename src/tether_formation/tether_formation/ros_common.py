@@ -22,6 +22,7 @@ from .core import (
     TETHER_NAMES,
 )
 from .core.gain_schedule import LqrWeights
+from .core.problem import PAPER_MASSES_KG
 from .core.stamps import seconds
 from .core.state import joint_order, JointNameError
 from .core.tracking import FEEDBACK_MODES
@@ -72,7 +73,7 @@ def _positive_masses(value: Sequence[float]) -> str | None:
 
 
 FORMATION_SPECS = (
-    ParamSpec('masses_kg', [100.0, 100.0, 100.0], 'Masses of satellites 1, 2, 3', 'kg',
+    ParamSpec('masses_kg', list(PAPER_MASSES_KG), 'Masses of satellites 1, 2, 3', 'kg',
               read_only=True, low=1e-6, high=1e9, size=3, check=_positive_masses),
     ParamSpec('altitude_km', 500.0, 'Altitude of the circular orbit of the centre of mass',
               'km', read_only=True, low=100.0, high=100000.0),

@@ -8,18 +8,16 @@ import numpy as np
 
 from .control_law import SingularGeometryError, TensionLaw
 from .model import STATE_SIZE
-from .problem import Boundary, ManeuverProblem
+from .problem import Boundary, ManeuverProblem, NOMINAL_BOUNDARY
 from .state import theta_rel_for_lambda_3
 from .transcription import HermiteSimpson
 
-_DEFAULTS = [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]
-
 
 def _filled(bnd: Boundary, other: Boundary) -> list[float]:
-    """Boundary vector with free entries taken from the other end, else defaults."""
+    """Boundary vector with free entries taken from the other end, else the nominal ones."""
     own, alt = bnd.vector(), other.vector()
     values = [o if o is not None else (a if a is not None else d)
-              for o, a, d in zip(own, alt, _DEFAULTS)]
+              for o, a, d in zip(own, alt, NOMINAL_BOUNDARY)]
     if bnd.lambda_3 is not None:
         values[0] = math.degrees(theta_rel_for_lambda_3(values[3], values[4], bnd.lambda_3))
     return values

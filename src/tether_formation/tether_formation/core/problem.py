@@ -16,6 +16,11 @@ Value = Optional[float]
 # Names of the components of the 7-vector form, in order.
 BOUNDARY_KEYS = ('theta_rel_deg', 'spin_rate_1', 'spin_rate_2', 'length_1', 'length_2',
                  'length_rate_1', 'length_rate_2')
+# The paper's formation: three satellites of 100 kg.
+PAPER_MASSES_KG = (100.0, 100.0, 100.0)
+# The nominal formation in the 7-vector form: an equilateral triangle, fully deployed,
+# spinning at 1 rev/orbit, lengths at rest (where spin_up starts and the guesses fill in).
+NOMINAL_BOUNDARY = (-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -153,7 +158,7 @@ class ManeuverProblem:
     """
 
     name: str
-    masses: tuple[float, float, float] = (100.0, 100.0, 100.0)
+    masses: tuple[float, float, float] = PAPER_MASSES_KG
     start: Boundary = field(default_factory=Boundary)
     end: Boundary = field(default_factory=Boundary)
     final_time: Value = None

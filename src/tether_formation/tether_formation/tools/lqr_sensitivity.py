@@ -23,7 +23,10 @@ import time
 import numpy as np
 
 from .sweep import cases, MISMATCH_MASSES
-from ..core import FormationModel, HeldTensionIntegrator, SingularGeometryError, TensionLaw
+from ..core import (
+    FormationModel, HeldTensionIntegrator, REFERENCE_K1, REFERENCE_K2, SingularGeometryError,
+    TensionLaw,
+)
 from ..core.gain_schedule import LqrWeights
 from ..core.planner import Planner
 from ..core.tracking import fly, PlanTracker
@@ -44,7 +47,7 @@ def fly_case(result, weights: LqrWeights, masses, control_period: float) -> dict
     """Fly one planned case with the LQR of ``weights`` in a world of ``masses``."""
     model = FormationModel.from_masses(result.problem.masses)
     plan = result.sampled
-    tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 1e3), 'lqr', weights)
+    tracker = PlanTracker(TensionLaw(model, REFERENCE_K1, REFERENCE_K2, 0.0, 1e3), 'lqr', weights)
     tracker.set_plan(0.0, plan.profile, plan.reference, control_period)
     world = HeldTensionIntegrator(FormationModel.from_masses(masses))
     duration = float(plan.times[-1])
