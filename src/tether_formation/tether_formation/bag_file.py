@@ -100,6 +100,8 @@ def read_bag(path: str, topics: Sequence[str] | None = None) -> Iterator[tuple[s
     """
     with Reader(path) as reader:
         connections = [c for c in reader.connections if topics is None or c.topic in topics]
+        if not connections:
+            return  # rosbags reads every connection when given none
         for conn, stamp_ns, data in reader.messages(connections=connections):
             yield conn.topic, stamp_ns, _TYPESTORE.deserialize_cdr(data, conn.msgtype)
 

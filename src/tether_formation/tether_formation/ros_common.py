@@ -25,17 +25,13 @@ from .core.gain_schedule import LqrWeights
 from .core.problem import PAPER_MASSES_KG
 from .core.stamps import seconds
 from .core.state import joint_order, JointNameError
+from .core.topics import (  # noqa: F401 (the nodes import the topic names from here)
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC,
+    REFERENCE_TOPIC, STATE_TOPIC, TENSION_TOPIC,
+)
 from .core.tracking import FEEDBACK_MODES
 from .ros_params import ParamSpec
 
-STATE_TOPIC = 'formation/state'
-TENSION_TOPIC = 'formation/tension_cmd'
-LENGTHS_TOPIC = 'formation/commanded_lengths'
-REFERENCE_TOPIC = 'formation/reference'
-PLAN_INFO_TOPIC = 'formation/plan_info'
-MARKERS_TOPIC = 'formation/satellites'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-CLOCK_TOPIC = '/clock'
 ORBITAL_FRAME = 'orbital_frame'
 
 # Lockstep needs every state and every command: reliable. A reliable keep-last writer

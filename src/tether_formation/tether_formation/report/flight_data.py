@@ -6,13 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bag_file import read_bag
+from ..bag_file import bag_counts, read_bag
 from ..core import JOINT_NAMES, Scaling, state_from_joint_arrays
 from ..core.stamps import seconds
 from ..core.state import joint_order
-
-STATE = '/formation/state'
-REFERENCE = '/formation/reference'
+from ..core.topics import in_namespace, namespaces_of, REFERENCE_TOPIC, STATE_TOPIC
 
 
 @dataclass(frozen=True)
@@ -65,19 +63,51 @@ def _trajectory(times, positions, velocities, efforts, scaling: Scaling) -> Traj
         length_rates=np.asarray(scaling.to_lambda_rate(vel[:, 2:5])).T)
 
 
-def load_flight(bag_path: str, scaling: Scaling) -> Flight:
-    """Read the flown states and the last formation/reference plan of a run's bag.
+def bag_namespace(bag_path: str) -> str:
+    """Return the namespace of the run a bag recorded: that of its one formation/state.
 
     Raises
     ------
     ValueError
-        When the bag holds no formation/state.
+        When the bag holds no formation/state, or holds it in several namespaces (then
+        the namespace must be given).
     """
+    found = namespaces_of(tuple(bag_counts(bag_path)), STATE_TOPIC)
+    if not found:
+        raise ValueError(f'{bag_path}: no {STATE_TOPIC} recorded')
+    if len(found) > 1:
+        raise ValueError(f'{bag_path}: {STATE_TOPIC} recorded in several namespaces '
+                         f'({", ".join(ns or "/" for ns in found)}); say which (--namespace)')
+    return found[0]
+
+
+def load_flight(bag_path: str, scaling: Scaling, namespace: str | None = None) -> Flight:
+    """Read the flown states and the last formation/reference plan of a run's bag.
+
+    Parameters
+    ----------
+    bag_path : str
+        The bag directory.
+    scaling : Scaling
+        SI to nondimensional units.
+    namespace : str or None
+        Namespace of the run's nodes ('' or '/': the root); None: the bag's own
+        (:func:`bag_namespace`).
+
+    Raises
+    ------
+    ValueError
+        When the bag holds no formation/state in that namespace.
+    """
+    if namespace is None:
+        namespace = bag_namespace(bag_path)
+    state_topic = in_namespace(STATE_TOPIC, namespace)
+    reference_topic = in_namespace(REFERENCE_TOPIC, namespace)
     t, pos, vel, eff = [], [], [], []
     last_stamp = None
     plans = []
-    for topic, _, msg in read_bag(bag_path, [STATE, REFERENCE]):
-        if topic == REFERENCE:
+    for topic, _, msg in read_bag(bag_path, [state_topic, reference_topic]):
+        if topic == reference_topic:
             plans.append(msg)
             continue
         stamp = seconds(msg.header.stamp)
@@ -91,7 +121,10 @@ def load_flight(bag_path: str, scaling: Scaling) -> Flight:
         eff.append(effort[order] if effort.size == len(msg.name) else np.zeros(5))
         last_stamp = stamp
     if not t:
-        raise ValueError(f'{bag_path}: no formation/state recorded')
+        found = namespaces_of(tuple(bag_counts(bag_path)), STATE_TOPIC)
+        raise ValueError(f'{bag_path}: no {state_topic} recorded' + (
+            f' (it has {STATE_TOPIC} in {", ".join(ns or "/" for ns in found)})'
+            if found else ''))
     flown = _trajectory(scaling.to_tau(np.asarray(t)), pos, vel, eff, scaling)
     if not plans:
         return Flight(flown, None, None, 0)
