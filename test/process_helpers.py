@@ -156,6 +156,43 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
+class ClockWatch:
+    """The latest simulated time on /clock, s (0 before any): a run's progress."""
+
+    def __init__(self, probe: Probe) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        self.seconds = 0.0
+        # Best effort: a reader that can never hold the simulator's reliable writer back.
+        probe.node.create_subscription(
+            Clock, '/clock', self._on,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def _on(self, msg) -> None:
+        self.seconds = msg.clock.sec + 1e-9 * msg.clock.nanosec
+
+
+def wait_for_sim_time(domain: int, seconds: float, timeout: float) -> None:
+    """Wait until the run in ``domain`` has simulated ``seconds`` (its /clock says so)."""
+    probe = Probe(domain, 'test_clock_probe')
+    try:
+        clock = ClockWatch(probe)
+        probe.wait_for(lambda: clock.seconds >= seconds, timeout,
+                       f'the run to simulate {seconds} s')
+    finally:
+        probe.close()
+
+
+def last_reports(bag: str) -> dict[str, dict[str, str]]:
+    """Key/values of the last /diagnostics status of each node recorded in a run's bag."""
+    from tether_formation.bag_file import read_bag
+    reports: dict[str, dict[str, str]] = {}
+    for _, _, msg in read_bag(bag, ['/diagnostics']):
+        for status in msg.status:
+            reports[status.name] = {kv.key: kv.value for kv in status.values}
+    return reports
+
+
 class DiagnosticsWatch:
     """Latest /diagnostics status of each node, by fully qualified name."""
 

@@ -184,6 +184,7 @@ def test_tether_commanded_to_push_stops_the_run(tmp_path):
     probe = Probe(domain)
     sim = NodeProcess('simulator', domain, str(tmp_path), [STATION_KEEPING])
     try:
+        diag = DiagnosticsWatch(probe)
         pub = probe.node.create_publisher(JointState, 'formation/tension_cmd', STREAM_QOS)
         answered = []
 
@@ -197,7 +198,9 @@ def test_tether_commanded_to_push_stops_the_run(tmp_path):
         probe.node.create_subscription(JointState, 'formation/state', answer, STREAM_QOS)
         probe.wait_for(lambda: not sim.alive(), 30.0, 'the simulator to stop')
         assert sim.wait(1.0) == 1
-        assert 'tether_1 commanded to push' in sim.log()
+        # The reason travels in the simulator's last report.
+        assert 'tether_1 commanded to push' in diag.values('/simulator')['halt_reason'], \
+            sim.log()[-2000:]
     finally:
         sim.stop(signal.SIGKILL)
         probe.close()

@@ -9,11 +9,12 @@ from the run's bag), and no command answers anything but a published state.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import time
 
-from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid
+from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid, wait_for_sim_time
 import pytest
 from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
@@ -25,32 +26,28 @@ ARGS = ['simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5
 STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
 
 
-def _start(out: str) -> subprocess.Popen:
-    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
-                            env=isolated_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-
-
-def _wait_for_line(path: str, text: str, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if os.path.exists(path):
-            with open(path, encoding='utf-8') as f:
-                if text in f.read():
-                    return
-        time.sleep(0.05)
-    raise AssertionError(f'no {text!r} in {path} within {timeout} s')
+def _start(out: str) -> tuple[subprocess.Popen, int]:
+    """Start a run; returns it and its ROS domain."""
+    env = isolated_env()
+    proc = subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    return proc, int(env['ROS_DOMAIN_ID'])
 
 
 def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     plain, frozen = str(tmp_path / 'plain'), str(tmp_path / 'frozen')
-    first = _start(plain)
+    first, _ = _start(plain)
     output, _ = first.communicate(timeout=300)
     assert first.returncode == 0, output[-2000:]
+    # The progress of a run is reported in the simulator's log only: every tenth of it.
+    with open(os.path.join(plain, 'logs', 'simulator.log'), encoding='utf-8') as f:
+        percents = [int(p) for p in re.findall(r'\((\d+) %\)', f.read())]
+    assert percents == list(range(10, 101, 10)), percents
 
-    second = _start(frozen)
+    second, domain = _start(frozen)
     try:
-        _wait_for_line(os.path.join(frozen, 'logs', 'simulator.log'), 'orbits (30 %)', 120.0)
+        wait_for_sim_time(domain, 0.3 * 6000.0, 120.0)  # 30 % of the run
         pid = run_node_pid('simulator', frozen)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(3.0)
@@ -105,9 +102,8 @@ def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
     assert 'ahead of /clock' in controller['last_error']
     pauses = int(simulator['command_timeouts'])
     assert pauses > 0, simulator
-    with open(os.path.join(out, 'logs', 'simulator.log'), encoding='utf-8') as f:
-        assert f.read().count('the run goes on') == pauses
-    # Nothing unsafe was flown meanwhile: station keeping held the lengths.
+    # Every pause ended (a paused run never finishes), and nothing unsafe was flown
+    # meanwhile: station keeping held the lengths.
     assert summary['run_state'] == 'finished' and summary['steps'] == 1000
     assert max(abs(e) for e in summary['max_length_error']) < 1e-3
 
@@ -115,17 +111,19 @@ def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
 def test_killed_recorder_leaves_a_recovered_bag(tmp_path):
     """SIGKILL the recorder mid-run: the run stops with status 1 and the bag is rebuilt."""
     out = str(tmp_path / 'killed_recorder')
-    second = _start(out)
+    second, domain = _start(out)
     try:
-        _wait_for_line(os.path.join(out, 'logs', 'simulator.log'), 'orbits (40 %)', 120.0)
+        wait_for_sim_time(domain, 0.4 * 6000.0, 120.0)  # 40 % of the run
         os.kill(run_node_pid('recorder', out), signal.SIGKILL)
         output, _ = second.communicate(timeout=120)
     finally:
         if second.poll() is None:
             second.kill()
     assert second.returncode == 1, output[-2000:]
-    assert 'recorder exited early' in output and 'recovered' in output, output[-2000:]
+    # The bag was rebuilt: complete again, with the broken file kept beside it.
     bag = os.path.join(out, 'bag')
+    assert os.path.exists(os.path.join(bag, 'metadata.yaml')), output[-2000:]
+    assert os.path.exists(os.path.join(bag, 'bag.mcap.broken')), output[-2000:]
     states = sum(1 for topic, _, _ in read_bag(bag) if topic == '/formation/state')
     # Whole chunks of the bag survive: the states of at least the first seconds.
     assert states > 1000

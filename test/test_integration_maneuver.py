@@ -17,11 +17,11 @@ import math
 import os
 import signal
 import subprocess
-import time
 
 from mcap.reader import make_reader
 from process_helpers import (
-    CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid,
+    CONFIG_DIR, DiagnosticsWatch, isolated_env, last_reports, Probe, ROOT, run_node_pid,
+    wait_for_sim_time,
 )
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -164,24 +164,32 @@ def test_planning_from_the_measured_held_state(tmp_path):
         summary['plan']['validation']['max_state_error'], rel=0.02, abs=1e-5)
 
 
+def _start(out: str, *args: str) -> tuple[subprocess.Popen, int, str]:
+    """Start a deployment; returns the run, its ROS domain and the file of its output."""
+    env = isolated_env()
+    log = os.path.join(out, 'run_maneuver.out')
+    with open(log, 'w', encoding='utf-8') as f:
+        proc = subprocess.Popen([RUN, DEPLOY, '--out', out, *args], env=env, stdout=f,
+                                stderr=subprocess.STDOUT, text=True)
+    return proc, int(env['ROS_DOMAIN_ID']), log
+
+
+def _output(log: str) -> str:
+    with open(log, encoding='utf-8') as f:
+        return f.read()[-3000:]
+
+
 def test_sigint_leaves_a_readable_bag(tmp_path):
     out = str(tmp_path)
-    proc = subprocess.Popen([RUN, DEPLOY, '--out', out], env=isolated_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 120.0
-    seen = []
+    proc, domain, log = _start(out)
     try:
-        for line in proc.stdout:
-            seen.append(line)
-            if 'orbits (20 %)' in line or time.monotonic() > deadline:
-                break
-        assert any('orbits (20 %)' in line for line in seen), ''.join(seen[-20:])
+        wait_for_sim_time(domain, 1400.0, 120.0)  # a fifth of the run
         proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=60.0)
+        proc.wait(timeout=60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, rest[-2000:]
+    assert proc.returncode == 130, _output(log)
     summary = read_json(os.path.join(out, 'summary.json'))
     counts = bag_counts(os.path.join(out, 'bag'))
     assert counts['/formation/state'] > 1000
@@ -195,31 +203,22 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
 def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
     """SIGKILL the controller at 30 %; ``--respawn`` starts a new one, which resumes."""
     out = str(tmp_path)
-    proc = subprocess.Popen(
-        [RUN, DEPLOY, '--out', out, '--respawn', f'simulator:settle_time_s:={SETTLE_S}'],
-        env=isolated_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    seen = []
+    proc, domain, log = _start(out, '--respawn', f'simulator:settle_time_s:={SETTLE_S}')
     try:
-        for line in proc.stdout:
-            seen.append(line)
-            if 'orbits (30 %)' in line:
-                os.kill(run_node_pid('tension_controller', out), signal.SIGKILL)
-                break
-        rest, _ = proc.communicate(timeout=300.0)
+        wait_for_sim_time(domain, 1800.0, 120.0)  # 30 % of the run
+        os.kill(run_node_pid('tension_controller', out), signal.SIGKILL)
+        proc.wait(timeout=300.0)
     finally:
         if proc.poll() is None:
             proc.kill()
-    output = ''.join(seen) + rest
-    assert proc.returncode == 0, output[-3000:]
-    assert 'tension_controller exited (status -9); restarting it' in output \
-        or 'tension_controller exited (status 137); restarting it' in output, output[-3000:]
-    with open(os.path.join(out, 'logs', 'tension_controller.log'), encoding='utf-8') as f:
-        log = f.read()
-    # The new controller got the latched plan, stamped with its absolute start time.
-    assert log.count('commanded-length trajectory of') == 2, log[-2000:]
-    assert log.count('starting at 1.000 s') == 2, log[-2000:]
-
+    assert proc.returncode == 0, _output(log)
     summary = read_json(os.path.join(out, 'summary.json'))
+    # The last controller is a new one: it got the latched plan (its one trajectory) and
+    # answered only the states after the first one died, at least 1800 s into the run.
+    controller = last_reports(os.path.join(out, 'bag'))['/tension_controller']
+    assert controller['accepted_trajectories'] == '1', controller
+    assert 0 < int(controller['commands']) < summary['steps'] - 1700, controller
+
     _assert_end_conditions(summary['boundary_error']['at_plan_end'])
     _assert_end_conditions(summary['boundary_error']['at_run_end'])
     # Lockstep held the state while no controller answered. The law's only memory is the
@@ -281,10 +280,7 @@ def test_free_running_through_a_lossy_link_degrades_gracefully(tmp_path):
     # often takes longer than the 2 ms between steps: the held command is then late.
     assert int(sim['late_command_steps']) > 0.1 * summary['steps'], sim
     # A run of lost commands longer than command_timeout_s (10 steps here) pauses the
-    # run, and the next answer resumes it: every pause ended.
-    with open(os.path.join(out, 'logs', 'simulator.log'), encoding='utf-8') as f:
-        log = f.read()
-    assert log.count('the run goes on') == int(sim['command_timeouts']), sim
+    # run, and the next answer resumes it: every pause ended (a paused run never finishes).
     assert summary['run_state'] == 'finished'
     _assert_end_conditions(summary['boundary_error']['at_plan_end'])
     # Free-running through loss is not repeatable: 5e-4 to 1.2e-3 in two runs.

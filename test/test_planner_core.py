@@ -137,16 +137,26 @@ def test_malformed_problem_is_a_status(planner):
 
 
 def test_infeasible_request_is_a_status_not_a_crash(planner):
-    """Deploy ten-fold in a hundredth of an orbit with tensions capped near zero."""
-    problem = build_problem({'maneuver': 'deploy', 'duration_orbits': 1.0,
-                             'n_intervals': 20})
-    problem = dataclasses.replace(problem, final_time=0.06, tension_bounds=(0.01, 0.02))
+    """Triple the spin in 0.8 % of an orbit, with the same shape at both ends.
+
+    The tensions are internal forces: they move the satellites but cannot change the
+    formation's angular momentum. With the shape (and so the inertia) the same at both
+    ends, tripling the spin rate (1 to 3 rev/orbit relative to the rotating orbital frame)
+    doubles the angular momentum, and the only external torque, the gravity gradient, is
+    of order one: in tau_f = 0.05 it changes the momentum by a few percent at most.
+    """
+    problem = build_problem({
+        'maneuver': 'reconfigure', 'n_intervals': 20, 'final_time': 0.05,
+        'start': [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+        'end': [-120.0, 3.0, 3.0, 1.0, 1.0, 0.0, 0.0], 'tension_bounds': [0.01, 2.0]})
+    assert problem.problems() == []  # well posed: only the physics rules it out
     result = planner.plan(problem)
-    assert not result.ok
-    assert result.status in ('infeasible', 'failed', 'iteration_limit', 'validation_failed')
-    assert result.message
-    summary = result.summary()
-    assert summary['status'] == result.status
+    assert result.status == 'infeasible'
+    # IPOPT detected the infeasibility from every start.
+    assert result.message == 'no start converged (infeasible)'
+    assert result.starts_tried == 4 and result.starts_converged == 0
+    assert result.solution is None and result.profile is None
+    assert result.summary()['status'] == 'infeasible'
 
 
 def test_unknown_maneuver_names_the_key():
