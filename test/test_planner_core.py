@@ -6,6 +6,7 @@ re-integration of the optimal tensions, and failures as statuses.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -127,25 +128,35 @@ def test_malformed_problem_is_a_status(planner):
     result = planner.plan(bad)
     assert result.status == 'invalid_problem'
     assert 'both fixed' in result.message
-    impossible = bad.with_changes(end=Boundary.from_vector(
+    impossible = dataclasses.replace(bad, end=Boundary.from_vector(
         [None, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=2.5))
     assert 'cannot close a triangle' in planner.plan(impossible).message
-    timed = bad.with_changes(end=Boundary.from_vector([-120.0] + [1.0] * 4 + [0.0] * 2),
-                             final_time=1.0)
+    timed = dataclasses.replace(
+        bad, end=Boundary.from_vector([-120.0] + [1.0] * 4 + [0.0] * 2), final_time=1.0)
     assert 'min_time needs a free final time' in planner.plan(timed).message
 
 
 def test_infeasible_request_is_a_status_not_a_crash(planner):
-    """Deploy ten-fold in a hundredth of an orbit with tensions capped near zero."""
-    problem = build_problem({'maneuver': 'deploy', 'duration_orbits': 1.0,
-                             'n_intervals': 20}).with_changes(
-        final_time=0.06, tension_bounds=(0.01, 0.02))
+    """Triple the spin in 0.8 % of an orbit, with the same shape at both ends.
+
+    The tensions are internal forces: they move the satellites but cannot change the
+    formation's angular momentum. With the shape (and so the inertia) the same at both
+    ends, tripling the spin rate (1 to 3 rev/orbit relative to the rotating orbital frame)
+    doubles the angular momentum, and the only external torque, the gravity gradient, is
+    of order one: in tau_f = 0.05 it changes the momentum by a few percent at most.
+    """
+    problem = build_problem({
+        'maneuver': 'reconfigure', 'n_intervals': 20, 'final_time': 0.05,
+        'start': [-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+        'end': [-120.0, 3.0, 3.0, 1.0, 1.0, 0.0, 0.0], 'tension_bounds': [0.01, 2.0]})
+    assert problem.problems() == []  # well posed: only the physics rules it out
     result = planner.plan(problem)
-    assert not result.ok
-    assert result.status in ('infeasible', 'failed', 'iteration_limit', 'validation_failed')
-    assert result.message
-    summary = result.summary()
-    assert summary['status'] == result.status
+    assert result.status == 'infeasible'
+    # IPOPT detected the infeasibility from every start.
+    assert result.message == 'no start converged (infeasible)'
+    assert result.starts_tried == 4 and result.starts_converged == 0
+    assert result.solution is None and result.profile is None
+    assert result.summary()['status'] == 'infeasible'
 
 
 def test_unknown_maneuver_names_the_key():
@@ -196,3 +207,31 @@ def test_solver_reports_iteration_progress():
     assert sol.converged
     assert reports and reports[-1][0] <= sol.iterations + 5
     assert reports[-1][1] < reports[0][1] or reports[0][1] < 1e-8
+
+
+@pytest.mark.parametrize('config', [{'maneuver': 'spin_up', 'n_intervals': 6},
+                                    {'maneuver': 'deploy', 'n_intervals': 5}])
+def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
+    """Unpacked bound vectors hold the problem's bounds in the right rows and columns."""
+    from tether_formation.core.transcription import HermiteSimpson
+    problem = build_problem(config)
+    nlp = HermiteSimpson(problem)
+    layout = nlp.layout
+    n = problem.n_intervals
+    assert layout.size == nlp.lbx.size == 8 * (2 * n + 1) + 3 * (n + 1) + (
+        problem.final_time is None)
+    x, xm, u, tf = layout.unpack(nlp.lbx, problem.final_time)
+    assert x.shape == (8, n + 1) and xm.shape == (8, n) and u.shape == (3, n + 1)
+    assert np.all(x[2:4, 1:-1] == problem.min_length) and np.all(xm[2:4] == problem.min_length)
+    np.testing.assert_array_equal(x[4:6, 0], problem.start.spin_rates)
+    np.testing.assert_array_equal(x[2:4, -1], problem.end.lengths)
+    assert np.all(u == problem.tension_bounds[0])
+    assert tf == (problem.final_time_bounds[0] if problem.final_time is None
+                  else problem.final_time)
+    np.testing.assert_array_equal(layout.pack(x, xm, u, tf), nlp.lbx)
+    # The relative-angle path constraint: one row at every node, then every midpoint.
+    blocks = layout.split_constraints(nlp.ubg)
+    shapes = [(where, b.shape) for where, _, b in blocks[2:4]]
+    assert shapes == [('node', (1, n + 1)), ('interval', (1, n))]
+    assert np.all(blocks[2][2] == math.radians(problem.theta_rel_bounds_deg[1]))
+    assert sum(b.size for _, _, b in blocks) == nlp.ubg.size

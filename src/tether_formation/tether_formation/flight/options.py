@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 import os
 import re
 
+from ..core.topics import normalised_namespace
+
 START_MODES = ('plan', 'measured')
 _OVERRIDE = re.compile(r'^(?:(?P<node>[a-z_]+):)?(?P<name>[A-Za-z_][A-Za-z0-9_.]*):=(?P<text>.+)$')
 _NETNS = re.compile(r'^(?P<node>[a-z_]+)=(?P<ns>[A-Za-z0-9_.-]+)$')
-_NAMESPACE = re.compile(r'^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*/?$')
 
 
 class UsageError(ValueError):
@@ -103,10 +104,11 @@ def parse_arguments(argv: list[str], root: str) -> FlightOptions:
             timeout_s = int(text)
             i += 1
         elif arg == '--namespace':
-            namespace = _value(argv, i, '--namespace needs a ROS namespace')
-            if not _NAMESPACE.match(namespace):
-                raise UsageError(f"--namespace: '{namespace}' is not a ROS namespace")
-            namespace = '/' + namespace.strip('/')
+            try:
+                namespace = normalised_namespace(
+                    _value(argv, i, '--namespace needs a ROS namespace'))
+            except ValueError as exc:
+                raise UsageError(f'--namespace: {exc}') from exc
             i += 1
         elif arg == '--respawn':
             respawn = True

@@ -15,14 +15,11 @@ import json
 from typing import Any
 
 from ..core.state import JOINT_NAMES, TETHER_NAMES
-from ..ros_common import MARKERS_TOPIC, ORBITAL_FRAME, STATE_TOPIC, TENSION_TOPIC
+from ..core.topics import in_namespace, MARKERS_TOPIC, STATE_TOPIC, TENSION_TOPIC
+from ..ros_common import ORBITAL_FRAME
 
 # One colour per tether and per spin rate, the same in every plot.
 _COLOURS = ('#1f77b4', '#ff7f0e', '#2ca02c')
-
-
-def _topic(namespace: str, name: str) -> str:
-    return f"{namespace.rstrip('/')}/{name}" if namespace else f'/{name}'
 
 
 def _series(topic: str, field: str, joint: str, label: str, colour: str,
@@ -44,8 +41,8 @@ def _plot(title: str, unit: str, paths: list[dict[str, Any]]) -> dict[str, Any]:
 
 def layout(namespace: str = '') -> dict[str, Any]:
     """Return the layout for a run in ``namespace`` ('' for the root namespace)."""
-    state = _topic(namespace, STATE_TOPIC)
-    command = _topic(namespace, TENSION_TOPIC)
+    state = in_namespace(STATE_TOPIC, namespace)
+    command = in_namespace(TENSION_TOPIC, namespace)
     lengths = [_series(state, 'position', t, f'{t} flown', c)
                for t, c in zip(TETHER_NAMES, _COLOURS)]
     lengths += [_series(command, 'position', t, f'{t} commanded', c, dashed=True)
@@ -57,7 +54,7 @@ def layout(namespace: str = '') -> dict[str, Any]:
     panels = {
         '3D!formation': {
             'followTf': ORBITAL_FRAME, 'followMode': 'follow-pose',
-            'topics': {_topic(namespace, MARKERS_TOPIC): {'visible': True}},
+            'topics': {in_namespace(MARKERS_TOPIC, namespace): {'visible': True}},
             # Looking down on the orbital plane: x radial, y along-track.
             'cameraState': {'perspective': False, 'distance': 40000.0, 'phi': 0.0,
                             'thetaOffset': 0.0, 'target': [0.0, 0.0, 0.0],
