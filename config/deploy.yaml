@@ -40,22 +40,22 @@ planner:
       tolerance: 0.02
 
 # How scripts/run_maneuver.sh flies this file: the plan, then station keeping for
-# settle_time_s. initial.* is the maneuver's start, used with --start measured (the
+# settle_orbits. initial.* is the maneuver's start, used with --start measured (the
 # planner then plans from the simulator's held first state); with --start plan the
 # simulator starts from the plan's first state instead.
 simulator:
   ros__parameters:
     initial:
-      # The orientation the planner's search chooses for this deployment (4.963 rad):
-      # from any other one the optimum is a different, costlier plan.
+      # The orientation the planner's search chooses for this deployment (4.963 rad,
+      # plan.json start_state; test_integration_maneuver checks it to 0.01 deg): from
+      # any other one the optimum is a different, costlier plan.
       theta_1_deg: -75.64
       theta_rel_deg: -120.0
       spin_rates: [2.0, 2.0]
       lengths: [0.1, 0.1]
       length_rates: [0.0, 0.0]
     mode: lockstep
-    # A quarter orbit at 500 km.
-    settle_time_s: 1419.0
+    settle_orbits: 0.25
 
 tension_controller:
   ros__parameters:

@@ -40,7 +40,7 @@ planner:
       tolerance: 0.02
 
 # How scripts/run_maneuver.sh flies this file: the plan, then station keeping for
-# settle_time_s. initial.* is the maneuver's start, used with --start measured (the
+# settle_orbits. initial.* is the maneuver's start, used with --start measured (the
 # planner then plans from the simulator's held first state); with --start plan the
 # simulator starts from the plan's first state instead.
 simulator:
@@ -52,8 +52,7 @@ simulator:
       lengths: [1.0, 1.0]
       length_rates: [0.0, 0.0]
     mode: lockstep
-    # A quarter orbit at 500 km.
-    settle_time_s: 1419.0
+    settle_orbits: 0.25
 
 tension_controller:
   ros__parameters:

@@ -30,11 +30,12 @@ from std_srvs.srv import Trigger
 from tether_formation.bag_file import bag_counts, read_bag
 from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
 from tether_formation.json_file import read_json
+import yaml
 
 pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
-SETTLE_S = 300.0
+SETTLE_ORBITS = 0.05  # 284 s at 500 km
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
           '/formation/reference', '/formation/plan_info', '/formation/run_status',
           '/formation/satellites', '/clock', '/diagnostics'}
@@ -42,7 +43,7 @@ TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_le
 
 def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
     cmd = [RUN, DEPLOY, '--out', out, '--timeout', str(int(timeout) - 30), *args,
-           f'simulator:settle_time_s:={SETTLE_S}']
+           f'simulator:settle_orbits:={SETTLE_ORBITS}']
     return subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=timeout)
 
 
@@ -58,6 +59,17 @@ def _assert_end_conditions(errors: dict[str, float]) -> None:
     # Deployment ends at L (lengths 1) spinning at 2 rev/orbit.
     assert errors['length_1'] < 0.01 and errors['length_2'] < 0.01, errors
     assert errors['spin_rate_1'] < 0.02 * 2.0 and errors['spin_rate_2'] < 0.02 * 2.0, errors
+
+
+def test_configured_start_orientation_is_the_one_the_planner_chooses(deployment):
+    """deploy.yaml states the search's choice of theta_1 for --start measured: keep it true."""
+    out, _ = deployment
+    plan = read_json(os.path.join(out, 'plan.json'))
+    with open(DEPLOY, encoding='utf-8') as f:
+        configured = yaml.safe_load(f)['simulator']['ros__parameters']['initial']
+    chosen = math.degrees(plan['start_state']['theta_1_rad'])
+    difference = (configured['theta_1_deg'] - chosen + 180.0) % 360.0 - 180.0
+    assert abs(difference) < 0.01, (configured['theta_1_deg'], chosen)
 
 
 def test_deployment_meets_its_end_conditions(deployment):
@@ -213,7 +225,7 @@ def test_sigint_leaves_a_readable_bag(tmp_path):
 def test_controller_killed_and_restarted_mid_maneuver(deployment, tmp_path):
     """SIGKILL the controller at 30 %; ``--respawn`` starts a new one, which resumes."""
     out = str(tmp_path)
-    proc, domain, log = _start(out, '--respawn', f'simulator:settle_time_s:={SETTLE_S}')
+    proc, domain, log = _start(out, '--respawn', f'simulator:settle_orbits:={SETTLE_ORBITS}')
     try:
         wait_for_sim_time(domain, 1800.0, 120.0)  # 30 % of the run
         os.kill(run_node_pid('tension_controller', out), signal.SIGKILL)
@@ -324,7 +336,7 @@ def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_
     out = str(tmp_path)
     env = isolated_env()
     domain = int(env['ROS_DOMAIN_ID'])
-    proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_time_s:=6000.0'],
+    proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_orbits:=1.0'],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     probe = Probe(domain)
@@ -384,7 +396,7 @@ def test_two_hosts_fly_the_same_deployment_as_one(deployment, tmp_path):
         pytest.skip(why_not)
     out = str(tmp_path)
     cmd = [os.path.join(ROOT, 'scripts', 'two_hosts.sh'), DEPLOY, '--out', out,
-           f'simulator:settle_time_s:={SETTLE_S}']
+           f'simulator:settle_orbits:={SETTLE_ORBITS}']
     run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=400.0)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = read_json(os.path.join(out, 'summary.json'))

@@ -27,10 +27,10 @@ DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 SPIN_UP = os.path.join(CONFIG_DIR, 'spin_up.yaml')
 MISMATCH = ['planner:spin_rate:=5.0', 'planner:replan_period_s:=285.0',
             'planner:replan_min_horizon_s:=450.0', 'simulator:masses_kg:=[105.0, 100.0, 95.0]',
-            'simulator:settle_time_s:=300.0']
+            'simulator:settle_orbits:=0.05']
 # Spin-up (1362 s) replanned at 401 and 801 s: the next would leave less than 300 s.
 SPIN_UP_REPLANS = ['planner:replan_period_s:=400.0', 'planner:replan_min_horizon_s:=300.0',
-                   'simulator:settle_time_s:=100.0']
+                   'simulator:settle_orbits:=0.02']
 
 
 def _fly(config: str, out: str, *args: str) -> subprocess.CompletedProcess:
@@ -106,7 +106,7 @@ def test_a_replan_that_never_comes_is_waited_out(tmp_path):
     # One replan, at 1001 s: a thousand steps after the plan to freeze the planner in.
     proc = subprocess.Popen(
         [RUN, SPIN_UP, '--out', out, '--timeout', '500', 'planner:replan_period_s:=1000.0',
-         'planner:replan_min_horizon_s:=300.0', 'simulator:settle_time_s:=100.0',
+         'planner:replan_min_horizon_s:=300.0', 'simulator:settle_orbits:=0.02',
          'tension_controller:replan_wait_s:=1.0'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     probe = Probe(int(env['ROS_DOMAIN_ID']))

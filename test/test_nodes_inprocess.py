@@ -199,7 +199,7 @@ def _reference(points, stamp_s=0.0):
 
 def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path):
     override = write_params(str(tmp_path / 'plan.yaml'), {'simulator': {
-        'initial': {'source': 'plan'}, 'stop_after_plan': True, 'settle_time_s': 50.0,
+        'initial': {'source': 'plan'}, 'stop_after_plan': True, 'settle_orbits': 0.25,
         'start_after_subscribers': 0}})
     node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
@@ -215,8 +215,10 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
         assert node.run_state == 'waiting'
         np.testing.assert_allclose(node.x, x0, rtol=1e-12, atol=1e-15)
         assert len(sent) == 1 and sent[0][2] == pytest.approx(1000.0)
-        # The plan starts with the run: it ends 100 s plus the 50 s of settling later.
-        assert node._end_ns() == 150 * 1_000_000_000
+        # The plan starts with the run: it ends 100 s plus a quarter orbit later (Kepler's
+        # third law at 500 km: 1419.2 s).
+        quarter_s = 0.5 * math.pi * math.sqrt(6878.137 ** 3 / 398600.4418)
+        assert node._end_ns() == pytest.approx((100.0 + quarter_s) * 1e9, abs=1.0)
     finally:
         node.destroy_node()
 

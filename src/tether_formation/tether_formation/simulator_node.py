@@ -74,11 +74,11 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('end_time_s', 0.0, 'Simulated time at which the run ends; 0 runs until stopped',
               's', low=0.0, high=1e9),
     ParamSpec('stop_after_plan', False,
-              'End the run settle_time_s after the end of the plan on formation/reference '
+              'End the run settle_orbits after the end of the plan on formation/reference '
               '(instead of at end_time_s)'),
-    ParamSpec('settle_time_s', 0.0,
-              'Station keeping after the plan before the run ends (stop_after_plan)', 's',
-              low=0.0, high=1e9),
+    ParamSpec('settle_orbits', 0.0,
+              'Station keeping after the plan before the run ends (stop_after_plan), in '
+              'orbits at altitude_km', 'orbits', low=0.0, high=1000.0),
     ParamSpec('integrator.rel_tol', 1e-10, 'Dormand-Prince 5(4) relative error tolerance', '',
               read_only=True, low=1e-14, high=1e-3),
     ParamSpec('integrator.abs_tol', 1e-12, 'Dormand-Prince 5(4) absolute error tolerance', '',
@@ -173,7 +173,7 @@ class SimulatorNode(ManagedNode):
         self._publish_run_status(self.protocol.status())
         if not self.from_plan:
             self._start()
-        end = 'settle_time_s after the plan' if p['stop_after_plan'] else \
+        end = f'{p["settle_orbits"]:g} orbits after the plan' if p['stop_after_plan'] else \
             f'{p["end_time_s"]} s'
         self.get_logger().info(
             f'{p["mode"]} run, control period {p["control_period_s"]} s '
@@ -204,7 +204,8 @@ class SimulatorNode(ManagedNode):
         # A plan stamped zero starts with the run (or now, if the run is under way).
         start_ns = int(round(start_s * 1e9)) if start_s > 0.0 else self.time_ns
         if self.params.value('stop_after_plan'):
-            settle_ns = int(round(self.params.value('settle_time_s') * 1e9))
+            settle_ns = int(round(self.params.value('settle_orbits')
+                                  * self.scaling.orbit_period_s * 1e9))
             self.plan_end_ns = start_ns + int(round(duration_s * 1e9)) + settle_ns
             self.get_logger().info(
                 f'plan of {duration_s:.1f} s starting at {start_ns * 1e-9:.3f} s; the run '

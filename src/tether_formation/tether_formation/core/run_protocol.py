@@ -65,7 +65,7 @@ class EndReason(enum.StrEnum):
 
     NONE = 'none'
     END_TIME = 'end_time'                  # end_time_s reached
-    PLAN_END = 'plan_end'                  # the plan's end plus settle_time_s reached
+    PLAN_END = 'plan_end'                  # the plan's end plus settle_orbits reached
     INITIAL_STATE = 'initial_state'        # the initial state is inadmissible
     STATE_VIOLATION = 'state_violation'    # a physical limit was crossed
     TENSION_VIOLATION = 'tension_violation'  # a tether was commanded to push
