@@ -209,7 +209,8 @@ _STAND_IN = textwrap.dedent("""\
     os.makedirs(os.path.join(out, 'stand_in'), exist_ok=True)
     with open(os.path.join(out, 'stand_in', node + '.json'), 'a') as f:
         f.write(json.dumps({{'pid': os.getpid(), 'argv': sys.argv[1:]}}) + '\\n')
-    params = (yaml.safe_load(open(overrides)).get(node) or {{}}).get('ros__parameters', {{}})
+    sections = {{k.rsplit('/', 1)[-1]: v for k, v in yaml.safe_load(open(overrides)).items()}}
+    params = (sections.get(node) or {{}}).get('ros__parameters', {{}})
     signal.signal(signal.SIGINT, lambda *_: sys.exit(0))
     done = os.path.join(out, 'simulation_done')
     if node == 'planner' and case == 'plan_fails':
@@ -329,10 +330,20 @@ def test_completed_flight_starts_nodes_as_ros2_run_does_and_sums_up(stand_ins, t
     assert sorted(started) == ['command_relay', 'recorder', 'simulator', 'state_relay',
                                'tension_controller']
     overrides = os.path.join(out, 'overrides.yaml')
+    parameters = os.path.join(out, 'parameters.yaml')
     for node, [start] in started.items():
-        assert start['argv'][:5] == ['--ros-args', '--params-file', STATION_KEEPING,
+        assert start['argv'][:5] == ['--ros-args', '--params-file', parameters,
                                      '--params-file', overrides], node
         assert start['argv'][-2:] == ['-r', '__ns:=/sat_a'], node
+    # rcl matches node sections by fully qualified name: in a namespace both files key
+    # them so, and shared sections stay shared.
+    with open(parameters, encoding='utf-8') as f:
+        keyed = yaml.safe_load(f)
+    with open(STATION_KEEPING, encoding='utf-8') as f:
+        original = yaml.safe_load(f)
+    assert keyed == {(k if k == '/**' else f'/sat_a/{k}'): v for k, v in original.items()}
+    with open(overrides, encoding='utf-8') as f:
+        assert set(yaml.safe_load(f)) == {'/sat_a/recorder', '/sat_a/simulator'}
     assert '-r' in started['tension_controller'][0]['argv'][5:7]
     assert 'formation/state:=relayed/formation/state' in started['tension_controller'][0][
         'argv']

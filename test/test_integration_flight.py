@@ -47,6 +47,30 @@ def test_station_keeping_for_two_orbits(tmp_path):
     assert 'wall_time_s' in summary
 
 
+def test_a_run_in_a_namespace_is_flown_recorded_and_timed(tmp_path):
+    """--namespace moves every relative topic; the supervisor's run.json matches the run."""
+    out = tmp_path / 'namespaced'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    run = subprocess.run(
+        [os.path.join(ROOT, 'scripts', 'run_maneuver.sh'), STATION_KEEPING, '--out', str(out),
+         '--namespace', 'sat_a', '--timeout', '300', 'simulator:end_time_s:=500.0'],
+        env=env, capture_output=True, text=True, timeout=400)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['steps'] == 500 and summary['states_recorded'] == 501
+    topics = set(summary['bag']['messages'])
+    assert {'/sat_a/formation/state', '/sat_a/formation/tension_cmd',
+            '/sat_a/formation/run_status', '/clock', '/diagnostics'} <= topics
+    assert not any(t.startswith('/formation/') for t in topics), topics
+    record = json.loads((out / 'run.json').read_text())
+    assert record['exit_status'] == 0
+    assert record['run'] == {**record['run'], 'state': 'finished', 'end_reason': 'end_time',
+                             'steps': 500, 'sim_time_s': 500.0}
+    timeline = record['timeline_s']
+    assert timeline['nodes_started'] < timeline['run_started'] < timeline['run_ended'] \
+        <= timeline['simulator_exited'] <= timeline['nodes_stopped'] <= timeline['done']
+
+
 def _smoothstep(s):
     return 3 * s ** 2 - 2 * s ** 3, 6 * s - 6 * s ** 2
 

@@ -20,6 +20,31 @@ def is_shared_section(key: str) -> bool:
     return key.rstrip('/').rsplit('/', 1)[-1] in ('*', '**')
 
 
+def section_node(key: str) -> str:
+    """Return the node name a section key is aimed at (``/**/simulator`` -> ``simulator``).
+
+    A shared key (see :func:`is_shared_section`) gives its last token, ``*`` or ``**``.
+    """
+    return key.rstrip('/').rsplit('/', 1)[-1]
+
+
+def in_namespace_document(document: Mapping[str, Any], namespace: str) -> dict[str, Any]:
+    """Return a parameter document whose node sections apply to nodes in ``namespace``.
+
+    rcl matches a node section by the fully qualified node name, so the section
+    ``simulator`` does not reach ``/sat_a/simulator``. Each node section is keyed with
+    the node's name in ``namespace`` (``/sat_a/simulator``); shared sections stay as
+    they are. ``namespace`` is normalised ('' or ``/a/b``).
+    """
+    out: dict[str, Any] = {}
+    for key, body in document.items():
+        if is_shared_section(str(key)) or not namespace:
+            out[str(key)] = body
+        else:
+            out[f'{namespace}/{section_node(str(key))}'] = body
+    return out
+
+
 def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     """Return the dotted parameter names and values of a nested ``ros__parameters`` tree."""
     flat: dict[str, Any] = {}

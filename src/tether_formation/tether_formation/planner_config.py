@@ -21,7 +21,9 @@ from .core.maneuvers import build_problem, MANEUVERS
 from .core.plan_contract import PlanContract
 from .core.planner import PlanResult, SearchSettings
 from .core.problem import ManeuverProblem, NOMINAL_BOUNDARY
-from .param_files import is_shared_section, read_sections, unknown_name_reason
+from .param_files import (
+    is_shared_section, read_sections, section_node, unknown_name_reason,
+)
 from .ros_common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
 from .ros_params import ConfigurationError, ParamSpec
 
@@ -206,7 +208,7 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
     values = {s.name: s.default for s in PLANNER_SPECS}
     for section in sections:
         shared = is_shared_section(section)
-        if not shared and section.lstrip('/') != node:
+        if not shared and section_node(section) != node:
             continue
         given = _section_values(path, section)
         unknown = set(given) - node_names

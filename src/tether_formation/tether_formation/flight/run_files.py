@@ -18,7 +18,10 @@ import yaml
 
 from .options import FlightOptions, UsageError
 from ..node_schemas import declared_names
-from ..param_files import is_shared_section, read_sections, unknown_name_reason
+from ..param_files import (
+    in_namespace_document, is_shared_section, read_sections, section_node,
+    unknown_name_reason,
+)
 
 
 @dataclass(frozen=True)
@@ -62,9 +65,9 @@ def maneuver_of(config: str) -> str:
     except ValueError as exc:
         raise UsageError(f"CONFIG '{config}' is not a readable YAML parameter file: "
                          f'{exc}') from exc
-    for key in ('planner', '/planner'):
-        if key in sections:
-            return str(sections[key].get('maneuver', 'spin_up'))
+    for key, params in sections.items():
+        if section_node(key) == 'planner':
+            return str(params.get('maneuver', 'spin_up'))
     return ''
 
 
@@ -156,7 +159,7 @@ def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
     warnings = []
     everyone = frozenset().union(*(declared_names(e) for e in executables.values()))
     for key, params in sections.items():
-        node = key.strip('/')
+        node = section_node(key)
         if is_shared_section(key):
             unknown = set(params) - everyone
             if unknown:
@@ -174,14 +177,30 @@ def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:
     return warnings
 
 
-def write_overrides(path: str, config: str, values: dict[str, dict[str, Any]]) -> None:
-    """Write the overrides parameter file (sections with no entries are left out)."""
-    document = {node: {'ros__parameters': params} for node, params in values.items()
-                if params}
+def write_overrides(path: str, config: str, values: dict[str, dict[str, Any]],
+                    namespace: str = '') -> None:
+    """Write the overrides parameter file (sections with no entries are left out).
+
+    In a ``namespace`` each section is keyed with the node's name in it.
+    """
+    document = in_namespace_document(
+        {node: {'ros__parameters': params} for node, params in values.items() if params},
+        namespace)
     with open(path, 'w', encoding='utf-8') as f:
         f.write(f'# Written by the flight supervisor: command-line overrides of '
                 f'{os.path.basename(config)}.\n')
         yaml.safe_dump(document, f, default_flow_style=None, sort_keys=False)
+
+
+def write_config_in_namespace(path: str, config: str, namespace: str) -> None:
+    """Write ``config`` with its node sections keyed for nodes in ``namespace``."""
+    with open(config, encoding='utf-8') as f:
+        document = yaml.safe_load(f) or {}
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(f'# Written by the flight supervisor: {os.path.basename(config)} for nodes in '
+                f'{namespace} (rcl matches node sections by fully qualified name).\n')
+        yaml.safe_dump(in_namespace_document(document, namespace), f,
+                       default_flow_style=None, sort_keys=False)
 
 
 def check_netns(netns: dict[str, str], nodes: list[NodeLaunch]) -> None:

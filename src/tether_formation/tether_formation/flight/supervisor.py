@@ -21,7 +21,7 @@ from .options import FlightOptions, UsageError
 from .processes import installed_executable, NodeProcess, stop_in_order
 from .run_files import (
     check_config, check_netns, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
-    STOP_ORDER, write_overrides,
+    STOP_ORDER, write_config_in_namespace, write_overrides,
 )
 from .run_watch import RunWatch
 from ..json_file import write_json
@@ -98,6 +98,10 @@ class Flight:
         self.maneuver = maneuver_of(options.config)
         self.nodes = flight_nodes(self.maneuver, options.relay, options.record)
         self.overrides_path = os.path.join(options.out, 'overrides.yaml')
+        # The parameter file the nodes get: CONFIG itself, or in a namespace its copy with
+        # the node sections keyed for the namespace.
+        self.parameters_path = (os.path.join(options.out, 'parameters.yaml')
+                                if options.namespace else options.config)
         self.processes: dict[str, NodeProcess] = {}
         self.watch: RunWatch | None = None
         self._t0 = time.monotonic()
@@ -123,13 +127,15 @@ class Flight:
         shutil.rmtree(self._path('bag'), ignore_errors=True)
         if os.path.exists(self._path('plan_failure.json')):
             os.remove(self._path('plan_failure.json'))
-        write_overrides(self.overrides_path, options.config, values)
+        write_overrides(self.overrides_path, options.config, values, options.namespace)
+        if options.namespace:
+            write_config_in_namespace(self.parameters_path, options.config, options.namespace)
 
     def command(self, node: NodeLaunch) -> list[str]:
         """Return the command line of a node: what ``ros2 run`` would execute."""
         netns = self.options.netns.get(node.name)
         prefix = ['ip', 'netns', 'exec', netns] if netns else []
-        args = ['--ros-args', '--params-file', self.options.config,
+        args = ['--ros-args', '--params-file', self.parameters_path,
                 '--params-file', self.overrides_path, *node.ros_arguments()]
         if self.options.namespace:
             args += ['-r', f'__ns:={self.options.namespace}']
