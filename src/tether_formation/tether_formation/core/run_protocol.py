@@ -19,17 +19,41 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import enum
+import re
 from typing import Callable, Generic, Sequence, TypeVar
 
 Payload = TypeVar('Payload')
 
 
-class RunState(enum.StrEnum):
-    """State of a simulated run; its value is the name /diagnostics shows.
+class _Coded(enum.StrEnum):
+    """A string enum with an integer code on the wire: its declaration order.
 
-    The integer :attr:`code` (on formation/run_status) is the declaration order: append
-    new states at the end.
+    Append new members at the end, or the codes of recorded runs change meaning.
     """
+
+    @property
+    def code(self) -> int:
+        """Return the integer code of this member."""
+        return list(type(self)).index(self)
+
+    @classmethod
+    def from_code(cls, code: float) -> '_Coded':
+        """Return the member of an integer code.
+
+        Raises
+        ------
+        ValueError
+            For a code that is not a whole number naming a member.
+        """
+        members = list(cls)
+        if code != int(code) or not 0 <= int(code) < len(members):
+            what = re.sub(r'(?<!^)([A-Z])', r' \1', cls.__name__).lower()  # 'run state'
+            raise ValueError(f'{what} code {code} is unknown')
+        return members[int(code)]
+
+
+class RunState(_Coded):
+    """State of a simulated run; its value is the name /diagnostics shows."""
 
     WAITING_FOR_PLAN = 'waiting_for_plan'
     WAITING = 'waiting'
@@ -39,29 +63,13 @@ class RunState(enum.StrEnum):
     HALTED = 'halted'
 
     @property
-    def code(self) -> int:
-        """Return the integer code of this state."""
-        return _CODES[self]
-
-    @property
     def ended(self) -> bool:
         """Whether the run is over (finished or halted)."""
         return self in (RunState.FINISHED, RunState.HALTED)
 
-    @classmethod
-    def from_code(cls, code: int) -> 'RunState':
-        """Return the state of an integer code.
 
-        Raises
-        ------
-        ValueError
-            For an unknown code.
-        """
-        return _from_code(cls, code, 'run state')
-
-
-class EndReason(enum.StrEnum):
-    """Why a run ended (``none`` while it goes on); codes as for :class:`RunState`."""
+class EndReason(_Coded):
+    """Why a run ended (``none`` while it goes on)."""
 
     NONE = 'none'
     END_TIME = 'end_time'                  # end_time_s reached
@@ -72,35 +80,9 @@ class EndReason(enum.StrEnum):
     INTEGRATION_FAILED = 'integration_failed'
 
     @property
-    def code(self) -> int:
-        """Return the integer code of this reason."""
-        return _CODES[self]
-
-    @property
     def is_halt(self) -> bool:
         """Whether this reason stops the run as a failure (exit status 1)."""
         return self not in (EndReason.NONE, EndReason.END_TIME, EndReason.PLAN_END)
-
-    @classmethod
-    def from_code(cls, code: int) -> 'EndReason':
-        """Return the reason of an integer code.
-
-        Raises
-        ------
-        ValueError
-            For an unknown code.
-        """
-        return _from_code(cls, code, 'end reason')
-
-
-_CODES = {m: i for e in (RunState, EndReason) for i, m in enumerate(e)}
-
-
-def _from_code(cls, code: int, what: str):
-    members = list(cls)
-    if code != int(code) or not 0 <= int(code) < len(members):
-        raise ValueError(f'{what} code {code} is unknown')
-    return members[int(code)]
 
 
 class Verdict(enum.StrEnum):
