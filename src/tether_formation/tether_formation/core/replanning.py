@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -204,11 +204,14 @@ class ReplannedFlight:
     commanded: np.ndarray
     replans: list
     plans: list
+    tensions: np.ndarray | None = None
 
 
 def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTensionIntegrator,
                         replanner: Replanner, schedule: ReplanSchedule, duration: float,
-                        blend: float = 0.0) -> ReplannedFlight:
+                        blend: float = 0.0, x0: np.ndarray | None = None,
+                        measure: Callable[[np.ndarray], np.ndarray] | None = None
+                        ) -> ReplannedFlight:
     """Fly a plan in ``world`` with ``tracker``, replanning as the nodes do over DDS.
 
     Parameters
@@ -227,6 +230,16 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         Length of the flight, tau (past the plan's end: station keeping).
     blend : float
         Bumpless transfer time at each switch (tau).
+    x0 : numpy.ndarray, optional
+        The true start state (default: the plan's first state).
+    measure : callable, optional
+        ``x -> measured x``: what the law and the replans see of the true state
+        (default: the truth itself).
+
+    Returns
+    -------
+    ReplannedFlight
+        The true states; ``tensions`` holds the commanded tensions (3, K).
     """
     step = replanner.settings.control_period
     tracker.reset()
@@ -238,11 +251,13 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     times = np.arange(count) * step
     states = np.empty((8, count))
     commanded = np.empty((3, count))
+    tensions = np.empty((3, count))
     replans, plans = [], [(0.0, first)]
-    x = first.sampled.states[:, 0].copy()
+    x = (first.sampled.states[:, 0] if x0 is None else np.asarray(x0, dtype=float)).copy()
     for k, t in enumerate(times):
+        seen = x if measure is None else measure(x)
         if due is not None and t >= due - 1e-12:
-            new = replanner.replan(force, t - force_start, x)
+            new = replanner.replan(force, t - force_start, seen)
             replans.append((float(t), new.status))
             if new.ok:
                 force, force_start = new, float(t)
@@ -253,8 +268,9 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
             tracker.set_plan(float(t), sampled.profile, sampled.reference, step, blend)
             due = schedule.next_replan(float(t), end)
         states[:, k] = x
-        out = tracker.command(float(t), x)
+        out = tracker.command(float(t), seen)
         commanded[:, k] = out.commanded
+        tensions[:, k] = out.tensions
         if k + 1 < count:
             x = world.step(x, out.tensions, step)
-    return ReplannedFlight(times, states, commanded, replans, plans)
+    return ReplannedFlight(times, states, commanded, replans, plans, tensions)

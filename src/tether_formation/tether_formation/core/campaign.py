@@ -1,0 +1,187 @@
+"""One dispersed flight of a campaign, with the core objects the nodes fly with.
+
+Each sample flies the campaign's plan in a world of its own (drawn by
+:func:`.dispersion.draw_sample`): the law and the libration feedback of the nodes, the
+truth model of :mod:`.truth_model` and the simulator's integrator, one command per
+control period, without DDS. The result is one flat row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from .control_law import SingularGeometryError
+from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, sample_rng
+from .integrator import HeldTensionIntegrator
+from .model import FormationModel
+from .planner import flight_law, PlanResult, SearchSettings
+from .replanning import fly_with_replanning, Replanner, ReplanSchedule
+from .scaling import Scaling
+from .tracking import PlanTracker
+from .truth_model import ActuationErrors, TruthWorld
+from .validation import state_deviation
+
+MODES = ('none', 'lqr', 'lqr_replan')
+
+
+@dataclass(frozen=True)
+class EndTolerances:
+    """When a sample meets its end conditions (at the plan's end).
+
+    Attributes
+    ----------
+    spin_rate_fraction : float
+        Largest spin-rate error, as a fraction of the target spin rate.
+    length : float
+        Largest length error, L.
+    angle_deg : float
+        Largest error of theta_1 - theta_2, deg.
+    """
+
+    spin_rate_fraction: float = 0.01
+    length: float = 5e-3
+    angle_deg: float = 0.5
+
+
+@dataclass(frozen=True)
+class CampaignCase:
+    """What every sample of a campaign shares.
+
+    Attributes
+    ----------
+    plan : PlanResult
+        The validated plan, computed once.
+    settings : SearchSettings
+        The law, the feedback weights and the control period it was made for.
+    scaling : Scaling
+        Units of the nominal formation.
+    spec : DispersionSpec
+        What varies between samples.
+    seed : int
+        The campaign's seed.
+    replan_period, replan_min_horizon, blend : float
+        Replanning of the ``lqr_replan`` mode (tau), as the nodes do it.
+    tolerances : EndTolerances
+        The success criterion.
+    """
+
+    plan: PlanResult
+    settings: SearchSettings
+    scaling: Scaling
+    spec: DispersionSpec
+    seed: int
+    replan_period: float
+    replan_min_horizon: float
+    blend: float
+    tolerances: EndTolerances = field(default_factory=EndTolerances)
+
+
+_REPLANNERS: dict[SearchSettings, Replanner] = {}
+
+
+def _replanner(settings: SearchSettings) -> Replanner:
+    # One per worker process and settings: its NLP is built once and reused by every
+    # sample the process flies.
+    if settings not in _REPLANNERS:
+        _REPLANNERS[settings] = Replanner(settings)
+    return _REPLANNERS[settings]
+
+
+def end_errors(case: CampaignCase, x_end: np.ndarray) -> dict[str, float]:
+    """Return the end errors that decide success: spin (fraction), length (L), angle (deg)."""
+    end = case.plan.problem.end
+    errors = end.errors(x_end)
+    targets = end.vector()
+    spin_errors = []
+    for k in (1, 2):
+        key = f'spin_rate_{k}'
+        if key in errors:
+            spin_errors.append(errors[key] / abs(targets[k]) if targets[k] else errors[key])
+    spin = max(spin_errors, default=0.0)
+    lengths = [errors[k] for k in ('length_1', 'length_2', 'lambda_3') if k in errors]
+    return {'spin_rate_error': float(spin),
+            'length_error': float(max(lengths)) if lengths else 0.0,
+            'angle_error_deg': float(errors.get('theta_rel_deg', 0.0))}
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """One flown sample.
+
+    Attributes
+    ----------
+    row : dict
+        Its flat result row (draw, end errors, deviation, peak tension, status).
+    spins : numpy.ndarray or None
+        Time (orbits) and the two spin rates (rev/orbit) on ``history_points`` times,
+        when asked for (3, P); None otherwise or after a failure.
+    """
+
+    row: dict[str, Any]
+    spins: np.ndarray | None = None
+
+
+def fly_sample(case: CampaignCase, index: int, mode: str,
+               history_points: int = 0) -> SampleResult:
+    """Fly sample ``index`` of ``case`` with the law of ``mode``.
+
+    A flight that breaks down (a folded triangle, a diverging integration) is a row
+    with status ``failed`` and the reason, not an exception.
+    """
+    if mode not in MODES:
+        raise ValueError(f'mode {mode!r} is not one of {", ".join(MODES)}')
+    t0 = time.perf_counter()
+    plan, settings, scaling = case.plan, case.settings, case.scaling
+    draw = draw_sample(case.spec, plan.problem.masses, case.seed, index)
+    noise_rng = sample_rng(case.seed, index, FLIGHT_STREAM)
+    actuation = ActuationErrors(draw.tension_scale,
+                                tuple(float(scaling.to_u(b)) for b in draw.tension_bias_n),
+                                case.spec.tension_noise)
+    world = TruthWorld(HeldTensionIntegrator(FormationModel.from_masses(draw.masses_kg)),
+                       actuation, noise_rng)
+    sensor = case.spec.measurement_noise()
+    measure = None if sensor.is_exact else (lambda x: sensor.measure(x, scaling, noise_rng))
+    tracker = PlanTracker(flight_law(plan.problem, settings),
+                          'none' if mode == 'none' else 'lqr', settings.lqr_weights)
+    schedule = ReplanSchedule(case.replan_period if mode == 'lqr_replan' else 0.0,
+                              case.replan_min_horizon)
+    row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
+                           **draw.columns()}
+    x0 = plan.sampled.states[:, 0] + np.asarray(draw.initial_offset)
+    tau_f = plan.solution.tau_f
+    try:
+        flight = fly_with_replanning(plan, tracker, world, _replanner(settings), schedule,
+                                     tau_f, case.blend, x0=x0, measure=measure)
+    except (SingularGeometryError, RuntimeError) as exc:
+        row.update(status='failed', reason=str(exc), spin_rate_error=math.nan,
+                   length_error=math.nan, angle_error_deg=math.nan,
+                   max_deviation_from_plan=math.nan, peak_tension_n=math.nan,
+                   saturated_steps=tracker.saturated_steps, replans=0, replans_failed=0,
+                   wall_time_s=time.perf_counter() - t0)
+        return SampleResult(row)
+    errors = end_errors(case, flight.states[:, -1])
+    tol = case.tolerances
+    met = (errors['spin_rate_error'] <= tol.spin_rate_fraction
+           and errors['length_error'] <= tol.length
+           and errors['angle_error_deg'] <= tol.angle_deg)
+    deviation = state_deviation(flight.times, flight.states, plan.sampled.times,
+                                plan.sampled.states)
+    row.update(errors)
+    row.update(
+        status='met' if met else 'missed', reason='',
+        max_deviation_from_plan=float(deviation.max()),
+        peak_tension_n=float(scaling.to_newtons(np.max(flight.tensions))),
+        saturated_steps=int(tracker.saturated_steps), replans=len(flight.replans),
+        replans_failed=sum(1 for _, status in flight.replans if status != 'converged'),
+        wall_time_s=time.perf_counter() - t0)
+    spins = None
+    if history_points > 0:
+        grid = np.linspace(0.0, flight.times[-1], history_points)
+        spins = np.vstack([grid / (2.0 * math.pi), np.interp(grid, flight.times, flight.states[4]),
+                           np.interp(grid, flight.times, flight.states[5])])
+    return SampleResult(row, spins)

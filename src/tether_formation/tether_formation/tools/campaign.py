@@ -1,0 +1,297 @@
+"""Dispersion campaigns: N seeded dispersed flights of a maneuver per mode, on Dask.
+
+``python -m tether_formation.tools.campaign CONFIG --samples N [--seed S]
+[--modes none,lqr,lqr_replan] [--scheduler ADDRESS] [--workers W] [--name NAME]
+[--out DIR] [name:=value ...]``
+
+The plan is made once (as the planner node makes it) and shared with every worker. Each
+sample is one flight of :func:`tether_formation.core.campaign.fly_sample` in a world
+drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the names of
+:class:`~tether_formation.core.dispersion.DispersionSpec`); other ``name:=value`` are
+planner parameters. Dask runs the flights: a LocalCluster with one single-threaded
+worker process per core unless ``--scheduler`` names an existing one. Rows stream to
+``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples are run again
+(Dask's retries), and a sample's draws depend only on the seed and its index, so the
+rows are the same on any number of workers. Then ``summary.json``, the figures and
+``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from dataclasses import asdict, fields
+import json
+import math
+import os
+import sys
+import time
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+
+from ..core.campaign import CampaignCase, EndTolerances, fly_sample, MODES, SampleResult
+from ..core.dispersion import DispersionSpec
+from ..core.planner import Planner
+from ..planner_config import load_planner_values, problem_and_settings
+from ..ros_common import scaling_from
+
+# Samples in flight per worker: enough to keep it busy, few enough that memory stays
+# bounded whatever the campaign's size.
+_IN_FLIGHT_PER_WORKER = 4
+# Samples per mode whose spin rates are kept for the figure.
+_HISTORIES = 200
+_HISTORY_POINTS = 200
+_PERCENTILES = (50, 95, 99)
+_ERRORS = ('spin_rate_error', 'length_error', 'angle_error_deg')
+
+
+class RowWriter:
+    """Appends result rows to CSV and Parquet as they arrive (Parquet in row groups)."""
+
+    def __init__(self, directory: str, group: int = 256) -> None:
+        self.csv_path = os.path.join(directory, 'rows.csv')
+        self.parquet_path = os.path.join(directory, 'rows.parquet')
+        self._csv_file = open(self.csv_path, 'w', newline='', encoding='utf-8')
+        self._csv: csv.DictWriter | None = None
+        self._parquet = None
+        self._pending: list[dict[str, Any]] = []
+        self._group = group
+        self.rows = 0
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Append one row."""
+        if self._csv is None:
+            self._csv = csv.DictWriter(self._csv_file, fieldnames=list(row))
+            self._csv.writeheader()
+        self._csv.writerow(row)
+        self._csv_file.flush()
+        self._pending.append(row)
+        self.rows += 1
+        if len(self._pending) >= self._group:
+            self._flush_parquet()
+
+    def _flush_parquet(self) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        if not self._pending:
+            return
+        table = pa.Table.from_pylist(self._pending)
+        if self._parquet is None:
+            self._parquet = pq.ParquetWriter(self.parquet_path, table.schema)
+        self._parquet.write_table(table.cast(self._parquet.schema))
+        self._pending = []
+
+    def close(self) -> None:
+        """Write what is pending and close both files."""
+        self._flush_parquet()
+        if self._parquet is not None:
+            self._parquet.close()
+        self._csv_file.close()
+
+
+def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]]:
+    """Return the dispersion spec of ``name:=value`` overrides and the planner's others.
+
+    Raises
+    ------
+    ValueError
+        For an override that is not ``name:=value`` or a bad dispersion value.
+    """
+    names = {f.name for f in fields(DispersionSpec)}
+    dispersion: dict[str, float] = {}
+    planner: list[str] = []
+    for rule in overrides:
+        name, sep, text = rule.partition(':=')
+        if not sep or not name:
+            raise ValueError(f'override {rule!r} is not name:=value')
+        if name in names:
+            try:
+                dispersion[name] = float(text)
+            except ValueError as exc:
+                raise ValueError(f'{name}: {text!r} is not a number') from exc
+        else:
+            planner.append(rule)
+    return DispersionSpec.from_values(dispersion), planner
+
+
+def make_case(config: str, overrides: Sequence[str], seed: int,
+              replan_period_s: float = 285.0, replan_min_horizon_s: float = 450.0,
+              blend_s: float = 60.0, progress: Callable[[str], None] = print
+              ) -> CampaignCase:
+    """Plan a maneuver file once and return the campaign's shared case.
+
+    Raises
+    ------
+    RuntimeError
+        If no validated plan was found.
+    """
+    spec, planner_overrides = split_overrides(overrides)
+    values = load_planner_values(config, planner_overrides)
+    problem, settings = problem_and_settings(values)
+    scaling = scaling_from(values)
+    planner = Planner(settings)
+    try:
+        plan = planner.plan(problem, progress)
+    finally:
+        planner.close()
+    if not plan.ok:
+        raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
+    return CampaignCase(plan, settings, scaling, spec, int(seed),
+                        float(scaling.to_tau(replan_period_s)),
+                        float(scaling.to_tau(replan_min_horizon_s)),
+                        float(scaling.to_tau(blend_s)), EndTolerances())
+
+
+def _client(scheduler: str | None, workers: int | None):
+    from dask.distributed import Client, LocalCluster
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                           processes=True, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def flown_samples(client, case: CampaignCase, samples: int, modes: Sequence[str],
+                  retries: int = 3) -> Iterator[SampleResult]:
+    """Yield every sample of every mode as it is flown, with a bounded number in flight."""
+    from dask.distributed import as_completed
+    shared = client.scatter(case, broadcast=True)
+    jobs = iter([(mode, index) for mode in modes for index in range(samples)])
+    window = max(1, _IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info()['workers'])))
+
+    def submit(mode: str, index: int):
+        points = _HISTORY_POINTS if index < _HISTORIES else 0
+        return client.submit(fly_sample, shared, index, mode, points, retries=retries,
+                             key=f'sample-{mode}-{index}-{case.seed}', pure=False)
+
+    running = as_completed()
+    for _ in range(window):
+        job = next(jobs, None)
+        if job is None:
+            break
+        running.add(submit(*job))
+    for future in running:
+        result = future.result()
+        future.release()
+        job = next(jobs, None)
+        if job is not None:
+            running.add(submit(*job))
+        yield result
+
+
+def _percentiles(values: list[float]) -> dict[str, float | None]:
+    finite = np.asarray([v for v in values if math.isfinite(v)])
+    return {f'p{p}': (float(np.percentile(finite, p)) if finite.size else None)
+            for p in _PERCENTILES}
+
+
+def summarise(case: CampaignCase, errors: dict[str, dict[str, list[float]]],
+              statuses: dict[str, dict[str, int]], elapsed_s: float) -> dict[str, Any]:
+    """Return the campaign summary: per mode the success rate and the error percentiles."""
+    modes = {}
+    for mode, counts in statuses.items():
+        total = sum(counts.values())
+        modes[mode] = {'samples': total, 'statuses': counts,
+                       'success_rate': counts.get('met', 0) / total if total else None,
+                       'end_errors': {k: _percentiles(errors[mode][k]) for k in _ERRORS}}
+    return {'maneuver': case.plan.problem.name, 'seed': case.seed,
+            'dispersion': case.spec.as_dict(), 'tolerances': asdict(case.tolerances),
+            'tolerance_units': {'spin_rate_fraction': 'of the target spin rate',
+                                'length': 'L', 'angle_deg': 'deg (theta_1 - theta_2)'},
+            'evaluated_at': "the plan's end, on the true state", 'plan_cost':
+            case.plan.solution.cost, 'plan_tau_f': case.plan.solution.tau_f,
+            'modes': modes, 'wall_time_s': elapsed_s}
+
+
+def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: str,
+                 scheduler: str | None = None, workers: int | None = None,
+                 progress: Callable[[str], None] = print) -> dict[str, Any]:
+    """Fly a campaign and write its rows, summary, figures and report into ``out``."""
+    os.makedirs(out, exist_ok=True)
+    client, cluster = _client(scheduler, workers)
+    writer = RowWriter(out)
+    errors = {m: {k: [] for k in _ERRORS} for m in modes}
+    statuses: dict[str, dict[str, int]] = {m: {} for m in modes}
+    histories: dict[str, list[np.ndarray]] = {m: [] for m in modes}
+    total = samples * len(modes)
+    t0 = last = time.monotonic()
+    try:
+        progress(f'[campaign] {total} flights ({samples} samples x {len(modes)} modes) on '
+                 f'{len(client.scheduler_info()["workers"])} workers')
+        for done, result in enumerate(flown_samples(client, case, samples, modes), 1):
+            row = result.row
+            writer.write(row)
+            mode = row['mode']
+            statuses[mode][row['status']] = statuses[mode].get(row['status'], 0) + 1
+            for key in _ERRORS:
+                errors[mode][key].append(float(row[key]))
+            if result.spins is not None:
+                histories[mode].append(result.spins)
+            now = time.monotonic()
+            if now - last >= 1.0 or done == total:
+                last = now
+                rate = done / (now - t0)
+                eta = (total - done) / rate if rate > 0 else math.inf
+                progress(f'[campaign] {done}/{total} flights ({100 * done / total:.0f} %), '
+                         f'{rate:.2f} flights/s, about {eta:.0f} s to go')
+    finally:
+        writer.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    summary = summarise(case, errors, statuses, time.monotonic() - t0)
+    with open(os.path.join(out, 'summary.json'), 'w', encoding='utf-8') as f:
+        json.dump(summary, f, indent=2)
+    from ..report.campaign_figures import campaign_figures, campaign_report
+    campaign_figures(case, errors, histories, out)
+    with open(os.path.join(out, 'report.md'), 'w', encoding='utf-8') as f:
+        f.write(campaign_report(summary))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('config')
+    parser.add_argument('--samples', type=int, required=True)
+    parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--modes', default='none,lqr,lqr_replan')
+    parser.add_argument('--scheduler', default=None, help='address of a Dask scheduler')
+    parser.add_argument('--workers', type=int, default=None,
+                        help='workers of the embedded cluster (default: one per core)')
+    parser.add_argument('--name', default=None)
+    parser.add_argument('--out', default=None)
+    parser.add_argument('overrides', nargs='*', help='name:=value')
+    args = parser.parse_intermixed_args(argv)
+    modes = [m for m in args.modes.split(',') if m]
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        print(f'campaign: --modes: {",".join(bad) or "(none)"} not in {",".join(MODES)}',
+              file=sys.stderr)
+        return 2
+    if args.samples < 1:
+        print(f'campaign: --samples must be at least 1, got {args.samples}', file=sys.stderr)
+        return 2
+    try:  # refuse bad arguments before planning
+        load_planner_values(args.config, split_overrides(args.overrides)[1])
+    except ValueError as exc:  # ConfigurationError is a ValueError too
+        print(f'campaign: {exc}', file=sys.stderr)
+        return 2
+    name = args.name or os.path.splitext(os.path.basename(args.config))[0]
+    out = args.out or os.path.join('results', 'campaign', name)
+    try:
+        case = make_case(args.config, args.overrides, args.seed)
+    except RuntimeError as exc:
+        print(f'campaign: {exc}', file=sys.stderr)
+        return 1
+    summary = run_campaign(case, args.samples, modes, out, args.scheduler, args.workers)
+    for mode, entry in summary['modes'].items():
+        print(f"[campaign] {mode}: {entry['success_rate']:.1%} of {entry['samples']} met the "
+              'end conditions')
+    print(f'[campaign] wrote {out}/report.md')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

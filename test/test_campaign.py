@@ -1,0 +1,140 @@
+"""Dispersion campaigns: seeded draws, the sample flight, and Dask runs that agree."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+import json
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+from tether_formation.core.campaign import CampaignCase, end_errors, fly_sample
+from tether_formation.core.dispersion import DispersionSpec, draw_sample
+from tether_formation.tools.campaign import (
+    flown_samples, make_case, run_campaign, split_overrides,
+)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
+SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
+# A quick plan of the deployment: the campaign machinery, not the plan, is under test.
+QUICK = ['n_intervals:=40', 'search.starts:=2']
+
+
+@pytest.fixture(scope='module')
+def case() -> CampaignCase:
+    base = make_case(DEPLOY, QUICK, seed=5, progress=lambda _: None)
+    return replace(base, spec=SPEC)
+
+
+def test_dispersion_names_are_checked_and_routed():
+    spec, planner = split_overrides(['mass_sigma:=0.02', 'spin_rate:=5.0',
+                                     'tension_noise:=0.01'])
+    assert spec == DispersionSpec(mass_sigma=0.02, tension_noise=0.01)
+    assert planner == ['spin_rate:=5.0']
+    with pytest.raises(ValueError, match='mass_sigma: expected a finite value >= 0'):
+        DispersionSpec(mass_sigma=-0.1)
+    with pytest.raises(ValueError, match='unknown dispersion mass_sgima; known: '):
+        DispersionSpec.from_values({'mass_sgima': 0.1})
+    with pytest.raises(ValueError, match='would draw masses near zero'):
+        DispersionSpec(mass_sigma=0.3)
+
+
+def test_a_sample_is_drawn_from_its_seed_and_index_alone():
+    first = [draw_sample(SPEC, (100.0, 100.0, 100.0), 5, i) for i in range(50)]
+    backwards = [draw_sample(SPEC, (100.0, 100.0, 100.0), 5, i) for i in reversed(range(50))]
+    assert first == backwards[::-1]
+    assert draw_sample(SPEC, (100.0,) * 3, 6, 0) != first[0]
+    # Turning another dispersion on leaves the mass draws as they were.
+    more = replace(SPEC, tension_bias_sigma_n=0.5)
+    assert [d.masses_kg for d in first] == [
+        draw_sample(more, (100.0,) * 3, 5, i).masses_kg for i in range(50)]
+
+
+def test_masses_are_drawn_with_the_stated_spread():
+    masses = np.array([draw_sample(SPEC, (100.0, 200.0, 50.0), 1, i).masses_kg
+                       for i in range(4000)])
+    np.testing.assert_allclose(masses.mean(axis=0), [100.0, 200.0, 50.0], rtol=0.002)
+    # The standard deviation of each within 5 % (its standard error is 1.1 % here).
+    np.testing.assert_allclose(masses.std(axis=0, ddof=1) / [100.0, 200.0, 50.0], 0.02,
+                               rtol=0.05)
+
+
+def test_a_sample_without_dispersion_is_the_planners_validation_flight(case):
+    """The same law, world and grid as the planner's validation: the same end state."""
+    nominal = replace(case, spec=DispersionSpec())
+    row = fly_sample(nominal, 0, 'lqr').row
+    expected = end_errors(nominal, case.plan.validation.states[:, -1])
+    assert row['status'] == 'met'
+    for key, value in expected.items():
+        assert row[key] == value, key
+    assert row['max_deviation_from_plan'] == pytest.approx(
+        case.plan.validation.max_state_error, rel=1e-12)
+
+
+def _rows(results) -> list[dict]:
+    # NaN (the errors of a failed flight) is not equal to itself: compare it as None.
+    rows = [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+             for k, v in r.row.items() if k != 'wall_time_s'} for r in results]
+    return sorted(rows, key=lambda r: (r['mode'], r['sample']))
+
+
+def test_the_rows_do_not_depend_on_the_workers_nor_on_a_worker_lost_midway(case):
+    from dask.distributed import Client, LocalCluster
+    samples, modes = 4, ('none', 'lqr')
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as one, \
+            Client(one) as client:
+        alone = _rows(flown_samples(client, case, samples, modes))
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as two, \
+            Client(two) as client:
+        pids = client.run(os.getpid)
+        results = []
+        for result in flown_samples(client, case, samples, modes):
+            results.append(result)
+            if len(results) == 1:
+                # Kill one worker while the other samples are in flight; its nanny starts
+                # a new one and the scheduler runs its samples again.
+                os.kill(next(iter(pids.values())), signal.SIGKILL)
+        disturbed = _rows(results)
+        assert set(client.run(os.getpid).values()) != set(pids.values()), 'no worker died'
+    assert len(alone) == samples * len(modes)
+    assert disturbed == alone
+
+
+def test_campaign_writes_rows_summary_figures_and_report(case, tmp_path):
+    out = str(tmp_path / 'campaign')
+    summary = run_campaign(case, 3, ('none', 'lqr'), out, workers=1,
+                           progress=lambda _: None)
+    with open(os.path.join(out, 'rows.csv'), encoding='utf-8') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6
+    import pyarrow.parquet as pq
+    table = pq.read_table(os.path.join(out, 'rows.parquet'))
+    assert table.num_rows == 6 and 'mass_1_kg' in table.column_names
+    with open(os.path.join(out, 'summary.json'), encoding='utf-8') as f:
+        assert json.load(f) == json.loads(json.dumps(summary))
+    tol = case.tolerances
+    for mode in ('none', 'lqr'):
+        mine = [r for r in rows if r['mode'] == mode]
+        met = [r for r in mine if r['status'] == 'met']
+        # The status agrees with the errors and the stated tolerances.
+        for r in mine:
+            if r['status'] == 'failed':
+                continue
+            ok = (float(r['spin_rate_error']) <= tol.spin_rate_fraction
+                  and float(r['length_error']) <= tol.length
+                  and float(r['angle_error_deg']) <= tol.angle_deg)
+            assert ok == (r['status'] == 'met'), r
+        assert summary['modes'][mode]['success_rate'] == len(met) / 3
+        finite = [float(r['length_error']) for r in mine
+                  if math.isfinite(float(r['length_error']))]
+        if finite:
+            assert summary['modes'][mode]['end_errors']['length_error']['p50'] == \
+                pytest.approx(float(np.percentile(finite, 50)), rel=1e-12)
+    for name in ('end_error_cdf.png', 'spin_rates.png', 'report.md'):
+        assert os.path.getsize(os.path.join(out, name)) > 0
+    with open(os.path.join(out, 'report.md'), encoding='utf-8') as f:
+        assert '| lqr | 3 |' in f.read()
