@@ -156,14 +156,17 @@ def flown_samples(client, case: CampaignCase, samples: int, modes: Sequence[str]
                   retries: int = 3) -> Iterator[SampleResult]:
     """Yield every sample of every mode as it is flown, with a bounded number in flight."""
     from dask.distributed import as_completed
-    shared = client.scatter(case, broadcast=True)
+    # hash=False: a key of its own, not shared with an earlier scatter being released.
+    shared = client.scatter(case, broadcast=True, hash=False)
     jobs = iter([(mode, index) for mode in modes for index in range(samples)])
     window = max(1, _IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info()['workers'])))
 
     def submit(mode: str, index: int):
         points = _HISTORY_POINTS if index < _HISTORIES else 0
+        # pure=False: a key of its own for every submission, so that flying the same
+        # samples again on one client (a benchmark's warm-up) never waits on an old key.
         return client.submit(fly_sample, shared, index, mode, points, retries=retries,
-                             key=f'sample-{mode}-{index}-{case.seed}', pure=False)
+                             pure=False)
 
     running = as_completed()
     for _ in range(window):

@@ -1,0 +1,66 @@
+"""Campaign benchmark: dispersed flights per second on one and on two Dask workers.
+
+``python -m tether_formation.tools.bench_campaign OUT.json [CONFIG] [--samples N]`` plans
+the maneuver once (default the deployment at 2 rev/orbit), then flies the same N
+dispersed ``lqr`` samples on a LocalCluster of one worker and of two, in one run, and
+writes the ``campaign`` entry of results/bench/bench.json: samples per second on each
+and their ratio (aim: at least 1.7 on two cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+import json
+import os
+import time
+
+from .campaign import flown_samples, make_case
+from ..core.dispersion import DispersionSpec
+
+_SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
+
+
+def _rate(case, samples: int, workers: int) -> float:
+    from dask.distributed import Client, LocalCluster
+    with LocalCluster(n_workers=workers, threads_per_worker=1,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        client.wait_for_workers(workers)
+        # One warm-up sample per worker: process start-up and imports are not throughput.
+        list(flown_samples(client, case, workers, ('lqr',)))
+        t0 = time.perf_counter()
+        count = sum(1 for _ in flown_samples(client, case, samples, ('lqr',)))
+        return count / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Measure and write the campaign entry of the benchmark file."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('bench_json')
+    parser.add_argument('config', nargs='?', default=os.path.join('config', 'deploy.yaml'))
+    parser.add_argument('--samples', type=int, default=12)
+    args = parser.parse_args(argv)
+    case = make_case(args.config, [], seed=1, progress=lambda _: None)
+    case = replace(case, spec=_SPEC)
+    one = _rate(case, args.samples, 1)
+    two = _rate(case, args.samples, 2)
+    entry = {'samples': args.samples, 'mode': 'lqr', 'dispersion': _SPEC.as_dict(),
+             'samples_per_s_1_worker': one, 'samples_per_s_2_workers': two,
+             'two_over_one': two / one, 'cpus': os.cpu_count()}
+    data = {}
+    if os.path.exists(args.bench_json):
+        with open(args.bench_json, encoding='utf-8') as f:
+            data = json.load(f)
+    data['campaign'] = entry
+    with open(args.bench_json, 'w', encoding='utf-8') as f:
+        json.dump(data, f, indent=2)
+    print('| campaign (deployment, lqr, dispersed) | value |')
+    print('|---|---|')
+    print(f'| samples per second, 1 worker | {one:.2f} |')
+    print(f'| samples per second, 2 workers | {two:.2f} |')
+    print(f"| 2 workers / 1 | {entry['two_over_one']:.2f} (aim >= 1.7) |")
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
