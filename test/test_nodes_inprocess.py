@@ -12,6 +12,7 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -33,6 +34,13 @@ from tether_formation.tension_controller_node import CONTROLLER_SPECS, TensionCo
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+
+
+def _joint_state(data: bytes) -> JointState:
+    # The simulator and the controller publish states and commands as CDR bytes.
+    return deserialize_message(data, JointState)
+
+
 SEVEN_BOUNDARY = [-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0]
 
 
@@ -126,8 +134,9 @@ def test_undeclared_names_aimed_at_a_node_are_refused_and_shared_ones_are_not(tm
 
 def test_controller_answers_a_state_with_eq22_in_newtons(controller):
     sent = []
-    controller.cmd_pub.publish = lambda msg: sent.append(
-        (msg.header.stamp.sec, list(msg.effort), list(msg.position)))
+    controller.cmd_pub.publish = lambda data: sent.append(
+        (_joint_state(data).header.stamp.sec, list(_joint_state(data).effort),
+         list(_joint_state(data).position)))
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
@@ -204,7 +213,7 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
     node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.state_pub.publish = lambda msg: sent.append(list(msg.position))
+        node.state_pub.publish = lambda data: sent.append(list(_joint_state(data).position))
         assert node.run_state == 'waiting_for_plan' and not sent
         x0 = state_from_boundary([-110.0, 2.5, 2.0, 0.1, 0.12, 0.01, 0.0], 1.2)
         x1 = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.2)
@@ -229,7 +238,7 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
     node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.cmd_pub.publish = sent.append
+        node.cmd_pub.publish = lambda data: sent.append(_joint_state(data))
         model = FormationModel([1.0, 1.0, 1.0])
         scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
         x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
@@ -274,7 +283,8 @@ def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
     node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.state_pub.publish = lambda msg: sent.append(stamp_seconds(msg.header.stamp))
+        node.state_pub.publish = lambda data: sent.append(
+            stamp_seconds(_joint_state(data).header.stamp))
         for t in (0.0, 1.0, 2.0):  # a command answers each state, then none comes
             node._on_command(_command(t))
             node._on_free_tick()
@@ -457,3 +467,37 @@ def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
     finally:
         node.on_shutdown()
         node.destroy_node()
+
+
+def test_states_and_commands_as_bytes_are_answered_as_the_messages(tmp_path, controller):
+    # The nodes read the CDR bytes of the usual layout in place (JointStateWire) and
+    # other layouts through rclpy: both answer bit for bit alike.
+    sent = []
+    controller.cmd_pub.publish = sent.append
+    model = FormationModel([1.0, 1.0, 1.0])
+    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+    x = state_from_boundary([-118.0, 2.1, 1.9, 0.9, 1.1, 0.01, -0.02], 0.3)
+    pos, vel = joint_arrays(x, model, scaling)
+    state = JointState(name=list(JOINT_NAMES), position=pos.tolist(), velocity=vel.tolist(),
+                       effort=[0.0] * 5)
+    state.header.stamp = stamp(42.0)
+    controller._on_state(state)
+    controller._on_state_data(serialize_message(state))  # the same state, resent
+    assert len(sent) == 2 and sent[0] == sent[1] and isinstance(sent[0], bytes)
+    flights = []
+    for as_bytes in (False, True):
+        node = _simulator(tmp_path)
+        try:
+            states = []
+            node.state_pub.publish = states.append
+            for k in range(3):
+                command = _command(float(k), tensions_n=1.5 + 0.1 * k)
+                if as_bytes:
+                    node._on_command_data(serialize_message(command))
+                else:
+                    node._on_command(command)
+            flights.append((node.x.copy(), states))
+        finally:
+            node.destroy_node()
+    assert np.array_equal(flights[0][0], flights[1][0]) and flights[0][1] == flights[1][1]
+    assert len(flights[0][1]) == 3  # one state per command (the first before the test)

@@ -28,15 +28,16 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .bag_file import BagTopic, BagWriter
-from .core import TETHER_NAMES
+from .core import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
 from .core.run_protocol import EndReason, RunState, RunStatus
 from .core.run_record import RunRecord
+from .joint_state_wire import JointStateWire
 from .json_file import write_json
 from .ros_common import (
-    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, LEVELS,
-    MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
-    RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS,
-    tension_names_order, TENSION_TOPIC,
+    check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
+    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
+    REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC,
+    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -132,8 +133,13 @@ class RecorderNode(ManagedNode):
         self.reports: dict[str, dict[str, str]] = {}
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
-        handlers = {TENSION_TOPIC: self._on_command, DIAGNOSTICS_TOPIC: self._on_diagnostics,
-                    RUN_STATUS_TOPIC: self._on_run_status}
+        # States and commands of the simulator's and the controller's layout are read from
+        # their bytes in place (see JointStateWire); anything else is deserialised.
+        self.state_wire = JointStateWire(JOINT_NAMES)
+        self.command_wire = JointStateWire(TETHER_NAMES)
+        handlers = {TENSION_TOPIC: self._on_command_data,
+                    DIAGNOSTICS_TOPIC: self._typed(DiagnosticArray, self._on_diagnostics),
+                    RUN_STATUS_TOPIC: self._typed(Float64MultiArray, self._on_run_status)}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
         # summary needs is deserialised. formation/state may have to wait (see below).
         self._state_subscribed = False
@@ -164,7 +170,7 @@ class RecorderNode(ManagedNode):
                 'OK', f'waiting for {wanted} formation/tension_cmd publishers before '
                 'subscribing to formation/state')
             return
-        self._subscribe(STATE_TOPIC, JointState, RECORD_QOS, self._on_state)
+        self._subscribe(STATE_TOPIC, JointState, RECORD_QOS, self._on_state_data)
         self._state_subscribed = True
         self.diagnostics.update_status('OK', 'recording')
 
@@ -176,6 +182,11 @@ class RecorderNode(ManagedNode):
         except (FileExistsError, OSError) as exc:
             raise ConfigurationError(f'bag.path: cannot record: {exc}') from exc
 
+    @staticmethod
+    def _typed(cls, handler):
+        """Return a handler of CDR bytes that deserialises them for ``handler``."""
+        return lambda data: handler(deserialize_message(data, cls))
+
     def _recorder(self, name: str, cls, handler):
         def on_message(data: bytes) -> None:
             if self.bag is not None and not self.bag.closed and not self.bag_error:
@@ -186,8 +197,25 @@ class RecorderNode(ManagedNode):
                     self.bag_error = f'bag write failed on {name}, recording stopped: {exc}'
                     self.diagnostics.error(self.bag_error)
             if handler is not None:
-                handler(deserialize_message(data, cls))
+                handler(data)
         return on_message
+
+    def _on_state_data(self, data: bytes) -> None:
+        fields = self.state_wire.decode(data)
+        if fields is None:
+            self._on_state(deserialize_message(data, JointState))
+            return
+        sec, nanosec, position, velocity, effort = fields
+        try:
+            check_joint_values(position, velocity)
+        except StateMessageError as exc:
+            self.diagnostics.error(f'ignored state: {exc}', kind='state')
+            return
+        s = self.scaling
+        self.record.add_state(
+            sec * 1_000_000_000 + nanosec, state_from_joint_arrays(position, velocity, s),
+            s.to_lambda(position[2:5]), s.to_lambda_rate(velocity[2:5]),
+            s.to_u(effort[2:5]), time.monotonic())
 
     def _on_state(self, msg: JointState) -> None:
         try:
@@ -202,6 +230,14 @@ class RecorderNode(ManagedNode):
         self.record.add_state(
             stamp_ns(msg.header.stamp), x, self.scaling.to_lambda(position[2:5]),
             self.scaling.to_lambda_rate(velocity[2:5]), tensions, time.monotonic())
+
+    def _on_command_data(self, data: bytes) -> None:
+        fields = self.command_wire.decode(data)
+        if fields is None:
+            self._on_command(deserialize_message(data, JointState))
+            return
+        sec, nanosec, position, _, _ = fields
+        self.record.add_command(sec * 1_000_000_000 + nanosec, self.scaling.to_lambda(position))
 
     def _on_command(self, msg: JointState) -> None:
         try:

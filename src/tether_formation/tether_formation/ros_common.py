@@ -161,6 +161,20 @@ class StateMessageError(ValueError):
     """A JointState on formation/state was rejected; the message says why."""
 
 
+def check_joint_values(position: np.ndarray, velocity: np.ndarray) -> None:
+    """Check the five SI joint positions and velocities (order JOINT_NAMES) of a state.
+
+    Raises
+    ------
+    StateMessageError
+        For NaN/Inf or non-positive lengths.
+    """
+    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
+        raise StateMessageError('NaN or Inf in positions or velocities')
+    if not (position[2:5] > 0.0).all():
+        raise StateMessageError(f'non-positive tether length in {position[2:].tolist()}')
+
+
 def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     """SI joint positions and velocities (order JOINT_NAMES) of a formation/state message.
 
@@ -176,10 +190,7 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
             msg.position, array.array) else np.asarray(msg.position, dtype=float)
         vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(
             msg.velocity, array.array) else np.asarray(msg.velocity, dtype=float)
-        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-            raise StateMessageError('NaN or Inf in positions or velocities')
-        if not (pos[2:5] > 0.0).all():
-            raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
+        check_joint_values(pos, vel)
         return pos.copy(), vel.copy()
     try:  # tether_3 is optional: an open formation has none
         order = joint_order(names, JOINT_NAMES, JOINT_NAMES[:4], what='state')

@@ -18,9 +18,11 @@ from __future__ import annotations
 import math
 import time
 
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -29,13 +31,14 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
     HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
-    state_violations, tension_violations,
+    state_violations, tension_violations, TETHER_NAMES,
 )
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
+from .joint_state_wire import JointStateWire
 from .ros_common import (
-    CLOCK_TOPIC, Diagnostics, float_array, formation_from, FORMATION_SPECS, MARKERS_TOPIC,
-    ORBITAL_FRAME, PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp,
-    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
+    PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -147,14 +150,18 @@ class SimulatorNode(ManagedNode):
         self.exit_after: float | None = None
         self._exit_code_pending = 0
 
-        self.state_msg = JointState(name=list(JOINT_NAMES))
+        # States and commands go as CDR bytes packed and read in place (rclpy's message
+        # conversions were a large share of a lockstep step); other layouts through rclpy.
+        self.state_wire = JointStateWire(JOINT_NAMES)
+        self.command_wire = JointStateWire(TETHER_NAMES)
         self.effort = np.zeros(len(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Latched: a recorder or supervisor that joins late still learns how the run ended.
         self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
-        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
+        self.create_subscription(JointState, TENSION_TOPIC, self._on_command_data, STREAM_QOS,
+                                 raw=True)
         if self.from_plan or p['stop_after_plan']:
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                      PLAN_QOS)
@@ -257,23 +264,19 @@ class SimulatorNode(ManagedNode):
         return int(round(end * 1e9)) if end > 0.0 else -1
 
     def _publish_state(self) -> None:
-        t = stamp(self.time_ns * 1e-9)
+        sec, nanosec = divmod(self.time_ns, 1_000_000_000)
         now = time.monotonic()
         final = self.run_state.ended
         if now >= self.next_clock_wall or final:
-            self.clock_pub.publish(ClockMsg(clock=t))
+            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
             self.next_clock_wall = now + self.params.value('clock_period_s')
         position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
-        msg = self.state_msg
-        msg.header.stamp = t
-        msg.position = float_array(position)
-        msg.velocity = float_array(velocity)
         self.effort[2:] = self.scaling.to_newtons(self.applied)
-        msg.effort = float_array(self.effort)
-        self.state_pub.publish(msg)
+        self.state_pub.publish(
+            self.state_wire.encode(sec, nanosec, position, velocity, self.effort))
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
-            self._publish_markers(t)
+            self._publish_markers(Time(sec=sec, nanosec=nanosec))
             self.next_marker_wall = now + self.params.value('marker_period_s')
 
     def _publish_markers(self, t) -> None:
@@ -315,18 +318,38 @@ class SimulatorNode(ManagedNode):
             if not np.all(np.isfinite(effort)):
                 raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
         except ValueError as exc:
-            self.rejected += 1
-            self.diagnostics.error(f'rejected tension command: {exc}', kind='malformed')
+            self._reject_command(str(exc))
             return None
         return self.scaling.to_u(effort)
 
+    def _on_command_data(self, data: bytes) -> None:
+        """Take a command given as CDR bytes (the controller's layout is read in place)."""
+        if not self.protocol.accepting:
+            return
+        fields = self.command_wire.decode(data)
+        if fields is None:
+            self._on_command(deserialize_message(data, JointState))
+            return
+        sec, nanosec, _, _, effort = fields
+        if not np.isfinite(effort).all():
+            self._reject_command(f'NaN or Inf in efforts {effort.tolist()}')
+            return
+        self._take(sec * 1_000_000_000 + nanosec, self.scaling.to_u(effort))
+
     def _on_command(self, msg: JointState) -> None:
+        """Take a command message (tether names in any order)."""
         if not self.protocol.accepting:
             return
         u = self._parse_command(msg)
-        if u is None:
-            return
-        cmd_ns = stamp_ns(msg.header.stamp)
+        if u is not None:
+            self._take(stamp_ns(msg.header.stamp), u)
+
+    def _reject_command(self, reason: str) -> None:
+        self.rejected += 1
+        self.diagnostics.error(f'rejected tension command: {reason}', kind='malformed')
+
+    def _take(self, cmd_ns: int, u: np.ndarray) -> None:
+        """Apply the rules of the run to a well-formed command stamped ``cmd_ns``."""
         verdict = self.protocol.classify(cmd_ns)
         if verdict == Verdict.FUTURE:
             self.diagnostics.error(

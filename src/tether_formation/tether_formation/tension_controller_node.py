@@ -27,22 +27,24 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    LengthProfile, parse_length_trajectory, SingularGeometryError, TensionLaw, TETHER_NAMES,
-    TrajectoryError,
+    JOINT_NAMES, LengthProfile, parse_length_trajectory, SingularGeometryError,
+    state_from_joint_arrays, TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .core.plan_contract import PlanContract
 from .core.replan_gate import GateDecision, ReplanGate
 from .core.tracking import PlanTracker
 from .core.trajectory import parse_reference, Reference
+from .joint_state_wire import JointStateWire
 from .ros_common import (
-    Diagnostics, float_array, formation_from, FORMATION_SPECS, LAW_SPECS, LENGTHS_TOPIC,
-    measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds, STATE_TOPIC,
-    StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
+    check_joint_values, Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS,
+    LENGTHS_TOPIC, parse_state_message, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -119,17 +121,22 @@ class TensionControllerNode(ManagedNode):
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
                        'states_ahead_of_clock': 0}
-        # Holds the state at a replan time (counts replans_received, replan_timeouts).
-        self.replan_gate: ReplanGate[JointState] = ReplanGate()
+        # Holds the state at a replan time (counts replans_received, replan_timeouts):
+        # the message or its CDR bytes, as it came.
+        self.replan_gate: ReplanGate[JointState | bytes] = ReplanGate()
         self.gain_time_s = 0.0
         self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
         self.last_correction = np.zeros(3)
         self.phase = 'holding'
 
-        self.cmd_msg = JointState(name=list(TETHER_NAMES))
+        # States and commands go as CDR bytes packed and read in place (rclpy's message
+        # conversions were a large share of a lockstep step); other layouts through rclpy.
+        self.state_wire = JointStateWire(JOINT_NAMES)
+        self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
-        self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
+        self.create_subscription(JointState, STATE_TOPIC, self._on_state_data, STREAM_QOS,
+                                 raw=True)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
         self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                  PLAN_QOS)
@@ -255,7 +262,7 @@ class TensionControllerNode(ManagedNode):
             return None
         return contract.next_replan_s
 
-    def _hold_for_replan(self, t: float, msg: JointState) -> bool:
+    def _hold_for_replan(self, t: float, msg: JointState | bytes) -> bool:
         """Whether the state at ``t`` waits for a replan (then it is kept to answer later)."""
         due = self._replan_due()
         wait = self.params.value('replan_wait_s')
@@ -277,7 +284,9 @@ class TensionControllerNode(ManagedNode):
         """Answer a state held for a replan once that replan and its plan_info are in force."""
         stamp_s = None if self.active is None else self.active[0]
         msg = self.replan_gate.release(stamp_s, stamp_s in self.contracts)
-        if msg is not None:
+        if isinstance(msg, bytes):
+            self._on_state_data(msg)
+        elif msg is not None:
             self._on_state(msg)
 
     def _check_contract(self) -> None:
@@ -294,14 +303,38 @@ class TensionControllerNode(ManagedNode):
         self.plan_mismatch = mismatch
 
     # ------------------------------------------------------------------ control
-    def _on_state(self, msg: JointState) -> None:
-        try:
-            x, _, _ = measured_state(msg, self.scaling)
-        except StateMessageError as exc:
-            self.counts['rejected_states'] += 1
-            self.diagnostics.error(f'rejected state: {exc}', kind='state')
+    def _on_state_data(self, data: bytes) -> None:
+        """Answer a state given as CDR bytes (the simulator's layout is read in place)."""
+        fields = self.state_wire.decode(data)
+        if fields is None:
+            self._on_state(deserialize_message(data, JointState))
             return
-        t = seconds(msg.header.stamp)
+        sec, nanosec, position, velocity, _ = fields
+        try:
+            check_joint_values(position, velocity)
+        except StateMessageError as exc:
+            self._reject_state(exc)
+            return
+        self._answer(sec, nanosec, position, velocity, data)
+
+    def _on_state(self, msg: JointState) -> None:
+        """Answer a state message (any layout parse_state_message accepts)."""
+        try:
+            position, velocity = parse_state_message(msg)
+        except StateMessageError as exc:
+            self._reject_state(exc)
+            return
+        self._answer(msg.header.stamp.sec, msg.header.stamp.nanosec, position, velocity, msg)
+
+    def _reject_state(self, exc: StateMessageError) -> None:
+        self.counts['rejected_states'] += 1
+        self.diagnostics.error(f'rejected state: {exc}', kind='state')
+
+    def _answer(self, sec: int, nanosec: int, position: np.ndarray, velocity: np.ndarray,
+                msg: JointState | bytes) -> None:
+        """Command the measured state stamped ``sec``, ``nanosec``; ``msg`` is what came."""
+        x = state_from_joint_arrays(position, velocity, self.scaling)
+        t = sec + 1e-9 * nanosec  # as seconds() of the stamp
         if self._ahead_of_clock(t):
             return
         if self.last_state_time is not None and t < self.last_state_time:
@@ -351,12 +384,10 @@ class TensionControllerNode(ManagedNode):
         lam_c[missing] = self.hold[missing]
         dlam_c[missing] = 0.0
         self.last_tensions, self.last_correction = tensions, correction
-        out_msg = self.cmd_msg
-        out_msg.header.stamp = msg.header.stamp
-        out_msg.position = float_array(self.scaling.to_metres(lam_c))
-        out_msg.velocity = float_array(self.scaling.to_metres_per_second(dlam_c))
-        out_msg.effort = float_array(self.scaling.to_newtons(tensions))
-        self.cmd_pub.publish(out_msg)
+        s = self.scaling
+        self.cmd_pub.publish(self.cmd_wire.encode(
+            sec, nanosec, s.to_metres(lam_c), s.to_metres_per_second(dlam_c),
+            s.to_newtons(tensions)))
         self.counts['commands'] += 1
         self.phase = phase
 
