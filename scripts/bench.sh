@@ -1,10 +1,17 @@
 #!/usr/bin/env bash
 # Benchmarks (not tests): measured in one run on this machine, reported as ratios.
-#   scripts/bench.sh [--count N]
-# 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor);
+#   scripts/bench.sh [--count N] [--only SECTIONS]
+# SECTIONS: a comma-separated choice of loop (1, 2), plans (3), demo (4), feedback (5)
+# and replan (6); all by default.
+# 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor),
+#    as rclpy messages and as CDR bytes packed in place (what the nodes send);
 # 2. the lockstep closed loop (simulator <-> tension_controller), station keeping for two
-#    orbits; also once more with the recorder listening.
-# 1 and 2 are repeated three times, interleaved, and the medians reported.
+#    orbits; also once more with the recorder listening, and once with the recorder in
+#    between the two closed loops of each repetition;
+# 2b. where a step's time goes (tools/step_profile: the two nodes stepped in-process): the
+#    integrator, the law, the Python around them, rclpy's conversions; the rest of the
+#    measured closed-loop period is DDS and the executors.
+# 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), and the
 #    refinement solve time against n_intervals 100, 200, 400, 800.
@@ -24,11 +31,16 @@ set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 count=3000
+only=loop,plans,demo,feedback,replan
 while [ $# -gt 0 ]; do
     case "$1" in
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
+        --only)
+            [[ "${2:-}" =~ ^(loop|plans|demo|feedback|replan)(,(loop|plans|demo|feedback|replan))*$ ]] \
+                || { echo "bench.sh: --only needs sections among loop,plans,demo,feedback,replan" >&2; exit 2; }
+            only=$2; shift 2 ;;
         -h|--help) tf_usage "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
     esac
@@ -40,34 +52,40 @@ mkdir -p "$out"
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
 
 round_trip() {
-    # $1: executor (events or single_threaded), $2: repetition
-    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip echo &
+    # $1: executor (events or single_threaded), $2: repetition, $3: --raw for CDR bytes
+    local name=$1${3:+_raw}
+    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip echo ${3:-} &
     local echo_pid=$!
-    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip ping --count "$count" \
-        > "$out/round_trip_$1_$2.json" || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
+    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip ping --count "$count" ${3:-} \
+        > "$out/round_trip_${name}_$2.json" \
+        || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
     kill -INT $echo_pid
     wait $echo_pid || true
 }
 closed_loop() {
-    # Simulator and controller alone (the physical loop, no recorder), two orbits of
-    # station keeping; the supervisor's run.json has the step rate from run_status.
-    "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" --no-record \
-        --out "$out/closed_loop_$1" > "$out/closed_loop_$1.log" 2>&1 \
-        || { tail -n 20 "$out/closed_loop_$1.log" >&2; return 1; }
+    # $1: name, $2...: run_maneuver.sh arguments. Two orbits of station keeping; the
+    # supervisor's run.json has the step rate from run_status.
+    local name=$1
+    shift
+    "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" "$@" \
+        --out "$out/$name" > "$out/$name.log" 2>&1 \
+        || { tail -n 20 "$out/$name.log" >&2; return 1; }
 }
 # Interleaved repetitions; the medians are reported (the machine's speed drifts).
-for rep in 1 2 3; do
-    echo "[bench] repetition $rep: DDS round trip ($count messages, both executors) and closed loop"
-    round_trip events "$rep"
-    round_trip single_threaded "$rep"
-    closed_loop "$rep"
-done
-echo "[bench] closed loop with the recorder listening: station keeping, two orbits"
-"$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" \
-    --out "$out/closed_loop" > "$out/closed_loop.log" 2>&1 \
-    || { tail -n 20 "$out/closed_loop.log" >&2; exit 1; }
+section_loop() {
+    for rep in 1 2 3; do
+        echo "[bench] repetition $rep: DDS round trips ($count messages), closed loops, step profile"
+        round_trip events "$rep"
+        round_trip events "$rep" --raw
+        round_trip single_threaded "$rep"
+        # Simulator and controller alone (the physical loop), then with the recorder.
+        closed_loop "closed_loop_$rep" --no-record
+        closed_loop "closed_loop_recorded_$rep"
+        python -m tether_formation.tools.step_profile "$TF_ROOT/config/station_keeping.yaml" \
+            --steps "$count" > "$out/step_profile_$rep.json" 2> "$out/step_profile_$rep.log"
+    done
 
-python - "$out" <<'PY'
+    python - "$out" <<'PY'
 import glob, json, os, platform, statistics, sys
 out = sys.argv[1]
 
@@ -78,22 +96,43 @@ def median_of(pattern, key):
 
 
 
-events = {'dds_round_trip_hz': median_of('round_trip_events_*.json', 'dds_round_trip_hz')}
-single = {'dds_round_trip_hz': median_of('round_trip_single_threaded_*.json',
-                                         'dds_round_trip_hz')}
-loops = [json.load(open(p))['run']['step_rate_hz']
-         for p in sorted(glob.glob(os.path.join(out, 'closed_loop_[0-9]', 'run.json')))]
-loop = json.load(open(os.path.join(out, 'closed_loop', 'summary.json')))
+def rates(name):
+    return [json.load(open(p))['run']['step_rate_hz']
+            for p in sorted(glob.glob(os.path.join(out, f'{name}_[0-9]', 'run.json')))]
+
+
+events_hz = median_of('round_trip_events_[0-9].json', 'dds_round_trip_hz')
+raw_hz = median_of('round_trip_events_raw_[0-9].json', 'dds_round_trip_hz')
+single_hz = median_of('round_trip_single_threaded_[0-9].json', 'dds_round_trip_hz')
+loops, recorded = rates('closed_loop'), rates('closed_loop_recorded')
+# Each repetition's recorded and unrecorded loops ran back to back: the ratio per
+# repetition, then its median.
+with_recorder = [r / u for r, u in zip(recorded, loops)]
+loop = json.load(open(os.path.join(out, 'closed_loop_recorded_1', 'summary.json')))
 loop_hz = statistics.median(loops)
+profiles = [json.load(open(p))['per_step_us']
+            for p in sorted(glob.glob(os.path.join(out, 'step_profile_[0-9].json')))]
+stages = json.load(open(os.path.join(out, 'step_profile_1.json')))['stages']
+period_us = 1e6 / loop_hz
+breakdown = {k: statistics.median(p[k] for p in profiles) for k in stages}
+breakdown['dds_and_executors'] = period_us - sum(breakdown.values())
 result = {
-    'dds_round_trip_hz': events['dds_round_trip_hz'],
-    'dds_round_trip_single_threaded_executor_hz': single['dds_round_trip_hz'],
+    'dds_round_trip_hz': events_hz,
+    'dds_round_trip_cdr_bytes_hz': raw_hz,
+    'dds_round_trip_single_threaded_executor_hz': single_hz,
     'closed_loop_step_hz': loop_hz,
-    'closed_loop_over_round_trip': loop_hz / events['dds_round_trip_hz'],
+    'closed_loop_over_round_trip': loop_hz / events_hz,
+    'closed_loop_over_cdr_bytes_round_trip': loop_hz / raw_hz,
     'closed_loop_step_hz_runs': loops,
-    'closed_loop_with_recorder_step_hz': loop['step_rate_hz'],
+    'closed_loop_with_recorder_step_hz': statistics.median(recorded),
+    'closed_loop_with_recorder_step_hz_runs': recorded,
+    'closed_loop_with_recorder_over_without': statistics.median(with_recorder),
     'closed_loop_steps': loop['steps'],
     'closed_loop_wall_time_s': loop['wall_time_s'],
+    'step_breakdown_us': breakdown,
+    'step_breakdown_stages': {**stages, 'dds_and_executors':
+                              'DDS and executors: the rest of the measured period'},
+    'step_period_us': period_us,
     'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
                 'processor': platform.machine()},
 }
@@ -103,28 +142,51 @@ rows = [
     ('raw DDS round trip (EventsExecutor)', f"{result['dds_round_trip_hz']:.0f} Hz"),
     ('raw DDS round trip (SingleThreadedExecutor)',
      f"{result['dds_round_trip_single_threaded_executor_hz']:.0f} Hz"),
+    ('raw DDS round trip (EventsExecutor, CDR bytes)', f'{raw_hz:.0f} Hz'),
     ('lockstep closed-loop step rate', f"{result['closed_loop_step_hz']:.0f} Hz"),
     ('  ... with the recorder listening',
      f"{result['closed_loop_with_recorder_step_hz']:.0f} Hz"),
-    ('closed loop / raw round trip', f"{result['closed_loop_over_round_trip']:.2f} (aim >= 0.5)"),
-    ('two orbits of station keeping', f"{loop['steps']} steps in {loop['wall_time_s']:.1f} s"),
+    ('closed loop / raw round trip',
+     f"{result['closed_loop_over_round_trip']:.2f} (bar 0.6, goal 0.8)"),
+    ('closed loop / raw round trip of CDR bytes',
+     f"{result['closed_loop_over_cdr_bytes_round_trip']:.2f}"),
+    ('closed loop with the recorder / without',
+     f"{result['closed_loop_with_recorder_over_without']:.2f} (bar 0.85, goal 0.95)"),
+    ('two orbits of station keeping, recorded',
+     f"{loop['steps']} steps in {loop['wall_time_s']:.1f} s"),
 ]
 width = max(len(r[0]) for r in rows)
 print(f"| {'measure':<{width}} | value |")
 print(f"|{'-' * (width + 2)}|-------|")
 for name, value in rows:
     print(f'| {name:<{width}} | {value} |')
+print()
+names = result['step_breakdown_stages']
+width = max(len(v) for v in names.values())
+print(f"| {'a lockstep step (medians of 3)':<{width}} | us | share |")
+print(f"|{'-' * (width + 2)}|---:|---:|")
+for key, value in breakdown.items():
+    print(f'| {names[key]:<{width}} | {value:.1f} | {100.0 * value / period_us:.0f} % |')
+print(f"| {'closed-loop period (measured)':<{width}} | {period_us:.1f} | 100 % |")
+print(f"| {'  for comparison: one raw round trip of CDR bytes':<{width}} | "
+      f'{1e6 / raw_hz:.1f} | {100.0 * 1e6 / raw_hz / period_us:.0f} % |')
+print(f"| {'  for comparison: one raw round trip of rclpy messages':<{width}} | "
+      f'{1e6 / events_hz:.1f} | {100.0 * 1e6 / events_hz / period_us:.0f} % |')
 print(f"[bench] wrote {os.path.join(out, 'bench.json')}")
 PY
-echo "[bench] planning: cold and warm plans, grid scaling"
-python -m tether_formation.tools.bench_plans "$out/bench.json" \
-    "$TF_ROOT"/config/{spin_up,despin_reshape,deploy,retrieve}.yaml
-echo "[bench] demo: planned deployment flown over DDS"
-demo_out="$out/demo"
-t0=$(date +%s.%N)
-"$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" --out "$demo_out" > "$out/demo.log" 2>&1
-t1=$(date +%s.%N)
-python - "$out/bench.json" "$demo_out" "$t0" "$t1" <<'PY'
+}
+section_plans() {
+    echo "[bench] planning: cold and warm plans, grid scaling"
+    python -m tether_formation.tools.bench_plans "$out/bench.json" \
+        "$TF_ROOT"/config/{spin_up,despin_reshape,deploy,retrieve}.yaml
+}
+section_demo() {
+    echo "[bench] demo: planned deployment flown over DDS"
+    demo_out="$out/demo"
+    t0=$(date +%s.%N)
+    "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" --out "$demo_out" > "$out/demo.log" 2>&1
+    t1=$(date +%s.%N)
+    python - "$out/bench.json" "$demo_out" "$t0" "$t1" <<'PY'
 import json, os, sys
 bench_path, demo, t0, t1 = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 summary = json.load(open(os.path.join(demo, 'summary.json')))
@@ -156,16 +218,18 @@ for key, value in entry['split_s'].items():
 print(f"| total | {total:.2f} (neither planning nor flying: {entry['other_s']:.2f}) |")
 print(f"| steps flown | {entry['steps']} ({entry['steps'] / entry['flying_s']:.0f} steps/s) |")
 PY
-echo "[bench] libration feedback: the deployment flown with none and lqr, interleaved"
-for rep in 1 2 3; do
-    for mode in none lqr; do
-        "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
-            --out "$out/feedback_${mode}_$rep" "tension_controller:libration_feedback:=$mode" \
-            > "$out/feedback_${mode}_$rep.log" 2>&1 \
-            || { tail -n 20 "$out/feedback_${mode}_$rep.log" >&2; exit 1; }
+}
+section_feedback() {
+    echo "[bench] libration feedback: the deployment flown with none and lqr, interleaved"
+    for rep in 1 2 3; do
+        for mode in none lqr; do
+            "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
+                --out "$out/feedback_${mode}_$rep" "tension_controller:libration_feedback:=$mode" \
+                > "$out/feedback_${mode}_$rep.log" 2>&1 \
+                || { tail -n 20 "$out/feedback_${mode}_$rep.log" >&2; exit 1; }
+        done
     done
-done
-python - "$out" <<'PY'
+    python - "$out" <<'PY'
 import glob, json, os, statistics, sys
 out = sys.argv[1]
 
@@ -196,5 +260,14 @@ print(f"| deviation from the plan | {entry['deviation_from_plan']['none']:.2e} |
 print(f"| lqr / none step rate | | {entry['lqr_over_none']:.2f} (aim >= 0.9) |")
 print(f"| gain computation per plan | | {entry['gain_computation_s']:.2f} s |")
 PY
-echo "[bench] replanning: the mismatched deployment at 5 rev/orbit, a replan every 285 s"
-python -m tether_formation.tools.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
+}
+section_replan() {
+    echo "[bench] replanning: the mismatched deployment at 5 rev/orbit, a replan every 285 s"
+    python -m tether_formation.tools.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
+}
+
+for section in loop plans demo feedback replan; do
+    if [[ ",$only," == *",$section,"* ]]; then
+        "section_$section"
+    fi
+done

@@ -367,7 +367,7 @@ def test_a_flood_of_bad_commands_logs_a_line_a_second_per_kind(tmp_path):
         lines = _Lines()
         node.get_logger = lambda: lines
         published = []
-        node.diagnostics._pub.publish = published.append
+        node.diagnostics.publisher.publish = published.append
         bad = [_command(0.0), _command(0.0), _command(1e6)]
         bad[0].name[2] = 'boom'
         bad[1].effort[1] = math.nan

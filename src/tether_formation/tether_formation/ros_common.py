@@ -302,7 +302,7 @@ class Diagnostics:
 
     def __init__(self, node: Node) -> None:
         self._node = node
-        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.level = 'OK'
         self.message = 'starting'
         self.values: dict[str, Any] = {}
@@ -353,4 +353,4 @@ class Diagnostics:
         array = DiagnosticArray(status=[status])
         if stamp_msg is not None:
             array.header.stamp = stamp_msg
-        self._pub.publish(array)
+        self.publisher.publish(array)

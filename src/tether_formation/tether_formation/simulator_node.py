@@ -22,6 +22,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -114,6 +115,11 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
 )
 
 
+# Longest wall time the simulator waits after the end for its subscribers to acknowledge
+# the final state, status and diagnostics, s.
+EXIT_LINGER_S = 1.0
+
+
 class SimulatorNode(ManagedNode):
     """The formation simulator; all physics comes from :mod:`tether_formation.core`."""
 
@@ -148,6 +154,7 @@ class SimulatorNode(ManagedNode):
         self.wall_run_start: float | None = None
         self.last_publish_wall = 0.0
         self.exit_after: float | None = None
+        self.final_state_answered = False
         self._exit_code_pending = 0
 
         # States and commands go as CDR bytes packed and read in place (rclpy's message
@@ -325,6 +332,8 @@ class SimulatorNode(ManagedNode):
     def _on_command_data(self, data: bytes) -> None:
         """Take a command given as CDR bytes (the controller's layout is read in place)."""
         if not self.protocol.accepting:
+            if self.run_state.ended and self.exit_after is not None:
+                self._note_final_answer(self.command_wire.decode(data))
             return
         fields = self.command_wire.decode(data)
         if fields is None:
@@ -335,6 +344,11 @@ class SimulatorNode(ManagedNode):
             self._reject_command(f'NaN or Inf in efforts {effort.tolist()}')
             return
         self._take(sec * 1_000_000_000 + nanosec, self.scaling.to_u(effort))
+
+    def _note_final_answer(self, fields: tuple | None) -> None:
+        if fields is not None and fields[0] * 1_000_000_000 + fields[1] == self.time_ns:
+            self.final_state_answered = True
+            self._on_watch()
 
     def _on_command(self, msg: JointState) -> None:
         """Take a command message (tether names in any order)."""
@@ -437,19 +451,34 @@ class SimulatorNode(ManagedNode):
         if code == 0:
             self.get_logger().info(message)
         if self.params.value('shutdown_at_end'):
-            # Linger so that subscribers receive the final state and diagnostics.
-            self.exit_after = time.monotonic() + 1.0
+            # Linger until every subscriber has the final state, status and diagnostics
+            # (acknowledged), for at most EXIT_LINGER_S.
+            self.exit_after = time.monotonic() + EXIT_LINGER_S
             self._exit_code_pending = code
+            self._on_watch()
 
     # ------------------------------------------------------------------ timers
     def _on_watch(self) -> None:
-        if self.exit_after is not None and time.monotonic() >= self.exit_after:
-            self.request_exit(self._exit_code_pending)
+        if self.exit_after is not None:
+            if time.monotonic() >= self.exit_after or self._all_acknowledged():
+                self.request_exit(self._exit_code_pending)
             return
         if self.protocol.resend_due(time.monotonic() - self.last_publish_wall,
                                     self.params.value('lockstep_resend_s'),
                                     self._listeners_ready()):
             self._publish_state()
+
+    def _all_acknowledged(self) -> bool:
+        """Whether the subscribers have all the final messages.
+
+        DDS acknowledges the state stream only at its next heartbeat, seconds later; the
+        controller's answer to the final state shows sooner that it was delivered (to
+        every reader at once, as each state is).
+        """
+        now = Duration(seconds=0)
+        return (self.final_state_answered or self.state_pub.wait_for_all_acked(now)) and all(
+            pub.wait_for_all_acked(now)
+            for pub in (self.status_pub, self.clock_pub, self.diagnostics.publisher))
 
     def _listeners_ready(self) -> bool:
         return self.state_pub.get_subscription_count() >= self.params.value(

@@ -104,6 +104,10 @@ class TensionControllerNode(ManagedNode):
         self.law = TensionLaw(self.model, p['k1'], p['k2'], p['tension_min'],
                               p['tension_max'], closed=self.closed)
         self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p))
+        if p['libration_feedback'] == 'lqr':
+            # The gains need scipy: import it now, while the planner plans, rather than
+            # between the plan's arrival and the first command.
+            import scipy.linalg  # noqa: F401
         self.hold: np.ndarray | None = None
         # The latest commanded lengths (with their stamp, s), and the references and plan
         # contracts by stamp: the parts of one plan arrive on three topics in any order.

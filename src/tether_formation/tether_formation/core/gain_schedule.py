@@ -33,7 +33,6 @@ import time
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
 
 from .compiled import CompiledFunction
 from .control_law import TensionLaw
@@ -147,6 +146,9 @@ def _discretise(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
     integral of the length errors is accumulated as the controller does, once per period
     from the error at its start.
     """
+    # Imported here: scipy costs every node 0.3 s of start-up, and only gains need it.
+    from scipy.linalg import expm
+
     count = a.shape[0]
     block = np.zeros((count, STATE_SIZE + 3, STATE_SIZE + 3))
     block[:, :STATE_SIZE, :STATE_SIZE] = a

@@ -242,7 +242,7 @@ class Flight:
             if time.monotonic() >= deadline:
                 raise FlightFailed(f'run exceeded --timeout {self.options.timeout_s} s; '
                                    'stopping', EXIT_TIMEOUT)
-            time.sleep(_POLL_S)
+            simulator.wait(_POLL_S)  # returns as soon as it exits
 
     def _check_plan_failure(self) -> None:
         # Without a validated plan the flight never starts: stop at once.
