@@ -12,7 +12,7 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -469,35 +469,29 @@ def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
         node.destroy_node()
 
 
-def test_states_and_commands_as_bytes_are_answered_as_the_messages(tmp_path, controller):
-    # The nodes read the CDR bytes of the usual layout in place (JointStateWire) and
-    # other layouts through rclpy: both answer bit for bit alike.
-    sent = []
-    controller.cmd_pub.publish = sent.append
-    model = FormationModel([1.0, 1.0, 1.0])
-    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
-    x = state_from_boundary([-118.0, 2.1, 1.9, 0.9, 1.1, 0.01, -0.02], 0.3)
-    pos, vel = joint_arrays(x, model, scaling)
-    state = JointState(name=list(JOINT_NAMES), position=pos.tolist(), velocity=vel.tolist(),
-                       effort=[0.0] * 5)
-    state.header.stamp = stamp(42.0)
-    controller._on_state(state)
-    controller._on_state_data(serialize_message(state))  # the same state, resent
-    assert len(sent) == 2 and sent[0] == sent[1] and isinstance(sent[0], bytes)
-    flights = []
-    for as_bytes in (False, True):
-        node = _simulator(tmp_path)
-        try:
-            states = []
-            node.state_pub.publish = states.append
-            for k in range(3):
-                command = _command(float(k), tensions_n=1.5 + 0.1 * k)
-                if as_bytes:
-                    node._on_command_data(serialize_message(command))
-                else:
-                    node._on_command(command)
-            flights.append((node.x.copy(), states))
-        finally:
-            node.destroy_node()
-    assert np.array_equal(flights[0][0], flights[1][0]) and flights[0][1] == flights[1][1]
-    assert len(flights[0][1]) == 3  # one state per command (the first before the test)
+def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):
+    # The simulator packs its states in place (JointStateWire).
+    node = _simulator(tmp_path)
+    try:
+        states = []
+        node.state_pub.publish = states.append
+        for k in range(3):
+            node._on_command(_command(float(k), tensions_n=1.5 + 0.1 * k))
+        # The bytes are the state rclpy would have serialised, bit for bit.
+        msg = _joint_state(states[-1])
+        position, velocity = joint_arrays(node.x, node.model, node.scaling, node.lengths)
+        assert np.array_equal(np.asarray(msg.position), position)
+        assert np.array_equal(np.asarray(msg.velocity), velocity)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 0)
+    finally:
+        node.destroy_node()
+
+
+def test_step_profile_accounts_for_the_in_process_step():
+    # tools/step_profile drives the real callbacks: the stages it times are parts of the
+    # step (no times are asserted, only that the parts add up to no more than the whole).
+    from tether_formation.tools.step_profile import profile, STAGES
+    result = profile(STATION_KEEPING, steps=50, warmup=10)
+    times = result['per_step_us']
+    assert set(STAGES) <= set(times) and all(times[k] >= 0.0 for k in STAGES)
+    assert sum(times[k] for k in STAGES) <= times['in_process_total']

@@ -5,8 +5,10 @@ float lists and a header each way, some 15 to 30 us per message, a large share o
 lockstep step. The simulator's states and the controller's commands always have the same
 names and sizes, so their bytes differ only in the stamp and the numbers: a
 :class:`JointStateWire` keeps the bytes of one such message and writes or reads those
-fields in place. A message of any other layout (other names, sizes or byte order, a frame
-id) is not read (``decode`` returns None) and goes through rclpy as before.
+fields in place. The simulator and the controller publish with it; the recorder, which
+takes every message raw for the bag, reads them with it. A message of any other layout
+(other names, sizes or byte order, a frame id) is not read (``decode`` returns None) and
+goes through rclpy as before.
 
 The layout is plain little-endian CDR (XCDR1, what rmw_fastrtps sends for ROS 2 types):
 a 4-byte encapsulation header, then the fields in order, each aligned to its size counted

@@ -23,7 +23,6 @@ from geometry_msgs.msg import Point
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -32,7 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
     HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
-    state_violations, tension_violations, TETHER_NAMES,
+    state_violations, tension_violations,
 )
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
 from .joint_state_wire import JointStateWire
@@ -157,18 +156,18 @@ class SimulatorNode(ManagedNode):
         self.final_state_answered = False
         self._exit_code_pending = 0
 
-        # States and commands go as CDR bytes packed and read in place (rclpy's message
-        # conversions were a large share of a lockstep step); other layouts through rclpy.
+        # States go as CDR bytes packed in place (rclpy's message conversions were a large
+        # share of a lockstep step).
         self.state_wire = JointStateWire(JOINT_NAMES)
-        self.command_wire = JointStateWire(TETHER_NAMES)
         self.effort = np.zeros(len(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Latched: a recorder or supervisor that joins late still learns how the run ended.
         self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
-        self.create_subscription(JointState, TENSION_TOPIC, self._on_command_data, STREAM_QOS,
-                                 raw=True)
+        # Commands are taken as messages: under a flood of bad ones rclpy's raw take was
+        # slower than its typed one (test_integration_bad_inputs), for ~15 us a step.
+        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
         if self.from_plan or p['stop_after_plan']:
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                      PLAN_QOS)
@@ -329,30 +328,13 @@ class SimulatorNode(ManagedNode):
             return None
         return self.scaling.to_u(effort)
 
-    def _on_command_data(self, data: bytes) -> None:
-        """Take a command given as CDR bytes (the controller's layout is read in place)."""
-        if not self.protocol.accepting:
-            if self.run_state.ended and self.exit_after is not None:
-                self._note_final_answer(self.command_wire.decode(data))
-            return
-        fields = self.command_wire.decode(data)
-        if fields is None:
-            self._on_command(deserialize_message(data, JointState))
-            return
-        sec, nanosec, _, _, effort = fields
-        if not np.isfinite(effort).all():
-            self._reject_command(f'NaN or Inf in efforts {effort.tolist()}')
-            return
-        self._take(sec * 1_000_000_000 + nanosec, self.scaling.to_u(effort))
-
-    def _note_final_answer(self, fields: tuple | None) -> None:
-        if fields is not None and fields[0] * 1_000_000_000 + fields[1] == self.time_ns:
-            self.final_state_answered = True
-            self._on_watch()
-
     def _on_command(self, msg: JointState) -> None:
         """Take a command message (tether names in any order)."""
         if not self.protocol.accepting:
+            if self.run_state.ended and self.exit_after is not None and \
+                    stamp_ns(msg.header.stamp) == self.time_ns:
+                self.final_state_answered = True  # the final state was delivered
+                self._on_watch()
             return
         u = self._parse_command(msg)
         if u is not None:

@@ -27,13 +27,12 @@ import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    JOINT_NAMES, LengthProfile, parse_length_trajectory, SingularGeometryError,
+    LengthProfile, parse_length_trajectory, SingularGeometryError,
     state_from_joint_arrays, TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .core.plan_contract import PlanContract
@@ -42,7 +41,7 @@ from .core.tracking import PlanTracker
 from .core.trajectory import parse_reference, Reference
 from .joint_state_wire import JointStateWire
 from .ros_common import (
-    check_joint_values, Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS,
+    Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS,
     LENGTHS_TOPIC, parse_state_message, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds,
     STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
 )
@@ -125,22 +124,21 @@ class TensionControllerNode(ManagedNode):
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
                        'states_ahead_of_clock': 0}
-        # Holds the state at a replan time (counts replans_received, replan_timeouts):
-        # the message or its CDR bytes, as it came.
-        self.replan_gate: ReplanGate[JointState | bytes] = ReplanGate()
+        # Holds the state at a replan time (counts replans_received, replan_timeouts).
+        self.replan_gate: ReplanGate[JointState] = ReplanGate()
         self.gain_time_s = 0.0
         self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
         self.last_correction = np.zeros(3)
         self.phase = 'holding'
 
-        # States and commands go as CDR bytes packed and read in place (rclpy's message
-        # conversions were a large share of a lockstep step); other layouts through rclpy.
-        self.state_wire = JointStateWire(JOINT_NAMES)
+        # Commands go as CDR bytes packed in place (rclpy's message conversions were a
+        # large share of a lockstep step). States are taken as messages: under a flood of
+        # bad ones, rclpy's raw take was the slower (a flood of test_integration_bad_inputs
+        # cut the step rate by a further 20 %).
         self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
-        self.create_subscription(JointState, STATE_TOPIC, self._on_state_data, STREAM_QOS,
-                                 raw=True)
+        self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
         self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                  PLAN_QOS)
@@ -266,7 +264,7 @@ class TensionControllerNode(ManagedNode):
             return None
         return contract.next_replan_s
 
-    def _hold_for_replan(self, t: float, msg: JointState | bytes) -> bool:
+    def _hold_for_replan(self, t: float, msg: JointState) -> bool:
         """Whether the state at ``t`` waits for a replan (then it is kept to answer later)."""
         due = self._replan_due()
         wait = self.params.value('replan_wait_s')
@@ -288,9 +286,7 @@ class TensionControllerNode(ManagedNode):
         """Answer a state held for a replan once that replan and its plan_info are in force."""
         stamp_s = None if self.active is None else self.active[0]
         msg = self.replan_gate.release(stamp_s, stamp_s in self.contracts)
-        if isinstance(msg, bytes):
-            self._on_state_data(msg)
-        elif msg is not None:
+        if msg is not None:
             self._on_state(msg)
 
     def _check_contract(self) -> None:
@@ -307,20 +303,6 @@ class TensionControllerNode(ManagedNode):
         self.plan_mismatch = mismatch
 
     # ------------------------------------------------------------------ control
-    def _on_state_data(self, data: bytes) -> None:
-        """Answer a state given as CDR bytes (the simulator's layout is read in place)."""
-        fields = self.state_wire.decode(data)
-        if fields is None:
-            self._on_state(deserialize_message(data, JointState))
-            return
-        sec, nanosec, position, velocity, _ = fields
-        try:
-            check_joint_values(position, velocity)
-        except StateMessageError as exc:
-            self._reject_state(exc)
-            return
-        self._answer(sec, nanosec, position, velocity, data)
-
     def _on_state(self, msg: JointState) -> None:
         """Answer a state message (any layout parse_state_message accepts)."""
         try:
@@ -335,7 +317,7 @@ class TensionControllerNode(ManagedNode):
         self.diagnostics.error(f'rejected state: {exc}', kind='state')
 
     def _answer(self, sec: int, nanosec: int, position: np.ndarray, velocity: np.ndarray,
-                msg: JointState | bytes) -> None:
+                msg: JointState) -> None:
         """Command the measured state stamped ``sec``, ``nanosec``; ``msg`` is what came."""
         x = state_from_joint_arrays(position, velocity, self.scaling)
         t = sec + 1e-9 * nanosec  # as seconds() of the stamp
@@ -382,11 +364,12 @@ class TensionControllerNode(ManagedNode):
             self.counts['singular_states'] += 1
             self.diagnostics.error(f'no command at {t:.3f} s: {exc}', kind='singular')
             return
-        if np.any(saturated):
+        if saturated.any():
             self.counts['saturated_commands'] += 1
-        missing = ~np.isfinite(lam_c)  # tether 3 of an open formation
-        lam_c[missing] = self.hold[missing]
-        dlam_c[missing] = 0.0
+        if not self.closed:  # tether 3 of an open formation has no commanded length
+            missing = ~np.isfinite(lam_c)
+            lam_c[missing] = self.hold[missing]
+            dlam_c[missing] = 0.0
         self.last_tensions, self.last_correction = tensions, correction
         s = self.scaling
         self.cmd_pub.publish(self.cmd_wire.encode(
