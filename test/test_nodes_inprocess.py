@@ -12,6 +12,7 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -33,6 +34,13 @@ from tether_formation.tension_controller_node import CONTROLLER_SPECS, TensionCo
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+
+
+def _joint_state(data: bytes) -> JointState:
+    # The simulator and the controller publish states and commands as CDR bytes.
+    return deserialize_message(data, JointState)
+
+
 SEVEN_BOUNDARY = [-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0]
 
 
@@ -126,8 +134,9 @@ def test_undeclared_names_aimed_at_a_node_are_refused_and_shared_ones_are_not(tm
 
 def test_controller_answers_a_state_with_eq22_in_newtons(controller):
     sent = []
-    controller.cmd_pub.publish = lambda msg: sent.append(
-        (msg.header.stamp.sec, list(msg.effort), list(msg.position)))
+    controller.cmd_pub.publish = lambda data: sent.append(
+        (_joint_state(data).header.stamp.sec, list(_joint_state(data).effort),
+         list(_joint_state(data).position)))
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
@@ -204,7 +213,7 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
     node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.state_pub.publish = lambda msg: sent.append(list(msg.position))
+        node.state_pub.publish = lambda data: sent.append(list(_joint_state(data).position))
         assert node.run_state == 'waiting_for_plan' and not sent
         x0 = state_from_boundary([-110.0, 2.5, 2.0, 0.1, 0.12, 0.01, 0.0], 1.2)
         x1 = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.2)
@@ -229,7 +238,7 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
     node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.cmd_pub.publish = sent.append
+        node.cmd_pub.publish = lambda data: sent.append(_joint_state(data))
         model = FormationModel([1.0, 1.0, 1.0])
         scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
         x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
@@ -274,7 +283,8 @@ def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
     node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
     try:
         sent = []
-        node.state_pub.publish = lambda msg: sent.append(stamp_seconds(msg.header.stamp))
+        node.state_pub.publish = lambda data: sent.append(
+            stamp_seconds(_joint_state(data).header.stamp))
         for t in (0.0, 1.0, 2.0):  # a command answers each state, then none comes
             node._on_command(_command(t))
             node._on_free_tick()
@@ -357,7 +367,7 @@ def test_a_flood_of_bad_commands_logs_a_line_a_second_per_kind(tmp_path):
         lines = _Lines()
         node.get_logger = lambda: lines
         published = []
-        node.diagnostics._pub.publish = published.append
+        node.diagnostics.publisher.publish = published.append
         bad = [_command(0.0), _command(0.0), _command(1e6)]
         bad[0].name[2] = 'boom'
         bad[1].effort[1] = math.nan
@@ -457,3 +467,31 @@ def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
     finally:
         node.on_shutdown()
         node.destroy_node()
+
+
+def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):
+    # The simulator packs its states in place (JointStateWire).
+    node = _simulator(tmp_path)
+    try:
+        states = []
+        node.state_pub.publish = states.append
+        for k in range(3):
+            node._on_command(_command(float(k), tensions_n=1.5 + 0.1 * k))
+        # The bytes are the state rclpy would have serialised, bit for bit.
+        msg = _joint_state(states[-1])
+        position, velocity = joint_arrays(node.x, node.model, node.scaling, node.lengths)
+        assert np.array_equal(np.asarray(msg.position), position)
+        assert np.array_equal(np.asarray(msg.velocity), velocity)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 0)
+    finally:
+        node.destroy_node()
+
+
+def test_step_profile_accounts_for_the_in_process_step():
+    # tools/step_profile drives the real callbacks: the stages it times are parts of the
+    # step (no times are asserted, only that the parts add up to no more than the whole).
+    from tether_formation.tools.step_profile import profile, STAGES
+    result = profile(STATION_KEEPING, steps=50, warmup=10)
+    times = result['per_step_us']
+    assert set(STAGES) <= set(times) and all(times[k] >= 0.0 for k in STAGES)
+    assert sum(times[k] for k in STAGES) <= times['in_process_total']

@@ -18,9 +18,11 @@ from __future__ import annotations
 import math
 import time
 
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -32,10 +34,11 @@ from .core import (
     state_violations, tension_violations,
 )
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
+from .joint_state_wire import JointStateWire
 from .ros_common import (
-    CLOCK_TOPIC, Diagnostics, float_array, formation_from, FORMATION_SPECS, MARKERS_TOPIC,
-    ORBITAL_FRAME, PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp,
-    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
+    PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -111,6 +114,11 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
 )
 
 
+# Longest wall time the simulator waits after the end for its subscribers to acknowledge
+# the final state, status and diagnostics, s.
+EXIT_LINGER_S = 1.0
+
+
 class SimulatorNode(ManagedNode):
     """The formation simulator; all physics comes from :mod:`tether_formation.core`."""
 
@@ -145,15 +153,20 @@ class SimulatorNode(ManagedNode):
         self.wall_run_start: float | None = None
         self.last_publish_wall = 0.0
         self.exit_after: float | None = None
+        self.final_state_answered = False
         self._exit_code_pending = 0
 
-        self.state_msg = JointState(name=list(JOINT_NAMES))
+        # States go as CDR bytes packed in place (rclpy's message conversions were a large
+        # share of a lockstep step).
+        self.state_wire = JointStateWire(JOINT_NAMES)
         self.effort = np.zeros(len(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Latched: a recorder or supervisor that joins late still learns how the run ended.
         self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
+        # Commands are taken as messages: under a flood of bad ones rclpy's raw take was
+        # slower than its typed one (test_integration_bad_inputs), for ~15 us a step.
         self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
         if self.from_plan or p['stop_after_plan']:
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
@@ -257,23 +270,19 @@ class SimulatorNode(ManagedNode):
         return int(round(end * 1e9)) if end > 0.0 else -1
 
     def _publish_state(self) -> None:
-        t = stamp(self.time_ns * 1e-9)
+        sec, nanosec = divmod(self.time_ns, 1_000_000_000)
         now = time.monotonic()
         final = self.run_state.ended
         if now >= self.next_clock_wall or final:
-            self.clock_pub.publish(ClockMsg(clock=t))
+            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
             self.next_clock_wall = now + self.params.value('clock_period_s')
         position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
-        msg = self.state_msg
-        msg.header.stamp = t
-        msg.position = float_array(position)
-        msg.velocity = float_array(velocity)
         self.effort[2:] = self.scaling.to_newtons(self.applied)
-        msg.effort = float_array(self.effort)
-        self.state_pub.publish(msg)
+        self.state_pub.publish(
+            self.state_wire.encode(sec, nanosec, position, velocity, self.effort))
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
-            self._publish_markers(t)
+            self._publish_markers(Time(sec=sec, nanosec=nanosec))
             self.next_marker_wall = now + self.params.value('marker_period_s')
 
     def _publish_markers(self, t) -> None:
@@ -315,18 +324,28 @@ class SimulatorNode(ManagedNode):
             if not np.all(np.isfinite(effort)):
                 raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
         except ValueError as exc:
-            self.rejected += 1
-            self.diagnostics.error(f'rejected tension command: {exc}', kind='malformed')
+            self._reject_command(str(exc))
             return None
         return self.scaling.to_u(effort)
 
     def _on_command(self, msg: JointState) -> None:
+        """Take a command message (tether names in any order)."""
         if not self.protocol.accepting:
+            if self.run_state.ended and self.exit_after is not None and \
+                    stamp_ns(msg.header.stamp) == self.time_ns:
+                self.final_state_answered = True  # the final state was delivered
+                self._on_watch()
             return
         u = self._parse_command(msg)
-        if u is None:
-            return
-        cmd_ns = stamp_ns(msg.header.stamp)
+        if u is not None:
+            self._take(stamp_ns(msg.header.stamp), u)
+
+    def _reject_command(self, reason: str) -> None:
+        self.rejected += 1
+        self.diagnostics.error(f'rejected tension command: {reason}', kind='malformed')
+
+    def _take(self, cmd_ns: int, u: np.ndarray) -> None:
+        """Apply the rules of the run to a well-formed command stamped ``cmd_ns``."""
         verdict = self.protocol.classify(cmd_ns)
         if verdict == Verdict.FUTURE:
             self.diagnostics.error(
@@ -414,19 +433,34 @@ class SimulatorNode(ManagedNode):
         if code == 0:
             self.get_logger().info(message)
         if self.params.value('shutdown_at_end'):
-            # Linger so that subscribers receive the final state and diagnostics.
-            self.exit_after = time.monotonic() + 1.0
+            # Linger until every subscriber has the final state, status and diagnostics
+            # (acknowledged), for at most EXIT_LINGER_S.
+            self.exit_after = time.monotonic() + EXIT_LINGER_S
             self._exit_code_pending = code
+            self._on_watch()
 
     # ------------------------------------------------------------------ timers
     def _on_watch(self) -> None:
-        if self.exit_after is not None and time.monotonic() >= self.exit_after:
-            self.request_exit(self._exit_code_pending)
+        if self.exit_after is not None:
+            if time.monotonic() >= self.exit_after or self._all_acknowledged():
+                self.request_exit(self._exit_code_pending)
             return
         if self.protocol.resend_due(time.monotonic() - self.last_publish_wall,
                                     self.params.value('lockstep_resend_s'),
                                     self._listeners_ready()):
             self._publish_state()
+
+    def _all_acknowledged(self) -> bool:
+        """Whether the subscribers have all the final messages.
+
+        DDS acknowledges the state stream only at its next heartbeat, seconds later; the
+        controller's answer to the final state shows sooner that it was delivered (to
+        every reader at once, as each state is).
+        """
+        now = Duration(seconds=0)
+        return (self.final_state_answered or self.state_pub.wait_for_all_acked(now)) and all(
+            pub.wait_for_all_acked(now)
+            for pub in (self.status_pub, self.clock_pub, self.diagnostics.publisher))
 
     def _listeners_ready(self) -> bool:
         return self.state_pub.get_subscription_count() >= self.params.value(

@@ -32,17 +32,18 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    LengthProfile, parse_length_trajectory, SingularGeometryError, TensionLaw, TETHER_NAMES,
-    TrajectoryError,
+    LengthProfile, parse_length_trajectory, SingularGeometryError,
+    state_from_joint_arrays, TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .core.plan_contract import PlanContract
 from .core.replan_gate import GateDecision, ReplanGate
 from .core.tracking import PlanTracker
 from .core.trajectory import parse_reference, Reference
+from .joint_state_wire import JointStateWire
 from .ros_common import (
-    Diagnostics, float_array, formation_from, FORMATION_SPECS, LAW_SPECS, LENGTHS_TOPIC,
-    measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds, STATE_TOPIC,
-    StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
+    Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS,
+    LENGTHS_TOPIC, parse_state_message, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -102,6 +103,10 @@ class TensionControllerNode(ManagedNode):
         self.law = TensionLaw(self.model, p['k1'], p['k2'], p['tension_min'],
                               p['tension_max'], closed=self.closed)
         self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p))
+        if p['libration_feedback'] == 'lqr':
+            # The gains need scipy: import it now, while the planner plans, rather than
+            # between the plan's arrival and the first command.
+            import scipy.linalg  # noqa: F401
         self.hold: np.ndarray | None = None
         # The latest commanded lengths (with their stamp, s), and the references and plan
         # contracts by stamp: the parts of one plan arrive on three topics in any order.
@@ -127,7 +132,11 @@ class TensionControllerNode(ManagedNode):
         self.last_correction = np.zeros(3)
         self.phase = 'holding'
 
-        self.cmd_msg = JointState(name=list(TETHER_NAMES))
+        # Commands go as CDR bytes packed in place (rclpy's message conversions were a
+        # large share of a lockstep step). States are taken as messages: under a flood of
+        # bad ones, rclpy's raw take was the slower (a flood of test_integration_bad_inputs
+        # cut the step rate by a further 20 %).
+        self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
@@ -295,13 +304,23 @@ class TensionControllerNode(ManagedNode):
 
     # ------------------------------------------------------------------ control
     def _on_state(self, msg: JointState) -> None:
+        """Answer a state message (any layout parse_state_message accepts)."""
         try:
-            x, _, _ = measured_state(msg, self.scaling)
+            position, velocity = parse_state_message(msg)
         except StateMessageError as exc:
-            self.counts['rejected_states'] += 1
-            self.diagnostics.error(f'rejected state: {exc}', kind='state')
+            self._reject_state(exc)
             return
-        t = seconds(msg.header.stamp)
+        self._answer(msg.header.stamp.sec, msg.header.stamp.nanosec, position, velocity, msg)
+
+    def _reject_state(self, exc: StateMessageError) -> None:
+        self.counts['rejected_states'] += 1
+        self.diagnostics.error(f'rejected state: {exc}', kind='state')
+
+    def _answer(self, sec: int, nanosec: int, position: np.ndarray, velocity: np.ndarray,
+                msg: JointState) -> None:
+        """Command the measured state stamped ``sec``, ``nanosec``; ``msg`` is what came."""
+        x = state_from_joint_arrays(position, velocity, self.scaling)
+        t = sec + 1e-9 * nanosec  # as seconds() of the stamp
         if self._ahead_of_clock(t):
             return
         if self.last_state_time is not None and t < self.last_state_time:
@@ -345,18 +364,17 @@ class TensionControllerNode(ManagedNode):
             self.counts['singular_states'] += 1
             self.diagnostics.error(f'no command at {t:.3f} s: {exc}', kind='singular')
             return
-        if np.any(saturated):
+        if saturated.any():
             self.counts['saturated_commands'] += 1
-        missing = ~np.isfinite(lam_c)  # tether 3 of an open formation
-        lam_c[missing] = self.hold[missing]
-        dlam_c[missing] = 0.0
+        if not self.closed:  # tether 3 of an open formation has no commanded length
+            missing = ~np.isfinite(lam_c)
+            lam_c[missing] = self.hold[missing]
+            dlam_c[missing] = 0.0
         self.last_tensions, self.last_correction = tensions, correction
-        out_msg = self.cmd_msg
-        out_msg.header.stamp = msg.header.stamp
-        out_msg.position = float_array(self.scaling.to_metres(lam_c))
-        out_msg.velocity = float_array(self.scaling.to_metres_per_second(dlam_c))
-        out_msg.effort = float_array(self.scaling.to_newtons(tensions))
-        self.cmd_pub.publish(out_msg)
+        s = self.scaling
+        self.cmd_pub.publish(self.cmd_wire.encode(
+            sec, nanosec, s.to_metres(lam_c), s.to_metres_per_second(dlam_c),
+            s.to_newtons(tensions)))
         self.counts['commands'] += 1
         self.phase = phase
 
