@@ -26,20 +26,22 @@
 #    105, 100, 95 kg and a replan every 285 s (as the lqr_replan sweep flies it): the
 #    replan's solve and total time, the gain computation, against the first plan and
 #    against the period (a replan must cost far less than the time between replans).
+# 7. campaigns: dispersed lqr samples of the deployment per second on a Dask LocalCluster
+#    of one worker and of two, and their ratio (aim >= 1.7 on two cores).
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 count=3000
-only=loop,plans,demo,feedback,replan
+only=loop,plans,demo,feedback,replan,campaign
 while [ $# -gt 0 ]; do
     case "$1" in
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
         --only)
-            [[ "${2:-}" =~ ^(loop|plans|demo|feedback|replan)(,(loop|plans|demo|feedback|replan))*$ ]] \
-                || { echo "bench.sh: --only needs sections among loop,plans,demo,feedback,replan" >&2; exit 2; }
+            [[ "${2:-}" =~ ^(loop|plans|demo|feedback|replan|campaign)(,(loop|plans|demo|feedback|replan|campaign))*$ ]] \
+                || { echo "bench.sh: --only needs sections among loop,plans,demo,feedback,replan,campaign" >&2; exit 2; }
             only=$2; shift 2 ;;
         -h|--help) tf_usage "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
@@ -266,7 +268,12 @@ section_replan() {
     python -m tether_formation.tools.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
 }
 
-for section in loop plans demo feedback replan; do
+section_campaign() {
+    echo "[bench] campaigns: dispersed deployment samples on one and two Dask workers"
+    python -m tether_formation.tools.bench_campaign "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
+}
+
+for section in loop plans demo feedback replan campaign; do
     if [[ ",$only," == *",$section,"* ]]; then
         "section_$section"
     fi
