@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Benchmarks (not tests): measured in one run on this machine, reported as ratios.
 #   scripts/bench.sh [--count N] [--only SECTIONS]
-# SECTIONS: a comma-separated choice of loop (1, 2), plans (3), demo (4), feedback (5)
-# and replan (6); all by default.
+# SECTIONS: a comma-separated choice of loop (1, 2), plans (3), demo (4), feedback (5),
+# replan (6) and campaign (7); all by default.
 # 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor),
 #    as rclpy messages and as CDR bytes packed in place (what the nodes send);
 # 2. the lockstep closed loop (simulator <-> tension_controller), station keeping for two
