@@ -19,6 +19,7 @@ from process_helpers import CONFIG_DIR, in_process_ros, params_args, ROOT, write
 import pytest
 from rclpy.parameter import Parameter
 from tether_formation.fault_relay_node import FaultRelayNode
+from tether_formation.node_schemas import EXECUTABLE_SPECS
 from tether_formation.planner_config import load_planner_values
 from tether_formation.planner_node import PlannerNode
 from tether_formation.recorder_node import RecorderNode
@@ -296,3 +297,17 @@ def test_security_enabled_without_dds_support_is_refused_clearly(tmp_path):
     # Whatever the DDS build: no enclave in the keystore, or no security plugins at all.
     assert 'ROS_SECURITY_ENABLE is true: SROS2 needs a DDS built with its security' in run.stderr
     assert 'Traceback' not in run.stderr
+
+
+@pytest.mark.parametrize('executable', ['simulator', 'tension_controller', 'planner',
+                                        'recorder', 'fault_relay'])
+def test_executable_help_prints_its_usage_and_parameters_and_starts_nothing(executable):
+    exe = os.path.join(ROOT, 'install', 'tether_formation', 'lib', 'tether_formation',
+                       executable)
+    run = subprocess.run([exe, '--help'], capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, ROS_DOMAIN_ID='0'), stdin=subprocess.DEVNULL)
+    assert run.returncode == 0, run.stdout[-1500:] + run.stderr[-1500:]
+    assert f'usage: ros2 run tether_formation {executable}' in run.stdout
+    specs = EXECUTABLE_SPECS[executable]
+    assert all(f'  {spec.name} (default ' in run.stdout for spec in specs)
+    assert '[INFO]' not in run.stdout + run.stderr  # no node came up

@@ -9,6 +9,7 @@ from typing import Callable
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
 
 from .ros_common import make_executor
 from .ros_params import ConfigurationError, set_command_line
@@ -48,12 +49,36 @@ class ManagedNode(Node):
         """Flush records and release resources (called once, also after Ctrl-C)."""
 
 
+def help_text(factory: Callable[[], ManagedNode], argv: list[str]) -> str | None:
+    """Return the usage of an executable asked for ``-h``/``--help`` (outside --ros-args).
+
+    It is the node module's docstring and its parameters; None when help was not asked
+    for (the node then starts).
+    """
+    if not any(a in ('-h', '--help') for a in remove_ros_args(argv)[1:]):
+        return None
+    from .node_schemas import EXECUTABLE_SPECS  # the schemas import the node modules
+    module = sys.modules[factory.__module__]
+    executable = os.path.basename(argv[0]) if argv else ''
+    lines = [(module.__doc__ or '').strip(), '',
+             f'usage: ros2 run tether_formation {executable} [--ros-args --params-file FILE '
+             '-p name:=value -r from:=to ...]', '', 'parameters:']
+    for spec in EXECUTABLE_SPECS.get(executable, ()):
+        read_only = ', read-only' if spec.read_only else ''
+        lines.append(f'  {spec.name} (default {spec.default}{read_only}): {spec.describe()}')
+    return '\n'.join(lines)
+
+
 def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> int:
     """Initialise rclpy, spin the node until it exits or is interrupted, shut down.
 
     Returns the process exit status: the node's own, 0 after Ctrl-C or SIGTERM, 2 when a
     parameter is invalid at start-up.
     """
+    text = help_text(factory, sys.argv if args is None else args)
+    if text is not None:
+        print(text)
+        return 0
     set_command_line(args)
     try:
         rclpy.init(args=args)
