@@ -316,9 +316,10 @@ def test_a_flood_of_bad_input_is_counted_not_logged(tmp_path):
             assert lines[name] <= kinds * (math.ceil(counted_s) + 1), (name, lines[name])
         assert sim['error_count'] > 20 * lines['simulator']
         assert int(ctl['error_count']) > 20 * lines['tension_controller']
-        # Still stepping, at a rate not collapsed by the flood (measured: about 0.2 here,
-        # with one core busy publishing; 0.03 when every rejection was logged).
-        assert rate_flood > 0.08 * rate_before, (rate_flood, rate_before)
+        # Still stepping, at a rate not collapsed by the flood. Measured 0.06 to 0.21 with
+        # one core busy publishing (the faster the undisturbed loop, the lower the ratio:
+        # 64 against 1035 steps/s in one CI run), 0.03 when every rejection was logged.
+        assert rate_flood > 0.045 * rate_before, (rate_flood, rate_before)
         s4, _ = _steps_and_wall(diag, probe, 1.0)
         assert s4 > s3 and diag.values('/simulator')['run_state'] == 'running'
         for name in ('simulator', 'tension_controller', 'recorder'):
