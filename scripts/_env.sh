@@ -10,6 +10,15 @@ tf_usage() {
     awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$1"
 }
 
+tf_help_if_asked() {
+    # Print the usage of script $1 and exit when any later argument is -h or --help.
+    local script=$1 arg
+    shift
+    for arg in "$@"; do
+        case "$arg" in -h|--help) tf_usage "$script"; exit 0 ;; esac
+    done
+}
+
 tf_activate() {
     # The venv, then ROS (system install if any) and the workspace overlay.
     set +u

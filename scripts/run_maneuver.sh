@@ -38,9 +38,7 @@
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
-for arg in "$@"; do
-    case "$arg" in -h|--help) tf_usage "$0"; exit 0 ;; esac
-done
+tf_help_if_asked "$0" "$@"
 tf_ensure_setup
 tf_activate
 exec python -m tether_formation.flight "$@"

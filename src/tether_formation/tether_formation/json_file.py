@@ -23,3 +23,10 @@ def read_json(path: str) -> Any:
     """Read a JSON file."""
     with open(path, encoding='utf-8') as f:
         return json.load(f)
+
+
+def update_json(path: str, entries: dict[str, Any]) -> str:
+    """Set ``entries`` in the JSON object of ``path`` (created if absent); returns path."""
+    data = read_json(path) if os.path.exists(path) else {}
+    data.update(entries)
+    return write_json(path, data)

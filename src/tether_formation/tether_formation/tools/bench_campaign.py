@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-import json
 import os
 import time
 
 from .campaign import flown_samples, make_case
 from ..core.dispersion import DispersionSpec
+from ..json_file import update_json
 
 _SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
 
@@ -47,13 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     entry = {'samples': args.samples, 'mode': 'lqr', 'dispersion': _SPEC.as_dict(),
              'samples_per_s_1_worker': one, 'samples_per_s_2_workers': two,
              'two_over_one': two / one, 'cpus': os.cpu_count()}
-    data = {}
-    if os.path.exists(args.bench_json):
-        with open(args.bench_json, encoding='utf-8') as f:
-            data = json.load(f)
-    data['campaign'] = entry
-    with open(args.bench_json, 'w', encoding='utf-8') as f:
-        json.dump(data, f, indent=2)
+    update_json(args.bench_json, {'campaign': entry})
     print('| campaign (deployment, lqr, dispersed) | value |')
     print('|---|---|')
     print(f'| samples per second, 1 worker | {one:.2f} |')

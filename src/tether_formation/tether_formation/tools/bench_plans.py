@@ -6,7 +6,6 @@ writes the ``plans`` and ``scaling`` entries of results/bench/bench.json.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -14,6 +13,7 @@ import time
 
 from ..core.guess import linear_guess
 from ..core.planner import _nlp, Planner
+from ..json_file import update_json
 from ..planner_config import load_planner_values, problem_and_settings
 
 
@@ -83,17 +83,12 @@ def main(argv: list[str]) -> int:
     plans = bench_plans(configs)
     scaling = {os.path.basename(c): bench_scaling(c) for c in configs
                if 'spin_up' in c or 'deploy' in c}
-    data = {}
-    if os.path.exists(out_path):
-        with open(out_path, encoding='utf-8') as f:
-            data = json.load(f)
-    data['plans'] = plans
-    data['scaling'] = scaling
-    data['scaling_ratio_400_over_100'] = {
-        name: grid['400']['solve_s'] / grid['100']['solve_s'] for name, grid in scaling.items()}
-    data['scaling_exponent'] = {name: growth_exponent(grid) for name, grid in scaling.items()}
-    with open(out_path, 'w', encoding='utf-8') as f:
-        json.dump(data, f, indent=2)
+    data = {
+        'plans': plans, 'scaling': scaling,
+        'scaling_ratio_400_over_100': {name: grid['400']['solve_s'] / grid['100']['solve_s']
+                                       for name, grid in scaling.items()},
+        'scaling_exponent': {name: growth_exponent(grid) for name, grid in scaling.items()}}
+    update_json(out_path, data)
     print('| plan | cold s | warm s | status |')
     print('|---|---|---|---|')
     for name, v in plans.items():

@@ -11,7 +11,6 @@ the period. Writes the ``replanning`` entry of results/bench/bench.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -21,6 +20,7 @@ from ..core import FormationModel, HeldTensionIntegrator
 from ..core.planner import flight_law, Planner
 from ..core.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from ..core.tracking import PlanTracker
+from ..json_file import update_json
 from ..planner_config import load_planner_values, problem_and_settings
 from ..ros_common import scaling_from
 
@@ -78,13 +78,7 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     overrides = args.overrides if args.overrides is not None else ['spin_rate:=5.0']
     entry = bench_replanning(args.config, overrides, args.period, args.min_horizon)
-    data = {}
-    if os.path.exists(args.out):
-        with open(args.out, encoding='utf-8') as f:
-            data = json.load(f)
-    data['replanning'] = entry
-    with open(args.out, 'w', encoding='utf-8') as f:
-        json.dump(data, f, indent=2)
+    update_json(args.out, {'replanning': entry})
     print(f"| replanning ({entry['config']} {' '.join(overrides)}, masses 105/100/95 kg) "
           '| value |')
     print('|---|---|')
