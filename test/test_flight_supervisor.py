@@ -60,6 +60,8 @@ def test_overrides_go_to_every_node_that_declares_them_and_only_there(tmp_path):
     assert written['simulator']['initial.source'] == 'config'
     # The simulator starts once the recorder, the planner and the controller listen.
     assert written['simulator']['start_after_subscribers'] == 3
+    # ... and once the supervisor's watch and the recorder hear the run status.
+    assert written['simulator']['start_after_status_subscribers'] == 2
 
 
 def test_relays_are_not_counted_as_listeners_and_take_their_own_overrides(tmp_path):
@@ -366,6 +368,7 @@ def test_flight_without_the_recorder_needs_no_summary(stand_ins, tmp_path):
         written = yaml.safe_load(f)
     # The controller is the only listener the simulator waits for.
     assert written['simulator']['ros__parameters']['start_after_subscribers'] == 1
+    assert written['simulator']['ros__parameters']['start_after_status_subscribers'] == 1
     with open(os.path.join(out, 'run.json'), encoding='utf-8') as f:
         record = json.load(f)
     assert record['nodes']['simulator'] == [0] and record['exit_status'] == 0

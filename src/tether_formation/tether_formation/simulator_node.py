@@ -109,6 +109,11 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               'The run starts (first state published) once formation/state has this many '
               'subscribers: the controller, plus any recorder that must see every state',
               '', read_only=True, low=0, high=100),
+    ParamSpec('start_after_status_subscribers', 0,
+              'The run also waits for this many subscribers of formation/run_status: a '
+              'supervisor or recorder that must see the run start and end (a short run can '
+              'be over before a late-discovered listener is matched)',
+              '', read_only=True, low=0, high=100),
     ParamSpec('shutdown_at_end', True,
               'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
 )
@@ -463,8 +468,10 @@ class SimulatorNode(ManagedNode):
             for pub in (self.status_pub, self.clock_pub, self.diagnostics.publisher))
 
     def _listeners_ready(self) -> bool:
-        return self.state_pub.get_subscription_count() >= self.params.value(
-            'start_after_subscribers')
+        return (self.state_pub.get_subscription_count()
+                >= self.params.value('start_after_subscribers')
+                and self.status_pub.get_subscription_count()
+                >= self.params.value('start_after_status_subscribers'))
 
     def _on_diagnostics(self) -> None:
         if self.run_state == RunState.WAITING_FOR_PLAN:
@@ -472,7 +479,9 @@ class SimulatorNode(ManagedNode):
         elif self.run_state == RunState.WAITING and not self._listeners_ready():
             self.diagnostics.update_status(
                 'OK', f'waiting for {self.params.value("start_after_subscribers")} '
-                f'subscribers of formation/state ({self.state_pub.get_subscription_count()})')
+                f'subscribers of formation/state ({self.state_pub.get_subscription_count()}) '
+                f'and {self.params.value("start_after_status_subscribers")} of '
+                f'formation/run_status ({self.status_pub.get_subscription_count()})')
         elif self.run_state == RunState.WAITING:
             self.diagnostics.update_status('OK', 'waiting for the first tension command')
         elif self.run_state == RunState.RUNNING:

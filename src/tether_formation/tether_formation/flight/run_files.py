@@ -106,6 +106,8 @@ def run_parameters(options: FlightOptions, maneuver: str,
     if 'recorder' in values:
         values['recorder']['output_dir'] = options.out
     values['simulator']['start_after_subscribers'] = listeners
+    # The supervisor's own watch, and the recorder, must see the run start and end.
+    values['simulator']['start_after_status_subscribers'] = 1 + ('recorder' in values)
     if maneuver:
         from_plan = options.start == 'plan'
         values['planner'].update({
