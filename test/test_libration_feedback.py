@@ -16,7 +16,7 @@ import pytest
 from tether_formation.core import FormationModel, HeldTensionIntegrator, TensionLaw
 from tether_formation.core.collocated import CollocatedPlan, sample_plan, sample_times
 from tether_formation.core.gain_schedule import (
-    compute_gain_schedule, hold_state, Linearisation, LqrWeights,
+    cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, LqrWeights,
 )
 from tether_formation.core.maneuvers import build_problem
 from tether_formation.core.plan_contract import PlanContract
@@ -222,6 +222,23 @@ def test_gain_schedule_is_continuous_into_the_hold(deploy5):
     _, after = schedule.at(plan.times[-1] + 0.5 * PERIOD)
     assert np.max(np.abs(after - before)) < 0.02 * np.max(np.abs(before))
     assert schedule.hold_period == pytest.approx(math.pi / 5.0, rel=2 * PERIOD)
+
+
+def test_gains_are_computed_once_per_plan_and_law(deploy5):
+    """A validated plan flown again reuses its gains; another law or plan does not."""
+    plan = deploy5.sampled
+    law = TensionLaw(FormationModel.from_masses(deploy5.problem.masses))
+    first = cached_gain_schedule(law, plan.reference, LqrWeights(), PERIOD)
+    # plan.reference is a new Reference on the same arrays each time it is read.
+    assert cached_gain_schedule(law, plan.reference, LqrWeights(), PERIOD) is first
+    fresh = compute_gain_schedule(law, plan.times, plan.states, plan.tensions,
+                                  LqrWeights(), PERIOD)
+    np.testing.assert_array_equal(first.gains, fresh.gains)
+    stiffer = TensionLaw(law.model, k1=200.0)
+    other = cached_gain_schedule(stiffer, plan.reference, LqrWeights(), PERIOD)
+    assert other is not first and np.max(np.abs(other.gains - first.gains)) > 0.0
+    copied = Reference(plan.times.copy(), plan.states.copy(), plan.tensions.copy())
+    assert cached_gain_schedule(law, copied, LqrWeights(), PERIOD) is not first
 
 
 def test_plan_contract_round_trip_and_differences():

@@ -158,6 +158,19 @@ class TensionLaw:
         check_geometry(float(det))
         return np.asarray(u0).ravel()
 
+    def equilibria(self, xs: np.ndarray) -> np.ndarray:
+        """Exact ``u0`` at each column of ``xs`` (8, K), in one call; returns (3, K).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate at any of the states.
+        """
+        count = xs.shape[1]
+        u0, det = self._equilibrium.map(count)(xs)
+        check_geometry(float(np.min(np.abs(np.asarray(det)))))
+        return np.asarray(u0)
+
     def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
         """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values).
 

@@ -26,6 +26,7 @@ change; the Riccati matrix grows along it while the gains, which never see it, c
 from __future__ import annotations
 
 import bisect
+from collections import OrderedDict
 from dataclasses import dataclass, fields
 from functools import cached_property
 import math
@@ -36,6 +37,7 @@ import numpy as np
 
 from .compiled import CompiledFunction
 from .control_law import TensionLaw
+from .matrix_exp import expm_stack
 from .model import STATE_SIZE
 
 AUGMENTED_SIZE = STATE_SIZE + 3
@@ -146,14 +148,11 @@ def _discretise(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
     integral of the length errors is accumulated as the controller does, once per period
     from the error at its start.
     """
-    # Imported here: scipy costs every node 0.3 s of start-up, and only gains need it.
-    from scipy.linalg import expm
-
     count = a.shape[0]
     block = np.zeros((count, STATE_SIZE + 3, STATE_SIZE + 3))
     block[:, :STATE_SIZE, :STATE_SIZE] = a
     block[:, :STATE_SIZE, STATE_SIZE:] = b
-    blocks = expm(block * steps[:, None, None])
+    blocks = expm_stack(block * steps[:, None, None])
     held = blocks[:, :STATE_SIZE, STATE_SIZE:]
     phi = np.zeros((count, AUGMENTED_SIZE, AUGMENTED_SIZE))
     phi[:, :STATE_SIZE, :STATE_SIZE] = blocks[:, :STATE_SIZE, :STATE_SIZE] + held @ g
@@ -340,7 +339,7 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     offsets = np.arange(count) * hold_step
     xs = np.repeat(x_hold[:, None], count, axis=1)
     xs[0:2] += x_hold[4:6, None] * offsets[None, :]
-    us = np.column_stack([law.equilibrium(xs[:, i]) for i in range(count)])
+    us = law.equilibria(xs)
     a, b, g, c_len, c_rate = lin.evaluate(xs, us, k1, k2)
     q, r = _weights(weights, law.closed, c_len, c_rate)
     steps = np.full(count, hold_step)
@@ -366,3 +365,39 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     return GainSchedule(np.asarray(times, dtype=float), np.asarray(states),
                         np.asarray(tensions), gains, x_hold, period, hold_gains,
                         time.perf_counter() - t0)
+
+
+# Schedules of the last few references flown: a plan is validated and then flown (and a
+# campaign flies one plan in every sample), with the same law and weights each time.
+_CACHE_SIZE = 8
+_CACHE: OrderedDict[tuple, tuple[tuple[np.ndarray, ...], GainSchedule]] = OrderedDict()
+
+
+def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
+                         hold_step: float) -> GainSchedule:
+    """Return :func:`compute_gain_schedule` of a reference, computed once per law.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 as flown.
+    reference : Reference
+        The plan on the control grid (``times``, ``states``, ``tensions``). Its arrays are
+        recognised by identity, so they must not be changed in place once flown.
+    weights : LqrWeights
+        The LQR weights.
+    hold_step : float
+        Control period in the hold (tau).
+    """
+    arrays = (reference.times, reference.states, reference.tensions)
+    key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
+           law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step))
+    entry = _CACHE.get(key)
+    if entry is not None and all(a is b for a, b in zip(entry[0], arrays)):
+        _CACHE.move_to_end(key)
+        return entry[1]
+    schedule = compute_gain_schedule(law, *arrays, weights, hold_step)
+    _CACHE[key] = (arrays, schedule)
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return schedule

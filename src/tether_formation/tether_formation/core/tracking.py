@@ -17,7 +17,7 @@ import numpy as np
 from .compiled import CompiledFunction
 from .control_law import check_geometry, TensionLaw
 from .gain_schedule import (
-    AUGMENTED_SIZE, compute_gain_schedule, GainSchedule, hold_state, LqrWeights,
+    AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state, LqrWeights,
 )
 from .model import STATE_SIZE
 from .state import wrap_angle
@@ -176,14 +176,14 @@ class PlanTracker:
         Returns
         -------
         float
-            Wall time of the gain computation, s (0 without feedback).
+            Wall time of the gain computation, s (0 without feedback; for gains
+            computed before for the same reference, the time they took then).
         """
         schedule = None
         hold = None
         if reference is not None:
             if self.feedback == 'lqr':
-                schedule = compute_gain_schedule(self.law, reference.times, reference.states,
-                                                 reference.tensions, self.weights, hold_step)
+                schedule = cached_gain_schedule(self.law, reference, self.weights, hold_step)
             hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
         transfer = None
         if blend > 0.0 and self.profile is not None:
