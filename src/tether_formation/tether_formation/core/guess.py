@@ -35,7 +35,7 @@ def linear_guess(nlp: HermiteSimpson, theta_1_0: float, tau_f: float) -> np.ndar
         tau_f = p.final_time
     start, end = _filled(p.start, p.end), _filled(p.end, p.start)
     n = nlp.n
-    s = np.linspace(0.0, 1.0, 2 * n + 1)
+    s = nlp.layout.grid
     blend = 3 * s ** 2 - 2 * s ** 3
     a, b = np.array(start), np.array(end)
     vec = a[:, None] + (b - a)[:, None] * blend[None, :]

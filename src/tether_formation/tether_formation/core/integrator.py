@@ -114,3 +114,85 @@ class HeldTensionIntegrator:
     def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Propagate ``x`` over ``dt`` (nondimensional) with tensions ``u`` held."""
         return self.step_observed(x, u, dt)[0]
+
+
+# Stage times of the Dormand-Prince tableau, as fractions of the step.
+_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
+
+
+class RampedTensionIntegrator:
+    """Adaptive Dormand-Prince 5(4) propagation with tensions linear in time.
+
+    This is how a collocated plan represents its tensions between two nodes
+    (:mod:`.collocated`); integrating them accurately from a node and comparing with the
+    next node measures the collocation error of that interval. Each Runge-Kutta stage sees
+    the tension at its own time. Step acceptance and size control are those of
+    :class:`HeldTensionIntegrator`.
+
+    Parameters
+    ----------
+    model : FormationModel
+        Source of the dynamics.
+    rel_tol, abs_tol : float
+        Local error tolerances.
+    """
+
+    def __init__(self, model: FormationModel, rel_tol: float = 1e-11,
+                 abs_tol: float = 1e-13) -> None:
+        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
+            raise ValueError(
+                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
+        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
+        x = ca.SX.sym('x', STATE_SIZE)
+        ua = ca.SX.sym('ua', INPUT_SIZE)
+        ub = ca.SX.sym('ub', INPUT_SIZE)
+        h = ca.SX.sym('h')
+        k = []
+        for i in range(7):
+            xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0),
+                             ca.SX.zeros(STATE_SIZE))
+            k.append(model.dynamics(xi, ua + _C[i] * (ub - ua)))
+        x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
+        x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
+        scale = self.abs_tol + self.rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
+        err = ca.mmax(ca.fabs(x5 - x4) / scale)
+        self._rk = CompiledFunction(
+            ca.Function('dopri54_ramp_step', [x, ua, ub, h], [x5, err]))
+
+    def step(self, x: np.ndarray, u0: np.ndarray, u1: np.ndarray, dt: float) -> np.ndarray:
+        """Propagate ``x`` over ``dt`` with tensions going linearly from ``u0`` to ``u1``.
+
+        A negative ``dt`` integrates backwards in time (``u0`` is then the tension at the
+        start, the later time).
+
+        Raises
+        ------
+        RuntimeError
+            If the state becomes non-finite or the step size collapses.
+        """
+        u0, u1 = np.asarray(u0, dtype=float), np.asarray(u1, dtype=float)
+        sign, span = (1.0 if dt >= 0.0 else -1.0), abs(float(dt))
+        t, h = 0.0, span
+        xc = np.asarray(x, dtype=float)
+        for _ in range(100000):
+            if t >= span:
+                break
+            h = min(h, span - t)
+            ua = u0 + (t / span) * (u1 - u0)
+            ub = u0 + (min(t + h, span) / span) * (u1 - u0)
+            x5, err = self._rk(xc, ua, ub, sign * h)
+            e = float(err[0])
+            if not np.isfinite(e):
+                e = np.inf
+            if e <= 1.0:
+                xc = x5
+                t += h
+            factor = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e ** -0.2))
+            h *= factor
+            if h < 1e-14 * max(span, 1.0):
+                raise RuntimeError(f'step size collapsed to {h:.3e} (error {e:.3e})')
+        else:
+            raise RuntimeError('too many integration steps in one interval')
+        if not np.all(np.isfinite(xc)):
+            raise RuntimeError('integration produced a non-finite state')
+        return np.array(xc, dtype=float).ravel()

@@ -1,9 +1,13 @@
 """Finding the best local optimum of a maneuver, and validating it.
 
 The maneuvers have several local optima. The search solves the problem on a coarse grid
-from several initial orientations of the formation (in parallel on the available cores),
-keeps the best converged one, refines it on the final grid by warm start, converts it to
-commanded lengths and flies it in simulation (:mod:`.validation`).
+from several initial orientations of the formation (in parallel on the available cores);
+where the problem has a time-reversed mirror image (:mod:`.symmetry`: deployment and
+retrieval), it solves the mirror problem from the same orientations too and maps those
+optima back, which are optima of the problem itself. It keeps the best converged one,
+refines it on the starting grid by warm start, then refines the grid where the collocation
+error concentrates until the error estimate (:mod:`.accuracy`) meets the accuracy asked for,
+converts the plan to commanded lengths and flies it in simulation (:mod:`.validation`).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .accuracy import CollocationError, CollocationErrorEstimator, refine_fractions
 from .collocated import CollocatedPlan, sample_plan, SampledPlan
 from .control_law import REFERENCE_K1, REFERENCE_K2, SingularGeometryError, TensionLaw
 from .gain_schedule import LqrWeights
@@ -24,6 +29,7 @@ from .guess import linear_guess
 from .model import FormationModel
 from .problem import ManeuverProblem
 from .state import boundary_from_state
+from .symmetry import has_mirror, mirror_problem, mirror_solution
 from .tracking import PlanTracker
 from .trajectory import LengthProfile
 from .transcription import HermiteSimpson, Solution
@@ -61,6 +67,19 @@ class SearchSettings:
         IPOPT wall-time limit of each solve.
     max_iter : int
         IPOPT iteration limit of each solve.
+    mirror : bool
+        Also search the time-reversed mirror image of the problem (where it has one) and
+        map its optima back.
+    accuracy : float
+        Largest accepted collocation error estimate of any interval (nondimensional); the
+        grid is refined until it is met (0: no refinement, the estimate is still made).
+    max_intervals : int
+        Most intervals refinement may reach.
+    max_refinements : int
+        Most refinement rounds (each a solve on a new grid).
+    optimum_rtol : float
+        Relative difference of converged search costs below which two starts count as
+        having reached the same local optimum.
     """
 
     starts: int = 6
@@ -75,6 +94,11 @@ class SearchSettings:
     validation_tolerance: float = 0.02
     max_wall_time_s: float = 300.0
     max_iter: int = 3000
+    mirror: bool = True
+    accuracy: float = 1e-4
+    max_intervals: int = 1600
+    max_refinements: int = 4
+    optimum_rtol: float = 1e-6
 
 
 @dataclass
@@ -98,6 +122,11 @@ class PlanResult:
     chosen_theta_1: float | None = None
     total_time_s: float = 0.0
     search_time_s: float = 0.0
+    chosen_family: str | None = None
+    optima: list[dict[str, Any]] = field(default_factory=list)
+    collocation_error: CollocationError | None = None
+    accuracy: float | None = None
+    refinements: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -111,19 +140,29 @@ class PlanResult:
 
     def summary(self) -> dict[str, Any]:
         """Return the plan.json content (nondimensional)."""
+        sol = self.solution
+        layout = None if sol is None else sol.layout
         out: dict[str, Any] = {
             'maneuver': self.problem.name, 'status': self.status, 'message': self.message,
-            'n_intervals': self.problem.n_intervals,
+            'n_intervals': layout.n if layout is not None else self.problem.n_intervals,
             'starts': {'tried': self.starts_tried, 'converged': self.starts_converged,
                        'costs': self.start_costs,
                        'cost_spread': (max(self.start_costs) - min(self.start_costs))
-                       if self.start_costs else None},
+                       if self.start_costs else None,
+                       'chosen_family': self.chosen_family},
+            'optima': self.optima,
             'total_time_s': self.total_time_s, 'search_time_s': self.search_time_s,
             'start_conditions': self.problem.start.as_dict(),
             'end_conditions': self.problem.end.as_dict(),
             'final_time': self.problem.final_time, 'cost_kind': self.problem.cost,
         }
-        sol = self.solution
+        if layout is not None:
+            out['grid'] = {'start_intervals': self.problem.n_intervals,
+                           'n_intervals': layout.n, 'uniform': layout.fractions is None,
+                           'node_times': (layout.node_grid * sol.tau_f).tolist(),
+                           'refinements': self.refinements}
+        if self.collocation_error is not None:
+            out['collocation_error'] = self.collocation_error.summary(self.accuracy)
         if sol is not None:
             model = FormationModel.from_masses(self.problem.masses)
             count = sol.states.shape[1]
@@ -155,12 +194,14 @@ _SOLVER_CACHE: dict[tuple, Any] = {}
 
 
 def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
-         mapped: bool = False, warm: bool = False) -> tuple[HermiteSimpson, Any]:
-    """Return the (cached) NLP of a problem on ``n`` intervals and its solver."""
-    key = (problem, n, settings.max_iter, settings.max_wall_time_s, mapped)
+         mapped: bool = False, warm: bool = False,
+         fractions: tuple[float, ...] | None = None) -> tuple[HermiteSimpson, Any]:
+    """Return the (cached) NLP of a problem on ``n`` intervals (or a grid) and its solver."""
+    key = (problem, n, settings.max_iter, settings.max_wall_time_s, mapped, fractions)
     if key not in _NLP_CACHE:
         _NLP_CACHE[key] = HermiteSimpson(problem, n, settings.max_iter,
-                                         settings.max_wall_time_s, mapped)
+                                         settings.max_wall_time_s, mapped,
+                                         fractions=fractions)
     nlp = _NLP_CACHE[key]
     solver_key = key + (warm,)
     if solver_key not in _SOLVER_CACHE:
@@ -179,10 +220,15 @@ class StartResult:
     solution : Solution
         The solve; its layout lets the main process move it onto the fine grid without
         building the coarse NLP itself.
+    family : str
+        Where its initial guess came from: 'orientation' (blended boundary conditions
+        from ``theta_1``) or 'mirror' (the mirror image of such a solve of the mirror
+        problem).
     """
 
     theta_1: float
     solution: Solution
+    family: str = 'orientation'
 
 
 def _solve_start(args: tuple[ManeuverProblem, SearchSettings, float]) -> StartResult:
@@ -210,6 +256,7 @@ class Planner:
         self.settings = settings
         self._start_method = start_method
         self._pool = None
+        self._estimators: dict[tuple, CollocationErrorEstimator] = {}
 
     def close(self) -> None:
         """Stop the worker processes."""
@@ -242,20 +289,31 @@ class Planner:
             thetas = [math.radians(problem.start.theta_1_deg)]
         else:
             thetas = list(np.linspace(0.0, 2.0 * math.pi, s.starts, endpoint=False))
+        jobs = [(problem, s, th) for th in thetas]
+        mirrored = s.mirror and has_mirror(problem)
+        if mirrored:
+            twin = mirror_problem(problem)
+            jobs += [(twin, s, th) for th in thetas]
         say(f'searching {len(thetas)} initial orientations on {s.coarse_intervals} '
-            'intervals')
-        wait = self._map_async(_solve_start, [(problem, s, th) for th in thetas])
+            'intervals' + (', and as many of the mirror problem' if mirrored else ''))
+        wait = self._map_async(_solve_start, jobs)
         # Build the fine NLP and its solver while the workers search. It is solved once,
         # from a good guess, so the form that is quick to build wins.
         fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True, warm=True)
         results: list[StartResult] = wait()
+        if mirrored:
+            # The mirror images of the mirror problem's solves solve this problem.
+            own, twins = results[:len(thetas)], results[len(thetas):]
+            results = own + [StartResult(float(m.states[0, 0]), m, 'mirror')
+                             for m in (mirror_solution(r.solution) for r in twins)]
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r.solution.converged]
         costs = sorted(float(r.solution.cost) for r in converged)
         say(f'{len(converged)} of {len(results)} starts converged'
             + (f', costs {costs[0]:.6g} .. {costs[-1]:.6g}' if costs else ''))
         common = {'starts_tried': len(results), 'starts_converged': len(converged),
-                  'start_costs': costs, 'search_time_s': search_time}
+                  'start_costs': costs, 'search_time_s': search_time,
+                  'optima': distinct_optima(converged, s.optimum_rtol)}
         if not converged:
             statuses = sorted({r.solution.status for r in results})
             status = 'infeasible' if 'infeasible' in statuses else statuses[0]
@@ -274,11 +332,101 @@ class Planner:
         say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
             f'{sol.tau_f:.6g}, {sol.iterations} iterations')
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
-                            **common)
+                            chosen_family=best.family, accuracy=s.accuracy, **common)
         if sol.converged:
+            self._refine(result, say)
             validate_result(result, self.settings, say)
         result.total_time_s = time.perf_counter() - t_start
         return result
+
+
+    def _estimator(self, problem: ManeuverProblem) -> CollocationErrorEstimator:
+        """Return the (kept) collocation error estimator of a problem's model."""
+        key = tuple(problem.masses)
+        if key not in self._estimators:
+            self._estimators[key] = CollocationErrorEstimator(
+                FormationModel.from_masses(problem.masses))
+        return self._estimators[key]
+
+    def _refine(self, result: PlanResult, say: Progress) -> None:
+        """Refine the grid of a converged plan until its collocation error meets the accuracy.
+
+        Each round estimates the error per interval, splits the intervals above the
+        accuracy (:func:`.accuracy.refine_fractions`) and solves on the new grid from the
+        previous solution and its multipliers. Sets ``result.solution``,
+        ``result.collocation_error`` and ``result.refinements`` (one entry per grid);
+        a round that fails to converge keeps the previous plan, with the reason in the
+        message.
+        """
+        s, problem = self.settings, result.problem
+        estimator = self._estimator(problem)
+        sol = result.solution
+        for round_ in range(s.max_refinements + 1):
+            t0 = time.perf_counter()
+            error = estimator.estimate(collocated_solution(problem, sol))
+            entry = {'n_intervals': sol.layout.n, 'cost': sol.cost,
+                     'max_error': error.max, 'iterations': sol.iterations,
+                     'solve_time_s': sol.solve_time_s,
+                     'estimate_time_s': time.perf_counter() - t0}
+            result.refinements.append(entry)
+            result.solution, result.collocation_error = sol, error
+            say(f'collocation error estimate {error.max:.3e} on {sol.layout.n} intervals'
+                + (f' (accuracy {s.accuracy:g})' if s.accuracy > 0.0 else ''))
+            if s.accuracy <= 0.0 or error.max <= s.accuracy:
+                return
+            if round_ == s.max_refinements:
+                result.message += (f'; accuracy {s.accuracy:g} not met after '
+                                   f'{s.max_refinements} refinements ({error.max:.3e})')
+                return
+            fractions = refine_fractions(error.node_times, error.per_interval, s.accuracy,
+                                         s.max_intervals)
+            if fractions is None:
+                result.message += (f'; accuracy {s.accuracy:g} not met within '
+                                   f'{s.max_intervals} intervals ({error.max:.3e})')
+                return
+            nlp = HermiteSimpson(problem, None, s.max_iter, s.max_wall_time_s, mapped=True,
+                                 fractions=fractions)
+            guess, lam_g, lam_x = nlp.resample(sol.layout, sol.decision, sol.lam_g, sol.lam_x)
+            new = None
+            if lam_g is not None:
+                new = nlp.solve(guess, solver=nlp.solver(warm=True), lam_g0=lam_g,
+                                lam_x0=lam_x)
+            if new is None or not new.converged:
+                new = nlp.solve(guess)
+            say(f'refined grid of {nlp.n} intervals: {new.status}, cost {new.cost:.8g}, '
+                f'{new.iterations} iterations')
+            if not new.converged:
+                entry['next'] = f'{nlp.n} intervals: {new.status} ({new.message})'
+                result.message += (f'; refinement to {nlp.n} intervals ended {new.status}, '
+                                   'the previous grid kept')
+                return
+            sol = new
+
+
+def distinct_optima(converged: list[StartResult], rtol: float) -> list[dict[str, Any]]:
+    """Cluster converged starts by cost: the distinct local optima and who reached them.
+
+    Costs within ``rtol`` (relative) of the cheapest member of a cluster join it. Returns,
+    cheapest first, each optimum's cost, how many starts reached it, and how many of
+    each family of initial guesses.
+    """
+    out: list[dict[str, Any]] = []
+    for r in sorted(converged, key=lambda r: r.solution.cost):
+        cost = float(r.solution.cost)
+        if out and abs(cost - out[-1]['cost']) <= rtol * max(abs(out[-1]['cost']), 1e-300):
+            entry = out[-1]
+        else:
+            entry = {'cost': cost, 'starts': 0, 'families': {}}
+            out.append(entry)
+        entry['starts'] += 1
+        entry['families'][r.family] = entry['families'].get(r.family, 0) + 1
+    return out
+
+
+def collocated_solution(problem: ManeuverProblem, sol: Solution) -> CollocatedPlan:
+    """Return the continuous representation of a solve of ``problem``."""
+    model = FormationModel.from_masses(problem.masses)
+    return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
 
 
 def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
@@ -289,9 +437,7 @@ def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw
 
 def collocated(result: PlanResult) -> CollocatedPlan:
     """Return the continuous representation of a converged plan."""
-    sol = result.solution
-    model = FormationModel.from_masses(result.problem.masses)
-    return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
+    return collocated_solution(result.problem, result.solution)
 
 
 def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,

@@ -4,7 +4,8 @@ Separated form: the states at the ``N + 1`` nodes and the ``N`` interval midpoin
 all decision variables, with the Hermite interpolation and Simpson quadrature defects as
 equality constraints. Tensions are decision variables at the nodes and are linear in
 between (their midpoint value is the mean of the two ends), so a bound that holds at the
-nodes holds everywhere. The NLP is built from the model's SX functions, so IPOPT gets
+nodes holds everywhere. The intervals are equal unless a grid of interval fractions is
+given (mesh refinement splits the intervals where the collocation error concentrates). The NLP is built from the model's SX functions, so IPOPT gets
 exact sparse first and second derivatives.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
@@ -50,11 +51,24 @@ class NlpLayout:
     constraints : tuple of (int, str, bool)
         The constraint blocks in order: rows, where ('interval', 'node', 'start' or
         'end') and whether its size scales with the interval length.
+    fractions : tuple of float or None
+        Interval lengths as fractions of the horizon (summing to one); None: equal.
     """
 
     n: int
     free_time: bool
     constraints: tuple[tuple[int, str, bool], ...] = ()
+    fractions: tuple[float, ...] | None = None
+
+    @property
+    def node_grid(self) -> np.ndarray:
+        """Node times over the final time, from 0 to 1 (N + 1,)."""
+        return normalised_nodes(self.n, self.fractions)
+
+    @property
+    def grid(self) -> np.ndarray:
+        """Node and midpoint times over the final time, in time order (2N + 1,)."""
+        return with_midpoints(self.node_grid)
 
     @property
     def nodes(self) -> slice:
@@ -111,6 +125,12 @@ class NlpLayout:
         elif tau_f is None:
             raise ValueError('a fixed-time layout needs the final time to unpack')
         return x, xm, u, float(tau_f)
+
+    def interleave(self, w: np.ndarray, tau_f: float | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Times, states and tensions at nodes and midpoints of a decision vector."""
+        x, xm, u, tf = self.unpack(w, tau_f)
+        return interleave(x, xm, u, tf, self.node_grid)
 
     def split_constraints(self, g: np.ndarray) -> list[tuple[str, bool, np.ndarray]]:
         """Cut constraint values (or their multipliers) into blocks.
@@ -201,6 +221,9 @@ class HermiteSimpson:
         IPOPT iteration limit.
     max_wall_time_s : float
         IPOPT wall-time limit.
+    fractions : sequence of float or None
+        Interval lengths as fractions of the horizon, N positive values (normalised to
+        sum to one); None: N equal intervals.
     mapped : bool
         False: one expanded SX graph (fastest per iteration, slowest to build: the
         search, which solves many times). True: MX graph of calls to the model's mapped
@@ -214,11 +237,20 @@ class HermiteSimpson:
 
     def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
                  max_iter: int = 3000, max_wall_time_s: float = 600.0,
-                 mapped: bool = False, from_state: bool = False) -> None:
+                 mapped: bool = False, from_state: bool = False,
+                 fractions: Sequence[float] | None = None) -> None:
         self.problem = problem
         self.mapped = bool(mapped)
         self.from_state = bool(from_state)
-        self.n = int(n_intervals or problem.n_intervals)
+        if fractions is not None:
+            frac = np.asarray(fractions, dtype=float)
+            if frac.ndim != 1 or frac.size < 1 or not np.all(frac > 0.0):
+                raise ValueError('fractions: expected positive interval fractions')
+            self.fractions: tuple[float, ...] | None = tuple(frac / frac.sum())
+            self.n = frac.size
+        else:
+            self.fractions = None
+            self.n = int(n_intervals or problem.n_intervals)
         self.model = FormationModel.from_masses(problem.masses)
         self.max_iter, self.max_wall_time_s = max_iter, max_wall_time_s
         self._build()
@@ -237,13 +269,19 @@ class HermiteSimpson:
             tf = sym.sym('tf')
         else:
             tf = param if self.from_state else sym(p.final_time)
-        h = tf / n
+        if self.fractions is None:
+            h = tf / n
+            h_rows = h
+        else:
+            h = tf * ca.DM(self.fractions).T  # (1, N): the interval lengths
+            h_rows = ca.repmat(h, STATE_SIZE, 1)
         um = 0.5 * (u[:, :-1] + u[:, 1:])
         f_nodes = model.dynamics.map(n + 1)(x, u)
         f_mid = model.dynamics.map(n)(xm, um)
         defect_mid = (xm - 0.5 * (x[:, :-1] + x[:, 1:])
-                      - h / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:]))
-        defect = x[:, 1:] - x[:, :-1] - h / 6.0 * (f_nodes[:, :-1] + 4.0 * f_mid + f_nodes[:, 1:])
+                      - h_rows / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:]))
+        defect = x[:, 1:] - x[:, :-1] - h_rows / 6.0 * (
+            f_nodes[:, :-1] + 4.0 * f_mid + f_nodes[:, 1:])
 
         g, lbg, ubg = [], [], []
         # How each block of constraints is laid out, for moving multipliers between grids:
@@ -315,15 +353,16 @@ class HermiteSimpson:
 
             g_nodes = integrand(x, u, f_nodes, n + 1)
             g_mid = integrand(xm, um, f_mid, n)
-            cost = h / 6.0 * ca.sum2(g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:])
+            cost = ca.sum2(h / 6.0 * (g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:]))
 
         self._w, self._p = w, param
-        self.layout = NlpLayout(n, free_time, tuple(blocks))
+        self.layout = NlpLayout(n, free_time, tuple(blocks), self.fractions)
         self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g), 'p': param}
         self._nlp = nlp
         self._g = ca.Function('g', [w, param], [nlp['g']])
+        self._f = ca.Function('f', [w, param], [cost])
 
     def solver(self, progress: Callable[[int, float, float], None] | None = None,
                warm: bool = False):
@@ -429,7 +468,7 @@ class HermiteSimpson:
             lam_x = np.asarray(out['lam_x']).ravel()
         status = 'converged' if message in _CONVERGED else _STATUS.get(message, 'failed')
         x, xm, u, tf = self.unpack(w, final_time)
-        times, states, tensions = interleave(x, xm, u, tf)
+        times, states, tensions = interleave(x, xm, u, tf, self.layout.node_grid)
         return Solution(
             status=status, message=message, cost=cost, tau_f=tf,
             iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
@@ -449,8 +488,7 @@ class HermiteSimpson:
         by the ratio of interval lengths, the defect multipliers (costates) are not.
         """
         source = other.layout if isinstance(other, HermiteSimpson) else other
-        x, xm, u, tf = source.unpack(w, self.problem.final_time)
-        return self.move(interleave(x, xm, u, tf), lam_g, lam_x, source)
+        return self.move(source.interleave(w, self.problem.final_time), lam_g, lam_x, source)
 
     def move(self, trajectory: tuple[np.ndarray, ...], lam_g: np.ndarray | None = None,
              lam_x: np.ndarray | None = None, layout: NlpLayout | None = None,
@@ -483,7 +521,7 @@ class HermiteSimpson:
         tf = float(times[-1])
         a, b = window
         s_c = times / tf
-        s_f = a + (b - a) * np.linspace(0.0, 1.0, 2 * self.n + 1)
+        s_f = a + (b - a) * self.layout.grid
         xs = np.array([np.interp(s_f, s_c, row) for row in states])
         us = np.array([np.interp(s_f, s_c, row) for row in tensions])
         w_new = self.pack(xs[:, 0::2], xs[:, 1::2], us[:, 0::2], (b - a) * tf)
@@ -492,14 +530,19 @@ class HermiteSimpson:
         if times.size != 2 * layout.n + 1:
             raise ValueError(f'a trajectory of {times.size} points does not fit the layout '
                              f'of {layout.n} intervals')
-        nc, nf = layout.n, self.n
-        ratio = (b - a) * nc / nf  # new interval length over old
+        nodes_c, nodes_f = layout.node_grid, self.layout.node_grid
+        mids_c, mids_f = with_midpoints(nodes_c)[1::2], with_midpoints(nodes_f)[1::2]
 
         def at(grid_c: np.ndarray, grid_f: np.ndarray, block: np.ndarray) -> np.ndarray:
             return np.array([np.interp(a + (b - a) * grid_f, grid_c, r) for r in block])
 
-        grids = {'interval': ((np.arange(nc) + 0.5) / nc, (np.arange(nf) + 0.5) / nf),
-                 'node': (np.arange(nc + 1) / nc, np.arange(nf + 1) / nf)}
+        # New interval length over the old one where it lies, at the midpoints and nodes
+        # (multipliers of constraints that scale with the interval length scale with it).
+        h_c, h_f = np.diff(nodes_c), (b - a) * np.diff(nodes_f)
+        ratio_mid = h_f / np.interp(a + (b - a) * mids_f, mids_c, h_c)
+        ratio_node = np.interp(nodes_f, mids_f, ratio_mid)
+        ratios = {'interval': ratio_mid, 'node': ratio_node}
+        grids = {'interval': (mids_c, mids_f), 'node': (nodes_c, nodes_f)}
         keep_start = any(where == 'start' for _, where, _ in self.layout.constraints)
         parts = []
         for where, scaled, block in layout.split_constraints(lam_g):
@@ -508,7 +551,8 @@ class HermiteSimpson:
                     parts.append(block.T.ravel())
                 continue
             coarse_t, fine_t = grids[where]
-            parts.append((at(coarse_t, fine_t, block) * (ratio if scaled else 1.0)).T.ravel())
+            parts.append((at(coarse_t, fine_t, block) * (ratios[where] if scaled else 1.0)
+                          ).T.ravel())
         lg = np.concatenate(parts)
         if lg.size != self.lbg.size:
             return w_new, None, None
@@ -516,13 +560,17 @@ class HermiteSimpson:
         t_mid, f_mid = grids['interval']
         lx_nodes, lx_mid, lx_u, lx_rest = layout.split(lam_x)
         # The end nodes' multipliers belong to their boundary conditions, not to a time.
-        interior = at(t_node[1:-1], f_node[1:-1], lx_nodes[:, 1:-1]) * ratio
+        interior = at(t_node[1:-1], f_node[1:-1], lx_nodes[:, 1:-1]) * ratio_node[1:-1]
         first = lx_nodes[:, :1] if a == 0.0 else np.zeros((STATE_SIZE, 1))
         lx_nodes = np.hstack([first, interior, lx_nodes[:, -1:]])
-        lx_mid = at(t_mid, f_mid, lx_mid) * ratio
-        lx_u = at(t_node, f_node, lx_u) * ratio
+        lx_mid = at(t_mid, f_mid, lx_mid) * ratio_mid
+        lx_u = at(t_node, f_node, lx_u) * ratio_node
         lx = self.layout.pack(lx_nodes, lx_mid, lx_u, lx_rest[0] if lx_rest.size else 0.0)
         return w_new, lg, lx
+
+    def cost(self, w: np.ndarray, final_time: float | None = None) -> float:
+        """Objective at the decision vector ``w``."""
+        return float(self._f(w, self._param(final_time)))
 
     def violation(self, w: np.ndarray, start_state: np.ndarray | None = None,
                   final_time: float | None = None) -> float:
@@ -534,11 +582,33 @@ class HermiteSimpson:
         return float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0)))
 
 
-def interleave(x: np.ndarray, xm: np.ndarray, u: np.ndarray,
-               tau_f: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return times, states and tensions at nodes and midpoints in time order."""
+def normalised_nodes(n: int, fractions: Sequence[float] | None = None) -> np.ndarray:
+    """Node times over the final time (N + 1,) of N equal intervals or of ``fractions``."""
+    if fractions is None:
+        return np.linspace(0.0, 1.0, n + 1)
+    nodes = np.concatenate([[0.0], np.cumsum(fractions)])
+    return nodes / nodes[-1]
+
+
+def with_midpoints(nodes: np.ndarray) -> np.ndarray:
+    """Node times with the interval midpoints between them (2N + 1,)."""
+    out = np.empty(2 * nodes.size - 1)
+    out[0::2] = nodes
+    out[1::2] = 0.5 * (nodes[:-1] + nodes[1:])
+    return out
+
+
+def interleave(x: np.ndarray, xm: np.ndarray, u: np.ndarray, tau_f: float,
+               node_grid: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return times, states and tensions at nodes and midpoints in time order.
+
+    ``node_grid``: the node times over the final time (None: equal intervals).
+    """
     n = xm.shape[1]
-    times = np.linspace(0.0, tau_f, 2 * n + 1)
+    if node_grid is None:
+        node_grid = normalised_nodes(n)
+    times = tau_f * with_midpoints(np.asarray(node_grid, dtype=float))
     states = np.empty((STATE_SIZE, 2 * n + 1))
     states[:, 0::2], states[:, 1::2] = x, xm
     tensions = np.empty((3, 2 * n + 1))
