@@ -32,6 +32,10 @@ def _pair_increasing(value: Sequence[float]) -> str | None:
     return None if value[0] < value[1] else f'needs lower < upper, got {list(value)}'
 
 
+def _not_empty(value: Sequence[float]) -> str | None:
+    return None if len(value) > 0 else 'needs at least one value'
+
+
 def _finite_or_nan(value: Sequence[float]) -> str | None:
     # NaN marks a free component; Inf is never meaningful.
     return None if all(not math.isinf(v) for v in value) else 'Inf is not allowed'
@@ -56,7 +60,19 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('final_time', 0.0, 'reconfigure: fixed final time (<= 0: free)', 'tau',
               low=-1.0, high=200.0),
     ParamSpec('n_intervals', ManeuverProblem.n_intervals,
-              'Collocation intervals of the final solve', '', low=4, high=5000),
+              'Collocation intervals of the starting grid of the final solve (refined from '
+              'there until accuracy is met)', '', low=4, high=5000),
+    ParamSpec('accuracy', SearchSettings.accuracy,
+              'Largest accepted collocation error estimate of any interval (the state at '
+              'one end of an interval against an accurate integration of the tensions of '
+              'the plan from the other end, in plan.json collocation_error): the grid is '
+              'refined where the estimate exceeds it until it is met (0: no refinement, '
+              'the estimate is still made)', 'nondimensional', low=0.0, high=1.0),
+    ParamSpec('refine.max_intervals', SearchSettings.max_intervals,
+              'Most collocation intervals refinement may reach (accuracy is then reported '
+              'as not met)', '', low=4, high=20000),
+    ParamSpec('refine.max_rounds', SearchSettings.max_refinements,
+              'Most refinement rounds, each a solve on a refined grid', '', low=0, high=50),
     ParamSpec('tension_bounds', list(ManeuverProblem.tension_bounds),
               'Lower and upper tension bound', 'm w^2 L', size=2, low=0.0, high=1e6,
               check=_pair_increasing),
@@ -70,12 +86,24 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               check=_pair_increasing),
     ParamSpec('search.starts', SearchSettings.starts, 'Initial orientations tried', '',
               low=1, high=200),
+    ParamSpec('search.mirror', SearchSettings.mirror,
+              'Also search the time-reversed mirror image of the problem (deploy <-> '
+              'retrieve, satellites 1 and 3 relabelled) from as many orientations, and '
+              'map its optima back: both directions then get the better of the two'),
     ParamSpec('search.coarse_intervals', SearchSettings.coarse_intervals,
               'Collocation intervals of the search', '', low=4, high=2000),
     ParamSpec('search.workers', SearchSettings.workers,
               'Parallel solver processes (0: one per core)', '', low=0, high=256),
     ParamSpec('search.tau_f_guess', SearchSettings.tau_f_guess,
               'Initial guess of a free final time', 'tau', low=0.01, high=200.0),
+    ParamSpec('search.tau_f_factors', list(SearchSettings.tau_f_factors),
+              'A free final time is searched from each of these multiples of '
+              'search.tau_f_guess (every orientation from each)', '', low=0.01, high=100.0,
+              check=_not_empty),
+    ParamSpec('search.refine_best', SearchSettings.refine_best,
+              'Distinct optima of the search (cheapest first) solved again on n_intervals, '
+              'in parallel; the best is kept (the coarse ranking can put the wrong one '
+              'first)', '', low=1, high=50),
     ParamSpec('search.max_wall_time_s', SearchSettings.max_wall_time_s,
               'IPOPT wall-time limit per solve', 's', low=0.1, high=86400.0),
     ParamSpec('search.max_iter', SearchSettings.max_iter, 'IPOPT iteration limit per solve', '',
@@ -143,7 +171,12 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
         lqr_weights=weights_from(values),
         control_period=scaling.to_tau(values['control_period_s']),
         validation_tolerance=values['validation.tolerance'],
-        max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'])
+        max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'],
+        mirror=values['search.mirror'],
+        tau_f_factors=tuple(values['search.tau_f_factors']),
+        refine_best=values['search.refine_best'], accuracy=values['accuracy'],
+        max_intervals=values['refine.max_intervals'],
+        max_refinements=values['refine.max_rounds'])
     return build_problem(config), settings
 
 

@@ -365,7 +365,11 @@ class PlannerNode(ManagedNode):
             values.update({'last_plan': good.problem.name, 'last_tau_f': good.solution.tau_f,
                            'last_cost': good.solution.cost,
                            'last_validation_error': good.validation.max_state_error,
-                           'last_solve_time_s': good.total_time_s})
+                           'last_solve_time_s': good.total_time_s,
+                           'last_intervals': good.solution.layout.n
+                           if good.solution.layout is not None else 0,
+                           'last_collocation_error': good.collocation_error.max
+                           if good.collocation_error is not None else 0.0})
         self.diagnostics.values.update(values)
         self.diagnostics.publish()
 

@@ -67,6 +67,11 @@ class SearchSettings:
         IPOPT wall-time limit of each solve.
     max_iter : int
         IPOPT iteration limit of each solve.
+    tau_f_factors : tuple of float
+        A free final time is searched from each of these multiples of ``tau_f_guess``.
+    refine_best : int
+        Distinct optima of the search (the cheapest first) solved on the starting grid;
+        the best of them is kept.
     mirror : bool
         Also search the time-reversed mirror image of the problem (where it has one) and
         map its optima back.
@@ -95,6 +100,8 @@ class SearchSettings:
     max_wall_time_s: float = 300.0
     max_iter: int = 3000
     mirror: bool = True
+    tau_f_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
+    refine_best: int = 3
     accuracy: float = 1e-4
     max_intervals: int = 1600
     max_refinements: int = 4
@@ -127,6 +134,7 @@ class PlanResult:
     collocation_error: CollocationError | None = None
     accuracy: float | None = None
     refinements: list[dict[str, Any]] = field(default_factory=list)
+    candidates: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -150,7 +158,7 @@ class PlanResult:
                        'cost_spread': (max(self.start_costs) - min(self.start_costs))
                        if self.start_costs else None,
                        'chosen_family': self.chosen_family},
-            'optima': self.optima,
+            'optima': self.optima, 'refined_candidates': self.candidates,
             'total_time_s': self.total_time_s, 'search_time_s': self.search_time_s,
             'start_conditions': self.problem.start.as_dict(),
             'end_conditions': self.problem.end.as_dict(),
@@ -224,18 +232,50 @@ class StartResult:
         Where its initial guess came from: 'orientation' (blended boundary conditions
         from ``theta_1``) or 'mirror' (the mirror image of such a solve of the mirror
         problem).
+    tau_f_guess : float or None
+        The final-time guess it started from.
     """
 
     theta_1: float
     solution: Solution
     family: str = 'orientation'
+    tau_f_guess: float | None = None
 
 
-def _solve_start(args: tuple[ManeuverProblem, SearchSettings, float]) -> StartResult:
-    problem, settings, theta_0 = args
+def _solve_start(args: tuple[ManeuverProblem, SearchSettings, float, float]) -> StartResult:
+    problem, settings, theta_0, tau_guess = args
     nlp, solver = _nlp(problem, settings.coarse_intervals, settings)
-    sol = nlp.solve(linear_guess(nlp, theta_0, settings.tau_f_guess), solver=solver)
-    return StartResult(theta_0, sol)
+    sol = nlp.solve(linear_guess(nlp, theta_0, tau_guess), solver=solver)
+    return StartResult(theta_0, sol, tau_f_guess=tau_guess)
+
+
+def _solve_fine(args: tuple[ManeuverProblem, SearchSettings, Solution]) -> Solution:
+    """Solve on the starting grid from a coarse solve (primal-dual, else primal only)."""
+    problem, settings, start = args
+    fine, warm = _nlp(problem, problem.n_intervals, settings, mapped=True, warm=True)
+    guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
+                                        start.lam_x)
+    sol = None
+    if lam_g is not None:
+        sol = fine.solve(guess, solver=warm, lam_g0=lam_g, lam_x0=lam_x)
+    if sol is None or not sol.converged:
+        _, cold = _nlp(problem, problem.n_intervals, settings, mapped=True)
+        sol = fine.solve(guess, solver=cold)
+    return sol
+
+
+def best_of_distinct(converged: list[StartResult], count: int,
+                     rtol: float) -> list[StartResult]:
+    """Return the cheapest start of each of the ``count`` cheapest distinct optima."""
+    out: list[StartResult] = []
+    for r in sorted(converged, key=lambda r: r.solution.cost):
+        if len(out) == count:
+            break
+        if out and abs(r.solution.cost - out[-1].solution.cost) <= rtol * max(
+                abs(out[-1].solution.cost), 1e-300):
+            continue
+        out.append(r)
+    return out
 
 
 # ---------------------------------------------------------------------- planning
@@ -288,24 +328,28 @@ class Planner:
         if problem.start.theta_1_deg is not None:
             thetas = [math.radians(problem.start.theta_1_deg)]
         else:
-            thetas = list(np.linspace(0.0, 2.0 * math.pi, s.starts, endpoint=False))
-        jobs = [(problem, s, th) for th in thetas]
+            # The rotation by half a turn is a symmetry of the Hill equations: an
+            # orientation and its opposite give the same plan turned, so half a turn holds
+            # every distinct start.
+            thetas = list(np.linspace(0.0, math.pi, s.starts, endpoint=False))
+        tau_guesses = ([s.tau_f_guess * f for f in s.tau_f_factors]
+                       if problem.final_time is None else [s.tau_f_guess])
+        starts = [(th, tg) for tg in tau_guesses for th in thetas]
+        jobs = [(problem, s, th, tg) for th, tg in starts]
         mirrored = s.mirror and has_mirror(problem)
         if mirrored:
             twin = mirror_problem(problem)
-            jobs += [(twin, s, th) for th in thetas]
-        say(f'searching {len(thetas)} initial orientations on {s.coarse_intervals} '
-            'intervals' + (', and as many of the mirror problem' if mirrored else ''))
-        wait = self._map_async(_solve_start, jobs)
-        # Build the fine NLP and its solver while the workers search. It is solved once,
-        # from a good guess, so the form that is quick to build wins.
-        fine, fine_solver = _nlp(problem, problem.n_intervals, s, mapped=True, warm=True)
-        results: list[StartResult] = wait()
+            jobs += [(twin, s, th, tg) for th, tg in starts]
+        say(f'searching {len(thetas)} initial orientations'
+            + (f' x {len(tau_guesses)} final-time guesses' if len(tau_guesses) > 1 else '')
+            + f' on {s.coarse_intervals} intervals'
+            + (', and as many of the mirror problem' if mirrored else ''))
+        results: list[StartResult] = self._map_async(_solve_start, jobs)()
         if mirrored:
             # The mirror images of the mirror problem's solves solve this problem.
-            own, twins = results[:len(thetas)], results[len(thetas):]
-            results = own + [StartResult(float(m.states[0, 0]), m, 'mirror')
-                             for m in (mirror_solution(r.solution) for r in twins)]
+            own, twins = results[:len(starts)], results[len(starts):]
+            results = own + [StartResult(float(m.states[0, 0]), m, 'mirror', r.tau_f_guess)
+                             for r, m in ((r, mirror_solution(r.solution)) for r in twins)]
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r.solution.converged]
         costs = sorted(float(r.solution.cost) for r in converged)
@@ -319,26 +363,32 @@ class Planner:
             status = 'infeasible' if 'infeasible' in statuses else statuses[0]
             return PlanResult(status, f'no start converged ({", ".join(statuses)})', problem,
                               total_time_s=time.perf_counter() - t_start, **common)
-        best = min(converged, key=lambda r: r.solution.cost)
-        start = best.solution
-        say(f'refining the best (cost {start.cost:.6g}) on {problem.n_intervals} intervals')
-        guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
-                                            start.lam_x)
-        sol = fine.solve(guess, solver=fine_solver, lam_g0=lam_g, lam_x0=lam_x)
-        if not sol.converged:
-            say(f'primal-dual warm start ended {sol.status}; retrying from the primal guess')
-            _, cold_solver = _nlp(problem, problem.n_intervals, s, mapped=True)
-            sol = fine.solve(guess, solver=cold_solver)
+        # The coarse ranking can put the wrong basin first: the cheapest member of each of
+        # the refine_best cheapest distinct optima is solved on the starting grid.
+        few = best_of_distinct(converged, s.refine_best, s.optimum_rtol)
+        say(f'solving the best {len(few)} (coarse costs '
+            f'{", ".join(f"{r.solution.cost:.6g}" for r in few)}) on {problem.n_intervals} '
+            'intervals')
+        fines: list[Solution] = self._map_async(
+            _solve_fine, [(problem, s, r.solution) for r in few])()
+        candidates = [{'coarse_cost': float(r.solution.cost), 'family': r.family,
+                       'theta_1': r.theta_1, 'tau_f_guess': r.tau_f_guess,
+                       'status': f.status, 'cost': float(f.cost), 'iterations': f.iterations,
+                       'solve_time_s': f.solve_time_s} for r, f in zip(few, fines)]
+        ok = [i for i, f in enumerate(fines) if f.converged]
+        pick = min(ok, key=lambda i: fines[i].cost) if ok else 0
+        best, sol = few[pick], fines[pick]
         say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
-            f'{sol.tau_f:.6g}, {sol.iterations} iterations')
+            f'{sol.tau_f:.6g}, {sol.iterations} iterations'
+            + (f' (candidate {pick + 1} of {len(few)})' if len(few) > 1 else ''))
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
-                            chosen_family=best.family, accuracy=s.accuracy, **common)
+                            chosen_family=best.family, accuracy=s.accuracy,
+                            candidates=candidates, **common)
         if sol.converged:
             self._refine(result, say)
             validate_result(result, self.settings, say)
         result.total_time_s = time.perf_counter() - t_start
         return result
-
 
     def _estimator(self, problem: ManeuverProblem) -> CollocationErrorEstimator:
         """Return the (kept) collocation error estimator of a problem's model."""

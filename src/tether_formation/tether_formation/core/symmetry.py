@@ -75,7 +75,7 @@ def has_mirror(problem: ManeuverProblem) -> bool:
 
 
 def mirror_problem(problem: ManeuverProblem) -> ManeuverProblem:
-    """The time-reversed mirror image of a problem (deploy -> retrieve and back).
+    """Return the time-reversed mirror image of a problem (deploy -> retrieve and back).
 
     Start and end are swapped and mirrored, the masses relabelled 1 <-> 3; the rest (cost,
     weights, bounds, final time) is unchanged. ``mirror_problem(mirror_problem(p))`` is
@@ -161,7 +161,7 @@ def mirror_constraint_multipliers(layout: NlpLayout, lam_g: np.ndarray) -> np.nd
 
 
 def mirror_solution(sol: Solution) -> Solution:
-    """The mirror image of a solve, as a solve of the mirror problem on the reversed grid.
+    """Return the mirror image of a solve: a solve of the mirror problem, grid reversed.
 
     Cost, final time, status and constraint violation carry over (the NLPs are mirror
     images); so do the multipliers, so the result is a primal-dual warm start there.

@@ -5,8 +5,9 @@ all decision variables, with the Hermite interpolation and Simpson quadrature de
 equality constraints. Tensions are decision variables at the nodes and are linear in
 between (their midpoint value is the mean of the two ends), so a bound that holds at the
 nodes holds everywhere. The intervals are equal unless a grid of interval fractions is
-given (mesh refinement splits the intervals where the collocation error concentrates). The NLP is built from the model's SX functions, so IPOPT gets
-exact sparse first and second derivatives.
+given (mesh refinement splits the intervals where the collocation error concentrates).
+The NLP is built from the model's SX functions, so IPOPT gets exact sparse first and
+second derivatives.
 """
 
 from __future__ import annotations
@@ -128,7 +129,7 @@ class NlpLayout:
 
     def interleave(self, w: np.ndarray, tau_f: float | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Times, states and tensions at nodes and midpoints of a decision vector."""
+        """Return times, states and tensions at nodes and midpoints of a decision vector."""
         x, xm, u, tf = self.unpack(w, tau_f)
         return interleave(x, xm, u, tf, self.node_grid)
 
