@@ -58,7 +58,9 @@ def test_spin_up_matches_the_published_optimum(spin_up):
     u = spin_up.solution.tensions
     at_bounds = np.mean((np.abs(u - 0.01) < 1e-3) | (np.abs(u - 2.0) < 1e-3))
     assert at_bounds > 0.9, 'minimum-time tensions should sit on their bounds'
-    assert spin_up.starts_tried == 4 and spin_up.starts_converged >= 1
+    # 4 orientations x 3 final-time guesses, for the problem and for its mirror image.
+    assert spin_up.starts_tried == 4 * 3 * 2 and spin_up.starts_converged >= 1
+    assert sum(o['starts'] for o in spin_up.optima) == spin_up.starts_converged
 
 
 @pytest.mark.parametrize('name', ['spin_up', 'deploy'])
@@ -154,7 +156,8 @@ def test_infeasible_request_is_a_status_not_a_crash(planner):
     assert result.status == 'infeasible'
     # IPOPT detected the infeasibility from every start.
     assert result.message == 'no start converged (infeasible)'
-    assert result.starts_tried == 4 and result.starts_converged == 0
+    # A fixed final time: 4 orientations, for the problem and for its mirror image.
+    assert result.starts_tried == 4 * 2 and result.starts_converged == 0
     assert result.solution is None and result.profile is None
     assert result.summary()['status'] == 'infeasible'
 
