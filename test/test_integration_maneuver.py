@@ -179,8 +179,10 @@ def test_planning_from_the_measured_held_state(tmp_path):
     summary = read_json(os.path.join(out, 'summary.json'))
     assert summary['start_mode'] == 'measured'
     # The plan starts from the simulator's configured first state.
+    with open(DEPLOY, encoding='utf-8') as f:
+        configured = yaml.safe_load(f)['simulator']['ros__parameters']['initial']
     assert math.degrees(summary['plan']['start_state']['theta_1_rad']) == pytest.approx(
-        -75.64, abs=1e-6)
+        configured['theta_1_deg'], abs=1e-6)
     _assert_end_conditions(summary['boundary_error']['at_plan_end'])
     assert summary['max_deviation_from_plan']['max'] == pytest.approx(
         summary['plan']['validation']['max_state_error'], rel=0.02, abs=1e-5)
