@@ -18,6 +18,8 @@ def test_sweep_row_units_peaks_and_target_errors():
         'length_rates': {'min': [-0.2, -0.5, -0.1], 'max': [0.4, 0.3, 0.2]},
         'validation': {'max_state_error': 1e-3},
         'validation_eq22': {'max_state_error': 2e-3},
+        'optima': [{'cost': 8.6, 'starts': 3}, {'cost': 9.1, 'starts': 1}],
+        'n_intervals': 130, 'collocation_error': {'max': 7.5e-5},
     }
     errors = {'theta_rel_deg': 0.3, 'spin_rate_1': 0.02, 'spin_rate_2': 0.01,
               'length_1': 4e-3, 'length_2': 1e-3}
@@ -34,3 +36,6 @@ def test_sweep_row_units_peaks_and_target_errors():
     assert row['flight_lqr_mismatch_length_run_end'] == pytest.approx(4e-3)
     assert row['flight_lqr_mismatch_angle_deg_plan_end'] == pytest.approx(0.3)
     assert '1.00 %, 4.0e-03, 0.30' in markdown([row])
+    # The search's distinct optima, the final grid and its collocation error estimate.
+    assert '| deploy_s2_o1 | 8.6 | 2 | 1.100/0.600/1.500 |' in markdown([row])
+    assert '| 130 | 7.5e-05 | 0.001 | 0.002 |' in markdown([row])

@@ -180,6 +180,10 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
             'peak_reel_rate_m_s': float(scaling.to_metres_per_second(peak)),
             'validation_error': plan.get('validation', {}).get('max_state_error'),
             'validation_eq22': plan.get('validation_eq22', {}).get('max_state_error'),
+            # Distinct local optima the search reached, the final grid and its error.
+            'optima': len(plan['optima']) if 'optima' in plan else None,
+            'n_intervals': plan.get('n_intervals'),
+            'collocation_error': plan.get('collocation_error', {}).get('max'),
         })
     for flight, summary in flights.items():
         if 'max_deviation_from_plan' not in summary:
@@ -199,7 +203,8 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
 PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
                 'peak_length_1', 'peak_length_2', 'peak_length_3',
                 'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3',
-                'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22')
+                'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22',
+                'optima', 'n_intervals', 'collocation_error')
 FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
                  'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
                  'angle_deg_run_end')
@@ -226,20 +231,24 @@ def markdown(rows: list[dict]) -> str:
     out.write('Deployment (0.1 L to L) and retrieval (L to 0.1 L) at constant spin, minimum '
               'acceleration, and the two minimum-time maneuvers. Peak length: largest planned '
               'length of each tether, in L (the deployed length) for both directions. '
-              'Length-rate ranges in w L. Validation: largest state error of the '
+              'Length-rate ranges in w L. Optima: distinct local optima the search reached. '
+              'Grid: final intervals; collocation error: the largest estimate of an '
+              'interval. Validation: largest state error of the '
               "planner's flight with the libration feedback (lqr) and with Eq. 22 alone.\n\n")
-    header = ['case', 'cost', 'peak length 1/2/3', "Lambda_1' range", "Lambda_2' range",
-              'peak reel rate m/s', 'validation lqr', 'validation Eq. 22', 'status']
+    header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
+              "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
+              'validation lqr', 'validation Eq. 22', 'status']
     out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
     for r in rows:
         if 'cost' in r:
             peaks = '/'.join(f"{r[f'peak_length_{j}']:.3f}" for j in (1, 2, 3))
             ranges = [f"{r[f'rate_min_{j}']:.3f} .. {r[f'rate_max_{j}']:.3f}" for j in (1, 2)]
-            cells = [r['case'], f"{r['cost']:.5g}", peaks, *ranges,
-                     f"{r['peak_reel_rate_m_s']:.2f}", _cell(r['validation_error']),
+            cells = [r['case'], f"{r['cost']:.5g}", _cell(r.get('optima')), peaks, *ranges,
+                     f"{r['peak_reel_rate_m_s']:.2f}", _cell(r.get('n_intervals')),
+                     _cell(r.get('collocation_error')), _cell(r['validation_error']),
                      _cell(r['validation_eq22']), r['status']]
         else:
-            cells = [r['case'], *['-'] * 7, r['status']]
+            cells = [r['case'], *['-'] * 10, r['status']]
         out.write('| ' + ' | '.join(str(c) for c in cells) + ' |\n')
     flights = _flights_in(rows)
     nominal = [f for f in flights if not f.endswith('_mismatch')]
