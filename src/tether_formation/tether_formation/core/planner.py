@@ -4,10 +4,12 @@ The maneuvers have several local optima. The search solves the problem on a coar
 from several initial orientations of the formation (in parallel on the available cores);
 where the problem has a time-reversed mirror image (:mod:`.symmetry`: deployment and
 retrieval), it solves the mirror problem from the same orientations too and maps those
-optima back, which are optima of the problem itself. It keeps the best converged one,
-refines it on the starting grid by warm start, then refines the grid where the collocation
-error concentrates until the error estimate (:mod:`.accuracy`) meets the accuracy asked for,
-converts the plan to commanded lengths and flies it in simulation (:mod:`.validation`).
+optima back, which are optima of the problem itself; a free final time is searched from
+several guesses. The cheapest few distinct optima are solved again on the starting grid
+by warm start (the coarse ranking is not reliable) and the best is kept. The grid is then
+refined where the collocation error concentrates until the error estimate
+(:mod:`.accuracy`) meets the accuracy asked for, and the plan is converted to commanded
+lengths and flown in simulation (:mod:`.validation`).
 """
 
 from __future__ import annotations
@@ -382,7 +384,8 @@ class Planner:
             f'{sol.tau_f:.6g}, {sol.iterations} iterations'
             + (f' (candidate {pick + 1} of {len(few)})' if len(few) > 1 else ''))
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
-                            chosen_family=best.family, accuracy=s.accuracy,
+                            chosen_family=best.family,
+                            accuracy=s.accuracy if s.accuracy > 0.0 else None,
                             candidates=candidates, **common)
         if sol.converged:
             self._refine(result, say)
