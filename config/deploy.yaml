@@ -46,10 +46,9 @@ planner:
 simulator:
   ros__parameters:
     initial:
-      # The orientation the planner's search chooses for this deployment (-17.028 rad,
+      # The orientation the planner's search chooses for this deployment (1.821 rad,
       # plan.json start_state, the mirror of a retrieval; test_integration_maneuver checks
-      # it to 0.01 deg, modulo a turn): from any other one the optimum is a different,
-      # costlier plan.
+      # it to 0.01 deg): from any other one the optimum is a different, costlier plan.
       theta_1_deg: 104.357
       theta_rel_deg: -120.0
       spin_rates: [2.0, 2.0]

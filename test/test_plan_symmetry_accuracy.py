@@ -21,7 +21,7 @@ from tether_formation.core.maneuvers import build_problem
 from tether_formation.core.planner import distinct_optima, Planner, SearchSettings, StartResult
 from tether_formation.core.problem import Boundary
 from tether_formation.core.symmetry import (
-    mirror_problem, mirror_solution, mirror_states, mirror_tensions,
+    mirror_problem, mirror_solution, mirror_states, mirror_tensions, wrap_start_orientation,
 )
 from tether_formation.core.transcription import HermiteSimpson
 
@@ -96,6 +96,13 @@ def test_mirrored_optimum_solves_the_mirror_problem(nonuniform_deploy):
     assert polished.converged and polished.iterations <= 3
     assert polished.cost == pytest.approx(sol.cost, rel=1e-9)
     assert np.max(np.abs(polished.decision - mirrored.decision)) < 1e-6
+    # Turned by whole turns to start in [0, 2 pi): the same plan.
+    turned = wrap_start_orientation(mirrored)
+    assert 0.0 <= turned.states[0, 0] < 2.0 * math.pi
+    assert twin.cost(turned.decision) == pytest.approx(sol.cost, rel=1e-12)
+    assert twin.violation(turned.decision) < 1e-8
+    turns = (turned.states[:2] - mirrored.states[:2]) / (2.0 * math.pi)
+    np.testing.assert_allclose(turns, np.round(turns[0, 0]), atol=1e-12)
     # Twice mirrored is the original.
     back = mirror_solution(mirrored)
     np.testing.assert_array_equal(back.decision, sol.decision)

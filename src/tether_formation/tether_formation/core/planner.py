@@ -31,7 +31,7 @@ from .guess import linear_guess
 from .model import FormationModel
 from .problem import ManeuverProblem
 from .state import boundary_from_state
-from .symmetry import has_mirror, mirror_problem, mirror_solution
+from .symmetry import has_mirror, mirror_problem, mirror_solution, wrap_start_orientation
 from .tracking import PlanTracker
 from .trajectory import LengthProfile
 from .transcription import HermiteSimpson, Solution
@@ -350,8 +350,10 @@ class Planner:
         if mirrored:
             # The mirror images of the mirror problem's solves solve this problem.
             own, twins = results[:len(starts)], results[len(starts):]
-            results = own + [StartResult(float(m.states[0, 0]), m, 'mirror', r.tau_f_guess)
-                             for r, m in ((r, mirror_solution(r.solution)) for r in twins)]
+            results = own + [
+                StartResult(float(m.states[0, 0]), m, 'mirror', r.tau_f_guess)
+                for r, m in ((r, wrap_start_orientation(mirror_solution(r.solution)))
+                             for r in twins)]
         search_time = time.perf_counter() - t_start
         converged = [r for r in results if r.solution.converged]
         costs = sorted(float(r.solution.cost) for r in converged)

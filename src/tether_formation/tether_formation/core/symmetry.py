@@ -178,3 +178,25 @@ def mirror_solution(sol: Solution) -> Solution:
     times, states, tensions = interleave(x, xm, u, sol.tau_f, target.node_grid)
     return replace(sol, times=times, states=states, tensions=tensions, decision=w,
                    lam_g=lam_g, lam_x=lam_x, layout=target)
+
+
+def wrap_start_orientation(sol: Solution) -> Solution:
+    """Turn a solve by whole turns so that ``theta_1`` starts in ``[0, 2 pi)``.
+
+    Only the sines and cosines of the angles enter the model, so this is the same plan; a
+    mirrored plan starts where the original ended, often many turns away.
+    """
+    if sol.layout is None:
+        raise ValueError('a solution without its layout cannot be turned')
+    shift = -2.0 * np.pi * np.floor(sol.states[0, 0] / (2.0 * np.pi))
+    if shift == 0.0:
+        return sol
+    x, xm, u, rest = sol.layout.split(sol.decision)
+    x, xm = x.copy(), xm.copy()
+    x[0:2] += shift
+    xm[0:2] += shift
+    states = sol.states.copy()
+    states[0:2] += shift
+    return replace(sol, states=states,
+                   decision=np.concatenate([np.ravel(x, order='F'), np.ravel(xm, order='F'),
+                                            np.ravel(u, order='F'), rest]))
