@@ -141,10 +141,13 @@ def test_deployment_and_retrieval_get_the_same_optimum(planner, spin):
     assert np.max(np.abs(_wrapped_difference(mirrored.states, r.solution.states))) < 1e-5
     assert np.max(np.abs(mirrored.tensions - r.solution.tensions)) < 1e-4 * max(
         1.0, np.max(np.abs(r.solution.tensions)))
-    # Each direction searched both families; the optima found are the same.
+    # Each direction searched both families: the same optima, reached by the same starts
+    # with the families swapped (a direction's own starts are the other's mirrored ones).
     assert [o['cost'] for o in d.optima] == pytest.approx([o['cost'] for o in r.optima],
-                                                          rel=1e-6)
-    assert d.chosen_family != r.chosen_family or d.optima[0]['starts'] > 1
+                                                          rel=1e-9)
+    swap = {'orientation': 'mirror', 'mirror': 'orientation'}
+    assert [{swap[k]: v for k, v in o['families'].items()} for o in d.optima] == [
+        o['families'] for o in r.optima]
 
 
 def _forward_defects_scipy(model, plan):
