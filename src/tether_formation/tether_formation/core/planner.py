@@ -115,7 +115,9 @@ class PlanResult:
     """Everything a planning run produced; failure is a status, never an exception.
 
     ``status`` is 'converged' (validated), 'validation_failed', 'infeasible',
-    'iteration_limit', 'time_limit', 'failed' or 'invalid_problem'.
+    'iteration_limit', 'time_limit', 'failed' or 'invalid_problem'. ``coarse`` is the
+    search's solve the plan was refined from, ``candidates`` the optima solved again on
+    the starting grid, ``refinements`` one entry per grid of the mesh refinement.
     """
 
     status: str
@@ -137,6 +139,7 @@ class PlanResult:
     accuracy: float | None = None
     refinements: list[dict[str, Any]] = field(default_factory=list)
     candidates: list[dict[str, Any]] = field(default_factory=list)
+    coarse: Solution | None = None
 
     @property
     def ok(self) -> bool:
@@ -388,7 +391,7 @@ class Planner:
         result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
                             chosen_family=best.family,
                             accuracy=s.accuracy if s.accuracy > 0.0 else None,
-                            candidates=candidates, **common)
+                            candidates=candidates, coarse=best.solution, **common)
         if sol.converged:
             self._refine(result, say)
             validate_result(result, self.settings, say)

@@ -11,7 +11,6 @@ import os
 import sys
 import time
 
-from ..core.guess import linear_guess
 from ..core.planner import _nlp, Planner
 from ..json_file import update_json
 from ..planner_config import load_planner_values, problem_and_settings
@@ -44,16 +43,16 @@ def bench_scaling(config: str, grids=(100, 200, 400, 800)) -> dict:
     primal-dual warm start.
     """
     problem, settings = problem_and_settings(load_planner_values(config))
-    planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1}))
+    planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1,
+                                            'accuracy': 0.0}))
     result = planner.plan(problem)
     planner.close()
-    coarse, coarse_solver = _nlp(problem, settings.coarse_intervals, settings)
-    start = coarse.solve(linear_guess(coarse, result.chosen_theta_1, settings.tau_f_guess),
-                         solver=coarse_solver)
+    start = result.coarse  # the search's optimum the planner refined
     out = {}
     for n in grids:
         fine, solver = _nlp(problem, n, settings, mapped=True, warm=True)
-        guess, lam_g, lam_x = fine.resample(coarse, start.decision, start.lam_g, start.lam_x)
+        guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
+                                            start.lam_x)
         t0 = time.perf_counter()
         sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
         out[str(n)] = {'solve_s': time.perf_counter() - t0, 'iterations': sol.iterations,
