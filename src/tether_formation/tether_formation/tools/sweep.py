@@ -54,13 +54,18 @@ FLIGHT_TIMEOUT_S = 1800
 # at 8 rev/orbit, 100 intervals over two orbits leave a collocation error of 2e-3 in the
 # flights, 200 leave 2e-4.
 INTERVALS_PER_ORBIT = 100
+# Intervals per orbit of the search's coarse grid (the files' 40 for one). Over two orbits
+# at 8 rev/orbit, 40 intervals rank the basins wrongly (the best coarse optimum, 194,
+# refines to 51.91); on 80 the best, reached by 7 of 12 starts, refines to 51.41.
+COARSE_INTERVALS_PER_ORBIT = 40
 
 
 def cases() -> list[tuple[str, str, list[str]]]:
     """(name, maneuver file stem, planner overrides) of every case, in table order."""
     out = [(f'{m}_s{spin:g}_o{orbits:g}', m,
             [f'spin_rate:={spin}', f'duration_orbits:={orbits}',
-             f'n_intervals:={int(round(INTERVALS_PER_ORBIT * orbits))}'])
+             f'n_intervals:={int(round(INTERVALS_PER_ORBIT * orbits))}',
+             f'search.coarse_intervals:={int(round(COARSE_INTERVALS_PER_ORBIT * orbits))}'])
            for m in ('deploy', 'retrieve') for spin in SPIN_RATES for orbits in DURATIONS]
     return out + [('spin_up', 'spin_up', []), ('despin_reshape', 'despin_reshape', [])]
 
