@@ -180,3 +180,17 @@ class TruthWorld:
         """Fly ``x`` over ``dt`` with the tensions the world applies for ``command``."""
         self.applied = self.actuation.applied(command, self.rng)
         return self.integrator.step(x, self.applied, dt)
+
+    def step_observed(self, x: np.ndarray, command: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fly ``x`` over ``dt`` like :meth:`step`; also return the lengths and rates.
+
+        The integrator must have ``step_observed`` (both of the simulator's have). With a
+        tension lag (:class:`~.tension_lag.LaggedTensionIntegrator`) the tensions after
+        the errors are what the lag follows, and :attr:`applied` is their lagged mean
+        over the period.
+        """
+        target = self.actuation.applied(command, self.rng)
+        out = self.integrator.step_observed(x, target, dt)
+        self.applied = np.array(getattr(self.integrator, 'mean_tension', target), dtype=float)
+        return out
