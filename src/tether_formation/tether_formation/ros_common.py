@@ -28,7 +28,7 @@ from .core.stamps import seconds
 from .core.state import joint_order, JointNameError
 from .core.topics import (  # noqa: F401 (the nodes import the topic names from here)
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC,
-    REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC,
+    REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
 from .core.tracking import FEEDBACK_MODES
 from .ros_params import ParamSpec

@@ -7,6 +7,12 @@ real_time_factor`` of wall time with the latest command held; once that command 
 than ``command_timeout_s`` of simulated time the run pauses until a command answers the
 current state.
 
+With any ``truth.*`` parameter set, the simulated world departs from the model
+(:mod:`tether_formation.core.simulated_world`): tension scale, bias and noise, a
+first-order tension lag, a dispersed start, and measurement noise on formation/state; the
+true state then goes out on formation/true_state too. The simulator's ``masses_kg`` may
+differ from the planner's and the controller's as well.
+
 The rules for commands, pauses and resends are those of
 :class:`tether_formation.core.run_protocol.RunProtocol`; this node keeps the timers and
 the I/O. Each change of the run's state (and its end, with the reason and the final
@@ -34,14 +40,63 @@ from .core import (
     state_violations, tension_violations,
 )
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
+from .core.simulated_world import SimulatedWorld, TruthSettings
+from .core.truth_model import MeasurementNoise
 from .joint_state_wire import JointStateWire
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
     PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
     STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    TRUE_STATE_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
+
+# The truth model: how the simulated world departs from the model, all off by default.
+# What defines the world a run is flown in (its lag, its sensor, its start, its seed) is
+# read-only, so that a run is repeated by its parameters; the actuation errors may change
+# at run time, as an actuator fault would, from the next step on.
+_SIGMA_UNITS = (('angle_deg', 'theta_1 and theta_2', 'deg', 10.0),
+                ('rate_deg_s', "theta_1' and theta_2'", 'deg/s', 10.0),
+                ('length_m', 'Lambda_1 and Lambda_2 (tether 3 follows from the geometry)',
+                 'm', 1e6),
+                ('length_rate_m_s', "Lambda_1' and Lambda_2'", 'm/s', 1e3))
+TRUTH_SPECS = (
+    ParamSpec('truth.seed', 0,
+              'Seed of every draw of the truth model (start, tension noise, measurement '
+              'noise: one stream each); the same seed repeats a run', '',
+              read_only=True, low=0, high=2 ** 31 - 1),
+    ParamSpec('truth.tension_scale', [0.0, 0.0, 0.0],
+              'Scale error of each applied tension: (1 + scale) times the command. '
+              'Changeable at run time (an actuator fault), from the next step', 'fraction',
+              low=-1.0, high=10.0, size=3),
+    ParamSpec('truth.tension_bias_n', [0.0, 0.0, 0.0],
+              'Bias of each applied tension, added after the scale (a negative result is '
+              'applied as zero: tethers never push). Changeable at run time', 'N',
+              low=-1e9, high=1e9, size=3),
+    ParamSpec('truth.tension_noise', 0.0,
+              'White noise on each applied tension, drawn once per control period, as a '
+              'fraction of the command (1 sigma). Changeable at run time', 'fraction',
+              low=0.0, high=10.0),
+    ParamSpec('truth.tension_lag_s', [0.0, 0.0, 0.0],
+              'First-order lag time constant of each applied tension behind its command '
+              '(after scale, bias and noise), integrated with the state; 0: none. The lag '
+              'starts at rest at the first command. Read-only: it is part of the '
+              'integrated system', 's', read_only=True, low=0.0, high=1e6, size=3),
+) + tuple(
+    ParamSpec(f'truth.noise.{name}', 0.0,
+              f'Measurement noise on {what} in formation/state (1 sigma, white, drawn once '
+              'per state; a resent state repeats its draw). The truth goes out on '
+              'formation/true_state. Read-only: a run keeps its sensor', unit,
+              read_only=True, low=0.0, high=high)
+    for name, what, unit, high in _SIGMA_UNITS
+) + tuple(
+    ParamSpec(f'truth.initial_sigma.{name}', 0.0,
+              f'Dispersion of the start state in {what} around the configured or planned '
+              'start (1 sigma), drawn once when the run starts', unit,
+              read_only=True, low=0.0, high=high)
+    for name, what, unit, high in _SIGMA_UNITS
+)
 
 SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('initial.source', 'config',
@@ -116,7 +171,29 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               '', read_only=True, low=0, high=100),
     ParamSpec('shutdown_at_end', True,
               'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
-)
+) + TRUTH_SPECS
+
+_ACTUATION = ('truth.tension_scale', 'truth.tension_bias_n', 'truth.tension_noise')
+
+
+def _sigmas(values: dict, group: str) -> MeasurementNoise:
+    """Return the SI deviations of one ``truth.<group>.*`` set of parameters."""
+    return MeasurementNoise(
+        angle_rad=math.radians(values[f'truth.{group}.angle_deg']),
+        rate_rad_s=math.radians(values[f'truth.{group}.rate_deg_s']),
+        length_m=values[f'truth.{group}.length_m'],
+        length_rate_m_s=values[f'truth.{group}.length_rate_m_s'])
+
+
+def truth_settings(values: dict) -> TruthSettings:
+    """Return the truth model given by the simulator's ``truth.*`` parameter values."""
+    return TruthSettings(
+        tension_scale=tuple(values['truth.tension_scale']),
+        tension_bias_n=tuple(values['truth.tension_bias_n']),
+        tension_noise=values['truth.tension_noise'],
+        tension_lag_s=tuple(values['truth.tension_lag_s']),
+        noise=_sigmas(values, 'noise'), initial_sigma=_sigmas(values, 'initial_sigma'),
+        seed=values['truth.seed'])
 
 
 # Longest wall time the simulator waits after the end for its subscribers to acknowledge
@@ -132,8 +209,18 @@ class SimulatorNode(ManagedNode):
         self.params = ParameterSet(self, SIMULATOR_SPECS, on_change=self._on_params)
         p = self.params.values()
         self.model, self.scaling = formation_from(p)
-        self.integrator = HeldTensionIntegrator(
-            self.model, p['integrator.rel_tol'], p['integrator.abs_tol'])
+        # The world: the model itself (the fast path), or its truth model.
+        self.world: SimulatedWorld | None = None
+        settings = truth_settings(p)
+        if settings.is_model:
+            self.integrator = HeldTensionIntegrator(
+                self.model, p['integrator.rel_tol'], p['integrator.abs_tol'])
+        else:
+            self.world = SimulatedWorld(settings, self.model, self.scaling,
+                                        p['integrator.rel_tol'], p['integrator.abs_tol'])
+            self.integrator = self.world.integrator
+        # The published (measured) state and its lengths; None: the true one.
+        self.measured: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
         self.limits = PhysicalLimits(
             p['limits.min_length'], math.radians(p['limits.fold_margin_deg']),
             p['closed_formation'])
@@ -167,6 +254,9 @@ class SimulatorNode(ManagedNode):
         self.effort = np.zeros(len(JOINT_NAMES))
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
+        # Whenever the world is not the model, its true state goes out as well.
+        self.true_state_pub = None if self.world is None else self.create_publisher(
+            JointState, TRUE_STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Latched: a recorder or supervisor that joins late still learns how the run ended.
         self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
@@ -196,12 +286,37 @@ class SimulatorNode(ManagedNode):
         self.get_logger().info(
             f'{p["mode"]} run, control period {p["control_period_s"]} s '
             f'({self.dt:.4e} in tau), end {end}, orbit {self.scaling.orbit_period_s:.1f} s, '
-            f'tension unit {self.scaling.tension_unit_n:.4g} N; waiting for '
+            f'tension unit {self.scaling.tension_unit_n:.4g} N; '
+            + ('the world is the model' if self.world is None else
+               f'truth model on: {self._truth_summary()}') + '; waiting for '
             + ('the plan on formation/reference' if self.from_plan else 'tension commands'))
+
+    def _truth_summary(self) -> str:
+        s = self.world.settings
+        parts = [f'{name} {value}' for name, value in (
+            ('tension scale', [float(v) for v in s.tension_scale]),
+            ('bias N', [float(v) for v in s.tension_bias_n]),
+            ('tension noise', s.tension_noise),
+            ('lag s', [float(v) for v in s.tension_lag_s]))
+            if np.any(np.asarray(value) != 0.0)]
+        if not s.noise.is_exact:
+            parts.append('measurement noise (formation/true_state has the truth)')
+        if not s.initial_sigma.is_exact:
+            parts.append('dispersed start')
+        return ', '.join(parts) + f', seed {s.seed}'
+
+    def _measure(self) -> None:
+        """Draw the measurement of the current state (once per state: resends repeat it)."""
+        if self.world is not None and self.world.noisy:
+            x = self.world.measure(self.x)
+            self.measured = (x, self.model.length_state(x))
 
     def _start(self) -> None:
         """Check the initial state and publish it once the listeners are there."""
+        if self.world is not None:
+            self.x = self.world.start(self.x)
         self.lengths = self.model.length_state(self.x)
+        self._measure()
         initial = state_violations(self.model, self.x, self.limits)
         if initial:
             self._halt('initial state inadmissible: ' + '; '.join(initial),
@@ -283,8 +398,16 @@ class SimulatorNode(ManagedNode):
             self.next_clock_wall = now + self.params.value('clock_period_s')
         position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
         self.effort[2:] = self.scaling.to_newtons(self.applied)
-        self.state_pub.publish(
-            self.state_wire.encode(sec, nanosec, position, velocity, self.effort))
+        truth = self.state_wire.encode(sec, nanosec, position, velocity, self.effort)
+        if self.measured is not None:
+            position, velocity = joint_arrays(self.measured[0], self.model, self.scaling,
+                                              self.measured[1])
+            self.state_pub.publish(
+                self.state_wire.encode(sec, nanosec, position, velocity, self.effort))
+        else:
+            self.state_pub.publish(truth)
+        if self.true_state_pub is not None:
+            self.true_state_pub.publish(truth)
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
             self._publish_markers(Time(sec=sec, nanosec=nanosec))
@@ -387,13 +510,18 @@ class SimulatorNode(ManagedNode):
 
     # ------------------------------------------------------------------ integration
     def _advance(self, u: np.ndarray) -> None:
+        stepper = self.integrator if self.world is None else self.world
         try:
-            x_next, lam, dlam = self.integrator.step_observed(self.x, u, self.dt)
+            x_next, lam, dlam = stepper.step_observed(self.x, u, self.dt)
         except RuntimeError as exc:
             self._halt(f'integration failed: {exc}', EndReason.INTEGRATION_FAILED)
             return
         self.x, self.lengths = x_next, (lam, dlam)
-        self.applied = np.asarray(u, dtype=float).copy()
+        if self.world is None:
+            self.applied = np.asarray(u, dtype=float).copy()
+        else:
+            self.applied = self.world.applied.copy()
+            self._measure()
         self.protocol.stepped()
         violations = state_violations(self.model, self.x, self.limits, lam)
         end_ns = self._end_ns()
@@ -507,11 +635,21 @@ class SimulatorNode(ManagedNode):
             'late_command_steps': counts['late_command_steps'],
             'command_timeouts': counts['command_timeouts'],
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
+            'truth_model': 'off' if self.world is None else self._truth_summary(),
             'halt_reason': self.halt_reason,
         })
         self.diagnostics.publish(stamp(sim_s))
 
     def _on_params(self, changed: dict) -> None:
+        if any(name in changed for name in _ACTUATION):
+            p = self.params.values()
+            if self.world is None:  # the model until now: from here on its truth model
+                self.world = SimulatedWorld(truth_settings(p), self.model, self.scaling,
+                                            p['integrator.rel_tol'], p['integrator.abs_tol'])
+                self.integrator = self.world.integrator
+            else:
+                self.world.set_actuation(p['truth.tension_scale'], p['truth.tension_bias_n'],
+                                         p['truth.tension_noise'])
         if 'real_time_factor' in changed and self.free_timer is not None:
             self.free_timer.cancel()
             self.destroy_timer(self.free_timer)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import re
 
 STATE_TOPIC = 'formation/state'
+# The true state, where the simulator's truth model adds noise to formation/state.
+TRUE_STATE_TOPIC = 'formation/true_state'
 TENSION_TOPIC = 'formation/tension_cmd'
 LENGTHS_TOPIC = 'formation/commanded_lengths'
 REFERENCE_TOPIC = 'formation/reference'
