@@ -12,7 +12,7 @@ from tether_formation.bag_file import BagTopic, BagWriter
 from tether_formation.core import FormationModel, JOINT_NAMES, Scaling
 from tether_formation.core.state import joint_arrays
 from tether_formation.core.topics import (
-    in_namespace, normalised_namespace, REFERENCE_TOPIC, STATE_TOPIC,
+    in_namespace, normalised_namespace, REFERENCE_TOPIC, STATE_TOPIC, TRUE_STATE_TOPIC,
 )
 from tether_formation.report.flight_data import bag_namespace, load_flight
 from tether_formation.tools.flight_report import main as report_main
@@ -40,10 +40,17 @@ def _header(seconds_value: float):
     return T['std_msgs/msg/Header'](stamp=_time(seconds_value), frame_id='')
 
 
-def _write_runs(bag: str, offsets: dict[str, float]) -> None:
-    """Write one run per namespace: a plan and a flight off it by ``offset`` in theta_2'."""
+def _write_runs(bag: str, offsets: dict[str, float], noise: float | None = None) -> None:
+    """Write one run per namespace: a plan and a flight off it by ``offset`` in theta_2'.
+
+    With ``noise``, the flight is the truth on formation/true_state, and formation/state
+    is ``noise`` further off (a simulator with measurement noise).
+    """
     topics = []
     for ns in offsets:
+        if noise is not None:
+            topics.append(BagTopic(in_namespace(TRUE_STATE_TOPIC, ns),
+                                   'sensor_msgs/msg/JointState'))
         topics += [BagTopic(in_namespace(STATE_TOPIC, ns), 'sensor_msgs/msg/JointState'),
                    BagTopic(in_namespace(REFERENCE_TOPIC, ns),
                             'trajectory_msgs/msg/JointTrajectory', transient_local=True,
@@ -67,19 +74,25 @@ def _write_runs(bag: str, offsets: dict[str, float]) -> None:
                      STORE.serialize_cdr(plan, 'trajectory_msgs/msg/JointTrajectory'))
         flown = _states(t_flown)
         flown[5] += offset
-        for k, (t, x) in enumerate(zip(t_flown, flown.T)):
-            pos, vel = joint_arrays(x, MODEL, SCALING)
-            msg = T['sensor_msgs/msg/JointState'](
-                header=_header(SCALING.to_seconds(t + PLAN_START)), name=list(JOINT_NAMES),
-                position=pos, velocity=vel, effort=effort)
-            writer.write(in_namespace(STATE_TOPIC, ns), 2 + k,
-                         STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+        streams = [(STATE_TOPIC, flown)]
+        if noise is not None:
+            measured = flown.copy()
+            measured[5] += noise
+            streams = [(TRUE_STATE_TOPIC, flown), (STATE_TOPIC, measured)]
+        for topic, states in streams:
+            for k, (t, x) in enumerate(zip(t_flown, states.T)):
+                pos, vel = joint_arrays(x, MODEL, SCALING)
+                msg = T['sensor_msgs/msg/JointState'](
+                    header=_header(SCALING.to_seconds(t + PLAN_START)),
+                    name=list(JOINT_NAMES), position=pos, velocity=vel, effort=effort)
+                writer.write(in_namespace(topic, ns), 2 + k,
+                             STORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
     writer.close()
 
 
-def _run_dir(tmp_path, offsets: dict[str, float]) -> str:
+def _run_dir(tmp_path, offsets: dict[str, float], noise: float | None = None) -> str:
     run_dir = str(tmp_path / 'run')
-    _write_runs(os.path.join(run_dir, 'bag'), offsets)
+    _write_runs(os.path.join(run_dir, 'bag'), offsets, noise)
     plan = {
         'maneuver': 'reconfigure', 'cost_kind': 'acceleration', 'tau_f': 6.0,
         'orbits': 6.0 / (2 * np.pi), 'cost': 1.0, 'n_intervals': 60, 'total_time_s': 1.0,
@@ -113,6 +126,30 @@ def test_a_namespaced_run_is_reported_from_the_namespace_its_bag_holds(tmp_path,
     assert report_main([run_dir, '--namespace', '/']) == 1
     assert 'no /formation/state recorded (it has formation/state in /sat_a)' in \
         capsys.readouterr().err
+
+
+def test_with_the_truth_recorded_the_errors_are_the_truths(tmp_path):
+    # The truth is 1e-3 off the plan in theta_2', the measured state 5e-3 more.
+    run_dir = _run_dir(tmp_path, {'/sat_a': 1e-3}, noise=5e-3)
+    assert report_main([run_dir]) == 0
+    with open(os.path.join(run_dir, 'summary.json'), encoding='utf-8') as f:
+        summary = json.load(f)
+    assert summary['errors_from'] == 'formation/true_state'
+    assert summary['max_deviation_from_plan']['max'] == pytest.approx(1e-3, rel=1e-6)
+    assert summary['boundary_error']['at_run_end']['spin_rate_2'] == pytest.approx(
+        1e-3, rel=1e-6)
+    with open(os.path.join(run_dir, 'report.md'), encoding='utf-8') as f:
+        assert 'Errors from `formation/true_state`' in f.read()
+    flight = load_flight(os.path.join(run_dir, 'bag'), SCALING)
+    np.testing.assert_allclose(flight.measured.states[5] - flight.flown.states[5], 5e-3,
+                               rtol=1e-6)
+    # Without the truth in the bag: formation/state, and said so.
+    plain = _run_dir(tmp_path / 'plain', {'': 2e-3})
+    assert report_main([plain]) == 0
+    with open(os.path.join(plain, 'summary.json'), encoding='utf-8') as f:
+        summary = json.load(f)
+    assert summary['errors_from'] == 'formation/state'
+    assert summary['max_deviation_from_plan']['max'] == pytest.approx(2e-3, rel=1e-6)
 
 
 def test_a_bag_of_two_runs_needs_the_namespace_and_reads_the_one_named(tmp_path):

@@ -38,9 +38,14 @@ def test_every_plotted_series_reads_the_joint_its_label_names():
     # A tension command: lengths 1000 m more than flown, tensions 1, 2, 3 N.
     command = JointState(name=list(TETHER_NAMES), position=(position[2:] + 1000.0).tolist(),
                          velocity=velocity[2:].tolist(), effort=[1.0, 2.0, 3.0])
-    messages = {'/formation/state': state, '/formation/tension_cmd': command}
+    # The true state of a noisy run: the same joints, other values.
+    truth = JointState(name=list(JOINT_NAMES), position=(position + 0.5).tolist(),
+                       velocity=(velocity - 0.25).tolist(), effort=state.effort)
+    messages = {'/formation/state': state, '/formation/tension_cmd': command,
+                '/formation/true_state': truth}
     series = _series(layout())
-    assert len(series) == 11
+    # Lengths flown, commanded, true; spin rates flown, true; tensions commanded, applied.
+    assert len(series) == 3 * 3 + 2 * 2 + 2 * 3
     for s in series:
         match = PATH.match(s['value'])
         assert match, s['value']

@@ -23,6 +23,8 @@ from tether_formation.core import (
 )
 from tether_formation.core.simulated_world import INITIAL_STREAM, truth_rng
 from tether_formation.core.topics import TRUE_STATE_TOPIC
+from tether_formation.json_file import read_json
+from tether_formation.recorder_node import RecorderNode
 from tether_formation.simulator_node import SimulatorNode
 from tether_formation.tension_controller_node import TensionControllerNode
 
@@ -57,8 +59,10 @@ class _Capture:
 
     def __init__(self) -> None:
         self.sent: list[JointState] = []
+        self.raw: list[bytes] = []
 
     def publish(self, data) -> None:
+        self.raw.append(data)
         self.sent.append(deserialize_message(data, JointState))
 
     def get_subscription_count(self) -> int:
@@ -288,3 +292,32 @@ def test_the_truth_names_are_in_the_joint_order(tmp_path):
         assert list(truth.sent[-1].name) == list(JOINT_NAMES)
     finally:
         node.destroy_node()
+
+
+def test_the_recorder_summarises_the_truth_and_keeps_the_measured_state_aside(tmp_path):
+    node = _simulator(tmp_path, truth={'noise': {'length_m': 50.0, 'angle_deg': 0.1}})
+    try:
+        state, truth = _captured(node)
+        _fly_open_loop(node, 4)
+        x_true = node.x.copy()
+    finally:
+        node.destroy_node()
+    override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
+        'output_dir': str(tmp_path / 'record'), 'bag': {'enabled': False}}})
+    recorder = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
+    try:
+        for noisy, true in zip(state.raw, truth.raw):
+            recorder._on_state_data(noisy)
+            recorder._on_true_state_data(true)
+        summary = read_json(recorder.write_summary())
+    finally:
+        recorder.destroy_node()
+    assert summary['errors_from'] == 'formation/true_state'
+    assert summary['true_states_recorded'] == 4
+    final, measured = summary['final_state'], summary['measured']['final_state']
+    model = FormationModel([1.0, 1.0, 1.0])
+    lam, _ = model.length_state(x_true)
+    np.testing.assert_allclose(final['lengths'], lam, rtol=1e-12)
+    assert final['theta_1_rad'] == pytest.approx(x_true[0], abs=1e-15)
+    # The measured lengths are off by the noise: 50 m is 5e-3 L.
+    assert 0.0 < abs(measured['lengths'][0] - lam[0]) < 5 * 5e-3

@@ -1,7 +1,10 @@
 """``recorder``: records a run into a rosbag2 bag and writes its summary when it stops.
 
 Records the formation topics, /clock and /diagnostics into ``<output_dir>/bag`` (MCAP
-storage, the bytes as DDS delivered them). It also matches each formation/tension_cmd
+storage, the bytes as DDS delivered them). When the simulator publishes
+formation/true_state (its truth model is on), the summary's final state, length errors and
+ranges are those of the true state, the measured ones go under ``measured``, and
+``errors_from`` names the source. It also matches each formation/tension_cmd
 with the state it answers and, on shutdown (Ctrl-C, SIGTERM or the end of the
 simulator's run), closes the bag and writes ``<output_dir>/summary.json``.
 
@@ -37,7 +40,7 @@ from .ros_common import (
     check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
     LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
     REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC,
-    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -77,6 +80,7 @@ _OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 # topic, message class, subscription QoS, offered QoS stored in the bag
 _RECORDED = (
     (STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (TRUE_STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
     (TENSION_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
     (LENGTHS_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
@@ -86,6 +90,9 @@ _RECORDED = (
     (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
     (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),
 )
+
+# What the summary takes from the true state when the simulator publishes it.
+_TRUTH_KEYS = ('final_state', 'max_length_error', 'lengths', 'spin_rates', 'tensions')
 
 
 def _level(level) -> int:
@@ -117,6 +124,7 @@ class RecorderNode(ManagedNode):
         p = self.params.values()
         self.scaling = scaling_from(p)
         self.record = RunRecord()
+        self.truth = RunRecord()  # formation/true_state, when the simulator sends it
         self.run_state = 'unknown'
         self.end_reason = EndReason.NONE
         self.steps: int | None = None
@@ -138,6 +146,7 @@ class RecorderNode(ManagedNode):
         self.state_wire = JointStateWire(JOINT_NAMES)
         self.command_wire = JointStateWire(TETHER_NAMES)
         handlers = {TENSION_TOPIC: self._on_command_data,
+                    TRUE_STATE_TOPIC: self._on_true_state_data,
                     DIAGNOSTICS_TOPIC: self._typed(DiagnosticArray, self._on_diagnostics),
                     RUN_STATUS_TOPIC: self._typed(Float64MultiArray, self._on_run_status)}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
@@ -200,10 +209,14 @@ class RecorderNode(ManagedNode):
                 handler(data)
         return on_message
 
-    def _on_state_data(self, data: bytes) -> None:
+    def _on_true_state_data(self, data: bytes) -> None:
+        self._on_state_data(data, self.truth)
+
+    def _on_state_data(self, data: bytes, record: RunRecord | None = None) -> None:
+        record = self.record if record is None else record
         fields = self.state_wire.decode(data)
         if fields is None:
-            self._on_state(deserialize_message(data, JointState))
+            self._on_state(deserialize_message(data, JointState), record)
             return
         sec, nanosec, position, velocity, effort = fields
         try:
@@ -212,12 +225,13 @@ class RecorderNode(ManagedNode):
             self.diagnostics.error(f'ignored state: {exc}', kind='state')
             return
         s = self.scaling
-        self.record.add_state(
+        record.add_state(
             sec * 1_000_000_000 + nanosec, state_from_joint_arrays(position, velocity, s),
             s.to_lambda(position[2:5]), s.to_lambda_rate(velocity[2:5]),
             s.to_u(effort[2:5]), time.monotonic())
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, msg: JointState, record: RunRecord | None = None) -> None:
+        record = self.record if record is None else record
         try:
             x, position, velocity = measured_state(msg, self.scaling)
         except StateMessageError as exc:
@@ -227,7 +241,7 @@ class RecorderNode(ManagedNode):
         if len(msg.effort) == len(msg.name):
             effort = dict(zip(msg.name, msg.effort))
             tensions = self.scaling.to_u(np.array([effort.get(n, 0.0) for n in TETHER_NAMES]))
-        self.record.add_state(
+        record.add_state(
             stamp_ns(msg.header.stamp), x, self.scaling.to_lambda(position[2:5]),
             self.scaling.to_lambda_rate(velocity[2:5]), tensions, time.monotonic())
 
@@ -237,7 +251,9 @@ class RecorderNode(ManagedNode):
             self._on_command(deserialize_message(data, JointState))
             return
         sec, nanosec, position, _, _ = fields
-        self.record.add_command(sec * 1_000_000_000 + nanosec, self.scaling.to_lambda(position))
+        lam_c = self.scaling.to_lambda(position)
+        self.record.add_command(sec * 1_000_000_000 + nanosec, lam_c)
+        self.truth.add_command(sec * 1_000_000_000 + nanosec, lam_c)
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -249,6 +265,7 @@ class RecorderNode(ManagedNode):
         lam_c = np.empty(3)
         lam_c[order] = self.scaling.to_lambda(np.asarray(msg.position, dtype=float))
         self.record.add_command(stamp_ns(msg.header.stamp), lam_c)
+        self.truth.add_command(stamp_ns(msg.header.stamp), lam_c)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         name = self.params.value('simulator_name')
@@ -299,8 +316,8 @@ class RecorderNode(ManagedNode):
         # bounded wait for them.
         if self.stop_deadline is None:
             return
-        have_final = (self.record.last_stamp is not None
-                      and self.record.last_stamp >= self.final_stamp_ns)
+        have_final = all(r.last_stamp is not None and r.last_stamp >= self.final_stamp_ns
+                         for r in (self.record, self.truth) if r is self.record or r.states)
         if (have_final and not self.awaited_reports) or time.monotonic() > self.stop_deadline:
             if not have_final:
                 self.diagnostics.error("the simulator's final state never arrived")
@@ -323,6 +340,15 @@ class RecorderNode(ManagedNode):
         os.makedirs(out_dir, exist_ok=True)
         summary = self.record.summary()
         summary['states_recorded'] = summary.pop('states')
+        if self.truth.states:
+            # The errors of the run are those of the truth; the noisy state is kept aside.
+            truth = self.truth.summary()
+            summary['measured'] = {k: summary[k] for k in _TRUTH_KEYS if k in summary}
+            summary.update({k: truth[k] for k in _TRUTH_KEYS if k in truth})
+            summary['true_states_recorded'] = truth['states']
+            summary['errors_from'] = TRUE_STATE_TOPIC
+        else:
+            summary['errors_from'] = STATE_TOPIC
         if self.steps is not None and self.end_reason != EndReason.NONE:
             summary['steps'] = self.steps  # exact, from the run's end on run_status
         elif 'steps' in self.sim_values:  # an interrupted run: the latest report's count

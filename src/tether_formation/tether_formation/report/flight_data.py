@@ -10,7 +10,9 @@ from ..bag_file import bag_counts, read_bag
 from ..core import JOINT_NAMES, Scaling, state_from_joint_arrays
 from ..core.stamps import seconds
 from ..core.state import joint_order
-from ..core.topics import in_namespace, namespaces_of, REFERENCE_TOPIC, STATE_TOPIC
+from ..core.topics import (
+    in_namespace, namespaces_of, REFERENCE_TOPIC, STATE_TOPIC, TRUE_STATE_TOPIC,
+)
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,9 @@ class Flight:
 
     ``plan`` and ``plan_start`` (tau of its first point on the flown clock) are the last
     plan; ``plans`` holds every plan with its start, in the order received (a replanned
-    flight has one per replan).
+    flight has one per replan). ``flown`` is the true state: formation/true_state when
+    the bag holds it (a simulator with its truth model on), formation/state otherwise;
+    ``errors_from`` names which, and ``measured`` holds formation/state in the first case.
     """
 
     flown: Trajectory
@@ -51,6 +55,8 @@ class Flight:
     plan_start: float | None
     plans_received: int
     plans: tuple[tuple[float, Trajectory], ...] = ()
+    errors_from: str = STATE_TOPIC
+    measured: Trajectory | None = None
 
 
 def _trajectory(times, positions, velocities, efforts, scaling: Scaling) -> Trajectory:
@@ -102,16 +108,18 @@ def load_flight(bag_path: str, scaling: Scaling, namespace: str | None = None) -
     if namespace is None:
         namespace = bag_namespace(bag_path)
     state_topic = in_namespace(STATE_TOPIC, namespace)
+    true_topic = in_namespace(TRUE_STATE_TOPIC, namespace)
     reference_topic = in_namespace(REFERENCE_TOPIC, namespace)
-    t, pos, vel, eff = [], [], [], []
-    last_stamp = None
+    series: dict[str, tuple[list, list, list, list]] = {
+        state_topic: ([], [], [], []), true_topic: ([], [], [], [])}
     plans = []
-    for topic, _, msg in read_bag(bag_path, [state_topic, reference_topic]):
+    for topic, _, msg in read_bag(bag_path, [state_topic, true_topic, reference_topic]):
         if topic == reference_topic:
             plans.append(msg)
             continue
+        t, pos, vel, eff = series[topic]
         stamp = seconds(msg.header.stamp)
-        if last_stamp is not None and stamp <= last_stamp:
+        if t and stamp <= t[-1]:
             continue  # a resent state
         order = joint_order(msg.name, JOINT_NAMES, others=True, what='state')
         t.append(stamp)
@@ -119,15 +127,21 @@ def load_flight(bag_path: str, scaling: Scaling, namespace: str | None = None) -
         vel.append(np.asarray(msg.velocity)[order])
         effort = np.asarray(msg.effort)
         eff.append(effort[order] if effort.size == len(msg.name) else np.zeros(5))
-        last_stamp = stamp
-    if not t:
+    if not series[state_topic][0]:
         found = namespaces_of(tuple(bag_counts(bag_path)), STATE_TOPIC)
         raise ValueError(f'{bag_path}: no {state_topic} recorded' + (
             f' (it has {STATE_TOPIC} in {", ".join(ns or "/" for ns in found)})'
             if found else ''))
-    flown = _trajectory(scaling.to_tau(np.asarray(t)), pos, vel, eff, scaling)
+    read_series = {
+        topic: _trajectory(scaling.to_tau(np.asarray(t)), pos, vel, eff, scaling)
+        for topic, (t, pos, vel, eff) in series.items() if t}
+    # With the simulator's truth model on, the errors are the truth's.
+    truth = true_topic in read_series
+    flown = read_series[true_topic if truth else state_topic]
+    errors_from = TRUE_STATE_TOPIC if truth else STATE_TOPIC
+    measured = read_series[state_topic] if truth else None
     if not plans:
-        return Flight(flown, None, None, 0)
+        return Flight(flown, None, None, 0, errors_from=errors_from, measured=measured)
     read = []
     for ref in plans:
         order = joint_order(ref.joint_names, JOINT_NAMES, others=True, what='reference')
@@ -139,4 +153,5 @@ def load_flight(bag_path: str, scaling: Scaling, namespace: str | None = None) -
         # A plan stamped zero starts at the first state its controller answered: the first.
         start = seconds(ref.header.stamp)
         read.append((scaling.to_tau(start) if start > 0.0 else float(flown.times[0]), plan))
-    return Flight(flown, read[-1][1], read[-1][0], len(plans), tuple(read))
+    return Flight(flown, read[-1][1], read[-1][0], len(plans), tuple(read), errors_from,
+                  measured)

@@ -71,8 +71,9 @@ def analyse(flight: Flight, end: Boundary, scaling: Scaling) -> dict[str, Any]:
     dict
         ``max_deviation_from_plan`` (nondimensional state: rad, rev/orbit, L, w L; the
         largest component and all eight), ``boundary_error`` (against each fixed end
-        condition, at the end of the plan and at the end of the run), and ``flown``
-        ranges in nondimensional and SI units.
+        condition, at the end of the plan and at the end of the run), ``flown`` ranges
+        in nondimensional and SI units, all of the true state, and ``errors_from``: the
+        topic they come from (formation/true_state when the bag holds it).
     """
     if flight.plan is None:
         raise ValueError('the bag holds no plan on formation/reference')
@@ -85,6 +86,7 @@ def analyse(flight: Flight, end: Boundary, scaling: Scaling) -> dict[str, Any]:
     peak_rate = np.max(np.abs(flown.length_rates), axis=1)
     peak_tension = steps.max(axis=1) if steps.size else np.zeros(3)
     return {
+        'errors_from': flight.errors_from,
         'max_deviation_from_plan': {
             'max': float(deviation.max()), 'components': deviation.tolist(),
             'names': list(STATE_LABELS),
@@ -174,6 +176,9 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         '',
         '## Plan against flight',
         '',
+        f"- Errors from `{analysis.get('errors_from', 'formation/state')}`"
+        + (' (the true state: the simulator added measurement noise to formation/state).'
+           if analysis.get('errors_from', '').endswith('true_state') else '.'),
         f"- Largest deviation of the flown state from the plan: {dev['max']:.2e} "
         f"(in {dev['worst']}; nondimensional rad, rev/orbit, L, w L). The planner's own "
         f"validation flight predicted {plan['validation']['max_state_error']:.2e}.",

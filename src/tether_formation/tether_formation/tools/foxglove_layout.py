@@ -15,7 +15,9 @@ import json
 from typing import Any
 
 from ..core.state import JOINT_NAMES, TETHER_NAMES
-from ..core.topics import in_namespace, MARKERS_TOPIC, STATE_TOPIC, TENSION_TOPIC
+from ..core.topics import (
+    in_namespace, MARKERS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
+)
 from ..ros_common import ORBITAL_FRAME
 
 # One colour per tether and per spin rate, the same in every plot.
@@ -42,15 +44,25 @@ def _plot(title: str, unit: str, paths: list[dict[str, Any]]) -> dict[str, Any]:
 def layout(namespace: str = '') -> dict[str, Any]:
     """Return the layout for a run in ``namespace`` ('' for the root namespace)."""
     state = in_namespace(STATE_TOPIC, namespace)
+    truth = in_namespace(TRUE_STATE_TOPIC, namespace)
     command = in_namespace(TENSION_TOPIC, namespace)
+    # "flown" is what the controller sees; "true" (thin) is there only when the
+    # simulator's truth model is on (formation/true_state), and differs with noise on.
     lengths = [_series(state, 'position', t, f'{t} flown', c)
                for t, c in zip(TETHER_NAMES, _COLOURS)]
     lengths += [_series(command, 'position', t, f'{t} commanded', c, dashed=True)
                 for t, c in zip(TETHER_NAMES, _COLOURS)]
+    lengths += [_series(truth, 'position', t, f'{t} true', c, dashed=True)
+                for t, c in zip(TETHER_NAMES, _COLOURS)]
     spins = [_series(state, 'velocity', j, f"{j}' flown", c)
              for j, c in zip(JOINT_NAMES[:2], _COLOURS)]
+    spins += [_series(truth, 'velocity', j, f"{j}' true", c, dashed=True)
+              for j, c in zip(JOINT_NAMES[:2], _COLOURS)]
     tensions = [_series(command, 'effort', t, f'{t} commanded', c)
                 for t, c in zip(TETHER_NAMES, _COLOURS)]
+    # Applied over the last period: the command through the truth model (lag, errors).
+    tensions += [_series(state, 'effort', t, f'{t} applied', c, dashed=True)
+                 for t, c in zip(TETHER_NAMES, _COLOURS)]
     panels = {
         '3D!formation': {
             'followTf': ORBITAL_FRAME, 'followMode': 'follow-pose',
