@@ -42,7 +42,7 @@ def ros():
 def _state_of(node) -> object:
     """Return what the node must keep through a refused change (beyond its parameters)."""
     if isinstance(node, SimulatorNode):
-        return node.x.copy(), node.run_state, node.step_index
+        return node.x.copy(), node.run_state, node.step_index, node.world is None
     if isinstance(node, TensionControllerNode):
         return (node.law.k1.copy(), node.law.k2.copy(), node.law.u_min, node.law.u_max,
                 node.profile)
@@ -86,6 +86,20 @@ RUNTIME_CASES = [
     ('simulator', 'mode', 'free_running', 'mode: read-only'),
     ('simulator', 'initial.lengths', [0.5, 0.5], 'initial.lengths: read-only'),
     ('simulator', 'lockstep_resend_s', 0.1, 'lockstep_resend_s: read-only'),
+    ('simulator', 'truth.tension_scale', [0.1, NAN, 0.0],
+     'truth.tension_scale: nan is not a finite number'),
+    ('simulator', 'truth.tension_scale', [0.1, 0.0], 'truth.tension_scale: expected 3 values'),
+    ('simulator', 'truth.tension_scale', [0.1, -2.0, 0.0],
+     'truth.tension_scale: -2.0 is below the minimum -1.0'),
+    ('simulator', 'truth.tension_bias_n', [INF, 0.0, 0.0],
+     'truth.tension_bias_n: inf is not a finite number'),
+    ('simulator', 'truth.tension_noise', -0.1, 'truth.tension_noise: -0.1 is below the minimum'),
+    ('simulator', 'truth.tension_noise', 1, 'truth.tension_noise: expected a double'),
+    ('simulator', 'truth.tension_lag_s', [1.0, 1.0, 1.0], 'truth.tension_lag_s: read-only'),
+    ('simulator', 'truth.seed', 3, 'truth.seed: read-only'),
+    ('simulator', 'truth.noise.angle_deg', 0.1, 'truth.noise.angle_deg: read-only'),
+    ('simulator', 'truth.initial_sigma.length_m', 1.0,
+     'truth.initial_sigma.length_m: read-only'),
     ('controller', 'k1', -1.0, 'k1: -1.0 is below the minimum'),
     ('controller', 'k2', 2e6, 'k2: 2000000.0 is above the maximum'),
     ('controller', 'k1', [1.0], 'k1: expected a double, got a double array'),
@@ -171,6 +185,18 @@ STARTUP_CASES = [
     (SimulatorNode, STATION_KEEPING, {'masses_kg': [100.0, 0.0, 100.0]}, 'masses_kg'),
     (SimulatorNode, STATION_KEEPING, {'limits': {'min_length': 2.0}},
      'limits.min_length: Invalid parameter value (2.0)'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'tension_lag_s': [1.0, -1.0, 0.0]}},
+     'truth.tension_lag_s: -1.0 is below the minimum 0.0'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'tension_lag_s': [1.0]}},
+     'truth.tension_lag_s: expected 3 values'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'seed': -1}},
+     'truth.seed: Invalid parameter value (-1)'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'noise': {'length_m': -1.0}}},
+     'truth.noise.length_m: Invalid parameter value (-1.0)'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'initial_sigma': {'angle_deg': NAN}}},
+     'truth.initial_sigma.angle_deg'),
+    (SimulatorNode, STATION_KEEPING, {'truth': {'tension_noise': 1}},
+     'truth.tension_noise: expected a double (write 1.0, not 1)'),
     (RecorderNode, STATION_KEEPING, {'bag': {'path': CONFIG_DIR}}, 'bag.path: cannot record'),
     (FaultRelayNode, STATION_KEEPING, {'message_type': 'nowhere_msgs/msg/Thing'},
      'message_type: not an importable message type'),
