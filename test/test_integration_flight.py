@@ -135,3 +135,42 @@ def test_follows_a_published_trajectory(tmp_path):
         assert np.max(np.abs(lengths[t] - commands[t] / L)) < lag_bound, t
     # After the trajectory the final lengths are held.
     np.testing.assert_allclose(lengths[1800], 1.0 + growth, atol=1e-4)
+
+
+def _truth_run(tmp_path, name: str, seed: int) -> dict:
+    out = tmp_path / name
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    run = subprocess.run(
+        [os.path.join(ROOT, 'scripts', 'run_maneuver.sh'), STATION_KEEPING, '--out', str(out),
+         '--timeout', '300', 'simulator:end_time_s:=1500.0',
+         'simulator:truth.noise.length_m:=2.0', 'simulator:truth.noise.angle_deg:=0.01',
+         'simulator:truth.tension_lag_s:=[5.0,5.0,5.0]',
+         'simulator:truth.tension_scale:=[0.02,-0.02,0.0]',
+         f'simulator:truth.seed:={seed}'],
+        env=env, capture_output=True, text=True, timeout=400)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return json.loads((out / 'summary.json').read_text())
+
+
+def test_a_noisy_lagged_world_is_flown_recorded_from_its_truth_and_repeated_by_its_seed(
+        tmp_path):
+    """The truth model over DDS: both state topics recorded, the summary from the truth.
+
+    Eq. 22 holds the lengths against a 5 s tension lag, 2 % scale errors and 2 m of
+    length noise (2e-4 L): the true lengths stay within 2e-3 L of 1. The same seed gives
+    the same final state bit for bit (lockstep, seeded noise); another seed does not.
+    """
+    first = _truth_run(tmp_path, 'a', 3)
+    assert first['errors_from'] == 'formation/true_state'
+    assert first['steps'] == 1500
+    assert first['true_states_recorded'] == first['states_recorded'] == 1501
+    assert first['bag']['messages']['/formation/true_state'] == 1501
+    for bound in ('min', 'max'):
+        np.testing.assert_allclose(first['lengths'][bound], 1.0, atol=2e-3)
+    true_lengths = np.array(first['final_state']['lengths'])
+    measured = np.array(first['measured']['final_state']['lengths'])
+    assert 0.0 < np.max(np.abs(measured - true_lengths)) < 5 * 2e-4 * math.sqrt(2.0)
+    again = _truth_run(tmp_path, 'b', 3)
+    assert again['final_state'] == first['final_state']
+    other = _truth_run(tmp_path, 'c', 4)
+    assert other['final_state'] != first['final_state']
