@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import CompiledFunction
-from .model import FormationModel, INPUT_SIZE, STATE_SIZE
+from .model import FormationModel, ORBIT_STATE_SIZE, OrbitModel, STATE_SIZE
 
 # Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45). The nodes c_i are not
 # needed: with the tensions held the dynamics do not depend on time.
@@ -23,14 +23,52 @@ _B5 = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
 _B4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
 
 
+def dopri54_step(dynamics: ca.Function, observe: ca.Function, rel_tol: float, abs_tol: float,
+                 name: str = 'dopri54_step') -> CompiledFunction:
+    """Compile one Dormand-Prince 5(4) step of ``x' = f(x, u)`` (any size), ``u`` held.
+
+    Parameters
+    ----------
+    dynamics : casadi.Function
+        ``(x[n], u[m]) -> xdot[n]``, autonomous.
+    observe : casadi.Function
+        ``x[n] -> (outputs...)``, evaluated at the end of the step (two outputs for the
+        loop of :class:`HeldTensionIntegrator`: the lengths and their rates).
+    rel_tol, abs_tol : float
+        Of the scaled error estimate.
+    name : str
+        Of the compiled function (and of its cached library).
+
+    Returns
+    -------
+    CompiledFunction
+        ``(x, u, h) -> (x after h, scaled error estimate, outputs...)``.
+    """
+    n = dynamics.size1_in(0)
+    x = ca.SX.sym('x', n)
+    u = ca.SX.sym('u', dynamics.size1_in(1))
+    h = ca.SX.sym('h')
+    k = []
+    for i in range(7):
+        xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0), ca.SX.zeros(n))
+        k.append(dynamics(xi, u))
+    x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(n))
+    x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(n))
+    scale = abs_tol + rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
+    err = ca.mmax(ca.fabs(x5 - x4) / scale)
+    return CompiledFunction(ca.Function(name, [x, u, h], [x5, err, *observe(x5)]))
+
+
 class HeldTensionIntegrator:
     """Adaptive Dormand-Prince 5(4) propagation with tensions held (zero-order hold).
 
-    One compiled function (generated C, see :mod:`.compiled`) evaluates a whole Runge-Kutta
-    step, its embedded error estimate and the tether lengths of the result, so that a
-    control period usually costs a single call. The step is accepted when the scaled error
-    ``max |e_i| / (abs_tol + rel_tol |x_i|)`` is at most one; otherwise the period is
-    split and the step size adapted as usual.
+    One compiled function (generated C, see :mod:`.compiled`, built by
+    :func:`dopri54_step`) evaluates a whole Runge-Kutta step, its embedded error estimate
+    and the tether lengths of the result, so that a control period usually costs a single
+    call. The step is accepted when the scaled error ``max |e_i| / (abs_tol + rel_tol
+    |x_i|)`` is at most one; otherwise the period is split and the step size adapted as
+    usual. The loop works on a state of any size (``_rk`` decides: subclasses augment the
+    state) whose first eight components are the formation's.
 
     Parameters
     ----------
@@ -47,21 +85,7 @@ class HeldTensionIntegrator:
                 f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
         self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
         self.model = model
-        x = ca.SX.sym('x', STATE_SIZE)
-        u = ca.SX.sym('u', INPUT_SIZE)
-        h = ca.SX.sym('h')
-        k = []
-        for i in range(7):
-            xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0),
-                             ca.SX.zeros(STATE_SIZE))
-            k.append(model.dynamics(xi, u))
-        x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
-        x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
-        scale = self.abs_tol + self.rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
-        err = ca.mmax(ca.fabs(x5 - x4) / scale)
-        lam, dlam = model.lengths(x5)
-        self._rk = CompiledFunction(
-            ca.Function('dopri54_step', [x, u, h], [x5, err, lam, dlam]))
+        self._rk = dopri54_step(model.dynamics, model.lengths, self.rel_tol, self.abs_tol)
         self.steps_taken = 0
         self.steps_rejected = 0
 
@@ -105,7 +129,7 @@ class HeldTensionIntegrator:
         else:
             raise RuntimeError('too many integration steps in one control period')
         if lam is None:
-            lam_np, dlam_np = self.model.length_state(xc)
+            lam_np, dlam_np = self.model.length_state(xc[:STATE_SIZE])
             return xc, lam_np, dlam_np
         if not np.all(np.isfinite(xc)):
             raise RuntimeError('integration produced a non-finite state')
@@ -114,3 +138,79 @@ class HeldTensionIntegrator:
     def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Propagate ``x`` over ``dt`` (nondimensional) with tensions ``u`` held."""
         return self.step_observed(x, u, dt)[0]
+
+
+class OrbitIntegrator(HeldTensionIntegrator):
+    """Propagation on an eccentric orbit, with the eight-state API of the circular one.
+
+    The step of :attr:`OrbitModel.dynamics` (the formation's state and the true anomaly)
+    in the loop of :class:`HeldTensionIntegrator`. The true anomaly is kept here and
+    advanced by every step, so callers pass and receive the eight formation components;
+    steps must therefore follow each other in time (a world, not a planner's what-if).
+
+    Parameters
+    ----------
+    orbit : OrbitModel
+        Source of the dynamics.
+    rel_tol, abs_tol : float
+        Local error tolerances.
+    true_anomaly : float
+        Of the centre of mass at the first state, rad.
+
+    Attributes
+    ----------
+    true_anomaly : float
+        Of the centre of mass at the latest state, rad (not wrapped).
+    """
+
+    def __init__(self, orbit: OrbitModel, rel_tol: float = 1e-10, abs_tol: float = 1e-12,
+                 true_anomaly: float = 0.0) -> None:
+        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
+            raise ValueError(
+                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
+        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
+        self.orbit = orbit
+        self.model = orbit.formation
+        z = ca.SX.sym('z', ORBIT_STATE_SIZE)
+        lengths = ca.Function('orbit_lengths', [z], self.model.lengths(z[:STATE_SIZE]))
+        self._rk = dopri54_step(orbit.dynamics, lengths, self.rel_tol, self.abs_tol,
+                                'dopri54_orbit_step')
+        self.steps_taken = 0
+        self.steps_rejected = 0
+        self.true_anomaly = float(true_anomaly)
+        self._z = np.zeros(ORBIT_STATE_SIZE)
+
+    def step_observed(self, x: np.ndarray, u: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Propagate ``x`` (8) over ``dt`` from the current true anomaly, tensions held.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            The state after ``dt`` (8), the three tether lengths and their rates there.
+
+        Raises
+        ------
+        RuntimeError
+            If the state becomes non-finite or the step size collapses (the true anomaly
+            is then left as it was).
+        """
+        self._z[:STATE_SIZE] = x
+        self._z[STATE_SIZE] = self.true_anomaly
+        z_end, lam, dlam = super().step_observed(self._z, u, dt)
+        self.true_anomaly = float(z_end[STATE_SIZE])
+        return z_end[:STATE_SIZE].copy(), lam, dlam
+
+
+def world_integrator(model: FormationModel, eccentricity: float = 0.0,
+                     true_anomaly: float = 0.0, rel_tol: float = 1e-10,
+                     abs_tol: float = 1e-12) -> HeldTensionIntegrator:
+    """Return the integrator of a simulated world on an orbit of ``eccentricity``.
+
+    A circular orbit (``eccentricity == 0``) gets the :class:`HeldTensionIntegrator` of
+    ``model`` itself, whatever ``true_anomaly``: the circular world is exactly the model's.
+    Otherwise an :class:`OrbitIntegrator` starting at ``true_anomaly`` (rad).
+    """
+    if eccentricity == 0.0:
+        return HeldTensionIntegrator(model, rel_tol, abs_tol)
+    return OrbitIntegrator(OrbitModel(model, eccentricity), rel_tol, abs_tol, true_anomaly)
