@@ -138,3 +138,20 @@ def test_campaign_writes_rows_summary_figures_and_report(case, tmp_path):
         assert os.path.getsize(os.path.join(out, name)) > 0
     with open(os.path.join(out, 'report.md'), encoding='utf-8') as f:
         assert '| lqr | 3 |' in f.read()
+
+
+def test_an_eccentric_orbit_is_a_fixed_parameter_of_the_campaigns_world(case):
+    spec, planner = split_overrides(['eccentricity:=0.01', 'spin_rate:=5.0',
+                                     'start_true_anomaly_deg:=90'])
+    assert spec == DispersionSpec(eccentricity=0.01, start_true_anomaly_deg=90.0)
+    assert planner == ['spin_rate:=5.0']
+    with pytest.raises(ValueError, match='eccentricity: 1.0 is not an ellipse'):
+        DispersionSpec(eccentricity=1.0)
+    # The plan assumes a circular orbit. On the ellipse the orbital frame turns at
+    # 1 + 2 e cos(nu) + O(e^2): a spin held inertially reads up to 2 e rev/orbit off, a
+    # fraction e of the 2 rev/orbit target (measured 1.16 e, a miss of the 1 % criterion).
+    circular = fly_sample(replace(case, spec=DispersionSpec()), 0, 'lqr').row
+    eccentric = fly_sample(replace(case, spec=spec), 0, 'lqr').row
+    assert circular['spin_rate_error'] < 1e-3
+    assert 0.3 * 0.01 < eccentric['spin_rate_error'] < 2.0 * 0.01
+    assert eccentric['max_deviation_from_plan'] > 5.0 * circular['max_deviation_from_plan']

@@ -16,7 +16,9 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
+from tether_formation.core import (
+    FormationModel, JOINT_NAMES, Scaling, state_from_boundary, TensionLaw,
+)
 from tether_formation.core.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
 )
@@ -495,3 +497,51 @@ def test_step_profile_accounts_for_the_in_process_step():
     times = result['per_step_us']
     assert set(STAGES) <= set(times) and all(times[k] >= 0.0 for k in STAGES)
     assert sum(times[k] for k in STAGES) <= times['in_process_total']
+
+
+def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
+    """Return the true anomaly after ``tau`` (1 / mean motion), by Kepler's equation."""
+    ecc = 2.0 * math.atan(math.sqrt((1.0 - e) / (1.0 + e)) * math.tan(nu0 / 2.0))
+    mean = ecc - e * math.sin(ecc) + tau
+    for _ in range(50):
+        ecc -= (ecc - e * math.sin(ecc) - mean) / (1.0 - e * math.cos(ecc))
+    return 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(ecc / 2.0),
+                            math.sqrt(1.0 - e) * math.cos(ecc / 2.0))
+
+
+def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_path):
+    """The anomaly integrated with the state is Kepler's at the published time (to 1e-5 deg).
+
+    The diagnostics print 9 digits; the integrator runs at its default tolerances.
+    """
+    from tether_formation.core.integrator import HeldTensionIntegrator, OrbitIntegrator
+    runs = {}
+    for e in (0.0, 0.2):
+        node = _simulator(tmp_path, control_period_s=10.0, start_time_s=100.0,
+                          orbit={'eccentricity': e, 'start_true_anomaly_deg': 150.0})
+        law = TensionLaw(node.model)
+        lam_c = node.model.length_state(node.x)[0]
+        try:
+            assert type(node.integrator) is (HeldTensionIntegrator if e == 0.0
+                                             else OrbitIntegrator)
+            published = []
+            node.diagnostics.publisher.publish = published.append
+            for k in range(120):  # 1200 s, about a fifth of an orbit
+                # Each state answered by Eq. 22 holding the start's lengths.
+                u = law.evaluate(node.x, lam_c).tensions
+                msg = JointState(name=['tether_1', 'tether_2', 'tether_3'],
+                                 effort=node.scaling.to_newtons(u).tolist())
+                msg.header.stamp = stamp(100.0 + 10.0 * k)
+                node._on_command(msg)
+            assert node.run_state == RunState.RUNNING and node.step_index == 120, \
+                node.halt_reason
+            node._on_diagnostics()
+            values = {kv.key: kv.value for kv in published[-1].status[0].values}
+            tau = node.scaling.to_tau(float(values['sim_time_s']) - 100.0)
+            runs[e] = node.x.copy()
+        finally:
+            node.destroy_node()
+        expected = math.degrees(_kepler_true_anomaly(e, math.radians(150.0), tau)) % 360.0
+        assert abs(float(values['true_anomaly_deg']) - expected) < 1e-5
+    # The eccentric world is another world: the same law flies it elsewhere.
+    assert np.max(np.abs(runs[0.0] - runs[0.2])) > 1e-3

@@ -30,9 +30,10 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
-    HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
-    state_violations, tension_violations,
+    joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary, state_violations,
+    tension_violations,
 )
+from .core.integrator import OrbitIntegrator, world_integrator
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
 from .joint_state_wire import JointStateWire
 from .ros_common import (
@@ -86,6 +87,14 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               read_only=True, low=1e-14, high=1e-3),
     ParamSpec('integrator.abs_tol', 1e-12, 'Dormand-Prince 5(4) absolute error tolerance', '',
               read_only=True, low=1e-16, high=1e-3),
+    # The simulated world's orbit (the planner and the controller assume a circular one).
+    ParamSpec('orbit.eccentricity', 0.0,
+              'Eccentricity of the orbit of the centre of mass in the simulated world; '
+              'altitude_km then sets the semi-major axis and time is scaled by the mean '
+              'motion. 0: the circular model exactly', '', read_only=True, low=0.0, high=0.9),
+    ParamSpec('orbit.start_true_anomaly_deg', 0.0,
+              'True anomaly of the centre of mass at the first state (0: perigee)', 'deg',
+              read_only=True, low=-360.0, high=360.0),
     ParamSpec('limits.min_length', 1e-3,
               'Shortest admissible tether length; shorter stops the run', 'L',
               read_only=True, low=1e-6, high=1.0),
@@ -132,8 +141,10 @@ class SimulatorNode(ManagedNode):
         self.params = ParameterSet(self, SIMULATOR_SPECS, on_change=self._on_params)
         p = self.params.values()
         self.model, self.scaling = formation_from(p)
-        self.integrator = HeldTensionIntegrator(
-            self.model, p['integrator.rel_tol'], p['integrator.abs_tol'])
+        self.start_true_anomaly = math.radians(p['orbit.start_true_anomaly_deg'])
+        self.integrator = world_integrator(
+            self.model, p['orbit.eccentricity'], self.start_true_anomaly,
+            p['integrator.rel_tol'], p['integrator.abs_tol'])
         self.limits = PhysicalLimits(
             p['limits.min_length'], math.radians(p['limits.fold_margin_deg']),
             p['closed_formation'])
@@ -508,8 +519,16 @@ class SimulatorNode(ManagedNode):
             'command_timeouts': counts['command_timeouts'],
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
             'halt_reason': self.halt_reason,
+            'true_anomaly_deg': math.degrees(self._true_anomaly()) % 360.0,
         })
         self.diagnostics.publish(stamp(sim_s))
+
+    def _true_anomaly(self) -> float:
+        """True anomaly of the centre of mass at the current state, rad (not wrapped)."""
+        if isinstance(self.integrator, OrbitIntegrator):
+            return self.integrator.true_anomaly  # integrated with the state
+        return self.start_true_anomaly + self.scaling.to_tau(
+            (self.time_ns - self.epoch_ns) * 1e-9)
 
     def _on_params(self, changed: dict) -> None:
         if 'real_time_factor' in changed and self.free_timer is not None:

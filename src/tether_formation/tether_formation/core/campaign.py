@@ -2,8 +2,9 @@
 
 Each sample flies the campaign's plan in a world of its own (drawn by
 :func:`.dispersion.draw_sample`): the law and the libration feedback of the nodes, the
-truth model of :mod:`.truth_model` and the simulator's integrator, one command per
-control period, without DDS. The result is one flat row.
+truth model of :mod:`.truth_model` and the simulator's integrator (on the spec's orbit,
+circular unless it says otherwise), one command per control period, without DDS. The
+result is one flat row.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from .control_law import SingularGeometryError
 from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, sample_rng
-from .integrator import HeldTensionIntegrator
+from .integrator import world_integrator
 from .model import FormationModel
 from .planner import flight_law, PlanResult, SearchSettings
 from .replanning import fly_with_replanning, Replanner, ReplanSchedule
@@ -142,8 +143,9 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     actuation = ActuationErrors(draw.tension_scale,
                                 tuple(float(scaling.to_u(b)) for b in draw.tension_bias_n),
                                 case.spec.tension_noise)
-    world = TruthWorld(HeldTensionIntegrator(FormationModel.from_masses(draw.masses_kg)),
-                       actuation, noise_rng)
+    orbit = world_integrator(FormationModel.from_masses(draw.masses_kg),
+                             case.spec.eccentricity, math.radians(case.spec.start_true_anomaly_deg))
+    world = TruthWorld(orbit, actuation, noise_rng)
     sensor = case.spec.measurement_noise()
     measure = None if sensor.is_exact else (lambda x: sensor.measure(x, scaling, noise_rng))
     tracker = PlanTracker(flight_law(plan.problem, settings),

@@ -41,6 +41,9 @@ initial_length_rate_sigma : float
         (rev/orbit), Lambda_1 and Lambda_2 (L) and their rates (w L).
     angle_noise_rad, rate_noise_rad_s, length_noise_m, length_rate_noise_m_s : float
         Measurement noise on the state the law sees (SI).
+    eccentricity, start_true_anomaly_deg : float
+        The orbit of every sample's world (not drawn): its eccentricity, in [0, 1), and
+        the true anomaly at the start (deg, >= 0). The plan assumes a circular orbit.
     """
 
     mass_sigma: float = 0.0
@@ -55,6 +58,8 @@ initial_length_rate_sigma : float
     rate_noise_rad_s: float = 0.0
     length_noise_m: float = 0.0
     length_rate_noise_m_s: float = 0.0
+    eccentricity: float = 0.0
+    start_true_anomaly_deg: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -64,6 +69,9 @@ initial_length_rate_sigma : float
         if self.mass_sigma >= 0.2:
             raise ValueError(f'mass_sigma: {self.mass_sigma} would draw masses near zero; '
                              'use less than 0.2')
+        if self.eccentricity >= 1.0:
+            raise ValueError(f'eccentricity: {self.eccentricity} is not an ellipse; use less '
+                             'than 1')
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'DispersionSpec':
