@@ -524,7 +524,7 @@ class SimulatorNode(ManagedNode):
         self.diagnostics.publish(stamp(sim_s))
 
     def _true_anomaly(self) -> float:
-        """True anomaly of the centre of mass at the current state, rad (not wrapped)."""
+        """Return the true anomaly of the centre of mass at the current state, rad."""
         if isinstance(self.integrator, OrbitIntegrator):
             return self.integrator.true_anomaly  # integrated with the state
         return self.start_true_anomaly + self.scaling.to_tau(

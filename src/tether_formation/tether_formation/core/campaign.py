@@ -143,8 +143,9 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     actuation = ActuationErrors(draw.tension_scale,
                                 tuple(float(scaling.to_u(b)) for b in draw.tension_bias_n),
                                 case.spec.tension_noise)
-    orbit = world_integrator(FormationModel.from_masses(draw.masses_kg),
-                             case.spec.eccentricity, math.radians(case.spec.start_true_anomaly_deg))
+    spec = case.spec
+    orbit = world_integrator(FormationModel.from_masses(draw.masses_kg), spec.eccentricity,
+                             math.radians(spec.start_true_anomaly_deg))
     world = TruthWorld(orbit, actuation, noise_rng)
     sensor = case.spec.measurement_noise()
     measure = None if sensor.is_exact else (lambda x: sensor.measure(x, scaling, noise_rng))

@@ -10,10 +10,10 @@ drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the na
 :class:`~tether_formation.core.dispersion.DispersionSpec`, which also holds the orbit of
 every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``); other
 ``name:=value`` are planner parameters. Dask runs the flights: a LocalCluster with one
-single-threaded worker process per core unless ``--scheduler`` names an existing one. Rows stream to
-``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples are run again
-(Dask's retries), and a sample's draws depend only on the seed and its index, so the
-rows are the same on any number of workers. Then ``summary.json``, the figures and
+single-threaded worker process per core unless ``--scheduler`` names an existing one.
+Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
+are run again (Dask's retries), and a sample's draws depend only on the seed and its
+index, so the rows are the same on any number of workers. Then ``summary.json``, the figures and
 ``report.md``.
 """
 
