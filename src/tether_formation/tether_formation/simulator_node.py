@@ -36,9 +36,10 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
-    HeldTensionIntegrator, joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary,
-    state_violations, tension_violations,
+    joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary, state_violations,
+    tension_violations,
 )
+from .core.integrator import OrbitIntegrator, world_integrator
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
 from .core.simulated_world import SimulatedWorld, TruthSettings
 from .core.truth_model import MeasurementNoise
@@ -50,7 +51,7 @@ from .ros_common import (
     TRUE_STATE_TOPIC,
 )
 from .ros_main import ManagedNode, run
-from .ros_params import ParameterSet, ParamSpec
+from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
 # What defines the world a run is flown in (its lag, its sensor, its start, its seed) is
@@ -141,6 +142,14 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               read_only=True, low=1e-14, high=1e-3),
     ParamSpec('integrator.abs_tol', 1e-12, 'Dormand-Prince 5(4) absolute error tolerance', '',
               read_only=True, low=1e-16, high=1e-3),
+    # The simulated world's orbit (the planner and the controller assume a circular one).
+    ParamSpec('orbit.eccentricity', 0.0,
+              'Eccentricity of the orbit of the centre of mass in the simulated world; '
+              'altitude_km then sets the semi-major axis and time is scaled by the mean '
+              'motion. 0: the circular model exactly', '', read_only=True, low=0.0, high=0.9),
+    ParamSpec('orbit.start_true_anomaly_deg', 0.0,
+              'True anomaly of the centre of mass at the first state (0: perigee)', 'deg',
+              read_only=True, low=-360.0, high=360.0),
     ParamSpec('limits.min_length', 1e-3,
               'Shortest admissible tether length; shorter stops the run', 'L',
               read_only=True, low=1e-6, high=1.0),
@@ -209,15 +218,22 @@ class SimulatorNode(ManagedNode):
         self.params = ParameterSet(self, SIMULATOR_SPECS, on_change=self._on_params)
         p = self.params.values()
         self.model, self.scaling = formation_from(p)
-        # The world: the model itself (the fast path), or its truth model.
+        # The world: the model itself (the fast path), or its truth model; either on a
+        # circular or an eccentric orbit.
         self.world: SimulatedWorld | None = None
+        self.start_true_anomaly = math.radians(p['orbit.start_true_anomaly_deg'])
         settings = truth_settings(p)
         if settings.is_model:
-            self.integrator = HeldTensionIntegrator(
-                self.model, p['integrator.rel_tol'], p['integrator.abs_tol'])
+            self.integrator = world_integrator(
+                self.model, p['orbit.eccentricity'], self.start_true_anomaly,
+                p['integrator.rel_tol'], p['integrator.abs_tol'])
         else:
-            self.world = SimulatedWorld(settings, self.model, self.scaling,
-                                        p['integrator.rel_tol'], p['integrator.abs_tol'])
+            try:
+                self.world = SimulatedWorld(settings, self.model, self.scaling,
+                                            p['integrator.rel_tol'], p['integrator.abs_tol'],
+                                            p['orbit.eccentricity'], self.start_true_anomaly)
+            except ValueError as exc:  # a combination the world does not model
+                raise ConfigurationError(str(exc)) from exc
             self.integrator = self.world.integrator
         # The published (measured) state and its lengths; None: the true one.
         self.measured: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
@@ -637,8 +653,16 @@ class SimulatorNode(ManagedNode):
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
             'truth_model': 'off' if self.world is None else self._truth_summary(),
             'halt_reason': self.halt_reason,
+            'true_anomaly_deg': math.degrees(self._true_anomaly()) % 360.0,
         })
         self.diagnostics.publish(stamp(sim_s))
+
+    def _true_anomaly(self) -> float:
+        """Return the true anomaly of the centre of mass at the current state, rad."""
+        if isinstance(self.integrator, OrbitIntegrator):
+            return self.integrator.true_anomaly  # integrated with the state
+        return self.start_true_anomaly + self.scaling.to_tau(
+            (self.time_ns - self.epoch_ns) * 1e-9)
 
     def _on_params(self, changed: dict) -> None:
         if any(name in changed for name in _ACTUATION):

@@ -101,15 +101,20 @@ class SimulatedWorld:
         SI to nondimensional units.
     rel_tol, abs_tol : float
         The integrator's tolerances.
+    eccentricity, true_anomaly : float
+        The orbit of the centre of mass (0: circular) and its true anomaly at the start
+        (rad).
     """
 
     def __init__(self, settings: TruthSettings, model: FormationModel, scaling: Scaling,
-                 rel_tol: float = 1e-10, abs_tol: float = 1e-12) -> None:
+                 rel_tol: float = 1e-10, abs_tol: float = 1e-12, eccentricity: float = 0.0,
+                 true_anomaly: float = 0.0) -> None:
         self.settings = settings
         self.scaling = scaling
         self.model = model
         tau = scaling.to_tau(np.asarray(settings.tension_lag_s, dtype=float))
-        self.integrator = held_tension_stepper(model, tau, rel_tol, abs_tol)
+        self.integrator = held_tension_stepper(model, tau, rel_tol, abs_tol, eccentricity,
+                                               true_anomaly)
         self.truth = TruthWorld(self.integrator, settings.actuation(scaling),
                                 truth_rng(settings.seed, ACTUATION_STREAM))
         self._initial_rng = truth_rng(settings.seed, INITIAL_STREAM)

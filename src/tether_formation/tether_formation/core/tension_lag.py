@@ -29,8 +29,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .compiled import CompiledFunction
-from .integrator import _A, _B4, _B5, HeldTensionIntegrator
+from .integrator import dopri54_step, HeldTensionIntegrator, world_integrator
 from .model import FormationModel, INPUT_SIZE, STATE_SIZE
 
 # Augmented state: the formation, the applied tensions, their integrals over the period.
@@ -114,23 +113,11 @@ class LaggedTensionIntegrator(HeldTensionIntegrator):
         self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
         self.model = model
         self.tau = lag_constants(tau)
-        f = lagged_dynamics(model, self.tau)
         z = ca.SX.sym('z', AUGMENTED_SIZE)
-        c = ca.SX.sym('c', INPUT_SIZE)
-        h = ca.SX.sym('h')
-        zero = ca.SX.zeros(AUGMENTED_SIZE)
-        k = []
-        for i in range(7):
-            zi = z + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0), zero)
-            k.append(f(zi, c))
-        z5 = z + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), zero)
-        z4 = z + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), zero)
-        scale = self.abs_tol + self.rel_tol * ca.fmax(ca.fabs(z), ca.fabs(z5))
-        err = ca.mmax(ca.fabs(z5 - z4) / scale)
-        lam, dlam = model.lengths(z5[:STATE_SIZE])
+        lengths = ca.Function('lagged_lengths', [z], model.lengths(z[:STATE_SIZE]))
         # The loop of HeldTensionIntegrator.step_observed calls this on the augmented state.
-        self._rk = CompiledFunction(
-            ca.Function('dopri54_lagged_step', [z, c, h], [z5, err, lam, dlam]))
+        self._rk = dopri54_step(lagged_dynamics(model, self.tau), lengths, self.rel_tol,
+                                self.abs_tol, 'dopri54_lagged_step')
         self.steps_taken = 0
         self.steps_rejected = 0
         self.tension: np.ndarray | None = None
@@ -171,14 +158,24 @@ class LaggedTensionIntegrator(HeldTensionIntegrator):
 
 
 def held_tension_stepper(model: FormationModel, tau: float | Sequence[float],
-                         rel_tol: float = 1e-10,
-                         abs_tol: float = 1e-12) -> HeldTensionIntegrator:
-    """Return the integrator of a world with lag ``tau`` (nondimensional).
+                         rel_tol: float = 1e-10, abs_tol: float = 1e-12,
+                         eccentricity: float = 0.0,
+                         true_anomaly: float = 0.0) -> HeldTensionIntegrator:
+    """Return the integrator of a world with lag ``tau`` (nondimensional) on an orbit.
 
-    Without any lag this is the plain :class:`HeldTensionIntegrator`, bit for bit the
-    model's path; otherwise a :class:`LaggedTensionIntegrator`.
+    Without any lag this is :func:`~.integrator.world_integrator` (on a circular orbit
+    the plain :class:`HeldTensionIntegrator`, bit for bit the model's path); otherwise a
+    :class:`LaggedTensionIntegrator`.
+
+    Raises
+    ------
+    ValueError
+        For a lag on an eccentric orbit, which is not modelled (yet).
     """
     tau = lag_constants(tau)
     if not np.any(tau > 0.0):
-        return HeldTensionIntegrator(model, rel_tol, abs_tol)
+        return world_integrator(model, eccentricity, true_anomaly, rel_tol, abs_tol)
+    if eccentricity != 0.0:
+        raise ValueError('truth.tension_lag_s: a tension lag on an eccentric orbit '
+                         '(orbit.eccentricity > 0) is not modelled; set one of them to 0')
     return LaggedTensionIntegrator(model, tau, rel_tol, abs_tol)
