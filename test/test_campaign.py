@@ -21,7 +21,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
 SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
 # A quick plan of the deployment: the campaign machinery, not the plan, is under test.
-QUICK = ['n_intervals:=40', 'search.starts:=2']
+QUICK = ['n_intervals:=40', 'search.starts:=3']
 
 
 @pytest.fixture(scope='module')

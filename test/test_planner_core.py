@@ -121,6 +121,22 @@ def test_retrieval_solves(planner):
     assert result.summary()['lengths']['min'][0] <= 0.1 + 1e-9
 
 
+def test_a_plan_eq22_cannot_hold_with_positive_lengths_is_not_validated():
+    """Deployment on 40 intervals from 2 starts: the plan a controller would refuse.
+
+    Its optimum's commanded tether-3 length dips below zero near the end.
+    """
+    two = Planner(SearchSettings(starts=2))
+    try:
+        result = two.plan(build_problem({'maneuver': 'deploy', 'n_intervals': 40}))
+    finally:
+        two.close()
+    assert result.status == 'validation_failed'
+    assert 'commanded length of tether 3 is -' in result.message
+    # Independently: the sampled commanded lengths do go through zero.
+    assert np.min(result.sampled.commanded[:, 2]) < 0.0 < np.min(result.sampled.commanded[:, :2])
+
+
 def test_malformed_problem_is_a_status(planner):
     bad = ManeuverProblem(
         'contradictory', start=Boundary.from_vector([-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]),

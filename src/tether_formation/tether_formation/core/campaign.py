@@ -17,14 +17,13 @@ from typing import Any
 import numpy as np
 
 from .control_law import SingularGeometryError
-from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, sample_rng
-from .integrator import world_integrator
-from .model import FormationModel
+from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, SampleDraw
+from .model import FormationModel, STATE_NAMES
 from .planner import flight_law, PlanResult, SearchSettings
 from .replanning import fly_with_replanning, Replanner, ReplanSchedule
 from .scaling import Scaling
+from .simulated_world import SimulatedWorld, TruthSettings
 from .tracking import PlanTracker
-from .truth_model import ActuationErrors, TruthWorld
 from .validation import state_deviation
 
 MODES = ('none', 'lqr', 'lqr_replan')
@@ -110,6 +109,59 @@ def end_errors(case: CampaignCase, x_end: np.ndarray) -> dict[str, float]:
             'angle_error_deg': float(errors.get('theta_rel_deg', 0.0))}
 
 
+def sample_truth_seed(seed: int, index: int) -> int:
+    """Return the ``truth.seed`` of sample ``index``: its world's noise, from the campaign's."""
+    sequence = np.random.SeedSequence([int(seed), int(index), FLIGHT_STREAM])
+    return int(sequence.generate_state(1, np.uint32)[0] >> 1)  # within a ROS int32 range
+
+
+@dataclass(frozen=True)
+class SampleWorld:
+    """What a simulator needs to fly one sample's world.
+
+    Attributes
+    ----------
+    scaling : Scaling
+        The world's units: its own masses, the nominal orbit and length.
+    truth : TruthSettings
+        Its actuation errors and measurement noise (SI) and its seed.
+    eccentricity, true_anomaly : float
+        Its orbit (rad for the anomaly).
+    """
+
+    scaling: Scaling
+    truth: TruthSettings
+    eccentricity: float
+    true_anomaly: float
+
+
+def simulator_settings(case: CampaignCase, draw: SampleDraw) -> SampleWorld:
+    """Return the world of a sample as a simulator node's parameters would give it."""
+    nominal, spec = case.scaling, case.spec
+    scaling = Scaling(tuple(draw.masses_kg), nominal.altitude_km, nominal.reference_length_m)
+    truth = TruthSettings(tension_scale=draw.tension_scale,
+                          tension_bias_n=draw.tension_bias_n,
+                          tension_noise=spec.tension_noise, noise=spec.measurement_noise(),
+                          seed=sample_truth_seed(case.seed, draw.index))
+    return SampleWorld(scaling, truth, spec.eccentricity,
+                       math.radians(spec.start_true_anomaly_deg))
+
+
+class _SampleWorld:
+    """A simulator's world seen by the nominal law: commands and states in its units.
+
+    The law commands tensions in the nominal formation's units (the newtons it means are
+    ``u m_nominal w^2 L``); the world applies them in its own (the same newtons over its
+    own mass).
+    """
+
+    def __init__(self, world: SimulatedWorld, unit_ratio: float) -> None:
+        self.world, self.unit_ratio = world, unit_ratio
+
+    def step(self, x: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
+        return self.world.step_observed(x, np.asarray(command) * self.unit_ratio, dt)[0]
+
+
 @dataclass(frozen=True)
 class SampleResult:
     """One flown sample.
@@ -127,6 +179,11 @@ class SampleResult:
     spins: np.ndarray | None = None
 
 
+def end_state_columns(x: np.ndarray) -> dict[str, float]:
+    """Return the true state at the plan's end as row columns (``end_theta_1``, ...)."""
+    return {f'end_{name}': float(value) for name, value in zip(STATE_NAMES, x)}
+
+
 def fly_sample(case: CampaignCase, index: int, mode: str,
                history_points: int = 0) -> SampleResult:
     """Fly sample ``index`` of ``case`` with the law of ``mode``.
@@ -139,22 +196,19 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     t0 = time.perf_counter()
     plan, settings, scaling = case.plan, case.settings, case.scaling
     draw = draw_sample(case.spec, plan.problem.masses, case.seed, index)
-    noise_rng = sample_rng(case.seed, index, FLIGHT_STREAM)
-    actuation = ActuationErrors(draw.tension_scale,
-                                tuple(float(scaling.to_u(b)) for b in draw.tension_bias_n),
-                                case.spec.tension_noise)
-    spec = case.spec
-    orbit = world_integrator(FormationModel.from_masses(draw.masses_kg), spec.eccentricity,
-                             math.radians(spec.start_true_anomaly_deg))
-    world = TruthWorld(orbit, actuation, noise_rng)
-    sensor = case.spec.measurement_noise()
-    measure = None if sensor.is_exact else (lambda x: sensor.measure(x, scaling, noise_rng))
+    world_settings = simulator_settings(case, draw)
+    simulated = SimulatedWorld(world_settings.truth, FormationModel.from_masses(draw.masses_kg),
+                               world_settings.scaling, eccentricity=world_settings.eccentricity,
+                               true_anomaly=world_settings.true_anomaly)
+    world = _SampleWorld(simulated,
+                         scaling.tension_unit_n / world_settings.scaling.tension_unit_n)
+    measure = simulated.measure if simulated.noisy else None
     tracker = PlanTracker(flight_law(plan.problem, settings),
                           'none' if mode == 'none' else 'lqr', settings.lqr_weights)
     schedule = ReplanSchedule(case.replan_period if mode == 'lqr_replan' else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
-                           **draw.columns()}
+                           'truth_seed': world_settings.truth.seed, **draw.columns()}
     x0 = plan.sampled.states[:, 0] + np.asarray(draw.initial_offset)
     tau_f = plan.solution.tau_f
     try:
@@ -165,6 +219,7 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
                    length_error=math.nan, angle_error_deg=math.nan,
                    max_deviation_from_plan=math.nan, peak_tension_n=math.nan,
                    saturated_steps=tracker.saturated_steps, replans=0, replans_failed=0,
+                   **end_state_columns(np.full(len(STATE_NAMES), math.nan)),
                    wall_time_s=time.perf_counter() - t0)
         return SampleResult(row)
     errors = end_errors(case, flight.states[:, -1])
@@ -181,7 +236,7 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
         peak_tension_n=float(scaling.to_newtons(np.max(flight.tensions))),
         saturated_steps=int(tracker.saturated_steps), replans=len(flight.replans),
         replans_failed=sum(1 for _, status in flight.replans if status != 'converged'),
-        wall_time_s=time.perf_counter() - t0)
+        **end_state_columns(flight.states[:, -1]), wall_time_s=time.perf_counter() - t0)
     spins = None
     if history_points > 0:
         grid = np.linspace(0.0, flight.times[-1], history_points)

@@ -300,11 +300,22 @@ def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
 
     Sets ``result.sampled``, ``result.validation`` and (``with_eq22``, when the feedback
     is not already Eq. 22 alone) ``result.validation_eq22``; a flight that departs or
-    breaks down turns the status into 'validation_failed'.
+    breaks down turns the status into 'validation_failed', and so do commanded lengths
+    that are not all positive (no controller could fly them: it refuses the plan).
     """
     s = settings
     law = flight_law(result.problem, s)
     result.sampled = sample_plan(collocated(result), law, s.control_period)
+    commanded = result.sampled.commanded
+    held = commanded[:, :3 if result.problem.closed else 2]
+    if not np.all(held > 0.0):
+        k, j = np.argwhere(~(held > 0.0))[0]
+        result.status = 'validation_failed'
+        result.message = (f'commanded length of tether {j + 1} is {held[k, j]:.4g} L at '
+                          f'{result.sampled.times[k]:.6g} (sample {k}): Eq. 22 cannot hold '
+                          'this plan with positive lengths')
+        say(result.message)
+        return
     modes = [s.feedback] + (['none'] if s.feedback != 'none' and with_eq22 else [])
     for mode in modes:
         try:

@@ -104,5 +104,21 @@ def campaign_report(summary: dict[str, Any]) -> str:
         rate = entry['success_rate']
         lines.append(f"| {mode} | {entry['samples']} | {_fmt(rate, '.1%')} | "
                      + ' | '.join(cells) + f' | {statuses} |')
+    dds = summary.get('dds')
+    if dds:
+        lines += ['', f"## Offline flights against the nodes over DDS ({dds['samples_per_mode']} "
+                  'per mode)', '',
+                  'The same samples flown through the nodes; they agree when the final true '
+                  f"states differ by at most {dds['tolerance']:g}. "
+                  + ('All agree.' if dds['all_agree'] else '**Not all agree.**'), '',
+                  '| mode | sample | final states differ by | spin error offline / DDS |',
+                  '|---|---|---|---|']
+        for c in dds['flights']:
+            if 'max_state_difference' in c:
+                lines.append(f"| {c['mode']} | {c['sample']} | {c['max_state_difference']:.2e} "
+                             f"| {_fmt(c['spin_rate_error_offline'])} / "
+                             f"{_fmt(c['spin_rate_error_dds'])} |")
+            else:
+                lines.append(f"| {c['mode']} | {c['sample']} | failed | {c['reason'][-80:]} |")
     lines += ['', '![end errors](end_error_cdf.png)', '', '![spin rates](spin_rates.png)', '']
     return '\n'.join(lines)

@@ -1,8 +1,8 @@
 """Dispersion campaigns: N seeded dispersed flights of a maneuver per mode, on Dask.
 
 ``python -m tether_formation.tools.campaign CONFIG --samples N [--seed S]
-[--modes none,lqr,lqr_replan] [--scheduler ADDRESS] [--workers W] [--name NAME]
-[--out DIR] [name:=value ...]``
+[--modes none,lqr,lqr_replan] [--scheduler ADDRESS] [--workers W] [--dds K]
+[--name NAME] [--out DIR] [name:=value ...]``
 
 The plan is made once (as the planner node makes it) and shared with every worker. Each
 sample is one flight of :func:`tether_formation.core.campaign.fly_sample` in a world
@@ -13,15 +13,16 @@ every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``); other
 single-threaded worker process per core unless ``--scheduler`` names an existing one.
 Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
 are run again (Dask's retries), and a sample's draws depend only on the seed and its
-index, so the rows are the same on any number of workers. Then ``summary.json``, the figures and
-``report.md``.
+index, so the rows are the same on any number of workers. ``--dds K`` then flies the
+first K samples of each mode again through the nodes over DDS and compares
+(:mod:`.campaign_dds`). Then ``summary.json``, the figures and ``report.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-from dataclasses import asdict, fields
+from dataclasses import asdict, dataclass, fields
 import json
 import math
 import os
@@ -116,10 +117,14 @@ def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]
     return DispersionSpec.from_values(dispersion), planner
 
 
+# Replanning of lqr_replan, as the nodes would be set for it: period, least horizon and
+# bumpless-transfer time, s.
+REPLANNING_S = (285.0, 450.0, 60.0)
+
+
 def make_case(config: str, overrides: Sequence[str], seed: int,
-              replan_period_s: float = 285.0, replan_min_horizon_s: float = 450.0,
-              blend_s: float = 60.0, progress: Callable[[str], None] = print
-              ) -> CampaignCase:
+              replanning_s: tuple[float, float, float] = REPLANNING_S,
+              progress: Callable[[str], None] = print) -> CampaignCase:
     """Plan a maneuver file once and return the campaign's shared case.
 
     Raises
@@ -138,10 +143,9 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         planner.close()
     if not plan.ok:
         raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
-    return CampaignCase(plan, settings, scaling, spec, int(seed),
-                        float(scaling.to_tau(replan_period_s)),
-                        float(scaling.to_tau(replan_min_horizon_s)),
-                        float(scaling.to_tau(blend_s)), EndTolerances())
+    period, horizon, blend = (float(scaling.to_tau(v)) for v in replanning_s)
+    return CampaignCase(plan, settings, scaling, spec, int(seed), period, horizon, blend,
+                        EndTolerances())
 
 
 def _client(scheduler: str | None, workers: int | None):
@@ -159,7 +163,9 @@ def flown_samples(client, case: CampaignCase, samples: int, modes: Sequence[str]
     from dask.distributed import as_completed
     # hash=False: a key of its own, not shared with an earlier scatter being released.
     shared = client.scatter(case, broadcast=True, hash=False)
-    jobs = iter([(mode, index) for mode in modes for index in range(samples)])
+    # Sample by sample, every mode of each: the modes cost very differently (a replanned
+    # flight costs tens of plain ones), so the progress rate and time to go stay honest.
+    jobs = iter([(mode, index) for index in range(samples) for mode in modes])
     window = max(1, _IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info()['workers'])))
 
     def submit(mode: str, index: int):
@@ -208,9 +214,29 @@ def summarise(case: CampaignCase, errors: dict[str, dict[str, list[float]]],
             'modes': modes, 'wall_time_s': elapsed_s}
 
 
+@dataclass(frozen=True)
+class DdsCheck:
+    """What ``--dds`` needs to fly samples through the nodes.
+
+    Attributes
+    ----------
+    samples : int
+        Samples per mode to fly again (the first ones).
+    config : str
+        The maneuver file.
+    planner_overrides : tuple of str
+        The campaign's planner ``name:=value``.
+    """
+
+    samples: int
+    config: str
+    planner_overrides: tuple[str, ...] = ()
+
+
 def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: str,
                  scheduler: str | None = None, workers: int | None = None,
-                 progress: Callable[[str], None] = print) -> dict[str, Any]:
+                 progress: Callable[[str], None] = print,
+                 dds: DdsCheck | None = None) -> dict[str, Any]:
     """Fly a campaign and write its rows, summary, figures and report into ``out``."""
     os.makedirs(out, exist_ok=True)
     client, cluster = _client(scheduler, workers)
@@ -218,6 +244,8 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
     errors = {m: {k: [] for k in _ERRORS} for m in modes}
     statuses: dict[str, dict[str, int]] = {m: {} for m in modes}
     histories: dict[str, list[np.ndarray]] = {m: [] for m in modes}
+    checked = min(dds.samples, samples) if dds is not None else 0
+    kept: dict[tuple[str, int], dict[str, Any]] = {}
     total = samples * len(modes)
     t0 = last = time.monotonic()
     try:
@@ -232,6 +260,8 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
                 errors[mode][key].append(float(row[key]))
             if result.spins is not None:
                 histories[mode].append(result.spins)
+            if row['sample'] < checked:
+                kept[(mode, row['sample'])] = row
             now = time.monotonic()
             if now - last >= 1.0 or done == total:
                 last = now
@@ -245,6 +275,10 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
         if cluster is not None:
             cluster.close()
     summary = summarise(case, errors, statuses, time.monotonic() - t0)
+    if checked:
+        from .campaign_dds import dds_check
+        summary['dds'] = dds_check(case, dds.config, dds.planner_overrides, kept, checked,
+                                   modes, out, REPLANNING_S, progress)
     with open(os.path.join(out, 'summary.json'), 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=2)
     from ..report.campaign_figures import campaign_figures, campaign_report
@@ -264,6 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--scheduler', default=None, help='address of a Dask scheduler')
     parser.add_argument('--workers', type=int, default=None,
                         help='workers of the embedded cluster (default: one per core)')
+    parser.add_argument('--dds', type=int, default=0, metavar='K',
+                        help='also fly the first K samples of each mode through the nodes')
     parser.add_argument('--name', default=None)
     parser.add_argument('--out', default=None)
     parser.add_argument('overrides', nargs='*', help='name:=value')
@@ -277,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.samples < 1:
         print(f'campaign: --samples must be at least 1, got {args.samples}', file=sys.stderr)
         return 2
+    if not 0 <= args.dds <= args.samples:
+        print(f'campaign: --dds must lie in [0, --samples], got {args.dds}', file=sys.stderr)
+        return 2
     try:  # refuse bad arguments before planning
         load_planner_values(args.config, split_overrides(args.overrides)[1])
     except ValueError as exc:  # ConfigurationError is a ValueError too
@@ -289,12 +328,18 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         print(f'campaign: {exc}', file=sys.stderr)
         return 1
-    summary = run_campaign(case, args.samples, modes, out, args.scheduler, args.workers)
+    dds = DdsCheck(args.dds, args.config, tuple(split_overrides(args.overrides)[1])) \
+        if args.dds else None
+    summary = run_campaign(case, args.samples, modes, out, args.scheduler, args.workers,
+                           dds=dds)
     for mode, entry in summary['modes'].items():
         print(f"[campaign] {mode}: {entry['success_rate']:.1%} of {entry['samples']} met the "
               'end conditions')
+    if 'dds' in summary:
+        print('[campaign] --dds: the offline and the DDS flights '
+              + ('agree' if summary['dds']['all_agree'] else 'DO NOT all agree'))
     print(f'[campaign] wrote {out}/report.md')
-    return 0
+    return 0 if summary.get('dds', {}).get('all_agree', True) else 1
 
 
 if __name__ == '__main__':
