@@ -297,6 +297,40 @@ def _assert_all_stopped(out: str) -> None:
                 os.kill(start['pid'], 0)
 
 
+def _running(pid: int) -> bool:
+    # A stopped node whose supervisor is gone may stay a zombie until something reaps it.
+    try:
+        with open(f'/proc/{pid}/stat', encoding='utf-8') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
+def test_nodes_stop_when_the_supervisor_is_killed(stand_ins, tmp_path):
+    """SIGKILL leaves the supervisor no chance to stop its nodes: they stop on their own."""
+    out = str(tmp_path / 'run')
+    env = dict(os.environ, AMENT_PREFIX_PATH=stand_ins, STAND_IN_CASE='hangs',
+               ROS_DOMAIN_ID='0')
+    process = subprocess.Popen([sys.executable, '-m', 'tether_formation.flight',
+                                STATION_KEEPING, '--out', out], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, env=env)
+    stand_in = os.path.join(out, 'stand_in')
+    for _ in range(400):
+        if os.path.isdir(stand_in) and len(os.listdir(stand_in)) == 3:
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)  # each has written its start line
+    pids = [start['pid'] for starts in _started(out).values() for start in starts]
+    assert len(pids) == 3 and all(_running(pid) for pid in pids)
+    process.kill()
+    process.wait(10)
+    deadline = time.monotonic() + 15.0
+    while any(_running(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(pid) for pid in pids)
+
+
 @pytest.mark.parametrize('case, argv, status, says', [
     ('plan_fails', [DEPLOY], 1,
      'no validated plan, nothing to fly: plan deploy not published: infeasible'),
@@ -313,7 +347,9 @@ def test_each_failure_has_its_exit_status_and_stops_every_node(
     with open(os.path.join(out, 'run.json'), encoding='utf-8') as f:
         record = json.load(f)
     assert record['exit_status'] == status
-    assert sorted(record['nodes']) == sorted(_started(out))
+    # Every node started is recorded (one stopped at once may not have said so yet).
+    assert set(_started(out)) <= set(record['nodes'])
+    assert {'simulator', 'tension_controller', 'recorder'} <= set(record['nodes'])
 
 
 def test_interrupted_flight_exits_130_and_stops_every_node(stand_ins, tmp_path):

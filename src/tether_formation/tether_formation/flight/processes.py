@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -14,6 +15,34 @@ from .run_files import NodeLaunch
 
 # How long a node has to flush its records after SIGINT before it is killed.
 STOP_GRACE_S = 10.0
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _prctl():
+    try:
+        return ctypes.CDLL(None).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+# Resolved here, in the supervisor: between fork and exec the child may only call it (a
+# library lookup there could wait on a lock another thread of the supervisor held).
+_PRCTL = _prctl() if sys.platform.startswith('linux') else None
+
+
+def _stop_with_the_supervisor() -> None:
+    """In the child before exec: SIGINT when the supervisor dies.
+
+    A supervisor killed outright (SIGKILL, a test's timeout) cannot stop its nodes; this
+    way they still stop, flushing their records as on Ctrl-C, instead of flying on and
+    crowding the ROS domain.
+    """
+    _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGINT))
+
+
+_PREEXEC = _stop_with_the_supervisor if _PRCTL is not None else None
 
 
 def installed_executable(prefix: str, executable: str) -> str:
@@ -62,10 +91,11 @@ class NodeProcess:
         try:
             if self._echo is None:
                 return subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL, env=self._env)
+                                        stdin=subprocess.DEVNULL, env=self._env,
+                                        preexec_fn=_PREEXEC)
             popen = subprocess.Popen(self.command, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=self._env)
+                                     env=self._env, preexec_fn=_PREEXEC)
         except BaseException:
             log.close()
             raise
