@@ -80,12 +80,16 @@ class HeldTensionIntegrator:
 
     def __init__(self, model: FormationModel, rel_tol: float = 1e-10,
                  abs_tol: float = 1e-12) -> None:
+        self._setup(model, rel_tol, abs_tol)
+        self._rk = dopri54_step(model.dynamics, model.lengths, self.rel_tol, self.abs_tol)
+
+    def _setup(self, model: FormationModel, rel_tol: float, abs_tol: float) -> None:
+        # What every variant shares; each then compiles its own step as ``_rk``.
         if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
             raise ValueError(
                 f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
         self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
         self.model = model
-        self._rk = dopri54_step(model.dynamics, model.lengths, self.rel_tol, self.abs_tol)
         self.steps_taken = 0
         self.steps_rejected = 0
 
@@ -165,18 +169,12 @@ class OrbitIntegrator(HeldTensionIntegrator):
 
     def __init__(self, orbit: OrbitModel, rel_tol: float = 1e-10, abs_tol: float = 1e-12,
                  true_anomaly: float = 0.0) -> None:
-        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
-            raise ValueError(
-                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
-        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
+        self._setup(orbit.formation, rel_tol, abs_tol)
         self.orbit = orbit
-        self.model = orbit.formation
         z = ca.SX.sym('z', ORBIT_STATE_SIZE)
         lengths = ca.Function('orbit_lengths', [z], self.model.lengths(z[:STATE_SIZE]))
         self._rk = dopri54_step(orbit.dynamics, lengths, self.rel_tol, self.abs_tol,
                                 'dopri54_orbit_step')
-        self.steps_taken = 0
-        self.steps_rejected = 0
         self.true_anomaly = float(true_anomaly)
         self._z = np.zeros(ORBIT_STATE_SIZE)
 

@@ -107,19 +107,13 @@ class LaggedTensionIntegrator(HeldTensionIntegrator):
 
     def __init__(self, model: FormationModel, tau: float | Sequence[float],
                  rel_tol: float = 1e-10, abs_tol: float = 1e-12) -> None:
-        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
-            raise ValueError(
-                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
-        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
-        self.model = model
+        self._setup(model, rel_tol, abs_tol)
         self.tau = lag_constants(tau)
         z = ca.SX.sym('z', AUGMENTED_SIZE)
         lengths = ca.Function('lagged_lengths', [z], model.lengths(z[:STATE_SIZE]))
         # The loop of HeldTensionIntegrator.step_observed calls this on the augmented state.
         self._rk = dopri54_step(lagged_dynamics(model, self.tau), lengths, self.rel_tol,
                                 self.abs_tol, 'dopri54_lagged_step')
-        self.steps_taken = 0
-        self.steps_rejected = 0
         self.tension: np.ndarray | None = None
         self.mean_tension = np.zeros(INPUT_SIZE)
 
