@@ -8,6 +8,8 @@ import json
 import math
 import os
 import signal
+import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -155,3 +157,26 @@ def test_an_eccentric_orbit_is_a_fixed_parameter_of_the_campaigns_world(case):
     assert circular['spin_rate_error'] < 1e-3
     assert 0.3 * 0.01 < eccentric['spin_rate_error'] < 2.0 * 0.01
     assert eccentric['max_deviation_from_plan'] > 5.0 * circular['max_deviation_from_plan']
+
+
+def test_an_interrupted_campaign_sums_up_what_it_flew(tmp_path):
+    """Ctrl-C mid-campaign: exit 130, and the rows and summary of the flights done."""
+    out = tmp_path / 'interrupted'
+    process = subprocess.Popen(
+        [os.path.join(ROOT, 'scripts', 'campaign.sh'), DEPLOY, '--samples', '500', '--modes',
+         'lqr', '--workers', '1', '--out', str(out), *QUICK, 'mass_sigma:=0.02'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    rows = out / 'rows.csv'
+    deadline = time.monotonic() + 300.0
+    while time.monotonic() < deadline and process.poll() is None:
+        if rows.exists() and len(rows.read_text().splitlines()) >= 4:  # header and 3 rows
+            break
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
+    output = process.communicate(timeout=120)[0]
+    assert process.returncode == 130, output[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    flown = len(rows.read_text().splitlines()) - 1
+    assert summary['complete'] is False
+    assert 3 <= summary['modes']['lqr']['samples'] == flown < 500
+    assert 'Interrupted' in (out / 'report.md').read_text()

@@ -86,7 +86,9 @@ def campaign_report(summary: dict[str, Any]) -> str:
     tol = summary['tolerances']
     lines = [f"# Dispersion campaign: {summary['maneuver']}", '',
              f"Seed {summary['seed']}; plan cost {summary['plan_cost']:.6g}, tau_f "
-             f"{summary['plan_tau_f']:.4f}; {summary['wall_time_s']:.0f} s wall.", '',
+             f"{summary['plan_tau_f']:.4f}; {summary['wall_time_s']:.0f} s wall."
+             + ('' if summary.get('complete', True) else
+                ' **Interrupted: only the flights done are summed up.**'), '',
              'Dispersions (1 sigma): ' + ', '.join(
                  f'{k} {v:g}' for k, v in summary['dispersion'].items() if v) + '.', '',
              f"Success: at the plan's end, on the true state, spin rates within "

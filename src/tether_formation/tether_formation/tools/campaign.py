@@ -248,6 +248,7 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
     kept: dict[tuple[str, int], dict[str, Any]] = {}
     total = samples * len(modes)
     t0 = last = time.monotonic()
+    interrupted = False
     try:
         progress(f'[campaign] {total} flights ({samples} samples x {len(modes)} modes) on '
                  f'{len(client.scheduler_info()["workers"])} workers')
@@ -269,13 +270,18 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
                 eta = (total - done) / rate if rate > 0 else math.inf
                 progress(f'[campaign] {done}/{total} flights ({100 * done / total:.0f} %), '
                          f'{rate:.2f} flights/s, about {eta:.0f} s to go')
+    except KeyboardInterrupt:
+        # Ctrl-C: what was flown is summed up as an incomplete campaign, nothing is lost.
+        interrupted = True
+        progress('[campaign] interrupted: summing up the flights done')
     finally:
         writer.close()
         client.close()
         if cluster is not None:
             cluster.close()
     summary = summarise(case, errors, statuses, time.monotonic() - t0)
-    if checked:
+    summary['complete'] = not interrupted
+    if checked and not interrupted:
         from .campaign_dds import dds_check
         summary['dds'] = dds_check(case, dds.config, dds.planner_overrides, kept, checked,
                                    modes, out, REPLANNING_S, progress)
@@ -333,12 +339,15 @@ def main(argv: list[str] | None = None) -> int:
     summary = run_campaign(case, args.samples, modes, out, args.scheduler, args.workers,
                            dds=dds)
     for mode, entry in summary['modes'].items():
-        print(f"[campaign] {mode}: {entry['success_rate']:.1%} of {entry['samples']} met the "
-              'end conditions')
+        rate = entry['success_rate']
+        print(f"[campaign] {mode}: {'-' if rate is None else f'{rate:.1%}'} of "
+              f"{entry['samples']} met the end conditions")
     if 'dds' in summary:
         print('[campaign] --dds: the offline and the DDS flights '
               + ('agree' if summary['dds']['all_agree'] else 'DO NOT all agree'))
     print(f'[campaign] wrote {out}/report.md')
+    if not summary['complete']:
+        return 130
     return 0 if summary.get('dds', {}).get('all_agree', True) else 1
 
 
