@@ -18,7 +18,7 @@
 # name:=value  dispersions (1 sigma): mass_sigma, tension_scale_sigma,
 #              tension_bias_sigma_n, tension_noise, initial_angle_sigma_deg,
 #              initial_rate_sigma, initial_length_sigma, initial_length_rate_sigma,
-#              angle_noise_rad, rate_noise_rad_s, length_noise_m, length_rate_noise_m_s;
+#              angle_noise_deg, rate_noise_deg_s, length_noise_m, length_rate_noise_m_s;
 #              the orbit of every sample (not drawn): eccentricity, start_true_anomaly_deg;
 #              any other name is a planner parameter (e.g. spin_rate:=5.0)
 # Output (default results/campaign/<NAME or config name>/): rows.csv and rows.parquet

@@ -23,7 +23,7 @@ def test_offline_and_dds_flights_of_a_dispersed_sample_agree(tmp_path):
          '--modes', 'none,lqr', '--workers', '1', '--out', str(out),
          'mass_sigma:=0.02', 'tension_scale_sigma:=0.02',
          'tension_bias_sigma_n:=0.05', 'tension_noise:=0.01', 'initial_angle_sigma_deg:=0.2',
-         'initial_length_sigma:=1e-3', 'angle_noise_rad:=1e-4', 'length_noise_m:=0.5'],
+         'initial_length_sigma:=1e-3', 'angle_noise_deg:=0.005', 'length_noise_m:=0.5'],
         env=env, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())

@@ -39,8 +39,9 @@ class DispersionSpec:
 initial_length_rate_sigma : float
         Of the start state around the plan's: theta_1 and theta_2 (deg), their rates
         (rev/orbit), Lambda_1 and Lambda_2 (L) and their rates (w L).
-    angle_noise_rad, rate_noise_rad_s, length_noise_m, length_rate_noise_m_s : float
-        Measurement noise on the state the law sees (SI).
+    angle_noise_deg, rate_noise_deg_s, length_noise_m, length_rate_noise_m_s : float
+        Measurement noise on the state the law sees (deg, deg/s, m, m/s: the units of
+        the simulator's ``truth.noise.*``).
     eccentricity, start_true_anomaly_deg : float
         The orbit of every sample's world (not drawn): its eccentricity, in [0, 1), and
         the true anomaly at the start (deg, >= 0). The plan assumes a circular orbit.
@@ -54,8 +55,8 @@ initial_length_rate_sigma : float
     initial_rate_sigma: float = 0.0
     initial_length_sigma: float = 0.0
     initial_length_rate_sigma: float = 0.0
-    angle_noise_rad: float = 0.0
-    rate_noise_rad_s: float = 0.0
+    angle_noise_deg: float = 0.0
+    rate_noise_deg_s: float = 0.0
     length_noise_m: float = 0.0
     length_rate_noise_m_s: float = 0.0
     eccentricity: float = 0.0
@@ -95,7 +96,8 @@ initial_length_rate_sigma : float
 
     def measurement_noise(self) -> MeasurementNoise:
         """Return the measurement noise on the state the law sees."""
-        return MeasurementNoise(self.angle_noise_rad, self.rate_noise_rad_s,
+        return MeasurementNoise(math.radians(self.angle_noise_deg),
+                                math.radians(self.rate_noise_deg_s),
                                 self.length_noise_m, self.length_rate_noise_m_s)
 
     def initial_sigmas(self) -> np.ndarray:
