@@ -4,7 +4,9 @@
 the maneuver once (default the deployment at 2 rev/orbit), then flies the same N
 dispersed ``lqr`` samples on a LocalCluster of one worker and of two, in one run, and
 writes the ``campaign`` entry of results/bench/bench.json: samples per second on each
-and their ratio (aim: at least 1.7 on two cores).
+and their ratio (aim: at least 1.7 on two cores). On the two workers it also reads each
+worker's resident memory after N and after 4 N more samples: their ratio says whether
+memory grows with the campaign's size (aim: about 1).
 """
 
 from __future__ import annotations
@@ -21,7 +23,15 @@ from ..json_file import update_json
 _SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
 
 
-def _rate(case, samples: int, workers: int) -> float:
+def _worker_rss_mb(client) -> float:
+    """Return the largest resident memory of the workers, MB."""
+    import psutil
+    sizes = client.run(lambda: psutil.Process().memory_info().rss)
+    return max(sizes.values()) / 2 ** 20
+
+
+def _rate(case, samples: int, workers: int) -> tuple[float, float, float]:
+    """Return samples per second, and the workers' memory after N and 4 N more samples."""
     from dask.distributed import Client, LocalCluster
     with LocalCluster(n_workers=workers, threads_per_worker=1,
                       dashboard_address=None) as cluster, Client(cluster) as client:
@@ -30,7 +40,11 @@ def _rate(case, samples: int, workers: int) -> float:
         list(flown_samples(client, case, workers, ('lqr',)))
         t0 = time.perf_counter()
         count = sum(1 for _ in flown_samples(client, case, samples, ('lqr',)))
-        return count / (time.perf_counter() - t0)
+        rate = count / (time.perf_counter() - t0)
+        after_n = _worker_rss_mb(client)
+        if workers > 1:
+            sum(1 for _ in flown_samples(client, case, 4 * samples, ('lqr',)))
+        return rate, after_n, _worker_rss_mb(client)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,17 +56,21 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     case = make_case(args.config, [], seed=1, progress=lambda _: None)
     case = replace(case, spec=_SPEC)
-    one = _rate(case, args.samples, 1)
-    two = _rate(case, args.samples, 2)
+    one, _, _ = _rate(case, args.samples, 1)
+    two, rss_n, rss_5n = _rate(case, args.samples, 2)
     entry = {'samples': args.samples, 'mode': 'lqr', 'dispersion': _SPEC.as_dict(),
              'samples_per_s_1_worker': one, 'samples_per_s_2_workers': two,
-             'two_over_one': two / one, 'cpus': os.cpu_count()}
+             'two_over_one': two / one, 'cpus': os.cpu_count(),
+             'worker_rss_mb_after_n': rss_n, 'worker_rss_mb_after_5n': rss_5n,
+             'memory_5n_over_n': rss_5n / rss_n}
     update_json(args.bench_json, {'campaign': entry})
     print('| campaign (deployment, lqr, dispersed) | value |')
     print('|---|---|')
     print(f'| samples per second, 1 worker | {one:.2f} |')
     print(f'| samples per second, 2 workers | {two:.2f} |')
     print(f"| 2 workers / 1 | {entry['two_over_one']:.2f} (aim >= 1.7) |")
+    print(f'| worker memory after {5 * args.samples} / after {args.samples} samples | '
+          f"{entry['memory_5n_over_n']:.2f} ({rss_5n:.0f} / {rss_n:.0f} MB; aim about 1) |")
     return 0
 
 
