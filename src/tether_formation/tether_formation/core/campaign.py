@@ -21,6 +21,7 @@ from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, SampleDraw
 from .model import FormationModel, STATE_NAMES
 from .planner import flight_law, PlanResult, SearchSettings
 from .replanning import fly_with_replanning, Replanner, ReplanSchedule
+from .safety import PhysicalLimits, state_violations
 from .scaling import Scaling
 from .simulated_world import SimulatedWorld, TruthSettings
 from .tracking import PlanTracker
@@ -203,6 +204,12 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     world = _SampleWorld(simulated,
                          scaling.tension_unit_n / world_settings.scaling.tension_unit_n)
     measure = simulated.measure if simulated.noisy else None
+    # The simulator's default limits: a sample halts where a simulator would.
+    limits = PhysicalLimits(closed=plan.problem.closed)
+    world_model = simulated.model
+
+    def check(x: np.ndarray) -> list[str]:
+        return state_violations(world_model, x, limits)
     tracker = PlanTracker(flight_law(plan.problem, settings),
                           'none' if mode == 'none' else 'lqr', settings.lqr_weights)
     schedule = ReplanSchedule(case.replan_period if mode == 'lqr_replan' else 0.0,
@@ -213,7 +220,7 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     tau_f = plan.solution.tau_f
     try:
         flight = fly_with_replanning(plan, tracker, world, _replanner(settings), schedule,
-                                     tau_f, case.blend, x0=x0, measure=measure)
+                                     tau_f, case.blend, x0=x0, measure=measure, check=check)
     except (SingularGeometryError, RuntimeError) as exc:
         row.update(status='failed', reason=str(exc), spin_rate_error=math.nan,
                    length_error=math.nan, angle_error_deg=math.nan,

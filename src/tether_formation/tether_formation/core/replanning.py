@@ -210,7 +210,8 @@ class ReplannedFlight:
 def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTensionIntegrator,
                         replanner: Replanner, schedule: ReplanSchedule, duration: float,
                         blend: float = 0.0, x0: np.ndarray | None = None,
-                        measure: Callable[[np.ndarray], np.ndarray] | None = None
+                        measure: Callable[[np.ndarray], np.ndarray] | None = None,
+                        check: Callable[[np.ndarray], list[str]] | None = None
                         ) -> ReplannedFlight:
     """Fly a plan in ``world`` with ``tracker``, replanning as the nodes do over DDS.
 
@@ -235,11 +236,20 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     measure : callable, optional
         ``x -> measured x``: what the law and the replans see of the true state
         (default: the truth itself).
+    check : callable, optional
+        ``x -> reasons``: the physical limits of the true state, checked at every step
+        as the simulator checks them (default: none).
 
     Returns
     -------
     ReplannedFlight
         The true states; ``tensions`` holds the commanded tensions (3, K).
+
+    Raises
+    ------
+    RuntimeError
+        When the integration breaks down, or (with ``check``) when a state violates the
+        limits: the flight halts there, as the simulator halts.
     """
     step = replanner.settings.control_period
     tracker.reset()
@@ -273,4 +283,8 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         tensions[:, k] = out.tensions
         if k + 1 < count:
             x = world.step(x, out.tensions, step)
+            reasons = check(x) if check is not None else None
+            if reasons:
+                raise RuntimeError(f'halted at {times[k + 1] / (2.0 * np.pi):.4f} orbits: '
+                                   + '; '.join(reasons))
     return ReplannedFlight(times, states, commanded, replans, plans, tensions)
