@@ -8,6 +8,8 @@ import json
 import math
 import os
 import signal
+import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -21,7 +23,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
 SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
 # A quick plan of the deployment: the campaign machinery, not the plan, is under test.
-QUICK = ['n_intervals:=40', 'search.starts:=2']
+QUICK = ['n_intervals:=40', 'search.starts:=3']
 
 
 @pytest.fixture(scope='module')
@@ -138,3 +140,43 @@ def test_campaign_writes_rows_summary_figures_and_report(case, tmp_path):
         assert os.path.getsize(os.path.join(out, name)) > 0
     with open(os.path.join(out, 'report.md'), encoding='utf-8') as f:
         assert '| lqr | 3 |' in f.read()
+
+
+def test_an_eccentric_orbit_is_a_fixed_parameter_of_the_campaigns_world(case):
+    spec, planner = split_overrides(['eccentricity:=0.01', 'spin_rate:=5.0',
+                                     'start_true_anomaly_deg:=90'])
+    assert spec == DispersionSpec(eccentricity=0.01, start_true_anomaly_deg=90.0)
+    assert planner == ['spin_rate:=5.0']
+    with pytest.raises(ValueError, match='eccentricity: 1.0 is not an ellipse'):
+        DispersionSpec(eccentricity=1.0)
+    # The plan assumes a circular orbit. On the ellipse the orbital frame turns at
+    # 1 + 2 e cos(nu) + O(e^2): a spin held inertially reads up to 2 e rev/orbit off, a
+    # fraction e of the 2 rev/orbit target (measured 1.16 e, a miss of the 1 % criterion).
+    circular = fly_sample(replace(case, spec=DispersionSpec()), 0, 'lqr').row
+    eccentric = fly_sample(replace(case, spec=spec), 0, 'lqr').row
+    assert circular['spin_rate_error'] < 1e-3
+    assert 0.3 * 0.01 < eccentric['spin_rate_error'] < 2.0 * 0.01
+    assert eccentric['max_deviation_from_plan'] > 5.0 * circular['max_deviation_from_plan']
+
+
+def test_an_interrupted_campaign_sums_up_what_it_flew(tmp_path):
+    """Ctrl-C mid-campaign: exit 130, and the rows and summary of the flights done."""
+    out = tmp_path / 'interrupted'
+    process = subprocess.Popen(
+        [os.path.join(ROOT, 'scripts', 'campaign.sh'), DEPLOY, '--samples', '500', '--modes',
+         'lqr', '--workers', '1', '--out', str(out), *QUICK, 'mass_sigma:=0.02'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    rows = out / 'rows.csv'
+    deadline = time.monotonic() + 300.0
+    while time.monotonic() < deadline and process.poll() is None:
+        if rows.exists() and len(rows.read_text().splitlines()) >= 4:  # header and 3 rows
+            break
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
+    output = process.communicate(timeout=120)[0]
+    assert process.returncode == 130, output[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    flown = len(rows.read_text().splitlines()) - 1
+    assert summary['complete'] is False
+    assert 3 <= summary['modes']['lqr']['samples'] == flown < 500
+    assert 'Interrupted' in (out / 'report.md').read_text()
