@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from tether_formation.core import FormationModel, TensionLaw
 from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import Planner, SearchSettings
+from tether_formation.core.planner import commanded_length_violation, Planner, SearchSettings
 from tether_formation.core.problem import Boundary, ManeuverProblem
 from tether_formation.core.state import boundary_from_state
 
@@ -123,20 +123,17 @@ def test_retrieval_solves(planner):
     assert result.summary()['lengths']['min'][0] <= 0.1 + 1e-9
 
 
-def test_a_plan_eq22_cannot_hold_with_positive_lengths_is_not_validated():
-    """Deployment on 40 intervals from 2 starts: the plan a controller would refuse.
-
-    Its optimum's commanded tether-3 length dips below zero near the end.
-    """
-    two = Planner(SearchSettings(starts=2))
-    try:
-        result = two.plan(build_problem({'maneuver': 'deploy', 'n_intervals': 40}))
-    finally:
-        two.close()
-    assert result.status == 'validation_failed'
-    assert 'commanded length of tether 3 is -' in result.message
-    # Independently: the sampled commanded lengths do go through zero.
-    assert np.min(result.sampled.commanded[:, 2]) < 0.0 < np.min(result.sampled.commanded[:, :2])
+def test_a_plan_with_a_commanded_length_below_zero_is_not_flyable(deploy):
+    """A controller refuses non-positive commanded lengths: such a plan fails validation."""
+    sampled = deploy.sampled
+    assert commanded_length_violation(sampled, closed=True) is None
+    dipped = sampled.commanded.copy()
+    dipped[17, 2] = -1e-4
+    bad = dataclasses.replace(sampled, commanded=dipped)
+    assert commanded_length_violation(bad, closed=True).startswith(
+        'commanded length of tether 3 is -0.0001 L at')
+    # An open formation has no commanded tether-3 length: only tethers 1 and 2 count.
+    assert commanded_length_violation(bad, closed=False) is None
 
 
 def test_malformed_problem_is_a_status(planner):

@@ -498,6 +498,22 @@ def collocated(result: PlanResult) -> CollocatedPlan:
     return collocated_solution(result.problem, result.solution)
 
 
+def commanded_length_violation(sampled: SampledPlan, closed: bool) -> str | None:
+    """Return why a sampled plan's commanded lengths cannot be flown, or None.
+
+    A controller refuses a trajectory with a commanded length that is not positive, so
+    such a plan is not validated.
+    """
+    held = sampled.commanded[:, :3 if closed else 2]
+    bad = np.argwhere(~(held > 0.0))
+    if bad.size == 0:
+        return None
+    k, j = bad[0]
+    return (f'commanded length of tether {j + 1} is {held[k, j]:.4g} L at '
+            f'{sampled.times[k]:.6g} (sample {k}): Eq. 22 cannot hold this plan with '
+            'positive lengths')
+
+
 def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
                     with_eq22: bool = True) -> None:
     """Sample a converged plan on the control grid and fly it with the configured law.
@@ -510,15 +526,10 @@ def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
     s = settings
     law = flight_law(result.problem, s)
     result.sampled = sample_plan(collocated(result), law, s.control_period)
-    commanded = result.sampled.commanded
-    held = commanded[:, :3 if result.problem.closed else 2]
-    if not np.all(held > 0.0):
-        k, j = np.argwhere(~(held > 0.0))[0]
-        result.status = 'validation_failed'
-        result.message = (f'commanded length of tether {j + 1} is {held[k, j]:.4g} L at '
-                          f'{result.sampled.times[k]:.6g} (sample {k}): Eq. 22 cannot hold '
-                          'this plan with positive lengths')
-        say(result.message)
+    unflyable = commanded_length_violation(result.sampled, result.problem.closed)
+    if unflyable:
+        result.status, result.message = 'validation_failed', unflyable
+        say(unflyable)
         return
     modes = [s.feedback] + (['none'] if s.feedback != 'none' and with_eq22 else [])
     for mode in modes:
