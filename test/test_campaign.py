@@ -172,7 +172,7 @@ def test_an_interrupted_campaign_sums_up_what_it_flew(tmp_path):
         if rows.exists() and len(rows.read_text().splitlines()) >= 4:  # header and 3 rows
             break
         time.sleep(0.2)
-    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C sends: the whole process group
+    os.killpg(process.pid, signal.SIGTERM)  # what a batch system sends to stop a job
     output = process.communicate(timeout=120)[0]
     assert process.returncode == 130, output[-3000:]
     summary = json.loads((out / 'summary.json').read_text())

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, fields
 import json
 import math
 import os
+import signal
 import sys
 import time
 from typing import Any, Callable, Iterator, Sequence
@@ -294,6 +295,10 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
     return summary
 
 
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -336,6 +341,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     dds = DdsCheck(args.dds, args.config, tuple(split_overrides(args.overrides)[1])) \
         if args.dds else None
+    # SIGTERM (a batch system, kill) ends a campaign as Ctrl-C does: what was flown is
+    # summed up. A background job of a non-interactive shell ignores SIGINT.
+    signal.signal(signal.SIGTERM, _interrupt)
     summary = run_campaign(case, args.samples, modes, out, args.scheduler, args.workers,
                            dds=dds)
     for mode, entry in summary['modes'].items():
