@@ -38,7 +38,7 @@ DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 SETTLE_ORBITS = 0.05  # 284 s at 500 km
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
           '/formation/reference', '/formation/plan_info', '/formation/run_status',
-          '/formation/satellites', '/clock', '/diagnostics'}
+          '/formation/satellites', '/clock', '/diagnostics', '/formation/true_state'}
 
 
 def _fly(out: str, *args: str, timeout: float = 400.0) -> subprocess.CompletedProcess:
@@ -149,6 +149,8 @@ def test_bag_reads_back_with_every_topic(deployment):
     # The recorder matched a command to every state but the last: it lost none.
     assert summary['states_without_command'] == 0
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
+    # The world is the model: nothing on the truth topic (its channel is there, empty).
+    assert counts['/formation/true_state'] == 0
     assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
     # The MCAP project's reader (what Foxglove uses) sees a ros2 profile with CDR messages.
     [mcap_file] = [f for f in os.listdir(bag) if f.endswith('.mcap')]
