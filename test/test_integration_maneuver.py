@@ -340,7 +340,9 @@ def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_
     out = str(tmp_path)
     env = isolated_env()
     domain = int(env['ROS_DOMAIN_ID'])
-    proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_orbits:=1.0'],
+    # Station keeping long enough (10 orbits, about a minute of lockstep) for a full search
+    # to publish the second plan while the flight goes on.
+    proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_orbits:=10.0'],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     probe = Probe(domain)
