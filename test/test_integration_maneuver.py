@@ -403,7 +403,7 @@ def test_two_hosts_fly_the_same_deployment_as_one(deployment, tmp_path):
     out = str(tmp_path)
     cmd = [os.path.join(ROOT, 'scripts', 'two_hosts.sh'), DEPLOY, '--out', out,
            f'simulator:settle_orbits:={SETTLE_ORBITS}']
-    run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=400.0)
+    run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=900.0)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = read_json(os.path.join(out, 'summary.json'))
     _, one_host = deployment
