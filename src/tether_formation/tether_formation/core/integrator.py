@@ -59,6 +59,14 @@ def dopri54_step(dynamics: ca.Function, observe: ca.Function, rel_tol: float, ab
     return CompiledFunction(ca.Function(name, [x, u, h], [x5, err, *observe(x5)]))
 
 
+def checked_tolerances(rel_tol: float, abs_tol: float) -> tuple[float, float]:
+    """Return the local error tolerances as floats, refusing any outside (0, 1)."""
+    if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
+        raise ValueError(
+            f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
+    return float(rel_tol), float(abs_tol)
+
+
 class HeldTensionIntegrator:
     """Adaptive Dormand-Prince 5(4) propagation with tensions held (zero-order hold).
 
@@ -85,10 +93,7 @@ class HeldTensionIntegrator:
 
     def _setup(self, model: FormationModel, rel_tol: float, abs_tol: float) -> None:
         # What every variant shares; each then compiles its own step as ``_rk``.
-        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
-            raise ValueError(
-                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
-        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
+        self.rel_tol, self.abs_tol = checked_tolerances(rel_tol, abs_tol)
         self.model = model
         self.steps_taken = 0
         self.steps_rejected = 0
@@ -237,10 +242,7 @@ class RampedTensionIntegrator:
 
     def __init__(self, model: FormationModel, rel_tol: float = 1e-11,
                  abs_tol: float = 1e-13) -> None:
-        if not (0.0 < rel_tol < 1.0) or not (0.0 < abs_tol < 1.0):
-            raise ValueError(
-                f'integrator tolerances must lie in (0, 1), got rel {rel_tol}, abs {abs_tol}')
-        self.rel_tol, self.abs_tol = float(rel_tol), float(abs_tol)
+        self.rel_tol, self.abs_tol = checked_tolerances(rel_tol, abs_tol)
         x = ca.SX.sym('x', STATE_SIZE)
         ua = ca.SX.sym('ua', INPUT_SIZE)
         ub = ca.SX.sym('ub', INPUT_SIZE)
