@@ -61,8 +61,9 @@ export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 echo "[two_hosts] sim $sim_ip (simulator, recorder) <-> gnc $gnc_ip (planner," \
      "tension_controller), UDP only"
 
+# The supervisor lives on the sim host, where its watch of the run sees the simulator.
 rc=0
-"$TF_ROOT/scripts/run_maneuver.sh" "${args[@]}" \
+ip netns exec "$sim" "$TF_ROOT/scripts/run_maneuver.sh" "${args[@]}" \
     --netns "simulator=$sim" --netns "recorder=$sim" \
     --netns "planner=$gnc" --netns "tension_controller=$gnc" || rc=$?
 

@@ -19,7 +19,8 @@ import pytest
 from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
-    check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters, write_overrides,
+    check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
+    watch_sees_simulator, write_overrides,
 )
 from tether_formation.param_files import shared_names
 import yaml
@@ -62,6 +63,26 @@ def test_overrides_go_to_every_node_that_declares_them_and_only_there(tmp_path):
     assert written['simulator']['start_after_subscribers'] == 3
     # ... and once the supervisor's watch and the recorder hear the run status.
     assert written['simulator']['start_after_status_subscribers'] == 2
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason='network namespaces need root')
+def test_a_watch_that_cannot_reach_the_simulator_is_not_waited_for(tmp_path):
+    name = f'tf_watch_{os.getpid()}'
+    subprocess.run(['ip', 'netns', 'add', name], check=True)
+    try:
+        assert not watch_sees_simulator({'simulator': name})
+        written = _written(tmp_path, _options(DEPLOY, str(tmp_path), netns={'simulator': name}))
+        # Only the recorder: the supervisor's watch is not on the simulator's network.
+        assert written['simulator']['start_after_status_subscribers'] == 1
+        # From inside that namespace the watch is on it again.
+        inside = subprocess.run(
+            ['ip', 'netns', 'exec', name, sys.executable, '-c',
+             'from tether_formation.flight.run_files import watch_sees_simulator as w; '
+             f'print(w({{"simulator": "{name}"}}))'],
+            capture_output=True, text=True, check=True)
+        assert inside.stdout.strip() == 'True', inside.stderr
+    finally:
+        subprocess.run(['ip', 'netns', 'del', name], check=True)
 
 
 def test_relays_are_not_counted_as_listeners_and_take_their_own_overrides(tmp_path):

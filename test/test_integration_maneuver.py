@@ -401,11 +401,17 @@ def test_two_hosts_fly_the_same_deployment_as_one(deployment, tmp_path):
     if why_not:
         pytest.skip(why_not)
     out = str(tmp_path)
+    # The supervisor's own --timeout ends a stuck flight, so that the script removes its
+    # namespaces and nothing outlives the test.
     cmd = [os.path.join(ROOT, 'scripts', 'two_hosts.sh'), DEPLOY, '--out', out,
-           f'simulator:settle_orbits:={SETTLE_ORBITS}']
-    run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=900.0)
+           '--timeout', '370', f'simulator:settle_orbits:={SETTLE_ORBITS}']
+    run = subprocess.run(cmd, env=isolated_env(), capture_output=True, text=True, timeout=400.0)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = read_json(os.path.join(out, 'summary.json'))
+    # The supervisor on the sim host watched the run from start to end.
+    record = read_json(os.path.join(out, 'run.json'))['run']
+    assert (record['state'], record['end_reason'], record['steps']) == \
+        ('finished', 'plan_end', summary['steps']), record
     _, one_host = deployment
     # Lockstep makes the run independent of transport and timing: the same numbers.
     for key in ('steps', 'final_state', 'max_length_error', 'max_deviation_from_plan',

@@ -106,8 +106,10 @@ def run_parameters(options: FlightOptions, maneuver: str,
     if 'recorder' in values:
         values['recorder']['output_dir'] = options.out
     values['simulator']['start_after_subscribers'] = listeners
-    # The supervisor's own watch, and the recorder, must see the run start and end.
-    values['simulator']['start_after_status_subscribers'] = 1 + ('recorder' in values)
+    # The supervisor's own watch, and the recorder, must see the run start and end; the
+    # watch counts only when it can reach the simulator.
+    values['simulator']['start_after_status_subscribers'] = (
+        watch_sees_simulator(options.netns) + ('recorder' in values))
     if maneuver:
         from_plan = options.start == 'plan'
         values['planner'].update({
@@ -203,6 +205,23 @@ def write_config_in_namespace(path: str, config: str, namespace: str) -> None:
                 f'{namespace} (rcl matches node sections by fully qualified name).\n')
         yaml.safe_dump(in_namespace_document(document, namespace), f,
                        default_flow_style=None, sort_keys=False)
+
+
+def watch_sees_simulator(netns: dict[str, str]) -> bool:
+    """Whether the supervisor shares the network namespace the simulator runs in.
+
+    A namespace named by ``ip netns`` is a bind mount of its nsfs file, so the namespace
+    is the same when the device and inode of that file match this process's.
+    """
+    name = netns.get('simulator')
+    if not name:
+        return True
+    try:
+        theirs = os.stat(os.path.join('/run/netns', name))
+        ours = os.stat('/proc/self/ns/net')
+    except OSError:
+        return False
+    return (theirs.st_dev, theirs.st_ino) == (ours.st_dev, ours.st_ino)
 
 
 def check_netns(netns: dict[str, str], nodes: list[NodeLaunch]) -> None:

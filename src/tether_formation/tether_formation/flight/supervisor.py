@@ -21,7 +21,7 @@ from .options import FlightOptions, UsageError
 from .processes import installed_executable, NodeProcess, stop_in_order
 from .run_files import (
     check_config, check_netns, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
-    STOP_ORDER, write_config_in_namespace, write_overrides,
+    STOP_ORDER, watch_sees_simulator, write_config_in_namespace, write_overrides,
 )
 from .run_watch import RunWatch
 from ..json_file import write_json
@@ -121,6 +121,11 @@ class Flight:
             self._say(f'run_maneuver.sh: {warning}', self.stderr)
         values = run_parameters(options, self.maneuver, self.nodes)
         check_netns(options.netns, self.nodes)
+        if not watch_sees_simulator(options.netns):
+            self._say(f"run_maneuver.sh: the simulator runs in network namespace "
+                      f"'{options.netns['simulator']}', which this supervisor is not in: "
+                      'run.json will have no run record (start the supervisor in that '
+                      'namespace, as scripts/two_hosts.sh does)', self.stderr)
         os.makedirs(os.path.join(options.out, 'logs'), exist_ok=True)
         # The directory belongs to the flight: a bag of an earlier run into it is replaced,
         # and so are its plan records.
