@@ -122,7 +122,7 @@ class Flight:
         values = run_parameters(options, self.maneuver, self.nodes)
         check_netns(options.netns, self.nodes)
         if not watch_sees_simulator(options.netns):
-            self._say(f"run_maneuver.sh: the simulator runs in network namespace "
+            self._say('run_maneuver.sh: the simulator runs in network namespace '
                       f"'{options.netns['simulator']}', which this supervisor is not in: "
                       'run.json will have no run record (start the supervisor in that '
                       'namespace, as scripts/two_hosts.sh does)', self.stderr)
