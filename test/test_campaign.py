@@ -142,6 +142,43 @@ def test_campaign_writes_rows_summary_figures_and_report(case, tmp_path):
         assert '| lqr | 3 |' in f.read()
 
 
+def test_tension_lags_are_drawn_per_tether_around_their_nominal_time_constant(case):
+    lagged = replace(SPEC, tension_lag_s=20.0, tension_lag_sigma=0.1)
+    draws = [draw_sample(lagged, (100.0,) * 3, 3, i) for i in range(2000)]
+    lags = np.array([d.tension_lag_s for d in draws])
+    # Sample moments of 6000 draws: the mean within 4 standard errors, the spread to 5 %.
+    assert abs(lags.mean() - 20.0) < 4.0 * 2.0 / math.sqrt(lags.size)
+    assert abs(lags.std() / 2.0 - 1.0) < 0.05
+    # Drawn after everything else: a campaign's other draws do not move with its lags.
+    plain = [draw_sample(SPEC, (100.0,) * 3, 3, i) for i in range(2000)]
+    assert [replace(d, tension_lag_s=(0.0,) * 3) for d in draws] == plain
+    with pytest.raises(ValueError, match='tension lag on an eccentric orbit'):
+        DispersionSpec(tension_lag_s=1.0, eccentricity=0.01)
+    with pytest.raises(ValueError, match='tension_lag_sigma: disperses tension_lag_s'):
+        DispersionSpec(tension_lag_sigma=0.1)
+    # The sample's world lags: a time constant far below the 1 s control period changes
+    # the flight by little, one of 20 s by much more.
+    rows = {lag: fly_sample(replace(case, spec=replace(SPEC, tension_lag_s=lag)), 0, 'lqr').row
+            for lag in (0.0, 0.01, 20.0)}
+    assert rows[20.0]['tension_lag_2_s'] == 20.0 and rows[0.0]['tension_lag_2_s'] == 0.0
+    small, large = (max(abs(rows[lag][f'end_{n}'] - rows[0.0][f'end_{n}'])
+                        for n in ('theta_1', 'Lambda_1', 'dtheta_1', 'dLambda_1'))
+                    for lag in (0.01, 20.0))
+    assert 0.0 < small < 1e-3 * large, (small, large)
+
+
+def test_eq22_alone_holds_the_lengths_up_to_the_lag_routh_hurwitz_allows(case):
+    # Eq. 22 makes each length error e obey e'' + k2 e' + k1 e = 0. Behind a lag tau the
+    # loop is tau s^3 + s^2 + k2 s + k1, stable (Routh-Hurwitz) for tau < k2 / k1:
+    # 0.1 orbits / 2 pi, 90 s at 500 km.
+    limit_s = case.settings.k2 / case.settings.k1 / case.scaling.to_tau(1.0)
+    statuses = {
+        factor: fly_sample(replace(case, spec=DispersionSpec(tension_lag_s=factor * limit_s)),
+                           0, 'none').row['status']
+        for factor in (0.6, 1.5)}
+    assert statuses[0.6] != 'failed' and statuses[1.5] == 'failed', (limit_s, statuses)
+
+
 def test_an_eccentric_orbit_is_a_fixed_parameter_of_the_campaigns_world(case):
     spec, planner = split_overrides(['eccentricity:=0.01', 'spin_rate:=5.0',
                                      'start_true_anomaly_deg:=90'])

@@ -142,7 +142,8 @@ def simulator_settings(case: CampaignCase, draw: SampleDraw) -> SampleWorld:
     scaling = Scaling(tuple(draw.masses_kg), nominal.altitude_km, nominal.reference_length_m)
     truth = TruthSettings(tension_scale=draw.tension_scale,
                           tension_bias_n=draw.tension_bias_n,
-                          tension_noise=spec.tension_noise, noise=spec.measurement_noise(),
+                          tension_noise=spec.tension_noise, tension_lag_s=draw.tension_lag_s,
+                          noise=spec.measurement_noise(),
                           seed=sample_truth_seed(case.seed, draw.index))
     return SampleWorld(scaling, truth, spec.eccentricity,
                        math.radians(spec.start_true_anomaly_deg))

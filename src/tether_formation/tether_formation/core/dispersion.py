@@ -45,6 +45,12 @@ initial_length_rate_sigma : float
     eccentricity, start_true_anomaly_deg : float
         The orbit of every sample's world (not drawn): its eccentricity, in [0, 1), and
         the true anomaly at the start (deg, >= 0). The plan assumes a circular orbit.
+    tension_lag_s : float
+        Nominal time constant of the first-order lag between each tether's commanded and
+        applied tension, s (0: none). A lag is not modelled on an eccentric orbit.
+    tension_lag_sigma : float
+        Of each tether's lag time constant, as a fraction of ``tension_lag_s`` (a draw
+        below zero is no lag).
     """
 
     mass_sigma: float = 0.0
@@ -61,6 +67,8 @@ initial_length_rate_sigma : float
     length_rate_noise_m_s: float = 0.0
     eccentricity: float = 0.0
     start_true_anomaly_deg: float = 0.0
+    tension_lag_s: float = 0.0
+    tension_lag_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -73,6 +81,11 @@ initial_length_rate_sigma : float
         if self.eccentricity >= 1.0:
             raise ValueError(f'eccentricity: {self.eccentricity} is not an ellipse; use less '
                              'than 1')
+        if self.tension_lag_s > 0.0 and self.eccentricity > 0.0:
+            raise ValueError('tension_lag_s: a tension lag on an eccentric orbit is not '
+                             'modelled; set tension_lag_s or eccentricity to 0')
+        if self.tension_lag_sigma > 0.0 and self.tension_lag_s == 0.0:
+            raise ValueError('tension_lag_sigma: disperses tension_lag_s, which is 0')
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'DispersionSpec':
@@ -124,6 +137,8 @@ class SampleDraw:
         Per-tether biases, N.
     initial_offset : tuple of float
         Added to the plan's first state (8 nondimensional components).
+    tension_lag_s : tuple of float
+        Per-tether lag time constants, s (0: none).
     """
 
     index: int
@@ -131,6 +146,7 @@ class SampleDraw:
     tension_scale: tuple[float, float, float]
     tension_bias_n: tuple[float, float, float]
     initial_offset: tuple[float, ...]
+    tension_lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def columns(self) -> dict[str, float]:
         """Return the draw as flat columns of a result row."""
@@ -139,6 +155,7 @@ class SampleDraw:
             out[f'mass_{k + 1}_kg'] = self.masses_kg[k]
             out[f'tension_scale_{k + 1}'] = self.tension_scale[k]
             out[f'tension_bias_{k + 1}_n'] = self.tension_bias_n[k]
+            out[f'tension_lag_{k + 1}_s'] = self.tension_lag_s[k]
         for k, value in enumerate(self.initial_offset):
             out[f'initial_offset_{k}'] = value
         return out
@@ -159,5 +176,8 @@ def draw_sample(spec: DispersionSpec, nominal_masses_kg, seed: int, index: int) 
     scale = spec.tension_scale_sigma * rng.standard_normal(3)
     bias = spec.tension_bias_sigma_n * rng.standard_normal(3)
     offset = spec.initial_sigmas() * rng.standard_normal(STATE_SIZE)
+    # Drawn last, so that the draws above are those of campaigns before lags were drawn.
+    lag = np.maximum(spec.tension_lag_s * (1.0 + spec.tension_lag_sigma
+                                           * rng.standard_normal(3)), 0.0)
     return SampleDraw(int(index), tuple(masses.tolist()), tuple(scale.tolist()),
-                      tuple(bias.tolist()), tuple(offset.tolist()))
+                      tuple(bias.tolist()), tuple(offset.tolist()), tuple(lag.tolist()))
