@@ -251,3 +251,42 @@ def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
     assert shapes == [('node', (1, n + 1)), ('interval', (1, n))]
     assert np.all(blocks[2][2] == math.radians(problem.theta_rel_bounds_deg[1]))
     assert sum(b.size for _, _, b in blocks) == nlp.ubg.size
+
+
+def test_a_candidate_that_fails_validation_gives_way_to_the_next(planner, monkeypatch):
+    """The validation is real; a stand-in fails the first (cheapest) candidate's."""
+    import tether_formation.core.planner as planner_module
+    real = planner_module.validate_result
+    calls = []
+
+    def failing_first(result, settings, say, with_eq22=True, fail_all=False):
+        real(result, settings, say, with_eq22)
+        calls.append(result.solution.cost)
+        if len(calls) == 1 or fail_all:
+            result.status, result.message = 'validation_failed', 'stand-in failure'
+
+    problem = build_problem({'maneuver': 'deploy', 'n_intervals': 40})
+    monkeypatch.setattr(planner_module, 'validate_result', failing_first)
+    result = planner.plan(problem)
+    refined = sorted((c for c in result.candidates if c['status'] == 'converged'),
+                     key=lambda c: c['cost'])
+    assert len(refined) >= 2, result.candidates
+    assert result.ok, result.message
+    assert refined[0]['validated'] is False
+    assert refined[0]['validation_message'] == 'stand-in failure'
+    assert refined[1]['validated'] is True
+    # The plan is the second candidate, validated after its mesh refinement (which moves
+    # the costs of the starting grid by about 1e-3 here).
+    assert len(calls) == 2 and calls[0] < calls[1]
+    assert result.solution.cost == calls[1]
+    assert calls[1] == pytest.approx(refined[1]['cost'], rel=1e-2)
+    assert result.sampled is not None and result.validation.passed
+    # When every candidate fails, the cheapest stands, with its reason.
+    calls.clear()
+    monkeypatch.setattr(planner_module, 'validate_result',
+                        lambda *a, **k: failing_first(*a, **k, fail_all=True))
+    failed = planner.plan(problem)
+    assert failed.status == 'validation_failed'
+    assert failed.message.startswith('stand-in failure (and so did the other')
+    assert failed.solution.cost == min(calls) == calls[0]
+    assert len(calls) == len(refined)

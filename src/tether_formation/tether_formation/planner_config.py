@@ -102,8 +102,9 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               check=_not_empty),
     ParamSpec('search.refine_best', SearchSettings.refine_best,
               'Distinct optima of the search (cheapest first) solved again on n_intervals, '
-              'in parallel; the best is kept (the coarse ranking can put the wrong one '
-              'first)', '', low=1, high=50),
+              'in parallel; the cheapest that passes validation is kept (the coarse '
+              'ranking can put the wrong one first, and an optimum on a bound may not fly)',
+              '', low=1, high=50),
     ParamSpec('search.max_wall_time_s', SearchSettings.max_wall_time_s,
               'IPOPT wall-time limit per solve', 's', low=0.1, high=86400.0),
     ParamSpec('search.max_iter', SearchSettings.max_iter, 'IPOPT iteration limit per solve', '',

@@ -382,19 +382,35 @@ class Planner:
                        'theta_1': r.theta_1, 'tau_f_guess': r.tau_f_guess,
                        'status': f.status, 'cost': float(f.cost), 'iterations': f.iterations,
                        'solve_time_s': f.solve_time_s} for r, f in zip(few, fines)]
-        ok = [i for i, f in enumerate(fines) if f.converged]
-        pick = min(ok, key=lambda i: fines[i].cost) if ok else 0
-        best, sol = few[pick], fines[pick]
-        say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
-            f'{sol.tau_f:.6g}, {sol.iterations} iterations'
-            + (f' (candidate {pick + 1} of {len(few)})' if len(few) > 1 else ''))
-        result = PlanResult(sol.status, sol.message, problem, sol, chosen_theta_1=best.theta_1,
-                            chosen_family=best.family,
-                            accuracy=s.accuracy if s.accuracy > 0.0 else None,
-                            candidates=candidates, coarse=best.solution, **common)
-        if sol.converged:
+        # The cheapest refined candidate that validates is the plan; one whose flight
+        # fails validation gives way to the next, and if none validates the cheapest
+        # stands, with its reason.
+        order = sorted((i for i, f in enumerate(fines) if f.converged),
+                       key=lambda i: fines[i].cost) or [0]
+        first = None
+        for pick in order:
+            best, sol = few[pick], fines[pick]
+            say(f'refined: {sol.status} ({sol.message}), cost {sol.cost:.6g}, tau_f '
+                f'{sol.tau_f:.6g}, {sol.iterations} iterations'
+                + (f' (candidate {pick + 1} of {len(few)})' if len(few) > 1 else ''))
+            result = PlanResult(sol.status, sol.message, problem, sol,
+                                chosen_theta_1=best.theta_1, chosen_family=best.family,
+                                accuracy=s.accuracy if s.accuracy > 0.0 else None,
+                                candidates=candidates, coarse=best.solution, **common)
+            if not sol.converged:
+                break
             self._refine(result, say)
             validate_result(result, self.settings, say)
+            candidates[pick]['validated'] = result.ok
+            if result.ok:
+                break
+            candidates[pick]['validation_message'] = result.message
+            first = first or result
+            say(f'candidate {pick + 1} of {len(few)} failed validation: {result.message}')
+        if not result.ok and first is not None:
+            result = first
+            if len(order) > 1:
+                result.message += f' (and so did the other {len(order) - 1} candidates)'
         result.total_time_s = time.perf_counter() - t_start
         return result
 
