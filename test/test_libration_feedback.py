@@ -16,7 +16,8 @@ import pytest
 from tether_formation.core import FormationModel, HeldTensionIntegrator, TensionLaw
 from tether_formation.core.collocated import CollocatedPlan, sample_plan, sample_times
 from tether_formation.core.gain_schedule import (
-    cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, LqrWeights,
+    cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, linearisation_of,
+    LqrWeights,
 )
 from tether_formation.core.maneuvers import build_problem
 from tether_formation.core.plan_contract import PlanContract
@@ -87,6 +88,27 @@ def test_samples_lie_on_the_control_grid_and_end_at_the_plan_end():
     times = sample_times(1.0, 0.3)
     np.testing.assert_allclose(times, [0.0, 0.3, 0.6, 0.9, 1.0])
     np.testing.assert_allclose(sample_times(0.9, 0.3), [0.0, 0.3, 0.6, 0.9])
+
+
+@pytest.mark.parametrize('closed', [True, False])
+def test_blocked_compiled_linearisation_is_casadis_own_map(closed):
+    law = TensionLaw(FormationModel.from_masses((110.0, 100.0, 90.0)), 100.0, 10.0,
+                     closed=closed)
+    lin = linearisation_of(law)
+    assert linearisation_of(law) is lin  # kept per model and openness
+    rng = np.random.default_rng(3)
+    count = 150  # two full blocks of 64 and a padded one
+    x = np.array([0.3, 2.3, 0.8, 1.1, 2.1, 1.9, 0.05, -0.03])[:, None] \
+        + 0.1 * rng.standard_normal((8, count))
+    u = 0.5 + 0.1 * rng.standard_normal((3, count))
+    ours = lin.evaluate(x, u, law.k1, law.k2)
+    theirs = lin.function.map(count)(x, u, law.k1, law.k2)
+    for mine, o in zip(ours, theirs):
+        o = np.asarray(o)
+        assert mine.shape == (count, o.shape[0], o.shape[1] // count)
+        for k in (0, 63, 64, 149):
+            np.testing.assert_allclose(mine[k], o[:, k * mine.shape[2]:(k + 1) * mine.shape[2]],
+                                       rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize('closed', [True, False])

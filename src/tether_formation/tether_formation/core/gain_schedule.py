@@ -109,15 +109,46 @@ class Linearisation:
             [ca.jacobian(f, x), f_u, ca.jacobian(raw, x), ca.jacobian(lam, x),
              ca.jacobian(dlam, x)])
         self.closed = law.closed
+        self._shapes = [self.function.size_out(i) for i in range(self.function.n_out())]
+        self._block: CompiledFunction | None = None  # compiled at the first evaluation
 
     def evaluate(self, x: np.ndarray, u: np.ndarray, k1: np.ndarray,
                  k2: np.ndarray) -> tuple[np.ndarray, ...]:
         """Evaluate at the columns of ``x`` (8, K) and ``u`` (3, K)."""
-        count = x.shape[1]
-        outs = self.function.map(count)(x, u, k1, k2)
-        # A mapped output is the horizontal concatenation of the per-point matrices.
-        return tuple(np.asarray(o).reshape(o.shape[0], count, -1).transpose(1, 0, 2)
-                     for o in outs)
+        if self._block is None:
+            self._block = CompiledFunction(self.function.map(_LINEARISATION_BLOCK))
+        count, block = x.shape[1], _LINEARISATION_BLOCK
+        blocks = -(-count // block)
+        # Padded at the end with the last point (its results discarded), and each block's
+        # points side by side in the column-major order the compiled function reads.
+        xs = np.empty((STATE_SIZE, blocks * block))
+        us = np.empty((3, blocks * block))
+        xs[:, :count], us[:, :count] = x, u
+        xs[:, count:], us[:, count:] = x[:, -1:], u[:, -1:]
+        # Every mapped input has a column per point, the gains too.
+        k1, k2 = (np.tile(np.asarray(k, dtype=float), block) for k in (k1, k2))
+        parts = [self._block(xs[:, j * block:(j + 1) * block].ravel(order='F'),
+                             us[:, j * block:(j + 1) * block].ravel(order='F'), k1, k2)
+                 for j in range(blocks)]
+        out = []
+        for i, (rows, cols) in enumerate(self._shapes):
+            # A mapped output is the horizontal concatenation of the per-point matrices.
+            flat = np.concatenate([p[i] for p in parts])
+            out.append(flat.reshape(blocks * block, cols, rows)[:count].transpose(0, 2, 1))
+        return tuple(out)
+
+
+# Points per compiled call of the linearisation (a plan has 1e3 to 1e4 of them).
+_LINEARISATION_BLOCK = 64
+_LINEARISATIONS: dict[tuple, Linearisation] = {}
+
+
+def linearisation_of(law: TensionLaw) -> Linearisation:
+    """Return the (kept) linearisation of a law's model and openness."""
+    key = (tuple(np.asarray(law.model.mu).tolist()), law.closed)
+    if key not in _LINEARISATIONS:
+        _LINEARISATIONS[key] = Linearisation(law)
+    return _LINEARISATIONS[key]
 
 
 def _weights(weights: LqrWeights, closed: bool, c_len: np.ndarray,
@@ -325,7 +356,7 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
         Control period in the hold after the plan (tau).
     """
     t0 = time.perf_counter()
-    lin = Linearisation(law)
+    lin = linearisation_of(law)
     k1, k2 = law.k1, law.k2
 
     # Hold: the final state advancing at its spin rate, with the equilibrium tensions.
