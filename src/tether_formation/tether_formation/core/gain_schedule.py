@@ -315,6 +315,27 @@ class GainSchedule:
         s = (tau - times[k]) / (times[k + 1] - times[k])
         return rows[k] + s * (rows[k + 1] - rows[k]), plan_gains[k]
 
+    def at_many(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`at` (flat gains) at each of the times ``tau`` (K,): states (K, 8), gains (K, 33).
+
+        The same arithmetic per time, so the same values to the last bit.
+        """
+        times, rows, plan_gains, hold_gains = self._tables(True)
+        tau = np.asarray(tau, dtype=float)
+        states = np.empty((tau.size, STATE_SIZE))
+        gains = np.empty((tau.size, plan_gains.shape[1]))
+        after = tau >= self.duration
+        for k in np.flatnonzero(after):  # the hold: rare in a flight of a plan
+            states[k], gains[k] = self.at(float(tau[k]), flat=True)
+        during = ~after
+        t = np.maximum(tau[during], 0.0)
+        grid = np.asarray(times)
+        k = np.searchsorted(grid, t, side='right') - 1
+        s = (t - grid[k]) / (grid[k + 1] - grid[k])
+        states[during] = rows[k] + s[:, None] * (rows[k + 1] - rows[k])
+        gains[during] = plan_gains[k]
+        return states, gains
+
     def _tables(self, flat: bool) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
         if flat:
             return self._flat_tables

@@ -16,6 +16,7 @@ import numpy as np
 
 from .compiled import CompiledFunction
 from .control_law import check_geometry, TensionLaw
+from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import (
     AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state, LqrWeights,
 )
@@ -290,7 +291,7 @@ class PlanTracker:
 
 
 def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float],
-        control_period: float) -> np.ndarray:
+        control_period: float, fused: bool = True) -> np.ndarray:
     """Fly ``tracker`` on the exact dynamics, one command per control period.
 
     Parameters
@@ -305,6 +306,9 @@ def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float]
         The command times (tau), ``control_period`` apart.
     control_period : float
         Zero-order hold of the tensions (tau).
+    fused : bool
+        Fly in compiled blocks where :mod:`.fused_flight` can (the same flight to
+        rounding); False steps every period from Python.
 
     Returns
     -------
@@ -312,9 +316,12 @@ def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float]
         States at ``times`` (8, K).
     """
     states = np.empty((STATE_SIZE, len(times)))
-    x = np.asarray(x0, dtype=float)
-    states[:, 0] = x
-    for k in range(len(times) - 1):
+    states[:, 0] = x0
+    done = 0
+    if fused and can_fuse(tracker, integrator):
+        done = fly_fused(tracker, integrator, x0, times, control_period, states)
+    x = states[:, done].copy()
+    for k in range(done, len(times) - 1):
         x = integrator.step(x, tracker.command(times[k], x).tensions, control_period)
         states[:, k + 1] = x
     return states

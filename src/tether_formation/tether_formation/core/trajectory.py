@@ -88,6 +88,31 @@ class LengthProfile:
         rate = np.array([0.0, 1.0, 2.0 * s, 3.0 * s * s]) @ c / h
         return value, rate
 
+    def sample_many(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`sample` at each of the times ``t`` (K,): lengths and rates (K, 3).
+
+        The same arithmetic per time, so the same values to the last bit.
+        """
+        times, steps, coeffs = self._pieces
+        t = np.asarray(t, dtype=float)
+        value = np.repeat(self.lengths[-1][None, :], t.size, axis=0)
+        rate = np.zeros((t.size, 3))
+        value[t < times[0]] = self.lengths[0]
+        inside = (t >= times[0]) & (t < times[-1])
+        if len(times) == 1 or not inside.any():
+            return value, rate
+        ti = t[inside]
+        i = np.searchsorted(times, ti, side='right') - 1
+        h = steps[i]
+        s = (ti - np.asarray(times)[i]) / h
+        c = coeffs[i]
+        one, zero = np.ones_like(s), np.zeros_like(s)
+        value[inside] = np.matmul(np.stack([one, s, s * s, s * s * s], axis=1)[:, None, :],
+                                  c)[:, 0]
+        rate[inside] = np.matmul(np.stack([zero, one, 2.0 * s, 3.0 * s * s], axis=1)[:, None, :],
+                                 c)[:, 0] / h[:, None]
+        return value, rate
+
 
 def _finite(values: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(values)))
