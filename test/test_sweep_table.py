@@ -19,7 +19,7 @@ def test_sweep_row_units_peaks_and_target_errors():
         'validation': {'max_state_error': 1e-3},
         'validation_eq22': {'max_state_error': 2e-3},
         'optima': [{'cost': 8.6, 'starts': 3}, {'cost': 9.1, 'starts': 1}],
-        'n_intervals': 130, 'collocation_error': {'max': 7.5e-5},
+        'n_intervals': 130, 'collocation_error': {'max': 7.5e-5}, 'total_time_s': 12.34,
     }
     errors = {'theta_rel_deg': 0.3, 'spin_rate_1': 0.02, 'spin_rate_2': 0.01,
               'length_1': 4e-3, 'length_2': 1e-3}
@@ -38,4 +38,6 @@ def test_sweep_row_units_peaks_and_target_errors():
     assert '1.00 %, 4.0e-03, 0.30' in markdown([row])
     # The search's distinct optima, the final grid and its collocation error estimate.
     assert '| deploy_s2_o1 | 8.6 | 2 | 1.100/0.600/1.500 |' in markdown([row])
-    assert '| 130 | 7.5e-05 | 0.001 | 0.002 |' in markdown([row])
+    assert '| 130 | 7.5e-05 | 0.001 | 0.002 | 12.3 | converged |' in markdown([row])
+    # The sweep's planning wall time: its cases' times to a validated plan, summed.
+    assert 'one after the other, each searching on every core: 25 s.' in markdown([row, row])

@@ -189,6 +189,9 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
             'optima': len(plan['optima']) if 'optima' in plan else None,
             'n_intervals': plan.get('n_intervals'),
             'collocation_error': plan.get('collocation_error', {}).get('max'),
+            # Wall time to the validated plan, search included (the cases one at a time,
+            # each searching on every core).
+            'plan_s': plan.get('total_time_s'),
         })
     for flight, summary in flights.items():
         if 'max_deviation_from_plan' not in summary:
@@ -209,7 +212,7 @@ PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
                 'peak_length_1', 'peak_length_2', 'peak_length_3',
                 'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3',
                 'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22',
-                'optima', 'n_intervals', 'collocation_error')
+                'optima', 'n_intervals', 'collocation_error', 'plan_s')
 FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
                  'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
                  'angle_deg_run_end')
@@ -239,10 +242,11 @@ def markdown(rows: list[dict]) -> str:
               'Length-rate ranges in w L. Optima: distinct local optima the search reached. '
               'Grid: final intervals; collocation error: the largest estimate of an '
               'interval. Validation: largest state error of the '
-              "planner's flight with the libration feedback (lqr) and with Eq. 22 alone.\n\n")
+              "planner's flight with the libration feedback (lqr) and with Eq. 22 alone. "
+              'Plan s: wall time to the validated plan, search included.\n\n')
     header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
               "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
-              'validation lqr', 'validation Eq. 22', 'status']
+              'validation lqr', 'validation Eq. 22', 'plan s', 'status']
     out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
     for r in rows:
         if 'cost' in r:
@@ -251,10 +255,14 @@ def markdown(rows: list[dict]) -> str:
             cells = [r['case'], f"{r['cost']:.5g}", _cell(r.get('optima')), peaks, *ranges,
                      f"{r['peak_reel_rate_m_s']:.2f}", _cell(r.get('n_intervals')),
                      _cell(r.get('collocation_error')), _cell(r['validation_error']),
-                     _cell(r['validation_eq22']), r['status']]
+                     _cell(r['validation_eq22']), _cell(r.get('plan_s'), '.1f'), r['status']]
         else:
-            cells = [r['case'], *['-'] * 10, r['status']]
+            cells = [r['case'], *['-'] * (len(header) - 2), r['status']]
         out.write('| ' + ' | '.join(str(c) for c in cells) + ' |\n')
+    planned = [r['plan_s'] for r in rows if r.get('plan_s') is not None]
+    if planned:
+        out.write(f'\nPlanning wall time of the {len(planned)} cases, one after the other, each '
+                  f'searching on every core: {sum(planned):.0f} s.\n')
     flights = _flights_in(rows)
     nominal = [f for f in flights if not f.endswith('_mismatch')]
     mismatched = [f for f in flights if f.endswith('_mismatch')]
