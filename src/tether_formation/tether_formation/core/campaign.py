@@ -159,9 +159,12 @@ class _SampleWorld:
 
     def __init__(self, world: SimulatedWorld, unit_ratio: float) -> None:
         self.world, self.unit_ratio = world, unit_ratio
+        self.lengths: np.ndarray | None = None  # at the state of the last step
 
     def step(self, x: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
-        return self.world.step_observed(x, np.asarray(command) * self.unit_ratio, dt)[0]
+        x, self.lengths, _ = self.world.step_observed(x, np.asarray(command) * self.unit_ratio,
+                                                      dt)
+        return x
 
 
 @dataclass(frozen=True)
@@ -210,7 +213,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     world_model = simulated.model
 
     def check(x: np.ndarray) -> list[str]:
-        return state_violations(world_model, x, limits)
+        # Checked right after each step: the lengths the step observed are those of x.
+        return state_violations(world_model, x, limits, world.lengths)
     tracker = PlanTracker(flight_law(plan.problem, settings),
                           'none' if mode == 'none' else 'lqr', settings.lqr_weights)
     schedule = ReplanSchedule(case.replan_period if mode == 'lqr_replan' else 0.0,

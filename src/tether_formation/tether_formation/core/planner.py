@@ -15,6 +15,7 @@ lengths and flown in simulation (:mod:`.validation`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
 import math
 import multiprocessing
 import os
@@ -503,9 +504,15 @@ def collocated_solution(problem: ManeuverProblem, sol: Solution) -> CollocatedPl
     return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
 
 
+@functools.lru_cache(maxsize=16)
+def _model_of(masses: tuple[float, ...]) -> FormationModel:
+    # Building a model's functions costs milliseconds, and a replan needs it three times.
+    return FormationModel.from_masses(masses)
+
+
 def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
     """Eq. 22 as a plan is inverted and validated with (the planner's model, no limits)."""
-    model = FormationModel.from_masses(problem.masses)
+    model = _model_of(tuple(float(m) for m in problem.masses))
     return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
 
 
