@@ -214,18 +214,21 @@ def _riccati_block() -> CompiledFunction:
 _RICCATI_BLOCK: CompiledFunction | None = None
 
 
-def _riccati(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
-             steps: np.ndarray, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Backward recursion over K steps; returns the gains (K, 3, 11) and P at the start.
+@dataclass(frozen=True)
+class _RiccatiInputs:
+    """The matrices of a backward recursion, stacked as the compiled blocks read them."""
 
-    Per step, with the stage weights of the period ``Q h`` and ``R h``:
-    ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
-    """
-    global _RICCATI_BLOCK
-    if _RICCATI_BLOCK is None:
-        _RICCATI_BLOCK = _riccati_block()
-    block = _RICCATI_BLOCK
-    n, count = AUGMENTED_SIZE, phi.shape[0]
+    count: int
+    phi: np.ndarray
+    gamma: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+
+
+def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
+                    steps: np.ndarray) -> _RiccatiInputs:
+    """Stack K steps of the recursion, with the stage weights of each period ``Q h``, ``R h``."""
+    count = phi.shape[0]
     blocks = -(-count // _BLOCK)
     padded = blocks * _BLOCK
 
@@ -239,13 +242,27 @@ def _riccati(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
             rev[count:] = a[0]
         return rev.transpose(0, 2, 1).reshape(blocks, -1)
 
-    phi_b, gamma_b = stacked(phi), stacked(gamma)
-    q_b = stacked(q * steps[:, None, None])
-    r_b = stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None])
+    return _RiccatiInputs(count, stacked(phi), stacked(gamma),
+                          stacked(q * steps[:, None, None]),
+                          stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None]))
+
+
+def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Backward recursion over K steps; returns the gains (K, 3, 11) and P at the start.
+
+    Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
+    """
+    global _RICCATI_BLOCK
+    if _RICCATI_BLOCK is None:
+        _RICCATI_BLOCK = _riccati_block()
+    block = _RICCATI_BLOCK
+    n, count = AUGMENTED_SIZE, inputs.count
+    blocks = inputs.phi.shape[0]
+    padded = blocks * _BLOCK
     p = np.asarray(p_end, dtype=float).ravel(order='F')
     p_out, gain_out = [], []
     for b in range(blocks):
-        ps, gs = block(p, phi_b[b], gamma_b[b], q_b[b], r_b[b])
+        ps, gs = block(p, inputs.phi[b], inputs.gamma[b], inputs.q[b], inputs.r[b])
         p = ps[-n * n:]
         p_out.append(ps)
         gain_out.append(gs)
@@ -398,8 +415,9 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     phi, gamma = _discretise(a, b, g, c_len, steps)
     p = q[0] * hold_step
     hold_gains = None
+    period_inputs = _riccati_inputs(phi, gamma, q, r, steps)  # the same every period
     for _ in range(min(_HOLD_MAX_PERIODS, max(_HOLD_MAX_STEPS // count, 1))):
-        gains, p = _riccati(phi, gamma, q, r, steps, p)
+        gains, p = _riccati(period_inputs, p)
         if hold_gains is not None:
             change = np.max(np.abs(gains - hold_gains)) / max(np.max(np.abs(gains)), 1e-300)
             if change < _HOLD_TOLERANCE:
@@ -412,7 +430,7 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     q, r = _weights(weights, law.closed, c_len, c_rate)
     steps = np.diff(times)
     phi, gamma = _discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
-    gains, _ = _riccati(phi, gamma, q[:-1], r, steps, p)
+    gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps), p)
     gains = np.concatenate([gains, hold_gains[:1]])
     return GainSchedule(np.asarray(times, dtype=float), np.asarray(states),
                         np.asarray(tensions), gains, x_hold, period, hold_gains,
