@@ -16,7 +16,7 @@ import pytest
 from tether_formation.core.campaign import CampaignCase, end_errors, fly_sample
 from tether_formation.core.dispersion import DispersionSpec, draw_sample
 from tether_formation.tools.campaign import (
-    flown_samples, make_case, run_campaign, split_overrides,
+    campaign_jobs, flown_samples, make_case, run_campaign, SAMPLES_PER_TASK, split_overrides,
 )
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -84,9 +84,23 @@ def _rows(results) -> list[dict]:
     return sorted(rows, key=lambda r: (r['mode'], r['sample']))
 
 
+def test_tasks_cover_every_sample_of_every_mode_once_sample_by_sample():
+    jobs = campaign_jobs(10, ('none', 'lqr', 'lqr_replan'))
+    flown = [(mode, i) for mode, indices in jobs for i in indices]
+    assert sorted(flown) == sorted((m, i) for m in ('none', 'lqr', 'lqr_replan')
+                                   for i in range(10))
+    # Replanned flights one per task, the cheap ones SAMPLES_PER_TASK at a time.
+    assert {len(ix) for m, ix in jobs if m == 'lqr_replan'} == {1}
+    assert max(len(ix) for m, ix in jobs if m != 'lqr_replan') == SAMPLES_PER_TASK
+    # No task waits for samples far ahead of those in flight.
+    assert all(max(ix) - min(ix) < SAMPLES_PER_TASK for _, ix in jobs)
+    firsts = [min(ix) for _, ix in jobs]
+    assert firsts == sorted(firsts)
+
+
 def test_the_rows_do_not_depend_on_the_workers_nor_on_a_worker_lost_midway(case):
     from dask.distributed import Client, LocalCluster
-    samples, modes = 4, ('none', 'lqr')
+    samples, modes = 2 * SAMPLES_PER_TASK, ('none', 'lqr')  # four tasks
     with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as one, \
             Client(one) as client:
         alone = _rows(flown_samples(client, case, samples, modes))

@@ -16,7 +16,7 @@ from dataclasses import replace
 import os
 import time
 
-from .campaign import flown_samples, make_case
+from .campaign import flown_samples, make_case, SAMPLES_PER_TASK
 from ..core.dispersion import DispersionSpec
 from ..json_file import update_json
 
@@ -36,8 +36,8 @@ def _rate(case, samples: int, workers: int) -> tuple[float, float, float]:
     with LocalCluster(n_workers=workers, threads_per_worker=1,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         client.wait_for_workers(workers)
-        # One warm-up sample per worker: process start-up and imports are not throughput.
-        list(flown_samples(client, case, workers, ('lqr',)))
+        # One warm-up task per worker: process start-up and imports are not throughput.
+        list(flown_samples(client, case, workers * SAMPLES_PER_TASK, ('lqr',)))
         t0 = time.perf_counter()
         count = sum(1 for _ in flown_samples(client, case, samples, ('lqr',)))
         rate = count / (time.perf_counter() - t0)
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('bench_json')
     parser.add_argument('config', nargs='?', default=os.path.join('config', 'deploy.yaml'))
-    parser.add_argument('--samples', type=int, default=12)
+    parser.add_argument('--samples', type=int, default=40)
     args = parser.parse_args(argv)
     case = make_case(args.config, [], seed=1, progress=lambda _: None)
     case = replace(case, spec=_SPEC)

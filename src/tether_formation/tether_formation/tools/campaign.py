@@ -39,9 +39,12 @@ from ..core.planner import Planner
 from ..planner_config import load_planner_values, problem_and_settings
 from ..ros_common import scaling_from
 
-# Samples in flight per worker: enough to keep it busy, few enough that memory stays
+# Tasks in flight per worker: enough to keep it busy, few enough that memory stays
 # bounded whatever the campaign's size.
 _IN_FLIGHT_PER_WORKER = 4
+# Samples per task of the modes without replanning (about a second each).
+SAMPLES_PER_TASK = 4
+_CHEAP_MODES = ('none', 'lqr')
 # Samples per mode whose spin rates are kept for the figure.
 _HISTORIES = 200
 _HISTORY_POINTS = 200
@@ -158,23 +161,44 @@ def _client(scheduler: str | None, workers: int | None):
     return Client(cluster), cluster
 
 
+def fly_batch(case: CampaignCase, mode: str, indices: Sequence[int]) -> list[SampleResult]:
+    """Fly the samples ``indices`` of one mode (one Dask task): their results, in order."""
+    return [fly_sample(case, index, mode, _HISTORY_POINTS if index < _HISTORIES else 0)
+            for index in indices]
+
+
+def campaign_jobs(samples: int, modes: Sequence[str]) -> list[tuple[str, tuple[int, ...]]]:
+    """Return the tasks of a campaign: (mode, sample indices), in the order they are sent.
+
+    Sample by sample, every mode of each, so that the progress rate and the time to go stay
+    honest: the modes cost very differently (a replanned flight costs tens of plain ones).
+    The cheap modes go ``SAMPLES_PER_TASK`` samples to a task, so that a task lasts long enough for
+    the scheduler's and the client's work on it not to eat into the workers' cores.
+    """
+    jobs = []
+    for start in range(0, samples, SAMPLES_PER_TASK):
+        block = range(start, min(start + SAMPLES_PER_TASK, samples))
+        for mode in modes:
+            if mode in _CHEAP_MODES:
+                jobs.append((mode, tuple(block)))
+            else:
+                jobs += [(mode, (index,)) for index in block]
+    return jobs
+
+
 def flown_samples(client, case: CampaignCase, samples: int, modes: Sequence[str],
                   retries: int = 3) -> Iterator[SampleResult]:
     """Yield every sample of every mode as it is flown, with a bounded number in flight."""
     from dask.distributed import as_completed
     # hash=False: a key of its own, not shared with an earlier scatter being released.
     shared = client.scatter(case, broadcast=True, hash=False)
-    # Sample by sample, every mode of each: the modes cost very differently (a replanned
-    # flight costs tens of plain ones), so the progress rate and time to go stay honest.
-    jobs = iter([(mode, index) for index in range(samples) for mode in modes])
+    jobs = iter(campaign_jobs(samples, modes))
     window = max(1, _IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info()['workers'])))
 
-    def submit(mode: str, index: int):
-        points = _HISTORY_POINTS if index < _HISTORIES else 0
+    def submit(mode: str, indices: tuple[int, ...]):
         # pure=False: a key of its own for every submission, so that flying the same
         # samples again on one client (a benchmark's warm-up) never waits on an old key.
-        return client.submit(fly_sample, shared, index, mode, points, retries=retries,
-                             pure=False)
+        return client.submit(fly_batch, shared, mode, indices, retries=retries, pure=False)
 
     running = as_completed()
     for _ in range(window):
@@ -183,12 +207,12 @@ def flown_samples(client, case: CampaignCase, samples: int, modes: Sequence[str]
             break
         running.add(submit(*job))
     for future in running:
-        result = future.result()
+        results = future.result()
         future.release()
         job = next(jobs, None)
         if job is not None:
             running.add(submit(*job))
-        yield result
+        yield from results
 
 
 def _percentiles(values: list[float]) -> dict[str, float | None]:
