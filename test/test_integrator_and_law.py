@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import time
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from tether_formation.core import (
     FormationModel, HeldTensionIntegrator, Scaling, SingularGeometryError,
     state_from_boundary, TensionLaw,
 )
-from tether_formation.core.compiled import CompiledFunction
+from tether_formation.core.compiled import CompiledFunction, KEEP_RECENT_S, prune_cache
 
 
 def test_held_tension_step_matches_dop853(model):
@@ -40,6 +42,23 @@ def test_compiled_and_casadi_evaluations_agree(model):
     args = (x, [0.5, 1.0, 0.9], law.k1, law.k2, 0.0, 5.0)
     for a, b in zip(fast(*args), plain(*args)):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+
+
+def test_the_library_cache_drops_the_least_recently_used_beyond_its_limit(tmp_path):
+    now = time.time()
+    # Ages in units of the time a library in use is kept whatever the count.
+    ages = {'a': 50.0, 'b': 40.0, 'c': 30.0, 'd': 2.0, 'e': 0.5, 'f': 0.1}
+    for name, age in ages.items():
+        path = tmp_path / f'{name}.so'
+        path.write_bytes(b'')
+        os.utime(path, (now - KEEP_RECENT_S * age, now - KEEP_RECENT_S * age))
+    (tmp_path / 'g.so.123.tmp').write_bytes(b'')  # a compile under way: not a library
+    removed = prune_cache(str(tmp_path), limit=2)
+    # Beyond the two most recent, the ones unused for a while go: a library used just
+    # now may be loading in another process, whatever the count.
+    assert sorted(os.path.basename(p) for p in removed) == ['a.so', 'b.so', 'c.so', 'd.so']
+    assert sorted(os.listdir(tmp_path)) == ['e.so', 'f.so', 'g.so.123.tmp']
+    assert prune_cache(str(tmp_path / 'missing')) == []
 
 
 def test_law_clips_to_limits_and_reports_saturation(model):

@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from typing import Sequence
 
 import casadi as ca
@@ -26,6 +27,37 @@ def _cache_dir() -> str:
         os.environ.get('XDG_CACHE_HOME', os.path.expanduser('~/.cache')), 'tether_formation')
     os.makedirs(base, exist_ok=True)
     return base
+
+
+# The cache keeps this many libraries: a campaign compiles one world per sample (its
+# masses are constants of the code), so without a bound it would grow by one per sample.
+CACHE_LIMIT = 400
+# A library used this recently is never removed (another process may be loading it).
+KEEP_RECENT_S = 60.0
+
+
+def prune_cache(directory: str, limit: int = CACHE_LIMIT) -> list[str]:
+    """Remove the least recently used libraries beyond ``limit``; returns their paths.
+
+    Use is the modification time, which every cache hit renews; libraries used within
+    the last ``KEEP_RECENT_S`` stay whatever the count.
+    """
+    try:
+        libs = [os.path.join(directory, f) for f in os.listdir(directory) if f.endswith('.so')]
+        dated = sorted(((os.stat(p).st_mtime, p) for p in libs), reverse=True)
+    except OSError:
+        return []
+    removed = []
+    now = time.time()
+    for mtime, path in dated[limit:]:
+        if now - mtime < KEEP_RECENT_S:
+            continue
+        try:
+            os.remove(path)
+            removed.append(path)
+        except OSError:
+            pass  # removed by another process meanwhile
+    return removed
 
 
 def _compile(fn: ca.Function) -> str | None:
@@ -42,6 +74,10 @@ def _compile(fn: ca.Function) -> str | None:
         digest = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:20]
         lib = os.path.join(_cache_dir(), f'{fn.name()}_{digest}.so')
         if os.path.exists(lib):
+            try:
+                os.utime(lib)  # used: the last to be pruned
+            except OSError:
+                pass
             return lib
         src = os.path.join(tmp, fn.name() + '.c')
         out = lib + f'.{os.getpid()}.tmp'
@@ -51,6 +87,7 @@ def _compile(fn: ca.Function) -> str | None:
         except (OSError, subprocess.SubprocessError):
             return None
         os.replace(out, lib)  # atomic: concurrent processes may compile the same source
+        prune_cache(_cache_dir())
         return lib
 
 
