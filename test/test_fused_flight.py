@@ -119,6 +119,13 @@ def test_a_degenerate_triangle_raises_on_both_paths(plans):
             fly(tracker, world, x0, plan.sampled.times, SETTINGS.control_period, fused=fused)
 
 
+def test_a_flight_of_one_state_gives_no_command(plans):
+    plan = plans['deploy']
+    stepwise, fused = _both(plan, 'lqr', times=plan.sampled.times[:1])
+    _assert_same(stepwise, fused)
+    assert stepwise[0].shape == (8, 1) and stepwise[5] == 0
+
+
 def test_vectorised_lookups_are_the_scalar_ones(plans):
     sampled = plans['deploy'].sampled
     tracker = PlanTracker(flight_law(plans['deploy'].problem, SETTINGS), 'lqr',

@@ -120,7 +120,7 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
     count = taus.size
     states[:, 0] = x0
     if count < 2:
-        return count
+        return 0
     block = _fused_block(tracker, integrator)
     law = tracker.law
     upper = law.u_max if np.isfinite(law.u_max) else 1e300
@@ -151,8 +151,9 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
             x, z, pending, valid, padded(lam), padded(refs), padded(gains),
             padded(dtaus[None, :]), *constants)
         xs = xs.reshape(_BLOCK, STATE_SIZE).T
+        # A non-finite state left to the stepwise path raises its own error there.
         bad = np.flatnonzero(~(np.abs(dets[:n]) > SINGULAR_DETERMINANT)
-                             | ~(errors[:n] <= 1.0))
+                             | ~(errors[:n] <= 1.0) | ~np.all(np.isfinite(xs[:, :n]), axis=0))
         good = int(bad[0]) if bad.size else n
         if good < n:
             # The first period that does not go as one step: a degenerate triangle raises
