@@ -86,12 +86,7 @@ def _inputs(tracker, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     a transfer), for all the times at once.
     """
     plan_tau = taus - tracker.start
-    profile = tracker.profile
-    lam = profile.sample_many(plan_tau)[0]
-    held = plan_tau >= profile.duration
-    if held.any():
-        lam[held] = profile.final_lengths if tracker.hold_lengths is None else \
-            tracker.hold_lengths
+    lam = tracker.commanded_lengths_many(plan_tau)
     if tracker.schedule is None:
         return lam.T, np.zeros((STATE_SIZE, taus.size)), np.zeros((_GAIN_SIZE, taus.size))
     refs, gains = tracker.schedule.at_many(plan_tau)

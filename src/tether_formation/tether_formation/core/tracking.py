@@ -218,15 +218,28 @@ class PlanTracker:
         """Commanded lengths and rates at plan time ``tau`` (from its start), and the phase."""
         profile = self.profile
         if tau >= profile.duration:
-            lengths = profile.final_lengths if self.hold_lengths is None else \
-                self.hold_lengths.copy()
-            lengths, rates, phase = lengths, np.zeros(3), 'station keeping'
+            lengths, rates, phase = self._held_lengths().copy(), np.zeros(3), 'station keeping'
         else:
             lengths, rates = profile.sample(tau)
             phase = 'following'
         if self.blend is not None and self.blend.active(tau):
             lengths, rates = self.blend.lengths(tau, lengths, rates)
         return lengths, rates, phase
+
+    def commanded_lengths_many(self, plan_tau: np.ndarray) -> np.ndarray:
+        """:meth:`commanded`'s lengths at each of the plan times ``plan_tau`` (K, 3).
+
+        Without a transfer in progress (the caller's to check); the same values to the bit.
+        """
+        lengths = self.profile.sample_many(plan_tau)[0]
+        held = plan_tau >= self.profile.duration
+        if held.any():
+            lengths[held] = self._held_lengths()
+        return lengths
+
+    def _held_lengths(self) -> np.ndarray:
+        """Return the lengths held after the plan: its final state's, else its last command."""
+        return self.profile.final_lengths if self.hold_lengths is None else self.hold_lengths
 
     def _reference(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
         """Return the reference state (with a transfer's fading offset) and flat gain."""
