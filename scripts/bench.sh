@@ -13,8 +13,10 @@
 #    measured closed-loop period is DDS and the executors.
 # 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
-#    start-up and solver construction included) and warm (same planner again), and the
-#    refinement solve time against n_intervals 100, 200, 400, 800.
+#    start-up and solver construction included) and warm (same planner again), over the
+#    wall time of a plain 12-start Opti search of the same problem in the same run
+#    (tools/opti_baseline; spin-up and deployment; aim <= 0.1), and the refinement solve
+#    time against n_intervals 100, 200, 400, 800 (aim: 400/100 <= 4).
 # 4. the demo (planned deployment flown over DDS): wall time, split by the supervisor's
 #    timeline (run.json) into start-up, planning (the planner's time to a validated
 #    plan), flying (first to last state), stopping and the report.

@@ -2,12 +2,26 @@
 
 from __future__ import annotations
 
+import faulthandler
 import math
 
 import numpy as np
 import pytest
 
 from tether_formation.core import FormationModel, state_from_boundary
+
+# No test of the suite takes ten minutes; one that runs for 20 has hung. The run then
+# ends with every thread's stack printed, not at the CI's bound with no trace.
+HUNG_TEST_S = 1200.0
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    faulthandler.dump_traceback_later(HUNG_TEST_S, exit=True)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 MASS_CASES = {
     'equal': (100.0, 100.0, 100.0),

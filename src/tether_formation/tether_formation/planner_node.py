@@ -216,7 +216,7 @@ class PlannerNode(ManagedNode):
         if self._planner is None or self._planner.settings != settings:
             if self._planner is not None:
                 self._planner.close()
-            self._planner = Planner(settings, start_method='forkserver')
+            self._planner = Planner(settings)
         try:
             result = self._planner.plan(problem, progress)
         except Exception as exc:  # a planner bug must not take the node down

@@ -17,8 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import functools
 import math
-import multiprocessing
-import os
 import time
 from typing import Any, Callable
 
@@ -37,6 +35,7 @@ from .tracking import PlanTracker
 from .trajectory import LengthProfile
 from .transcription import HermiteSimpson, Solution
 from .validation import validate, Validation
+from .worker_pool import WorkerFailure, WorkerPool
 
 Progress = Callable[[str], None]
 
@@ -293,35 +292,27 @@ class Planner:
     settings : SearchSettings
         Search and validation settings.
     start_method : str
-        multiprocessing start method of the pool ('fork' is fastest; use 'forkserver'
-        from a process that runs other threads, such as a ROS node).
+        How the worker processes start (:class:`.worker_pool.WorkerPool`): 'forkserver'
+        is safe in any process; 'fork' starts faster but only from a process that runs
+        no other threads.
     """
 
     def __init__(self, settings: SearchSettings = SearchSettings(),
-                 start_method: str = 'fork') -> None:
+                 start_method: str = 'forkserver') -> None:
         self.settings = settings
-        self._start_method = start_method
-        self._pool = None
+        self._pool = WorkerPool(settings.workers, start_method)
         self._estimators: dict[tuple, CollocationErrorEstimator] = {}
 
     def close(self) -> None:
         """Stop the worker processes."""
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = None
+        self._pool.close()
 
-    def _map_async(self, fn, jobs: list) -> Callable[[], list]:
-        """Start ``fn`` over ``jobs`` on the pool; returns a function that waits for them."""
-        workers = self.settings.workers or os.cpu_count() or 1
-        if workers <= 1 or len(jobs) <= 1:
-            results = [fn(j) for j in jobs]
-            return lambda: results
-        if self._pool is None:
-            ctx = multiprocessing.get_context(self._start_method)
-            self._pool = ctx.Pool(min(workers, len(jobs)))
-        pending = self._pool.map_async(fn, jobs, chunksize=1)
-        return pending.get
+    def _map(self, fn, jobs: list) -> list:
+        """``fn`` over ``jobs`` in the workers; raises :class:`WorkerFailure`."""
+        # Each solve stops itself at IPOPT's wall-time limit; twice that per round of
+        # solves, and the builds, bound a wait that only a dead or stuck worker reaches.
+        rounds = math.ceil(len(jobs) / self._pool.workers)
+        return self._pool.run(fn, jobs, rounds * 2.0 * self.settings.max_wall_time_s + 300.0)
 
     def plan(self, problem: ManeuverProblem, progress: Progress | None = None) -> PlanResult:
         """Search, refine and validate; never raises for a bad or infeasible problem."""
@@ -350,7 +341,11 @@ class Planner:
             + (f' x {len(tau_guesses)} final-time guesses' if len(tau_guesses) > 1 else '')
             + f' on {s.coarse_intervals} intervals'
             + (', and as many of the mirror problem' if mirrored else ''))
-        results: list[StartResult] = self._map_async(_solve_start, jobs)()
+        try:
+            results: list[StartResult] = self._map(_solve_start, jobs)
+        except WorkerFailure as exc:
+            return PlanResult('failed', f'search: {exc}', problem,
+                              total_time_s=time.perf_counter() - t_start)
         if mirrored:
             # The mirror images of the mirror problem's solves solve this problem.
             own, twins = results[:len(starts)], results[len(starts):]
@@ -377,8 +372,12 @@ class Planner:
         say(f'solving the best {len(few)} (coarse costs '
             f'{", ".join(f"{r.solution.cost:.6g}" for r in few)}) on {problem.n_intervals} '
             'intervals')
-        fines: list[Solution] = self._map_async(
-            _solve_fine, [(problem, s, r.solution) for r in few])()
+        try:
+            fines: list[Solution] = self._map(
+                _solve_fine, [(problem, s, r.solution) for r in few])
+        except WorkerFailure as exc:
+            return PlanResult('failed', f'refinement of the best optima: {exc}', problem,
+                              total_time_s=time.perf_counter() - t_start, **common)
         candidates = [{'coarse_cost': float(r.solution.cost), 'family': r.family,
                        'theta_1': r.theta_1, 'tau_f_guess': r.tau_f_guess,
                        'status': f.status, 'cost': float(f.cost), 'iterations': f.iterations,

@@ -1,7 +1,9 @@
 """Planner benchmarks: seconds to a validated plan (cold and warm) and grid scaling.
 
 ``python -m tether_formation.tools.bench_plans OUT.json CONFIG...`` prints a table and
-writes the ``plans`` and ``scaling`` entries of results/bench/bench.json.
+writes the ``plans``, ``opti_baseline``, ``plan_over_opti`` and ``scaling`` entries of
+results/bench/bench.json. The baseline (:mod:`.opti_baseline`, a plain 12-start Opti
+search) is solved in the same run for the spin-up and deployment files.
 """
 
 from __future__ import annotations
@@ -11,15 +13,16 @@ import os
 import sys
 import time
 
-from ..core.planner import _nlp, Planner
+from .opti_baseline import opti_search
+from ..core.planner import _nlp, Planner, PlanResult
 from ..json_file import update_json
 from ..planner_config import load_planner_values, problem_and_settings
 
 
-def _timed_plan(planner: Planner, problem) -> tuple[float, str]:
+def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
     t0 = time.perf_counter()
     result = planner.plan(problem)
-    return time.perf_counter() - t0, result.status
+    return time.perf_counter() - t0, result
 
 
 def bench_plans(configs: list[str]) -> dict:
@@ -28,12 +31,37 @@ def bench_plans(configs: list[str]) -> dict:
     for path in configs:
         problem, settings = problem_and_settings(load_planner_values(path))
         planner = Planner(settings)
-        cold, status_cold = _timed_plan(planner, problem)
-        warm, status_warm = _timed_plan(planner, problem)
+        cold, first = _timed_plan(planner, problem)
+        warm, second = _timed_plan(planner, problem)
         planner.close()
-        plans[os.path.basename(path)] = {'cold_s': cold, 'warm_s': warm,
-                                         'status': status_warm, 'status_cold': status_cold}
+        plans[os.path.basename(path)] = {
+            'cold_s': cold, 'warm_s': warm, 'status': second.status,
+            'status_cold': first.status,
+            'cost': float(second.solution.cost) if second.solution else math.nan}
     return plans
+
+
+def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[dict, dict]:
+    """Solve each file's Opti baseline; divide the planner's times by the baseline's.
+
+    Returns the ``opti_baseline`` entries (wall time, cheapest cost, starts converged)
+    and ``plan_over_opti``: cold and warm time to a validated plan over the baseline's
+    wall time (aim <= 0.1), and the planner's cost less the baseline's (<= 0: the planner
+    found an optimum at least as good).
+    """
+    baseline, ratios = {}, {}
+    for path in configs:
+        name = os.path.basename(path)
+        problem, _ = problem_and_settings(load_planner_values(path))
+        search = opti_search(problem, starts)
+        converged = sum(s == 'Solve_Succeeded' for s in search.statuses)
+        baseline[name] = {'wall_s': search.wall_s, 'cost': search.cost, 'tau_f': search.tau_f,
+                          'starts': starts, 'starts_converged': converged,
+                          'n_intervals': problem.n_intervals}
+        ratios[name] = {'cold': plans[name]['cold_s'] / search.wall_s,
+                        'warm': plans[name]['warm_s'] / search.wall_s,
+                        'cost_difference': plans[name]['cost'] - search.cost}
+    return baseline, ratios
 
 
 def bench_scaling(config: str, grids=(100, 200, 400, 800)) -> dict:
@@ -80,10 +108,12 @@ def main(argv: list[str]) -> int:
     """Run both benchmarks and merge them into the bench JSON file."""
     out_path, configs = argv[0], argv[1:]
     plans = bench_plans(configs)
-    scaling = {os.path.basename(c): bench_scaling(c) for c in configs
-               if 'spin_up' in c or 'deploy' in c}
+    compared = [c for c in configs if 'spin_up' in c or 'deploy' in c]
+    baseline, over_opti = bench_baseline(compared, plans)
+    scaling = {os.path.basename(c): bench_scaling(c) for c in compared}
     data = {
-        'plans': plans, 'scaling': scaling,
+        'plans': plans, 'opti_baseline': baseline, 'plan_over_opti': over_opti,
+        'scaling': scaling,
         'scaling_ratio_400_over_100': {name: grid['400']['solve_s'] / grid['100']['solve_s']
                                        for name, grid in scaling.items()},
         'scaling_exponent': {name: growth_exponent(grid) for name, grid in scaling.items()}}
@@ -92,6 +122,14 @@ def main(argv: list[str]) -> int:
     print('|---|---|---|---|')
     for name, v in plans.items():
         print(f"| {name} | {v['cold_s']:.2f} | {v['warm_s']:.2f} | {v['status']} |")
+    print('| plan | Opti 12 starts s | converged | Opti cost | planner cost | cold/Opti '
+          '| warm/Opti |')
+    print('|---|---|---|---|---|---|---|')
+    for name, v in baseline.items():
+        r = over_opti[name]
+        print(f"| {name} | {v['wall_s']:.1f} | {v['starts_converged']}/{v['starts']} "
+              f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['cold']:.3f} "
+              f"| {r['warm']:.3f} |")
     print('| plan | n_intervals | refine solve s | iterations |')
     print('|---|---|---|---|')
     for name, grid in scaling.items():
