@@ -17,11 +17,13 @@ HUNG_TEST_S = 1200.0
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
+    """Run one test under the hang watchdog."""
     faulthandler.dump_traceback_later(HUNG_TEST_S, exit=True)
     try:
         yield
     finally:
         faulthandler.cancel_dump_traceback_later()
+
 
 MASS_CASES = {
     'equal': (100.0, 100.0, 100.0),

@@ -78,6 +78,18 @@ class Boundary:
         """Inverse of :meth:`as_dict`."""
         return cls.from_vector(data['vector'], data.get('lambda_3'), data.get('theta_1_deg'))
 
+    def fixed_states(self) -> dict[int, float]:
+        """Return the fixed components of the state vector, by row (angles in rad).
+
+        The state is ``[theta_1, theta_2, Lambda_1, Lambda_2, theta_1', theta_2',
+        Lambda_1', Lambda_2']``; ``theta_rel_deg`` and ``lambda_3`` are conditions on two
+        components and are not included.
+        """
+        fixed = {4: self.spin_rates[0], 5: self.spin_rates[1], 2: self.lengths[0],
+                 3: self.lengths[1], 6: self.length_rates[0], 7: self.length_rates[1],
+                 0: None if self.theta_1_deg is None else math.radians(self.theta_1_deg)}
+        return {row: float(v) for row, v in fixed.items() if v is not None}
+
     def errors(self, x: Sequence[float]) -> dict[str, float]:
         """Absolute error of a state against each fixed condition.
 

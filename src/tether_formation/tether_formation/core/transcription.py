@@ -322,13 +322,8 @@ class HermiteSimpson:
         lbx_x[2:4, :] = p.min_length
         ends = [] if self.from_state else [(0, p.start)]
         for col, bnd in ends + [(n, p.end)]:
-            fixed = {4: bnd.spin_rates[0], 5: bnd.spin_rates[1], 2: bnd.lengths[0],
-                     3: bnd.lengths[1], 6: bnd.length_rates[0], 7: bnd.length_rates[1]}
-            if bnd.theta_1_deg is not None:
-                fixed[0] = math.radians(bnd.theta_1_deg)
-            for row, value in fixed.items():
-                if value is not None:
-                    lbx_x[row, col] = ubx_x[row, col] = value
+            for row, value in bnd.fixed_states().items():
+                lbx_x[row, col] = ubx_x[row, col] = value
         lbx_m = np.full((STATE_SIZE, n), -np.inf)
         ubx_m = np.full((STATE_SIZE, n), np.inf)
         lbx_m[2:4, :] = p.min_length

@@ -104,13 +104,8 @@ def _hermite_simpson(opti: ca.Opti, problem: ManeuverProblem, model: FormationMo
     if not p.closed:
         opti.subject_to(u[2, :] == 0.0)
     for col, bnd in ((x[:, 0], p.start), (x[:, n], p.end)):
-        fixed = {4: bnd.spin_rates[0], 5: bnd.spin_rates[1], 2: bnd.lengths[0],
-                 3: bnd.lengths[1], 6: bnd.length_rates[0], 7: bnd.length_rates[1]}
-        if bnd.theta_1_deg is not None:
-            fixed[0] = math.radians(bnd.theta_1_deg)
-        for row, value in fixed.items():
-            if value is not None:
-                opti.subject_to(col[row] == value)
+        for row, value in bnd.fixed_states().items():
+            opti.subject_to(col[row] == value)
         if bnd.theta_rel_deg is not None:
             opti.subject_to(col[0] - col[1] == math.radians(bnd.theta_rel_deg))
         if bnd.lambda_3 is not None:
