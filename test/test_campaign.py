@@ -16,7 +16,8 @@ import pytest
 from tether_formation.core.campaign import CampaignCase, end_errors, fly_sample
 from tether_formation.core.dispersion import DispersionSpec, draw_sample
 from tether_formation.tools.campaign import (
-    campaign_jobs, flown_samples, make_case, run_campaign, SAMPLES_PER_TASK, split_overrides,
+    campaign_jobs, flown_samples, make_case, RowWriter, run_campaign, SAMPLES_PER_TASK,
+    split_overrides,
 )
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -231,3 +232,26 @@ def test_an_interrupted_campaign_sums_up_what_it_flew(tmp_path):
     assert summary['complete'] is False
     assert 3 <= summary['modes']['lqr']['samples'] == flown < 500
     assert 'Interrupted' in (out / 'report.md').read_text()
+
+
+def test_rows_in_another_key_order_land_in_their_columns(tmp_path):
+    # A halted flight's row names status and reason before the errors; the writer must
+    # put every value under its own column in both files, across Parquet row groups.
+    import pyarrow.parquet as pq
+    writer = RowWriter(str(tmp_path), group=2)
+    rows = [{'sample': 0, 'status': 'ok', 'length_error': 1e-3},
+            {'sample': 1, 'length_error': 2e-3, 'status': 'ok'},
+            {'status': 'halted', 'sample': 2, 'length_error': math.nan}]
+    for row in rows:
+        writer.write(row)
+    with pytest.raises(ValueError, match='does not fit'):
+        writer.write({'sample': 3, 'status': 'ok'})
+    writer.close()
+    table = pq.read_table(writer.parquet_path).to_pylist()
+    with open(writer.csv_path, newline='', encoding='utf-8') as f:
+        read = list(csv.DictReader(f))
+    assert [r['status'] for r in table] == ['ok', 'ok', 'halted']
+    assert [r['sample'] for r in table] == [0, 1, 2]
+    assert [r['length_error'] for r in table][:2] == [1e-3, 2e-3]
+    assert [r['status'] for r in read] == ['ok', 'ok', 'halted']
+    assert list(read[0]) == ['sample', 'status', 'length_error'] and writer.rows == 3

@@ -66,10 +66,17 @@ class RowWriter:
         self.rows = 0
 
     def write(self, row: dict[str, Any]) -> None:
-        """Append one row."""
+        """Append one row: the first row's columns, in its order (any order of keys)."""
         if self._csv is None:
             self._csv = csv.DictWriter(self._csv_file, fieldnames=list(row))
             self._csv.writeheader()
+        fields = self._csv.fieldnames
+        if row.keys() != set(fields):
+            raise ValueError(f'a row with columns {sorted(row)} does not fit the columns '
+                             f'{sorted(fields)} of the first')
+        # A halted flight's row lists its keys in another order; Parquet row groups
+        # must all have the first one's.
+        row = {k: row[k] for k in fields}
         self._csv.writerow(row)
         self._csv_file.flush()
         self._pending.append(row)
