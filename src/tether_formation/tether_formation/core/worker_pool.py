@@ -77,7 +77,11 @@ class WorkerPool:
                     for f in futures]
         except BrokenProcessPool as exc:
             self.close()
-            raise WorkerFailure(f'a worker process died ({exc})') from exc
+            hint = ('' if self.start_method == 'fork' else
+                    f"; with '{self.start_method}' workers import the main script again, "
+                    'so a script that plans must do so under '
+                    "if __name__ == '__main__':")
+            raise WorkerFailure(f'a worker process died ({exc}){hint}') from exc
         except FuturesTimeout as exc:
             self.close()
             raise WorkerFailure(f'{len(jobs)} solves took longer than {timeout_s:.0f} s'
