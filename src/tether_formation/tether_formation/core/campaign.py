@@ -28,6 +28,8 @@ from .tracking import PlanTracker
 from .validation import state_deviation
 
 MODES = ('none', 'lqr', 'lqr_replan')
+# The modes that replan from the measured state (seconds per sample, not a fraction).
+REPLANNING_MODES = ('lqr_replan',)
 
 
 @dataclass(frozen=True)
@@ -217,7 +219,7 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
         return state_violations(world_model, x, limits, world.lengths)
     tracker = PlanTracker(flight_law(plan.problem, settings),
                           'none' if mode == 'none' else 'lqr', settings.lqr_weights)
-    schedule = ReplanSchedule(case.replan_period if mode == 'lqr_replan' else 0.0,
+    schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
                            'truth_seed': world_settings.truth.seed, **draw.columns()}

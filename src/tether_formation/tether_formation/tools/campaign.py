@@ -33,7 +33,9 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from ..core.campaign import CampaignCase, EndTolerances, fly_sample, MODES, SampleResult
+from ..core.campaign import (
+    CampaignCase, EndTolerances, fly_sample, MODES, REPLANNING_MODES, SampleResult,
+)
 from ..core.dispersion import DispersionSpec
 from ..core.planner import Planner
 from ..planner_config import load_planner_values, problem_and_settings
@@ -44,7 +46,7 @@ from ..ros_common import scaling_from
 _IN_FLIGHT_PER_WORKER = 4
 # Samples per task of the modes without replanning (about a second each).
 SAMPLES_PER_TASK = 4
-_CHEAP_MODES = ('none', 'lqr')
+_CHEAP_MODES = tuple(m for m in MODES if m not in REPLANNING_MODES)
 # Samples per mode whose spin rates are kept for the figure.
 _HISTORIES = 200
 _HISTORY_POINTS = 200
