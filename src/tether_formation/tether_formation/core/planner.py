@@ -308,7 +308,7 @@ class Planner:
         self._pool.close()
 
     def _map(self, fn, jobs: list) -> list:
-        """``fn`` over ``jobs`` in the workers; raises :class:`WorkerFailure`."""
+        """Run ``fn`` over ``jobs`` in the workers; raises :class:`WorkerFailure`."""
         # Each solve stops itself at IPOPT's wall-time limit; twice that per round of
         # solves, and the builds, bound a wait that only a dead or stuck worker reaches.
         rounds = math.ceil(len(jobs) / self._pool.workers)
