@@ -22,11 +22,12 @@ import numpy as np
 
 from ..core.guess import linear_guess
 from ..core.model import FormationModel, STATE_SIZE
+from ..core.planner import SearchSettings
 from ..core.problem import ManeuverProblem
 from ..core.transcription import HermiteSimpson
 
-# The planner's default guess of a free final time.
-TAU_F_GUESS = 1.5
+# The planner's default guess of a free final time, so that both start from one guess.
+TAU_F_GUESS = SearchSettings().tau_f_guess
 
 
 @dataclass
