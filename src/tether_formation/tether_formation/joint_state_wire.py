@@ -10,17 +10,26 @@ takes every message raw for the bag, reads them with it. A message of any other 
 (other names, sizes or byte order, a frame id) is not read (``decode`` returns None) and
 goes through rclpy as before.
 
-The layout is plain little-endian CDR (XCDR1, what rmw_fastrtps sends for ROS 2 types):
-a 4-byte encapsulation header, then the fields in order, each aligned to its size counted
-from the end of that header.
+The layout is plain CDR (XCDR1, what rmw_fastrtps sends for ROS 2 types): a 4-byte
+encapsulation header, then the fields in order, each aligned to its size counted from the
+end of that header.
+
+A JointState of any other layout is read by :func:`joint_state_from_cdr`: a small CDR
+reader for this one type (either byte order), some six times cheaper than rclpy's
+deserialisation, which builds the message class through its checking setters. So a node
+that takes its states or commands raw pays less for a malformed message, too, than a typed
+take would. Bytes it cannot read (another encapsulation, a truncated message) go to rclpy,
+which has the last word.
 """
 
 from __future__ import annotations
 
 import struct
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
 
 _CDR_LE = b'\x00\x01\x00\x00'
 
@@ -133,3 +142,114 @@ class JointStateWire:
         values = np.frombuffer(data, dtype='<f8', count=3 * n + 2,
                                offset=self._values_at).astype(np.float64)
         return sec, nanosec, values[:n], values[n + 1:2 * n + 1], values[2 * n + 2:]
+
+
+class CdrStamp(NamedTuple):
+    """The stamp of a :class:`CdrJointState` (fields of builtin_interfaces/Time)."""
+
+    sec: int
+    nanosec: int
+
+
+class CdrHeader(NamedTuple):
+    """The header of a :class:`CdrJointState` (fields of std_msgs/Header)."""
+
+    stamp: CdrStamp
+    frame_id: str
+
+
+class CdrJointState(NamedTuple):
+    """A JointState read from its CDR bytes, with the message's field names (read-only)."""
+
+    header: CdrHeader
+    name: tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class CdrError(ValueError):
+    """Bytes that are not a JointState in plain CDR."""
+
+
+_UINT32 = {True: struct.Struct('<I'), False: struct.Struct('>I')}
+_STAMP = {True: struct.Struct('<iI'), False: struct.Struct('>iI')}
+_FLOAT64 = {True: np.dtype('<f8'), False: np.dtype('>f8')}
+
+
+def read_cdr_joint_state(data: bytes) -> CdrJointState:
+    """Read a sensor_msgs/JointState from its plain CDR bytes (either byte order).
+
+    Raises
+    ------
+    CdrError
+        For another encapsulation, truncated bytes or a malformed field.
+    """
+    size = len(data)
+    if size < 16 or data[0] != 0 or data[1] not in (0, 1):
+        raise CdrError('not plain CDR')
+    little = data[1] == 1
+    uint32 = _UINT32[little].unpack_from
+    sec, nanosec = _STAMP[little].unpack_from(data, 4)
+    at = 12  # offsets count from the start; alignment from the end of the 4-byte header
+    strings: list[str] = []
+    count = 1  # the frame id, then the names
+    try:
+        for k in range(2):
+            for _ in range(count):
+                at += -at % 4
+                (length,) = uint32(data, at)
+                end = at + 4 + length
+                if end > size or (length and data[end - 1]):
+                    raise CdrError('malformed string')
+                strings.append(data[at + 4:end - 1].decode('utf-8') if length else '')
+                at = end
+            if k == 0:
+                at += -at % 4
+                (count,) = uint32(data, at)
+                at += 4
+                if 4 * count > size - at:
+                    raise CdrError('more names than bytes')
+        arrays = []
+        for _ in range(3):
+            at += -at % 4
+            (count,) = uint32(data, at)
+            at += 4
+            if count:
+                at += -(at - 4) % 8
+            if at + 8 * count > size:
+                raise CdrError('truncated')
+            arrays.append(np.frombuffer(data, dtype=_FLOAT64[little], count=count,
+                                        offset=at).astype(np.float64))
+            at += 8 * count
+    except struct.error:
+        raise CdrError('truncated') from None
+    except UnicodeDecodeError:
+        raise CdrError('a string is not UTF-8') from None
+    return CdrJointState(CdrHeader(CdrStamp(sec, nanosec), strings[0]), tuple(strings[1:]),
+                         *arrays)
+
+
+# What joint_state_from_cdr returns: either has the fields of a JointState message.
+JointStateLike = CdrJointState | JointState
+
+
+def joint_state_from_cdr(data: bytes) -> JointStateLike:
+    """Return the JointState of raw bytes: read in place, or by rclpy when it cannot be.
+
+    Either result has the message's fields (``header.stamp``, ``name``, ``position``,
+    ``velocity``, ``effort``).
+
+    Raises
+    ------
+    CdrError
+        When rclpy cannot read the bytes either.
+    """
+    try:
+        return read_cdr_joint_state(data)
+    except CdrError:
+        pass
+    try:
+        return deserialize_message(data, JointState)
+    except RuntimeError as exc:  # rclpy's RMWError
+        raise CdrError(f'not a JointState: {str(exc).splitlines()[0]}') from None

@@ -34,7 +34,7 @@ from .bag_file import BagTopic, BagWriter
 from .core import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
 from .core.run_protocol import EndReason, RunState, RunStatus
 from .core.run_record import RunRecord
-from .joint_state_wire import JointStateWire
+from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
 from .json_file import write_json
 from .ros_common import (
     check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
@@ -191,10 +191,17 @@ class RecorderNode(ManagedNode):
         except (FileExistsError, OSError) as exc:
             raise ConfigurationError(f'bag.path: cannot record: {exc}') from exc
 
-    @staticmethod
-    def _typed(cls, handler):
+    def _typed(self, cls, handler):
         """Return a handler of CDR bytes that deserialises them for ``handler``."""
-        return lambda data: handler(deserialize_message(data, cls))
+        def on_data(data: bytes) -> None:
+            try:
+                msg = deserialize_message(data, cls)
+            except RuntimeError as exc:  # bytes of no such message (rclpy's RMWError)
+                self.diagnostics.error(f'ignored a {cls.__name__} that cannot be read: '
+                                       f'{str(exc).splitlines()[0]}', kind='unreadable')
+                return
+            handler(msg)
+        return on_data
 
     def _recorder(self, name: str, cls, handler):
         def on_message(data: bytes) -> None:
@@ -216,7 +223,12 @@ class RecorderNode(ManagedNode):
         record = self.record if record is None else record
         fields = self.state_wire.decode(data)
         if fields is None:
-            self._on_state(deserialize_message(data, JointState), record)
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError as exc:
+                self.diagnostics.error(f'ignored state: {exc}', kind='state')
+                return
+            self._on_state(msg, record)
             return
         sec, nanosec, position, velocity, effort = fields
         try:
@@ -230,7 +242,7 @@ class RecorderNode(ManagedNode):
             s.to_lambda(position[2:5]), s.to_lambda_rate(velocity[2:5]),
             s.to_u(effort[2:5]), time.monotonic())
 
-    def _on_state(self, msg: JointState, record: RunRecord | None = None) -> None:
+    def _on_state(self, msg: JointStateLike, record: RunRecord | None = None) -> None:
         record = self.record if record is None else record
         try:
             x, position, velocity = measured_state(msg, self.scaling)
@@ -248,14 +260,18 @@ class RecorderNode(ManagedNode):
     def _on_command_data(self, data: bytes) -> None:
         fields = self.command_wire.decode(data)
         if fields is None:
-            self._on_command(deserialize_message(data, JointState))
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError:
+                return  # the simulator reports bad commands; the summary skips them
+            self._on_command(msg)
             return
         sec, nanosec, position, _, _ = fields
         lam_c = self.scaling.to_lambda(position)
         self.record.add_command(sec * 1_000_000_000 + nanosec, lam_c)
         self.truth.add_command(sec * 1_000_000_000 + nanosec, lam_c)
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, msg: JointStateLike) -> None:
         try:
             order = tension_names_order(msg.name)
         except ValueError:

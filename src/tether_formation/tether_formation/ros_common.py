@@ -26,6 +26,7 @@ from .core.log_throttle import LogThrottle
 from .core.problem import PAPER_MASSES_KG
 from .core.stamps import seconds
 from .core.state import joint_order, JointNameError
+from .core.step_timeline import StepTimeline
 from .core.topics import (  # noqa: F401 (the nodes import the topic names from here)
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC,
     REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
@@ -114,6 +115,20 @@ LAW_SPECS = (
     ParamSpec(f'lqr.{name}', getattr(_DEFAULT_WEIGHTS, name), text, unit,
               low=1e-9 if name == 'tension' else 0.0, high=1e9)
     for name, (text, unit) in _WEIGHT_DOCS.items())
+
+
+# The simulator and the controller mark when each state and command comes and goes
+# (core.step_timeline), to split a lockstep step's time between DDS and the nodes.
+TIMELINE_SPEC = ParamSpec(
+    'timeline_file', '',
+    'Write the monotonic times at which each state and command arrived and left to this '
+    '.npz file at exit (tools/step_timeline splits each lockstep step with the files of '
+    'both nodes); empty: off', read_only=True)
+
+
+def timeline_from(values: Mapping[str, Any], events: Sequence[str]) -> StepTimeline | None:
+    """Return the node's step timeline, or None when ``timeline_file`` is empty."""
+    return StepTimeline(events) if values['timeline_file'] else None
 
 
 def weights_from(values: Mapping[str, Any]) -> LqrWeights:

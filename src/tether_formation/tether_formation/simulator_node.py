@@ -22,6 +22,7 @@ state's stamp) goes out on the latched formation/run_status.
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 from builtin_interfaces.msg import Time
@@ -37,18 +38,19 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core import (
     joint_arrays, JOINT_NAMES, PhysicalLimits, state_from_boundary, state_violations,
-    tension_violations,
+    tension_violations, TETHER_NAMES,
 )
 from .core.integrator import OrbitIntegrator, world_integrator
 from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick, Verdict
 from .core.simulated_world import SimulatedWorld, TruthSettings
+from .core.step_timeline import SIMULATOR_EVENTS
 from .core.truth_model import MeasurementNoise
-from .joint_state_wire import JointStateWire
+from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
     PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
     STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
-    TRUE_STATE_TOPIC,
+    timeline_from, TIMELINE_SPEC, TRUE_STATE_TOPIC,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
@@ -180,6 +182,7 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               '', read_only=True, low=0, high=100),
     ParamSpec('shutdown_at_end', True,
               'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
+    TIMELINE_SPEC,
 ) + TRUTH_SPECS
 
 _ACTUATION = ('truth.tension_scale', 'truth.tension_bias_n', 'truth.tension_noise')
@@ -204,6 +207,10 @@ def truth_settings(values: dict) -> TruthSettings:
         noise=_sigmas(values, 'noise'), initial_sigma=_sigmas(values, 'initial_sigma'),
         seed=values['truth.seed'])
 
+
+# rosgraph_msgs/Clock in little-endian plain CDR: the encapsulation, then the stamp.
+_CDR_LE = b'\x00\x01\x00\x00'
+_CLOCK_CDR = struct.Struct('<4siI')
 
 # Longest wall time the simulator waits after the end for its subscribers to acknowledge
 # the final state, status and diagnostics, s.
@@ -263,6 +270,7 @@ class SimulatorNode(ManagedNode):
         self.exit_after: float | None = None
         self.final_state_answered = False
         self._exit_code_pending = 0
+        self.timeline = timeline_from(p, SIMULATOR_EVENTS)
 
         # States go as CDR bytes packed in place (rclpy's message conversions were a large
         # share of a lockstep step).
@@ -274,11 +282,14 @@ class SimulatorNode(ManagedNode):
         self.true_state_pub = None if self.world is None else self.create_publisher(
             JointState, TRUE_STATE_TOPIC, STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.markers = self._marker_array()
         # Latched: a recorder or supervisor that joins late still learns how the run ended.
         self.status_pub = self.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC, PLAN_QOS)
-        # Commands are taken as messages: under a flood of bad ones rclpy's raw take was
-        # slower than its typed one (test_integration_bad_inputs), for ~15 us a step.
-        self.create_subscription(JointState, TENSION_TOPIC, self._on_command, STREAM_QOS)
+        # Commands are taken as CDR bytes; the controller's layout is read in place, any
+        # other by joint_state_from_cdr.
+        self.command_wire = JointStateWire(TETHER_NAMES)
+        self.create_subscription(JointState, TENSION_TOPIC, self._on_command_data, STREAM_QOS,
+                                 raw=True)
         if self.from_plan or p['stop_after_plan']:
             self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                      PLAN_QOS)
@@ -406,12 +417,11 @@ class SimulatorNode(ManagedNode):
         return int(round(end * 1e9)) if end > 0.0 else -1
 
     def _publish_state(self) -> None:
+        if self.timeline is not None:
+            self.timeline.mark(1, self.time_ns)
         sec, nanosec = divmod(self.time_ns, 1_000_000_000)
         now = time.monotonic()
         final = self.run_state.ended
-        if now >= self.next_clock_wall or final:
-            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
-            self.next_clock_wall = now + self.params.value('clock_period_s')
         position, velocity = joint_arrays(self.x, self.model, self.scaling, self.lengths)
         self.effort[2:] = self.scaling.to_newtons(self.applied)
         truth = self.state_wire.encode(sec, nanosec, position, velocity, self.effort)
@@ -424,65 +434,116 @@ class SimulatorNode(ManagedNode):
             self.state_pub.publish(truth)
         if self.true_state_pub is not None:
             self.true_state_pub.publish(truth)
+        if self.timeline is not None:
+            self.timeline.mark(2, self.time_ns)
+        # /clock after the state: a use_sim_time controller then answers the state before
+        # it handles the clock (measured: a /clock ahead of its state delayed that state's
+        # delivery by some 200 us). As bytes, packed here: a Clock is 8 bytes of CDR.
+        if now >= self.next_clock_wall or final:
+            self.clock_pub.publish(_CLOCK_CDR.pack(_CDR_LE, sec, nanosec))
+            self.next_clock_wall = now + self.params.value('clock_period_s')
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
             self._publish_markers(Time(sec=sec, nanosec=nanosec))
             self.next_marker_wall = now + self.params.value('marker_period_s')
 
-    def _publish_markers(self, t) -> None:
-        r, _ = self.model.positions(self.x)
-        r_m = self.scaling.to_metres(np.asarray(r))
-        points = [Point(x=float(r_m[j, 0]), y=float(r_m[j, 1]), z=0.0) for j in range(3)]
+    def _marker_array(self) -> MarkerArray:
+        """Build the formation/satellites message once; each publish moves its points."""
         size = 0.03 * self.scaling.reference_length_m
         markers = MarkerArray()
         colours = ((0.9, 0.2, 0.2), (0.2, 0.8, 0.2), (0.2, 0.4, 0.9))
         for j in range(3):
             m = Marker(ns='satellites', id=j, type=Marker.SPHERE, action=Marker.ADD)
-            m.header.frame_id, m.header.stamp = ORBITAL_FRAME, t
-            m.pose.position = points[j]
+            m.header.frame_id = ORBITAL_FRAME
             m.pose.orientation.w = 1.0
             m.scale.x = m.scale.y = m.scale.z = size
             m.color.r, m.color.g, m.color.b = colours[j]
             m.color.a = 1.0
             markers.markers.append(m)
         lines = Marker(ns='tethers', id=0, type=Marker.LINE_LIST, action=Marker.ADD)
-        lines.header.frame_id, lines.header.stamp = ORBITAL_FRAME, t
+        lines.header.frame_id = ORBITAL_FRAME
         lines.pose.orientation.w = 1.0
         lines.scale.x = 0.2 * size
         lines.color.r = lines.color.g = lines.color.b = lines.color.a = 1.0
         pairs = ((0, 1), (1, 2), (2, 0)) if self.limits.closed else ((0, 1), (1, 2))
-        for a, b in pairs:
-            lines.points.extend([points[a], points[b]])
+        lines.points = [Point() for _ in range(2 * len(pairs))]
         markers.markers.append(lines)
-        self.marker_pub.publish(markers)
+        # Where each satellite appears: its sphere's position, then its tether ends.
+        self._marker_points = [[m.pose.position] for m in markers.markers[:3]]
+        for k, (a, b) in enumerate(pairs):
+            self._marker_points[a].append(lines.points[2 * k])
+            self._marker_points[b].append(lines.points[2 * k + 1])
+        return markers
+
+    def _publish_markers(self, t: Time) -> None:
+        r, _ = self.model.positions(self.x)
+        r_m = self.scaling.to_metres(np.asarray(r))
+        for j, points in enumerate(self._marker_points):
+            x, y = float(r_m[j, 0]), float(r_m[j, 1])
+            for point in points:
+                point.x, point.y = x, y
+        for m in self.markers.markers:
+            m.header.stamp = t
+        self.marker_pub.publish(self.markers)
 
     # ------------------------------------------------------------------ commands
-    def _parse_command(self, msg: JointState) -> np.ndarray | None:
+    def _parse_command(self, msg: JointStateLike) -> np.ndarray | None:
         """Nondimensional tensions of a command, or None (counted and reported)."""
         try:
             order = tension_names_order(msg.name)
-            if len(msg.effort) != 3:
-                raise ValueError(f'expected 3 efforts, got {len(msg.effort)}')
-            effort = np.empty(3)
-            effort[order] = msg.effort
-            if not np.all(np.isfinite(effort)):
-                raise ValueError(f'NaN or Inf in efforts {effort.tolist()}')
         except ValueError as exc:
             self._reject_command(str(exc))
             return None
+        if len(msg.effort) != 3:
+            self._reject_command(f'expected 3 efforts, got {len(msg.effort)}')
+            return None
+        effort = np.empty(3)
+        effort[order] = msg.effort
+        return self._parse_efforts(effort)
+
+    def _parse_efforts(self, effort: np.ndarray) -> np.ndarray | None:
+        """Nondimensional tensions of three efforts in tether order, or None."""
+        if not np.isfinite(effort).all():
+            self._reject_command(f'NaN or Inf in efforts {effort.tolist()}')
+            return None
         return self.scaling.to_u(effort)
 
-    def _on_command(self, msg: JointState) -> None:
-        """Take a command message (tether names in any order)."""
-        if not self.protocol.accepting:
-            if self.run_state.ended and self.exit_after is not None and \
-                    stamp_ns(msg.header.stamp) == self.time_ns:
-                self.final_state_answered = True  # the final state was delivered
-                self._on_watch()
+    def _on_command_data(self, data: bytes) -> None:
+        """Take a command given as CDR bytes (the controller's own layout read in place)."""
+        fields = self.command_wire.decode(data)
+        if fields is None:
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError as exc:
+                self._reject_command(str(exc))
+                return
+            self._on_command(msg)
             return
-        u = self._parse_command(msg)
-        if u is not None:
-            self._take(stamp_ns(msg.header.stamp), u)
+        sec, nanosec, _, _, effort = fields
+        cmd_ns = sec * 1_000_000_000 + nanosec
+        if self._command_arrived(cmd_ns):
+            u = self._parse_efforts(effort)
+            if u is not None:
+                self._take(cmd_ns, u)
+
+    def _on_command(self, msg: JointStateLike) -> None:
+        """Take a command message (tether names in any order)."""
+        cmd_ns = stamp_ns(msg.header.stamp)
+        if self._command_arrived(cmd_ns):
+            u = self._parse_command(msg)
+            if u is not None:
+                self._take(cmd_ns, u)
+
+    def _command_arrived(self, cmd_ns: int) -> bool:
+        """Whether the run takes commands now; after its end, note the final answer."""
+        if self.timeline is not None:
+            self.timeline.mark(0, cmd_ns)
+        if self.protocol.accepting:
+            return True
+        if self.run_state.ended and self.exit_after is not None and cmd_ns == self.time_ns:
+            self.final_state_answered = True  # the final state was delivered
+            self._on_watch()
+        return False
 
     def _reject_command(self, reason: str) -> None:
         self.rejected += 1
@@ -681,6 +742,11 @@ class SimulatorNode(ManagedNode):
                 self.params.value('control_period_s') / changed['real_time_factor'],
                 self._on_free_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'parameters changed: {changed}')
+
+    def on_shutdown(self) -> None:
+        """Write the step timeline, when one is kept."""
+        if self.timeline is not None:
+            self.timeline.save(self.params.value('timeline_file'))
 
 
 def main(args: list[str] | None = None) -> None:

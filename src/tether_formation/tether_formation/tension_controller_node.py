@@ -32,18 +32,20 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .core import (
-    LengthProfile, parse_length_trajectory, SingularGeometryError,
+    JOINT_NAMES, LengthProfile, parse_length_trajectory, SingularGeometryError,
     state_from_joint_arrays, TensionLaw, TETHER_NAMES, TrajectoryError,
 )
 from .core.plan_contract import PlanContract
 from .core.replan_gate import GateDecision, ReplanGate
+from .core.step_timeline import CONTROLLER_EVENTS
 from .core.tracking import PlanTracker
 from .core.trajectory import parse_reference, Reference
-from .joint_state_wire import JointStateWire
+from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
 from .ros_common import (
-    Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS,
-    LENGTHS_TOPIC, parse_state_message, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds,
-    STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, weights_from,
+    check_joint_values, Diagnostics, formation_from, FORMATION_SPECS, LAW_SPECS, LENGTHS_TOPIC,
+    parse_state_message, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds, stamp_ns,
+    STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from, TIMELINE_SPEC,
+    weights_from,
 )
 from .ros_main import ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
@@ -75,6 +77,7 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               low=0.0, high=1e6),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
+    TIMELINE_SPEC,
 )
 
 
@@ -98,6 +101,8 @@ class TensionControllerNode(ManagedNode):
         self.params = ParameterSet(self, CONTROLLER_SPECS, on_change=self._on_params,
                                    cross_check=_limits_ordered)
         p = self.params.values()
+        self.timeline = timeline_from(p, CONTROLLER_EVENTS)
+        self.clock_read_s = 0.0  # the latest reading of /clock by _ahead_of_clock
         self.model, self.scaling = formation_from(p)
         self.closed = p['closed_formation']
         self.law = TensionLaw(self.model, p['k1'], p['k2'], p['tension_min'],
@@ -124,21 +129,23 @@ class TensionControllerNode(ManagedNode):
                        'accepted_trajectories': 0, 'rejected_references': 0,
                        'saturated_commands': 0, 'singular_states': 0,
                        'states_ahead_of_clock': 0}
-        # Holds the state at a replan time (counts replans_received, replan_timeouts).
-        self.replan_gate: ReplanGate[JointState] = ReplanGate()
+        # Holds the state at a replan time (counts replans_received, replan_timeouts): its
+        # CDR bytes, or the message read from them.
+        self.replan_gate: ReplanGate[bytes | JointStateLike] = ReplanGate()
         self.gain_time_s = 0.0
         self.plan_mismatch = ''
         self.last_tensions = np.zeros(3)
         self.last_correction = np.zeros(3)
         self.phase = 'holding'
 
-        # Commands go as CDR bytes packed in place (rclpy's message conversions were a
-        # large share of a lockstep step). States are taken as messages: under a flood of
-        # bad ones, rclpy's raw take was the slower (a flood of test_integration_bad_inputs
-        # cut the step rate by a further 20 %).
+        # States and commands go as CDR bytes, packed and read in place: rclpy's message
+        # conversions build every message through its classes' checking setters, a large
+        # share of a lockstep step. Other layouts are read by joint_state_from_cdr.
+        self.state_wire = JointStateWire(JOINT_NAMES)
         self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
-        self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
+        self.create_subscription(JointState, STATE_TOPIC, self._on_state_data, STREAM_QOS,
+                                 raw=True)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
         self.create_subscription(JointTrajectory, REFERENCE_TOPIC, self._on_reference,
                                  PLAN_QOS)
@@ -264,7 +271,7 @@ class TensionControllerNode(ManagedNode):
             return None
         return contract.next_replan_s
 
-    def _hold_for_replan(self, t: float, msg: JointState) -> bool:
+    def _hold_for_replan(self, t: float, msg: bytes | JointStateLike) -> bool:
         """Whether the state at ``t`` waits for a replan (then it is kept to answer later)."""
         due = self._replan_due()
         wait = self.params.value('replan_wait_s')
@@ -286,7 +293,9 @@ class TensionControllerNode(ManagedNode):
         """Answer a state held for a replan once that replan and its plan_info are in force."""
         stamp_s = None if self.active is None else self.active[0]
         msg = self.replan_gate.release(stamp_s, stamp_s in self.contracts)
-        if msg is not None:
+        if isinstance(msg, bytes):
+            self._on_state_data(msg)
+        elif msg is not None:
             self._on_state(msg)
 
     def _check_contract(self) -> None:
@@ -303,8 +312,31 @@ class TensionControllerNode(ManagedNode):
         self.plan_mismatch = mismatch
 
     # ------------------------------------------------------------------ control
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state_data(self, data: bytes) -> None:
+        """Answer a state given as CDR bytes (the simulator's own layout read in place)."""
+        fields = self.state_wire.decode(data)
+        if fields is None:
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError as exc:
+                self._reject_state(StateMessageError(str(exc)))
+                return
+            self._on_state(msg)
+            return
+        sec, nanosec, position, velocity, _ = fields
+        if self.timeline is not None:
+            self.timeline.mark(0, sec * 1_000_000_000 + nanosec)
+        try:
+            check_joint_values(position, velocity)
+        except StateMessageError as exc:
+            self._reject_state(exc)
+            return
+        self._answer(sec, nanosec, position, velocity, data)
+
+    def _on_state(self, msg: JointStateLike) -> None:
         """Answer a state message (any layout parse_state_message accepts)."""
+        if self.timeline is not None:
+            self.timeline.mark(0, stamp_ns(msg.header.stamp))
         try:
             position, velocity = parse_state_message(msg)
         except StateMessageError as exc:
@@ -317,7 +349,7 @@ class TensionControllerNode(ManagedNode):
         self.diagnostics.error(f'rejected state: {exc}', kind='state')
 
     def _answer(self, sec: int, nanosec: int, position: np.ndarray, velocity: np.ndarray,
-                msg: JointState) -> None:
+                msg: bytes | JointStateLike) -> None:
         """Command the measured state stamped ``sec``, ``nanosec``; ``msg`` is what came."""
         x = state_from_joint_arrays(position, velocity, self.scaling)
         t = sec + 1e-9 * nanosec  # as seconds() of the stamp
@@ -372,9 +404,13 @@ class TensionControllerNode(ManagedNode):
             dlam_c[missing] = 0.0
         self.last_tensions, self.last_correction = tensions, correction
         s = self.scaling
-        self.cmd_pub.publish(self.cmd_wire.encode(
-            sec, nanosec, s.to_metres(lam_c), s.to_metres_per_second(dlam_c),
-            s.to_newtons(tensions)))
+        data = self.cmd_wire.encode(sec, nanosec, s.to_metres(lam_c),
+                                    s.to_metres_per_second(dlam_c), s.to_newtons(tensions))
+        if self.timeline is not None:
+            self.timeline.mark(1, sec * 1_000_000_000 + nanosec)
+        self.cmd_pub.publish(data)
+        if self.timeline is not None:
+            self.timeline.mark(2, sec * 1_000_000_000 + nanosec)
         self.counts['commands'] += 1
         self.phase = phase
 
@@ -383,7 +419,11 @@ class TensionControllerNode(ManagedNode):
         limit = self.params.value('clock_lead_limit_s')
         if limit <= 0.0:
             return False
-        now = self.get_clock().now().nanoseconds * 1e-9
+        # /clock only moves forward, so a state within the limit of the last reading needs
+        # no new one (reading rclpy's clock costs some 15 us).
+        if self.clock_read_s > 0.0 and t - self.clock_read_s <= limit:
+            return False
+        now = self.clock_read_s = self.get_clock().now().nanoseconds * 1e-9
         # Before the first /clock (sim time 0) there is nothing to compare with.
         if now <= 0.0 or t - now <= limit:
             return False
@@ -441,6 +481,11 @@ class TensionControllerNode(ManagedNode):
             self._set_plan(*self.active[1:])
         self._check_contract()
         self.get_logger().info(f'parameters changed: {changed}')
+
+    def on_shutdown(self) -> None:
+        """Write the step timeline, when one is kept."""
+        if self.timeline is not None:
+            self.timeline.save(self.params.value('timeline_file'))
 
 
 def main(args: list[str] | None = None) -> None:
