@@ -8,9 +8,11 @@
 # 2. the lockstep closed loop (simulator <-> tension_controller), station keeping for two
 #    orbits; also once more with the recorder listening, and once with the recorder in
 #    between the two closed loops of each repetition;
-# 2b. where a step's time goes (tools/step_profile: the two nodes stepped in-process): the
-#    integrator, the law, the Python around them, rclpy's conversions; the rest of the
-#    measured closed-loop period is DDS and the executors.
+# 2b. where a step's time goes, measured in the unrecorded closed loops: the simulator and
+#    the controller mark each state's and command's arrival and departure
+#    (timeline_file; tools/step_timeline splits every step into the two deliveries, the
+#    two callbacks and the two publish calls), with the integrator and the law timed
+#    in-process (tools/step_profile) inside their callbacks.
 # 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), over the
@@ -82,8 +84,13 @@ section_loop() {
         round_trip events "$rep"
         round_trip events "$rep" --raw
         round_trip single_threaded "$rep"
-        # Simulator and controller alone (the physical loop), then with the recorder.
-        closed_loop "closed_loop_$rep" --no-record
+        # Simulator and controller alone (the physical loop, with their step timelines),
+        # then with the recorder.
+        closed_loop "closed_loop_$rep" --no-record \
+            "simulator:timeline_file:=$out/timeline_simulator_$rep.npz" \
+            "tension_controller:timeline_file:=$out/timeline_controller_$rep.npz"
+        python -m tether_formation.tools.step_timeline "$out/timeline_simulator_$rep.npz" \
+            "$out/timeline_controller_$rep.npz" > "$out/step_timeline_$rep.json"
         closed_loop "closed_loop_recorded_$rep"
         python -m tether_formation.tools.step_profile "$TF_ROOT/config/station_keeping.yaml" \
             --steps "$count" > "$out/step_profile_$rep.json" 2> "$out/step_profile_$rep.log"
@@ -118,8 +125,16 @@ profiles = [json.load(open(p))['per_step_us']
             for p in sorted(glob.glob(os.path.join(out, 'step_profile_[0-9].json')))]
 stages = json.load(open(os.path.join(out, 'step_profile_1.json')))['stages']
 period_us = 1e6 / loop_hz
+# In-process: the integrator and the law inside the callbacks.
 breakdown = {k: statistics.median(p[k] for p in profiles) for k in stages}
-breakdown['dds_and_executors'] = period_us - sum(breakdown.values())
+# Measured in the runs: the parts of each step (means over the steps, median of runs).
+timelines = [json.load(open(p))
+             for p in sorted(glob.glob(os.path.join(out, 'step_timeline_[0-9].json')))]
+parts = {k: statistics.median(t['parts'][k]['mean_us'] for t in timelines)
+         for k in timelines[0]['parts']}
+medians = {k: statistics.median(t['parts'][k]['median_us'] for t in timelines)
+           for k in timelines[0]['parts']}
+descriptions = timelines[0]['descriptions']
 result = {
     'dds_round_trip_hz': events_hz,
     'dds_round_trip_cdr_bytes_hz': raw_hz,
@@ -134,8 +149,10 @@ result = {
     'closed_loop_steps': loop['steps'],
     'closed_loop_wall_time_s': loop['wall_time_s'],
     'step_breakdown_us': breakdown,
-    'step_breakdown_stages': {**stages, 'dds_and_executors':
-                              'DDS and executors: the rest of the measured period'},
+    'step_breakdown_stages': stages,
+    'step_timeline_mean_us': parts,
+    'step_timeline_median_us': medians,
+    'step_timeline_parts': descriptions,
     'step_period_us': period_us,
     'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
                 'processor': platform.machine()},
@@ -165,17 +182,27 @@ print(f"|{'-' * (width + 2)}|-------|")
 for name, value in rows:
     print(f'| {name:<{width}} | {value} |')
 print()
-names = result['step_breakdown_stages']
-width = max(len(v) for v in names.values())
-print(f"| {'a lockstep step (medians of 3)':<{width}} | us | share |")
-print(f"|{'-' * (width + 2)}|---:|---:|")
-for key, value in breakdown.items():
-    print(f'| {names[key]:<{width}} | {value:.1f} | {100.0 * value / period_us:.0f} % |')
-print(f"| {'closed-loop period (measured)':<{width}} | {period_us:.1f} | 100 % |")
+# The measured parts of a step, with the in-process integrator and law inside the
+# callbacks they belong to.
+inside = {'controller_callback': [('law', 'of which the law (in-process)')],
+          'simulator_callback': [('integrator', 'of which the integrator (in-process)')]}
+rows = []
+for key, text in descriptions.items():
+    rows.append((text, parts[key], medians[key]))
+    for stage, label in inside.get(key, []):
+        rows.append(('  ' + label, breakdown[stage], None))
+width = max(len(r[0]) for r in rows)
+print(f"| {'a lockstep step (timelines of 3 runs)':<{width}} | mean us | median us | share |")
+print(f"|{'-' * (width + 2)}|---:|---:|---:|")
+for text, mean, median in rows:
+    share = f'{100.0 * mean / parts["period"]:.0f} %'
+    median_text = '' if median is None else f'{median:.1f}'
+    print(f'| {text:<{width}} | {mean:.1f} | {median_text} | {share} |')
+print(f"| {'step period':<{width}} | {parts['period']:.1f} | {medians['period']:.1f} | 100 % |")
 print(f"| {'  for comparison: one raw round trip of CDR bytes':<{width}} | "
-      f'{1e6 / raw_hz:.1f} | {100.0 * 1e6 / raw_hz / period_us:.0f} % |')
+      f'{1e6 / raw_hz:.1f} | | |')
 print(f"| {'  for comparison: one raw round trip of rclpy messages':<{width}} | "
-      f'{1e6 / events_hz:.1f} | {100.0 * 1e6 / events_hz / period_us:.0f} % |')
+      f'{1e6 / events_hz:.1f} | | |')
 print(f"[bench] wrote {os.path.join(out, 'bench.json')}")
 PY
 }

@@ -1,13 +1,17 @@
-"""JointStateWire: the formation's JointState bytes packed and read in place, as rclpy does."""
+"""JointState CDR bytes: the formation's packed and read in place, any other read as rclpy does."""
 
 from __future__ import annotations
+
+import struct
 
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from tether_formation.core import JOINT_NAMES, TETHER_NAMES
-from tether_formation.joint_state_wire import JointStateWire
+from tether_formation.joint_state_wire import (
+    CdrError, joint_state_from_cdr, JointStateWire, read_cdr_joint_state,
+)
 from tether_formation.ros_common import stamp
 
 RNG = np.random.default_rng(11)
@@ -58,3 +62,86 @@ def test_other_layouts_are_left_to_rclpy():
     assert wire.decode(bytes(data)) is None
     assert wire.decode(serialize_message(base)[:-8]) is None
     assert JointStateWire(TETHER_NAMES).decode(serialize_message(base)) is None
+
+
+def _random_message(rng: np.random.Generator) -> JointState:
+    """A JointState of any shape: names (also non-ASCII, empty), sizes 0 to 6 each."""
+    n = int(rng.integers(0, 6))
+    words = ['theta_1', 'tether_2', '', 'ä-joint', 'x' * int(rng.integers(1, 12))]
+    msg = JointState(name=[words[int(rng.integers(len(words)))] for _ in range(n)])
+    msg.position, msg.velocity, msg.effort = (rng.normal(size=int(rng.integers(0, 7))).tolist()
+                                              for _ in range(3))
+    msg.header.frame_id = ['', 'orbital_frame', 'ab'][int(rng.integers(3))]
+    msg.header.stamp.sec = int(rng.integers(-2**31, 2**31))
+    msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+    return msg
+
+
+def _same(read, msg: JointState) -> bool:
+    return (read.header.stamp.sec, read.header.stamp.nanosec, read.header.frame_id,
+            list(read.name)) == (msg.header.stamp.sec, msg.header.stamp.nanosec,
+                                 msg.header.frame_id, list(msg.name)) and all(
+        np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+        for a, b in ((read.position, msg.position), (read.velocity, msg.velocity),
+                     (read.effort, msg.effort)))
+
+
+def test_the_cdr_reader_reads_what_rclpy_writes():
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        msg = _random_message(rng)
+        assert _same(read_cdr_joint_state(serialize_message(msg)), msg), msg
+
+
+def _hand_packed(msg: JointState, order: str = '>', xcdr2: bool = False) -> bytes:
+    """The message in plain CDR packed by hand (a second writer): big-endian by default;
+    XCDR2 aligns doubles to 4 bytes only."""
+    body = bytearray()
+
+    def pad(size: int) -> None:
+        body.extend(bytes(-len(body) % size))
+
+    def string(text: str) -> None:
+        raw = text.encode('utf-8') + b'\x00'
+        pad(4)
+        body.extend(struct.pack(f'{order}I', len(raw)) + raw)
+
+    body.extend(struct.pack(f'{order}iI', msg.header.stamp.sec, msg.header.stamp.nanosec))
+    string(msg.header.frame_id)
+    pad(4)
+    body.extend(struct.pack(f'{order}I', len(msg.name)))
+    for name in msg.name:
+        string(name)
+    for values in (msg.position, msg.velocity, msg.effort):
+        pad(4)
+        body.extend(struct.pack(f'{order}I', len(values)))
+        if len(values):
+            pad(4 if xcdr2 else 8)
+            body.extend(struct.pack(f'{order}{len(values)}d', *values))
+    kind = (6 if xcdr2 else 0) + (order == '<')
+    return bytes([0, kind, 0, 0]) + bytes(body)
+
+
+def test_the_cdr_reader_reads_big_endian_bytes_too():
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        msg = _random_message(rng)
+        data = _hand_packed(msg)
+        assert _same(read_cdr_joint_state(data), msg)
+        assert _same(deserialize_message(data, JointState), msg)  # rclpy agrees
+
+
+def test_bytes_the_reader_cannot_read_go_to_rclpy_and_garbage_is_an_error():
+    msg = _random_message(np.random.default_rng(7))
+    data = serialize_message(msg)
+    for cut in (3, 10, len(data) - 1):
+        with pytest.raises(CdrError):
+            read_cdr_joint_state(data[:cut])
+        with pytest.raises(CdrError):  # rclpy cannot read it either
+            joint_state_from_cdr(data[:cut])
+    other = _hand_packed(msg, '<', xcdr2=True)  # another encapsulation: rclpy's to read
+    with pytest.raises(CdrError):
+        read_cdr_joint_state(other)
+    assert _same(joint_state_from_cdr(other), msg)
+    with pytest.raises(CdrError):
+        joint_state_from_cdr(b'\x00\x01\x00\x00' + b'\xff' * 40)

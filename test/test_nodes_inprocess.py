@@ -12,12 +12,12 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.core import (
-    FormationModel, JOINT_NAMES, Scaling, state_from_boundary, TensionLaw,
+    FormationModel, JOINT_NAMES, Scaling, state_from_boundary, TensionLaw, TETHER_NAMES,
 )
 from tether_formation.core.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
@@ -26,6 +26,7 @@ from tether_formation.core.planner import SearchSettings
 from tether_formation.core.problem import ManeuverProblem
 from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
 from tether_formation.core.state import joint_arrays
+from tether_formation.joint_state_wire import JointStateWire
 from tether_formation.json_file import read_json
 from tether_formation.planner_config import PLANNER_SPECS, problem_and_settings
 from tether_formation.recorder_node import RECORDER_SPECS, RecorderNode
@@ -487,6 +488,56 @@ def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):
         assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 0)
     finally:
         node.destroy_node()
+
+
+def test_the_simulator_reads_command_bytes_of_any_layout_and_refuses_garbage(tmp_path):
+    # The controller's layout is read in place; others by the CDR reader; both the same.
+    fast, other = _simulator(tmp_path), _simulator(tmp_path)
+    try:
+        out = []
+        fast.state_pub.publish = lambda data: out.append(('state', data))
+        fast.clock_pub.publish = lambda data: out.append(('clock', data))
+        wire = JointStateWire(TETHER_NAMES)
+        order = [2, 0, 1]
+        for k in range(4):
+            tensions = np.array([1.5, 2.0, 2.5]) + 0.1 * k
+            fast._on_command_data(wire.encode(k, 0, np.zeros(3), np.zeros(3), tensions))
+            msg = _command(float(k))
+            msg.name, msg.effort = [TETHER_NAMES[j] for j in order], tensions[order].tolist()
+            other._on_command_data(serialize_message(msg))
+        assert fast.step_index == other.step_index == 4
+        assert np.array_equal(fast.x, other.x)  # bit for bit
+        rejected = other.rejected
+        other._on_command_data(b'\x00\x01\x00\x00' + b'\xff' * 40)
+        assert other.rejected == rejected + 1 and other.step_index == 4
+        assert 'not a JointState' in other.diagnostics.last_error
+        # /clock goes out after the state it matches, as the bytes rclpy would send.
+        kinds = [kind for kind, _ in out]
+        assert kinds[:2] == ['state', 'clock']
+        clock = deserialize_message(out[1][1], ClockMsg)
+        assert (clock.clock.sec, clock.clock.nanosec) == (1, 0)
+    finally:
+        fast.destroy_node()
+        other.destroy_node()
+
+
+def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(controller):
+    sent = []
+    controller.cmd_pub.publish = sent.append
+    model = FormationModel([1.0, 1.0, 1.0])
+    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+    pos, vel = joint_arrays(state_from_boundary(SEVEN_BOUNDARY, 0.3), model, scaling)
+    controller._on_state_data(JointStateWire(JOINT_NAMES).encode(7, 0, pos, vel, np.zeros(5)))
+    order = [4, 0, 3, 1, 2]
+    msg = JointState(name=[JOINT_NAMES[j] for j in order], position=pos[order].tolist(),
+                     velocity=vel[order].tolist())
+    msg.header.stamp = stamp(8.0)
+    controller._on_state_data(serialize_message(msg))
+    assert len(sent) == 2
+    assert np.array_equal(_joint_state(sent[0]).effort, _joint_state(sent[1]).effort)
+    rejected = controller.counts['rejected_states']
+    controller._on_state_data(b'\x00\x01\x00\x00' + b'\xff' * 40)
+    assert controller.counts['rejected_states'] == rejected + 1 and len(sent) == 2
 
 
 def test_step_profile_accounts_for_the_in_process_step():

@@ -38,7 +38,7 @@ PARTS = {
                     'conversion of the message',
     'simulator_callback': "the simulator's callback up to its publish: the integrator, "
                           'checks, Python',
-    'simulator_publish': "the simulator's publish call (DDS write; /clock included when due)",
+    'simulator_publish': "the simulator's publish call of the state (DDS write)",
 }
 
 
