@@ -65,7 +65,7 @@ def test_other_layouts_are_left_to_rclpy():
 
 
 def _random_message(rng: np.random.Generator) -> JointState:
-    """A JointState of any shape: names (also non-ASCII, empty), sizes 0 to 6 each."""
+    """Return a JointState of any shape: names (also non-ASCII, empty), 0 to 6 values."""
     n = int(rng.integers(0, 6))
     words = ['theta_1', 'tether_2', '', 'ä-joint', 'x' * int(rng.integers(1, 12))]
     msg = JointState(name=[words[int(rng.integers(len(words)))] for _ in range(n)])
@@ -94,8 +94,10 @@ def test_the_cdr_reader_reads_what_rclpy_writes():
 
 
 def _hand_packed(msg: JointState, order: str = '>', xcdr2: bool = False) -> bytes:
-    """The message in plain CDR packed by hand (a second writer): big-endian by default;
-    XCDR2 aligns doubles to 4 bytes only."""
+    """Return the message in plain CDR packed by hand (a second writer).
+
+    Big-endian by default; XCDR2 aligns doubles to 4 bytes only.
+    """
     body = bytearray()
 
     def pad(size: int) -> None:
