@@ -8,12 +8,14 @@ out; 130 when interrupted (Ctrl-C, SIGTERM). Every node is stopped on every path
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import random
 import shutil
 import signal
 import sys
+import threading
 import time
 from typing import IO, Sequence
 
@@ -30,6 +32,7 @@ from ..json_file import write_json
 # watches.
 _ECHOED = ('planner', 'simulator')
 _POLL_S = 0.2
+_REPORT_MODULE = 'tether_formation.tools.flight_report'
 # How long the recorder may take to record the final state after the simulator exits.
 RECORDER_END_WAIT_S = 10.0
 EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 1, 2, 124, 130
@@ -104,6 +107,7 @@ class Flight:
                                 if options.namespace else options.config)
         self.processes: dict[str, NodeProcess] = {}
         self.watch: RunWatch | None = None
+        self._preload: threading.Thread | None = None
         self._t0 = time.monotonic()
         self._times: dict[str, float] = {}
 
@@ -250,6 +254,7 @@ class Flight:
                         f'{name} exited early (status {code}); see {process.log_path}\n'
                         f'{process.tail()}'.rstrip())
             self._check_plan_failure()
+            self._preload_report()
             if time.monotonic() >= deadline:
                 raise FlightFailed(f'run exceeded --timeout {self.options.timeout_s} s; '
                                    'stopping', EXIT_TIMEOUT)
@@ -303,8 +308,22 @@ class Flight:
             self._mark('report_written')
         return sim_status
 
+    def _preload_report(self) -> None:
+        """Import the report's modules while the nodes fly, once (see _report)."""
+        # matplotlib and the report take about a second to import. A flight is bound by
+        # message latency, not by the two cores, so the import costs it little; after the
+        # run it would be a second of waiting.
+        if self._preload is not None or not (self.maneuver and self.options.record) or \
+                self.watch is None or 'run_started' not in self.watch.milestones:
+            return
+        self._preload = threading.Thread(
+            target=importlib.import_module, args=(_REPORT_MODULE,), daemon=True)
+        self._preload.start()
+
     def _report(self) -> int:
-        from ..tools.flight_report import main as flight_report
+        if self._preload is not None:
+            self._preload.join()
+        flight_report = importlib.import_module(_REPORT_MODULE).main
         args = [self.options.out, '--start', self.options.start]
         if self.options.namespace:
             args += ['--namespace', self.options.namespace]
