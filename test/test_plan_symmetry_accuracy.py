@@ -1,4 +1,4 @@
-"""Deployment/retrieval mirror symmetry, the collocation error estimate and mesh refinement.
+"""Mirror and relabelling symmetries, the collocation error estimate and mesh refinement.
 
 The mirror is checked against the geometry (reflected, relabelled satellite positions) and
 against the other problem's own NLP; the error estimate against scipy's DOP853 and against
@@ -7,6 +7,7 @@ the order of Hermite-Simpson; refinement by an independent integration of the re
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,8 +21,10 @@ from tether_formation.core.guess import linear_guess
 from tether_formation.core.maneuvers import build_problem
 from tether_formation.core.planner import distinct_optima, Planner, SearchSettings, StartResult
 from tether_formation.core.problem import Boundary
+from tether_formation.core.state import state_from_boundary
 from tether_formation.core.symmetry import (
-    mirror_problem, mirror_solution, mirror_states, mirror_tensions, wrap_start_orientation,
+    mirror_problem, mirror_solution, mirror_states, mirror_tensions, orientation_period,
+    search_orientations, wrap_start_orientation,
 )
 from tether_formation.core.transcription import HermiteSimpson
 
@@ -263,3 +266,52 @@ def test_distinct_optima_count_the_starts_that_reach_each():
     optima = distinct_optima(starts, 1e-6)
     assert [(o['cost'], o['starts']) for o in optima] == [(3.0, 2), (4.0, 1), (5.0, 2)]
     assert optima[0]['families'] == {'mirror': 1, 'orientation': 1}
+
+
+def test_relabelling_starts_the_same_spin_up_60_degrees_on():
+    """Orientations 60 deg apart: the same triangle, and the same coarse optimum."""
+    problem = build_problem({'maneuver': 'spin_up'})
+    assert orientation_period(problem) == pytest.approx(math.pi / 3.0)
+    model = FormationModel.from_masses(problem.masses)
+    start = problem.start.vector()
+    theta = 0.4
+    points = [np.asarray(model.positions(state_from_boundary(start, theta + k * math.pi / 3))[0])
+              for k in range(3)]
+    # 120 deg on: the same three points, the satellites relabelled; 60 deg on: those
+    # turned by half a turn, the symmetry of the Hill equations.
+
+    def rows(p: np.ndarray) -> np.ndarray:  # the points in a fixed order
+        return p[np.lexsort(np.round(p, 9).T[::-1])]
+
+    for other, sign in ((points[2], 1.0), (points[1], -1.0)):
+        np.testing.assert_allclose(rows(sign * other), rows(points[0]), atol=1e-12)
+    nlp = HermiteSimpson(problem, 40)
+    costs = [nlp.solve(linear_guess(nlp, theta + k * math.pi / 3, 1.5)).cost for k in range(3)]
+    # Equal up to how differently the grid resolves the relabelled tethers (1e-6 seen);
+    # the next distinct optimum of the spin-up is 1.6e-3 away.
+    assert max(costs) - min(costs) < 1e-5 * min(costs), costs
+
+
+@pytest.mark.parametrize('change', [
+    {'masses': (100.0, 100.0, 110.0)}, {'closed': False}, {'cost': 'acceleration'},
+    {'end': Boundary(-120.0, (3.0, 3.0), (1.0, 1.2), (0.0, 0.0))},
+    {'end': Boundary(-120.0, (3.0, 3.0), (1.0, 1.0), (None, None))},
+    {'start': Boundary(-110.0, (1.0, 1.0), (1.0, 1.0), (0.0, 0.0))},
+], ids=['masses', 'open', 'acceleration cost', 'lengths', 'rates half free', 'shape'])
+def test_no_relabelling_when_the_problem_tells_the_satellites_apart(change):
+    problem = dataclasses.replace(build_problem({'maneuver': 'spin_up'}), **change)
+    if change.get('cost') == 'acceleration':
+        problem = dataclasses.replace(problem, final_time=2.0)
+    assert orientation_period(problem) == math.pi
+    assert len(search_orientations(problem, 6)) == 6
+
+
+def test_search_orientations_keep_each_physical_start_once():
+    spin_up = build_problem({'maneuver': 'spin_up'})
+    deploy = build_problem({'maneuver': 'deploy'})
+    np.testing.assert_allclose(search_orientations(spin_up, 6), np.radians([0.0, 30.0]))
+    # Over half a turn, 4 starts are 45 deg apart: modulo 60 deg, four distinct ones.
+    np.testing.assert_allclose(search_orientations(spin_up, 4),
+                               np.radians([0.0, 15.0, 30.0, 45.0]))
+    np.testing.assert_allclose(search_orientations(deploy, 6),
+                               np.linspace(0.0, math.pi, 6, endpoint=False))

@@ -30,7 +30,10 @@ from .guess import linear_guess
 from .model import FormationModel
 from .problem import ManeuverProblem
 from .state import boundary_from_state
-from .symmetry import has_mirror, mirror_problem, mirror_solution, wrap_start_orientation
+from .symmetry import (
+    has_mirror, mirror_problem, mirror_solution, orientation_period, search_orientations,
+    wrap_start_orientation,
+)
 from .tracking import PlanTracker
 from .trajectory import LengthProfile
 from .transcription import HermiteSimpson, Solution
@@ -129,6 +132,7 @@ class PlanResult:
     sampled: SampledPlan | None = None
     starts_tried: int = 0
     starts_converged: int = 0
+    orientation_period_deg: float | None = None
     start_costs: list[float] = field(default_factory=list)
     chosen_theta_1: float | None = None
     total_time_s: float = 0.0
@@ -159,6 +163,7 @@ class PlanResult:
             'maneuver': self.problem.name, 'status': self.status, 'message': self.message,
             'n_intervals': layout.n if layout is not None else self.problem.n_intervals,
             'starts': {'tried': self.starts_tried, 'converged': self.starts_converged,
+                       'orientation_period_deg': self.orientation_period_deg,
                        'costs': self.start_costs,
                        'cost_spread': (max(self.start_costs) - min(self.start_costs))
                        if self.start_costs else None,
@@ -327,8 +332,8 @@ class Planner:
         else:
             # The rotation by half a turn is a symmetry of the Hill equations: an
             # orientation and its opposite give the same plan turned, so half a turn holds
-            # every distinct start.
-            thetas = list(np.linspace(0.0, math.pi, s.starts, endpoint=False))
+            # every distinct start; a relabelling of the satellites may shorten it.
+            thetas = search_orientations(problem, s.starts)
         tau_guesses = ([s.tau_f_guess * f for f in s.tau_f_factors]
                        if problem.final_time is None else [s.tau_f_guess])
         starts = [(th, tg) for tg in tau_guesses for th in thetas]
@@ -359,6 +364,8 @@ class Planner:
         say(f'{len(converged)} of {len(results)} starts converged'
             + (f', costs {costs[0]:.6g} .. {costs[-1]:.6g}' if costs else ''))
         common = {'starts_tried': len(results), 'starts_converged': len(converged),
+                  'orientation_period_deg': (math.degrees(orientation_period(problem))
+                                             if problem.start.theta_1_deg is None else None),
                   'start_costs': costs, 'search_time_s': search_time,
                   'optima': distinct_optima(converged, s.optimum_rtol)}
         if not converged:

@@ -87,6 +87,65 @@ def mirror_problem(problem: ManeuverProblem) -> ManeuverProblem:
                    start=mirror_boundary(problem.end), end=mirror_boundary(problem.start))
 
 
+def _relabelling_invariant(bnd: Boundary) -> bool:
+    """Tell whether conditions hold for every tether alike.
+
+    That is an equilateral triangle turning and growing rigidly, or with its rates left
+    free, and no orientation fixed.
+    """
+    pairs = (bnd.spin_rates, bnd.lengths, bnd.length_rates)
+    if bnd.theta_1_deg is not None or any(a != b for a, b in pairs):
+        return False
+    if bnd.lengths[0] is None or bnd.theta_rel_deg is None or \
+            abs(bnd.theta_rel_deg + 120.0) > 1e-9:
+        return False  # the shape must be the equilateral triangle itself
+    if bnd.lambda_3 is not None and abs(bnd.lambda_3 - bnd.lengths[0]) > 1e-12:
+        return False
+    # Tether 3's rates follow from the others': alike only when the triangle turns and
+    # grows rigidly (both fixed), or when nothing is said of them (both free).
+    return (bnd.spin_rates[0] is None) == (bnd.length_rates[0] is None)
+
+
+def orientation_period(problem: ManeuverProblem) -> float:
+    """Return the turn (rad) after which an initial orientation starts the same maneuver.
+
+    It is pi, or pi / 3 when the satellites can be relabelled.
+
+    The rotation by half a turn is a symmetry of the Hill equations. When the problem
+    treats the three satellites and tethers alike (equal masses, a closed formation, a
+    minimum-time cost, and conditions at both ends that hold for every tether alike:
+    :func:`_relabelling_invariant`), the cyclic relabelling of the satellites is one too:
+    it makes tether 2 the new tether 1, whose orientation is the old one plus 120 deg in
+    an equilateral triangle, and with the half turn that is 60 deg. The acceleration cost
+    weighs ``theta_1''`` and ``theta_2''`` but not the third tether's, so it is not
+    relabelling-invariant. The fold guard on ``theta_1 - theta_2`` concerns one corner
+    only; it is inactive at such maneuvers, and test_planner_core compares the search
+    over 60 deg with the one over a half turn.
+    """
+    m1, m2, m3 = problem.masses
+    if problem.closed and problem.cost == 'min_time' and m1 == m2 == m3 and \
+            _relabelling_invariant(problem.start) and _relabelling_invariant(problem.end):
+        return np.pi / 3.0
+    return np.pi
+
+
+def search_orientations(problem: ManeuverProblem, starts: int) -> list[float]:
+    """Return the initial orientations (rad) of a search with ``starts`` over half a turn.
+
+    Each of the ``starts`` evenly spaced orientations of half a turn is taken modulo the
+    problem's :func:`orientation_period`, and each distinct one is kept once: the same
+    physical starts as over the half turn, without the repeats.
+    """
+    period = orientation_period(problem)
+    out: list[float] = []
+    for theta in np.linspace(0.0, np.pi, starts, endpoint=False):
+        rest = float(theta - period * np.floor(theta / period + 1e-9))
+        rest = 0.0 if rest < 1e-9 or rest > period - 1e-9 else rest
+        if all(abs(rest - kept) > 1e-9 for kept in out):
+            out.append(rest)
+    return sorted(out)
+
+
 def mirror_states(states: np.ndarray) -> np.ndarray:
     """Mirror states (8, K) given in time order: the result is in time order again."""
     x = np.asarray(states, dtype=float)
