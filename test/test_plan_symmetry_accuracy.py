@@ -315,3 +315,20 @@ def test_search_orientations_keep_each_physical_start_once():
                                np.radians([0.0, 15.0, 30.0, 45.0]))
     np.testing.assert_allclose(search_orientations(deploy, 6),
                                np.linspace(0.0, math.pi, 6, endpoint=False))
+
+
+def test_a_problem_and_its_mirror_share_one_solver():
+    """Their NLPs differ only in bounds; problems that differ otherwise do not share."""
+    problem = build_problem({'maneuver': 'deploy'})
+    twin = mirror_problem(problem)
+    own, other = HermiteSimpson(problem, 16), HermiteSimpson(twin, 16)
+    assert own.structure_key() == other.structure_key()
+    for change in ({'masses': (100.0, 100.0, 110.0)}, {'weights': (1.0, 2.0)},
+                   {'final_time': 7.0}, {'closed': False}):
+        changed = HermiteSimpson(dataclasses.replace(problem, **change), 16)
+        assert changed.structure_key() != own.structure_key(), change
+    # The twin solved by the problem's solver is the twin solved by its own, bit for bit.
+    guess = linear_guess(other, 0.3, twin.final_time)
+    alone, shared = other.solve(guess), other.solve(guess, solver=own.solver())
+    assert alone.converged and alone.cost == shared.cost
+    assert np.array_equal(alone.states, shared.states)

@@ -221,7 +221,8 @@ def _nlp(problem: ManeuverProblem, n: int, settings: SearchSettings,
                                          settings.max_wall_time_s, mapped,
                                          fractions=fractions)
     nlp = _NLP_CACHE[key]
-    solver_key = key + (warm,)
+    # Keyed by the symbolic NLP: a problem and its mirror image share their solvers.
+    solver_key = (nlp.structure_key(), warm)
     if solver_key not in _SOLVER_CACHE:
         _SOLVER_CACHE[solver_key] = nlp.solver(warm=warm)
     return nlp, _SOLVER_CACHE[solver_key]

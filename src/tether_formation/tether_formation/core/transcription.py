@@ -13,6 +13,7 @@ second derivatives.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import hashlib
 import math
 import time
 from typing import Callable, Sequence
@@ -357,8 +358,24 @@ class HermiteSimpson:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g), 'p': param}
         self._nlp = nlp
+        self._structure: str | None = None
         self._g = ca.Function('g', [w, param], [nlp['g']])
         self._f = ca.Function('f', [w, param], [cost])
+
+    def structure_key(self) -> str:
+        """Return a digest of the symbolic NLP and its solver options.
+
+        Two problems that differ only in values the solver takes at each solve (bounds:
+        the boundary conditions, the tension and length limits) have the same digest and
+        can share one solver: building one is most of a coarse NLP's cost (0.7 s at 40
+        intervals), and a problem and its mirror image are such a pair.
+        """
+        if self._structure is None:
+            nlp = self._nlp
+            text = ca.Function('nlp', [nlp['x'], nlp['p']], [nlp['f'], nlp['g']]).serialize()
+            text += f'|{self.max_iter}|{self.max_wall_time_s!r}'
+            self._structure = hashlib.sha256(text.encode()).hexdigest()
+        return self._structure
 
     def solver(self, progress: Callable[[int, float, float], None] | None = None,
                warm: bool = False):
