@@ -22,7 +22,6 @@ state's stamp) goes out on the latched formation/run_status.
 from __future__ import annotations
 
 import math
-import struct
 import time
 
 from builtin_interfaces.msg import Time
@@ -45,7 +44,9 @@ from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick
 from .core.simulated_world import SimulatedWorld, TruthSettings
 from .core.step_timeline import SIMULATOR_EVENTS
 from .core.truth_model import MeasurementNoise
-from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
+from .joint_state_wire import (
+    CdrError, clock_cdr, joint_state_from_cdr, JointStateLike, JointStateWire,
+)
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
     PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
@@ -207,10 +208,6 @@ def truth_settings(values: dict) -> TruthSettings:
         noise=_sigmas(values, 'noise'), initial_sigma=_sigmas(values, 'initial_sigma'),
         seed=values['truth.seed'])
 
-
-# rosgraph_msgs/Clock in little-endian plain CDR: the encapsulation, then the stamp.
-_CDR_LE = b'\x00\x01\x00\x00'
-_CLOCK_CDR = struct.Struct('<4siI')
 
 # Longest wall time the simulator waits after the end for its subscribers to acknowledge
 # the final state, status and diagnostics, s.
@@ -438,9 +435,9 @@ class SimulatorNode(ManagedNode):
             self.timeline.mark(2, self.time_ns)
         # /clock after the state: a use_sim_time controller then answers the state before
         # it handles the clock (measured: a /clock ahead of its state delayed that state's
-        # delivery by some 200 us). As bytes, packed here: a Clock is 8 bytes of CDR.
+        # delivery by some 200 us). As bytes: a Clock is its stamp in CDR.
         if now >= self.next_clock_wall or final:
-            self.clock_pub.publish(_CLOCK_CDR.pack(_CDR_LE, sec, nanosec))
+            self.clock_pub.publish(clock_cdr(sec, nanosec))
             self.next_clock_wall = now + self.params.value('clock_period_s')
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
