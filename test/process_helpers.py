@@ -172,15 +172,37 @@ class ClockWatch:
         self.seconds = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
 
+class SimTimeWatch:
+    """Follows the /clock of the run in ``domain``; a context manager.
+
+    Create it before the run starts: a run of a few seconds can be over before a listener
+    that starts with it is matched (and /clock keeps no history).
+    """
+
+    def __init__(self, domain: int) -> None:
+        self.probe = Probe(domain, 'test_clock_probe')
+        self.clock = ClockWatch(self.probe)
+
+    def wait(self, seconds: float, timeout: float) -> None:
+        """Wait until the run has simulated ``seconds``."""
+        self.probe.wait_for(lambda: self.clock.seconds >= seconds, timeout,
+                            f'the run to simulate {seconds} s')
+
+    def close(self) -> None:
+        """Leave the domain."""
+        self.probe.close()
+
+    def __enter__(self) -> 'SimTimeWatch':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def wait_for_sim_time(domain: int, seconds: float, timeout: float) -> None:
-    """Wait until the run in ``domain`` has simulated ``seconds`` (its /clock says so)."""
-    probe = Probe(domain, 'test_clock_probe')
-    try:
-        clock = ClockWatch(probe)
-        probe.wait_for(lambda: clock.seconds >= seconds, timeout,
-                       f'the run to simulate {seconds} s')
-    finally:
-        probe.close()
+    """Wait until the run in ``domain`` has simulated ``seconds`` (a run still planning)."""
+    with SimTimeWatch(domain) as watch:
+        watch.wait(seconds, timeout)
 
 
 def last_reports(bag: str) -> dict[str, dict[str, str]]:

@@ -14,7 +14,7 @@ import signal
 import subprocess
 import time
 
-from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid, wait_for_sim_time
+from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch
 import pytest
 from tether_formation.bag_file import read_bag
 from tether_formation.json_file import read_json
@@ -26,18 +26,16 @@ ARGS = ['simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5
 STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
 
 
-def _start(out: str) -> tuple[subprocess.Popen, int]:
-    """Start a run; returns it and its ROS domain."""
-    env = isolated_env()
-    proc = subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    return proc, int(env['ROS_DOMAIN_ID'])
+def _start(out: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+    """Start a run (in a fresh ROS domain unless ``env`` names one)."""
+    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
+                            env=env or isolated_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
 
 
 def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     plain, frozen = str(tmp_path / 'plain'), str(tmp_path / 'frozen')
-    first, _ = _start(plain)
+    first = _start(plain)
     output, _ = first.communicate(timeout=300)
     assert first.returncode == 0, output[-2000:]
     # The progress of a run is reported in the simulator's log only: every tenth of it.
@@ -45,15 +43,18 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
         percents = [int(p) for p in re.findall(r'\((\d+) %\)', f.read())]
     assert percents == list(range(10, 101, 10)), percents
 
-    second, domain = _start(frozen)
+    env = isolated_env()
+    watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))  # before the run: it lasts seconds
+    second = _start(frozen, env)
     try:
-        wait_for_sim_time(domain, 0.3 * 6000.0, 120.0)  # 30 % of the run
+        watch.wait(0.2 * 6000.0, 120.0)  # a fifth of the run: the rest outlasts the kill
         pid = run_node_pid('simulator', frozen)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(3.0)
         os.kill(pid, signal.SIGCONT)
         output, _ = second.communicate(timeout=300)
     finally:
+        watch.close()
         if second.poll() is None:
             second.kill()
     assert second.returncode == 0, output[-2000:]
@@ -111,12 +112,15 @@ def test_stale_clock_stops_the_commands_and_the_run_waits(tmp_path):
 def test_killed_recorder_leaves_a_recovered_bag(tmp_path):
     """SIGKILL the recorder mid-run: the run stops with status 1 and the bag is rebuilt."""
     out = str(tmp_path / 'killed_recorder')
-    second, domain = _start(out)
+    env = isolated_env()
+    watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))
+    second = _start(out, env)
     try:
-        wait_for_sim_time(domain, 0.4 * 6000.0, 120.0)  # 40 % of the run
+        watch.wait(0.4 * 6000.0, 120.0)  # 40 % of the run
         os.kill(run_node_pid('recorder', out), signal.SIGKILL)
         output, _ = second.communicate(timeout=120)
     finally:
+        watch.close()
         if second.poll() is None:
             second.kill()
     assert second.returncode == 1, output[-2000:]
