@@ -511,11 +511,11 @@ def test_the_simulator_reads_command_bytes_of_any_layout_and_refuses_garbage(tmp
         other._on_command_data(b'\x00\x01\x00\x00' + b'\xff' * 40)
         assert other.rejected == rejected + 1 and other.step_index == 4
         assert 'not a JointState' in other.diagnostics.last_error
-        # /clock goes out after the state it matches, as the bytes rclpy would send.
+        # /clock goes out after the state it matches.
         kinds = [kind for kind, _ in out]
         assert kinds[:2] == ['state', 'clock']
-        clock = deserialize_message(out[1][1], ClockMsg)
-        assert (clock.clock.sec, clock.clock.nanosec) == (1, 0)
+        clock = out[1][1]
+        assert isinstance(clock, ClockMsg) and (clock.clock.sec, clock.clock.nanosec) == (1, 0)
     finally:
         fast.destroy_node()
         other.destroy_node()

@@ -19,7 +19,7 @@ reader for this one type (either byte order), some six times cheaper than rclpy'
 deserialisation, which builds the message class through its checking setters. So a node
 that takes its states or commands raw pays less for a malformed message, too, than a typed
 take would. Bytes it cannot read (another encapsulation, a truncated message) go to rclpy,
-which has the last word. :func:`clock_cdr` packs the simulator's /clock likewise.
+which has the last word.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 _CDR_LE = b'\x00\x01\x00\x00'
-_CLOCK = struct.Struct('<4siI')
 
 
 class _Layout:
@@ -143,11 +142,6 @@ class JointStateWire:
         values = np.frombuffer(data, dtype='<f8', count=3 * n + 2,
                                offset=self._values_at).astype(np.float64)
         return sec, nanosec, values[:n], values[n + 1:2 * n + 1], values[2 * n + 2:]
-
-
-def clock_cdr(sec: int, nanosec: int) -> bytes:
-    """Return the little-endian CDR bytes of a rosgraph_msgs/Clock with this stamp."""
-    return _CLOCK.pack(_CDR_LE, sec, nanosec)
 
 
 class CdrStamp(NamedTuple):

@@ -44,9 +44,7 @@ from .core.run_protocol import EndReason, RunProtocol, RunState, RunStatus, Tick
 from .core.simulated_world import SimulatedWorld, TruthSettings
 from .core.step_timeline import SIMULATOR_EVENTS
 from .core.truth_model import MeasurementNoise
-from .joint_state_wire import (
-    CdrError, clock_cdr, joint_state_from_cdr, JointStateLike, JointStateWire,
-)
+from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
 from .ros_common import (
     CLOCK_TOPIC, Diagnostics, formation_from, FORMATION_SPECS, MARKERS_TOPIC, ORBITAL_FRAME,
     PLAN_QOS, reference_start, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, stamp_ns,
@@ -435,9 +433,11 @@ class SimulatorNode(ManagedNode):
             self.timeline.mark(2, self.time_ns)
         # /clock after the state: a use_sim_time controller then answers the state before
         # it handles the clock (measured: a /clock ahead of its state delayed that state's
-        # delivery by some 200 us). As bytes: a Clock is its stamp in CDR.
+        # delivery by some 200 us). As a message, not bytes: Fast DDS shares the samples of
+        # a fixed-size type such as Clock through shared memory, and bytes published on
+        # such a topic reached only some readers (none of a test's, seen in CI).
         if now >= self.next_clock_wall or final:
-            self.clock_pub.publish(clock_cdr(sec, nanosec))
+            self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
             self.next_clock_wall = now + self.params.value('clock_period_s')
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
