@@ -433,9 +433,9 @@ class SimulatorNode(ManagedNode):
             self.timeline.mark(2, self.time_ns)
         # /clock after the state: a use_sim_time controller then answers the state before
         # it handles the clock (measured: a /clock ahead of its state delayed that state's
-        # delivery by some 200 us). As a message, not bytes: Fast DDS shares the samples of
-        # a fixed-size type such as Clock through shared memory, and bytes published on
-        # such a topic reached only some readers (none of a test's, seen in CI).
+        # delivery by some 200 us). As a message, not bytes: bytes published on /clock
+        # reached only some readers (none of a test's, in CI), most likely because Fast
+        # DDS shares the samples of a fixed-size type such as Clock through shared memory.
         if now >= self.next_clock_wall or final:
             self.clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
             self.next_clock_wall = now + self.params.value('clock_period_s')
