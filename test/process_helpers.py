@@ -157,7 +157,7 @@ class Probe:
 
 
 class ClockWatch:
-    """The latest simulated time on /clock, s (0 before any): a run's progress."""
+    """The furthest simulated time on /clock, s (0 before any): a run's progress."""
 
     def __init__(self, probe: Probe) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -169,7 +169,9 @@ class ClockWatch:
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
 
     def _on(self, msg) -> None:
-        self.seconds = msg.clock.sec + 1e-9 * msg.clock.nanosec
+        # The furthest time seen: a run's time only grows, and a late /clock of another
+        # publisher in the domain must not hide how far the run has come.
+        self.seconds = max(self.seconds, msg.clock.sec + 1e-9 * msg.clock.nanosec)
 
 
 class SimTimeWatch:

@@ -22,13 +22,14 @@ from tether_formation.json_file import read_json
 pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 CONFIG = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
-ARGS = ['simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5']
+ARGS = ('simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5')
 STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
 
 
-def _start(out: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+def _start(out: str, env: dict[str, str] | None = None,
+           args: tuple[str, ...] = ARGS) -> subprocess.Popen:
     """Start a run (in a fresh ROS domain unless ``env`` names one)."""
-    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *ARGS],
+    return subprocess.Popen([RUN, CONFIG, '--out', out, '--timeout', '240', *args],
                             env=env or isolated_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
 
@@ -114,9 +115,10 @@ def test_killed_recorder_leaves_a_recovered_bag(tmp_path):
     out = str(tmp_path / 'killed_recorder')
     env = isolated_env()
     watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))
-    second = _start(out, env)
+    # A long run: the supervisor must see the recorder die well before the run's end.
+    second = _start(out, env, ('simulator:end_time_s:=30000.0',))
     try:
-        watch.wait(0.4 * 6000.0, 120.0)  # 40 % of the run
+        watch.wait(2400.0, 120.0)
         os.kill(run_node_pid('recorder', out), signal.SIGKILL)
         output, _ = second.communicate(timeout=120)
     finally:
