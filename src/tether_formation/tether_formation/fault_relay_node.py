@@ -22,7 +22,7 @@ from rclpy.clock import Clock, ClockType
 
 from .core.link_faults import FaultRates, FaultyLink
 from .ros_common import Diagnostics, STREAM_QOS
-from .ros_main import ManagedNode, run
+from .ros_main import exit_process, ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
 
 _RATE_NAMES = ('loss', 'duplicate', 'reorder', 'delay_s', 'jitter_s')
@@ -129,7 +129,7 @@ class FaultRelayNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run tether_formation fault_relay``."""
-    raise SystemExit(run(FaultRelayNode, args))
+    exit_process(run(FaultRelayNode, args))
 
 
 if __name__ == '__main__':

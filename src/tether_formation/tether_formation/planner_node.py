@@ -47,7 +47,7 @@ from .ros_common import (
     REFERENCE_TOPIC, scaling_from, seconds, stamp, STATE_TOPIC, StateMessageError,
     STREAM_QOS,
 )
-from .ros_main import ManagedNode, run
+from .ros_main import exit_process, ManagedNode, run
 from .ros_params import ParameterSet
 
 
@@ -381,7 +381,7 @@ class PlannerNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run tether_formation planner``."""
-    raise SystemExit(run(PlannerNode, args))
+    exit_process(run(PlannerNode, args))
 
 
 if __name__ == '__main__':

@@ -42,7 +42,7 @@ from .ros_common import (
     REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC,
     StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
-from .ros_main import ManagedNode, run
+from .ros_main import exit_process, ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.
@@ -397,7 +397,7 @@ class RecorderNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run tether_formation recorder``."""
-    raise SystemExit(run(RecorderNode, args))
+    exit_process(run(RecorderNode, args))
 
 
 if __name__ == '__main__':

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Callable
+from typing import Callable, NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -67,6 +67,18 @@ def help_text(factory: Callable[[], ManagedNode], argv: list[str]) -> str | None
         read_only = ', read-only' if spec.read_only else ''
         lines.append(f'  {spec.name} (default {spec.default}{read_only}): {spec.describe()}')
     return '\n'.join(lines)
+
+
+def exit_process(code: int) -> NoReturn:
+    """End an executable with ``code`` after :func:`run`, skipping the interpreter's teardown.
+
+    :func:`run` has flushed every record by then (``on_shutdown``). The teardown is
+    skipped because rclpy's finalisers can spin for ever at exit: a simulator was seen at
+    93 % CPU in ``EventHandler.__exit__`` for minutes after its run had ended.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> int:

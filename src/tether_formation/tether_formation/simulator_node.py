@@ -51,7 +51,7 @@ from .ros_common import (
     STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
     timeline_from, TIMELINE_SPEC, TRUE_STATE_TOPIC,
 )
-from .ros_main import ManagedNode, run
+from .ros_main import exit_process, ManagedNode, run
 from .ros_params import ConfigurationError, ParameterSet, ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
@@ -748,7 +748,7 @@ class SimulatorNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run tether_formation simulator``."""
-    raise SystemExit(run(SimulatorNode, args))
+    exit_process(run(SimulatorNode, args))
 
 
 if __name__ == '__main__':

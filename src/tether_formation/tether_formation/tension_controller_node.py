@@ -47,7 +47,7 @@ from .ros_common import (
     STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from, TIMELINE_SPEC,
     weights_from,
 )
-from .ros_main import ManagedNode, run
+from .ros_main import exit_process, ManagedNode, run
 from .ros_params import ParameterSet, ParamSpec
 
 CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
@@ -490,7 +490,7 @@ class TensionControllerNode(ManagedNode):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run tether_formation tension_controller``."""
-    raise SystemExit(run(TensionControllerNode, args))
+    exit_process(run(TensionControllerNode, args))
 
 
 if __name__ == '__main__':
