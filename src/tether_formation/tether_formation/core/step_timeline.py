@@ -113,20 +113,18 @@ def step_parts(simulator: dict, controller: dict, period_ns: int) -> dict[str, n
     """
     stamps = np.unique(simulator['command_in_key'])
     nxt = stamps + int(period_ns)
+
+    def at(timeline: dict, event: str, keys: np.ndarray) -> np.ndarray:
+        return _lookup(timeline[f'{event}_key'], timeline[f'{event}_ns'], keys)
+
     t = {
-        'state_out_end': _lookup(simulator['state_out_end_key'],
-                                 simulator['state_out_end_ns'], stamps),
-        'state_in': _lookup(controller['state_in_key'], controller['state_in_ns'], stamps),
-        'command_out_begin': _lookup(controller['command_out_begin_key'],
-                                     controller['command_out_begin_ns'], stamps),
-        'command_out_end': _lookup(controller['command_out_end_key'],
-                                   controller['command_out_end_ns'], stamps),
-        'command_in': _lookup(simulator['command_in_key'], simulator['command_in_ns'],
-                              stamps),
-        'next_out_begin': _lookup(simulator['state_out_begin_key'],
-                                  simulator['state_out_begin_ns'], nxt),
-        'next_out_end': _lookup(simulator['state_out_end_key'],
-                                simulator['state_out_end_ns'], nxt),
+        'state_out_end': at(simulator, 'state_out_end', stamps),
+        'state_in': at(controller, 'state_in', stamps),
+        'command_out_begin': at(controller, 'command_out_begin', stamps),
+        'command_out_end': at(controller, 'command_out_end', stamps),
+        'command_in': at(simulator, 'command_in', stamps),
+        'next_out_begin': at(simulator, 'state_out_begin', nxt),
+        'next_out_end': at(simulator, 'state_out_end', nxt),
     }
     complete = np.all([np.isfinite(v) for v in t.values()], axis=0)
     t = {k: v[complete] for k, v in t.items()}
