@@ -7,7 +7,8 @@ between (their midpoint value is the mean of the two ends), so a bound that hold
 nodes holds everywhere. The intervals are equal unless a grid of interval fractions is
 given (mesh refinement splits the intervals where the collocation error concentrates).
 The NLP is built from the model's SX functions, so IPOPT gets exact sparse first and
-second derivatives.
+second derivatives; they are assembled from each collocation point's own
+(:mod:`.lifted_derivatives`), everything nonlinear passing through :func:`point_outputs`.
 """
 
 from __future__ import annotations
@@ -21,12 +22,16 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
+from .lifted_derivatives import LiftedDerivatives, PointGroup
 from .model import FormationModel, STATE_SIZE
 from .problem import ManeuverProblem
 
 _CONVERGED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
 # IPOPT calls the progress callback every this many iterations.
 _PROGRESS_STEP = 5
+# The rows of a collocation point's outputs (point_outputs): the state derivative, the
+# third tether's length, then the cost's integrand (acceleration cost only).
+_XDOT, _LAMBDA_3, _INTEGRAND = slice(0, STATE_SIZE), STATE_SIZE, STATE_SIZE + 1
 _STATUS = {
     'Infeasible_Problem_Detected': 'infeasible',
     'Maximum_Iterations_Exceeded': 'iteration_limit',
@@ -227,10 +232,14 @@ class HermiteSimpson:
         Interval lengths as fractions of the horizon, N positive values (normalised to
         sum to one); None: N equal intervals.
     mapped : bool
-        False: one expanded SX graph (fastest per iteration, slowest to build: the
-        search, which solves many times). True: MX graph of calls to the model's mapped
-        SX functions, so derivatives are built per interval (about six times faster to
-        build at 100 intervals, half as fast per iteration: a single refinement solve).
+        False: the constraints and cost as one expanded SX graph. True: an MX graph of
+        calls to mapped SX functions, cheaper to build on fine grids. Either way IPOPT's
+        derivatives are those of ``derivatives``.
+    derivatives : str
+        'lifted' (default): assembled point by point (:mod:`.lifted_derivatives`), as
+        fast per iteration as CasADi's expanded SX derivatives and built in a tenth of
+        the time. 'automatic': CasADi's differentiation of the whole graph (the check of
+        the former).
     from_state : bool
         The replanning form: the whole start state and a fixed final time are inputs of
         each :meth:`solve` (bounds and an NLP parameter), so one NLP and one solver
@@ -240,8 +249,13 @@ class HermiteSimpson:
     def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
                  max_iter: int = 3000, max_wall_time_s: float = 600.0,
                  mapped: bool = False, from_state: bool = False,
-                 fractions: Sequence[float] | None = None) -> None:
+                 fractions: Sequence[float] | None = None,
+                 derivatives: str = 'lifted') -> None:
+        if derivatives not in ('lifted', 'automatic'):
+            raise ValueError(f"derivatives: expected 'lifted' or 'automatic', got "
+                             f'{derivatives!r}')
         self.problem = problem
+        self.derivatives = derivatives
         self.mapped = bool(mapped)
         self.from_state = bool(from_state)
         if fractions is not None:
@@ -259,7 +273,7 @@ class HermiteSimpson:
 
     # ------------------------------------------------------------------ NLP
     def _build(self) -> None:
-        p, n, model = self.problem, self.n, self.model
+        p, n = self.problem, self.n
         sym = ca.MX if self.mapped else ca.SX
         x = sym.sym('X', STATE_SIZE, n + 1)
         xm = sym.sym('Xm', STATE_SIZE, n)
@@ -269,17 +283,79 @@ class HermiteSimpson:
         param = sym.sym('T') if self.from_state and not free_time else sym(0, 1)
         if free_time:
             tf = sym.sym('tf')
+            self._scale: str | float = 'decision'
+        elif self.from_state:
+            tf, self._scale = param, 'parameter'
         else:
-            tf = param if self.from_state else sym(p.final_time)
+            tf, self._scale = sym(p.final_time), float(p.final_time)
+        node_phi, mid_phi = point_outputs(self.model, p)
+        # Node k has (x_k, u_k), midpoint k (xm_k, u_k, u_k+1): the tension is linear
+        # over an interval, its midpoint value the mean of the two ends.
+        z_nodes, z_mids = ca.vertcat(x, u), ca.vertcat(xm, u[:, :-1], u[:, 1:])
+        phi = ca.vertcat(ca.vec(node_phi.map(n + 1)(z_nodes)),
+                         ca.vec(mid_phi.map(n)(z_mids)))
+        lifted, blocks, bounds_g = self._lifted(node_phi.size1_out(0))
+        v = ca.vertcat(ca.vec(x), ca.vec(xm), ca.vec(u))
+        g, cost = lifted(v, tf, phi)
+        self._lifted_fn = lifted
+        self._points = (node_phi, mid_phi)
+
+        # Decision vector and its bounds.
+        w = ca.vertcat(v, tf) if free_time else v
+        lbx_x = np.full((STATE_SIZE, n + 1), -np.inf)
+        ubx_x = np.full((STATE_SIZE, n + 1), np.inf)
+        lbx_x[2:4, :] = p.min_length
+        ends = [] if self.from_state else [(0, p.start)]
+        for col, bnd in ends + [(n, p.end)]:
+            for row, value in bnd.fixed_states().items():
+                lbx_x[row, col] = ubx_x[row, col] = value
+        lbx_m = np.full((STATE_SIZE, n), -np.inf)
+        ubx_m = np.full((STATE_SIZE, n), np.inf)
+        lbx_m[2:4, :] = p.min_length
+        u_lo, u_hi = p.tension_bounds
+        lbx_u = np.full((3, n + 1), u_lo)
+        ubx_u = np.full((3, n + 1), u_hi)
+        if not p.closed:
+            lbx_u[2, :] = ubx_u[2, :] = 0.0
+        lbx = [lbx_x.ravel(order='F'), lbx_m.ravel(order='F'), lbx_u.ravel(order='F')]
+        ubx = [ubx_x.ravel(order='F'), ubx_m.ravel(order='F'), ubx_u.ravel(order='F')]
+        if free_time:
+            lbx.append([p.final_time_bounds[0]])
+            ubx.append([p.final_time_bounds[1]])
+
+        self._w, self._p = w, param
+        self.layout = NlpLayout(n, free_time, blocks, self.fractions)
+        self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
+        self.lbg, self.ubg = bounds_g
+        nlp = {'x': w, 'f': cost, 'g': g, 'p': param}
+        self._nlp = nlp
+        self._structure: str | None = None
+        self._derivatives: tuple[ca.Function, ...] | None = None
+        self._g = ca.Function('g', [w, param], [nlp['g']])
+        self._f = ca.Function('f', [w, param], [cost])
+
+    def _lifted(self, n_phi: int) -> tuple[ca.Function, tuple, tuple[np.ndarray, np.ndarray]]:
+        """Return the constraints and cost in terms of the variables and the point outputs.
+
+        An SX function ``(v, s, phi) -> (g, cost)`` of the decision variables other than
+        the final time (node states, midpoint states, node tensions), the time scale
+        ``s`` and the point outputs of :func:`point_outputs` (nodes, then midpoints);
+        with the layout of its constraint blocks and their bounds.
+        """
+        p, n = self.problem, self.n
+        x = ca.SX.sym('X', STATE_SIZE, n + 1)
+        xm = ca.SX.sym('Xm', STATE_SIZE, n)
+        u = ca.SX.sym('U', 3, n + 1)
+        s = ca.SX.sym('s')
+        phi_nodes = ca.SX.sym('phi', n_phi, n + 1)
+        phi_mids = ca.SX.sym('phim', n_phi, n)
         if self.fractions is None:
-            h = tf / n
+            h = s / n
             h_rows = h
         else:
-            h = tf * ca.DM(self.fractions).T  # (1, N): the interval lengths
+            h = s * ca.DM(self.fractions).T  # (1, N): the interval lengths
             h_rows = ca.repmat(h, STATE_SIZE, 1)
-        um = 0.5 * (u[:, :-1] + u[:, 1:])
-        f_nodes = model.dynamics.map(n + 1)(x, u)
-        f_mid = model.dynamics.map(n)(xm, um)
+        f_nodes, f_mid = phi_nodes[_XDOT, :], phi_mids[_XDOT, :]
         defect_mid = (xm - 0.5 * (x[:, :-1] + x[:, 1:])
                       - h_rows / 8.0 * (f_nodes[:, :-1] - f_nodes[:, 1:]))
         defect = x[:, 1:] - x[:, :-1] - h_rows / 6.0 * (
@@ -303,64 +379,36 @@ class HermiteSimpson:
         add(x[0, :] - x[1, :], rel_lo, rel_hi, 1, 'node', True)
         add(xm[0, :] - xm[1, :], rel_lo, rel_hi, 1, 'interval', True)
         if p.closed:
-            lam3 = model.lengths.map(n + 1)(x)[0][2, :]
-            lam3m = model.lengths.map(n)(xm)[0][2, :]
-            add(lam3, p.min_length, np.inf, 1, 'node', True)
-            add(lam3m, p.min_length, np.inf, 1, 'interval', True)
-        ends = [] if self.from_state else [(x[:, 0], p.start, 'start')]
-        for col, bnd, where in ends + [(x[:, n], p.end, 'end')]:
+            add(phi_nodes[_LAMBDA_3, :], p.min_length, np.inf, 1, 'node', True)
+            add(phi_mids[_LAMBDA_3, :], p.min_length, np.inf, 1, 'interval', True)
+        ends = [] if self.from_state else [(0, p.start, 'start')]
+        for col, bnd, where in ends + [(n, p.end, 'end')]:
             if bnd.theta_rel_deg is not None:
-                add(col[0] - col[1], math.radians(bnd.theta_rel_deg),
+                add(x[0, col] - x[1, col], math.radians(bnd.theta_rel_deg),
                     math.radians(bnd.theta_rel_deg), 1, where, False)
             if bnd.lambda_3 is not None:
-                add(model.lengths(col)[0][2], bnd.lambda_3, bnd.lambda_3, 1, where, False)
-
-        # Decision vector and its bounds.
-        parts = [ca.vec(x), ca.vec(xm), ca.vec(u)] + ([tf] if free_time else [])
-        w = ca.vertcat(*parts)
-        lbx_x = np.full((STATE_SIZE, n + 1), -np.inf)
-        ubx_x = np.full((STATE_SIZE, n + 1), np.inf)
-        lbx_x[2:4, :] = p.min_length
-        ends = [] if self.from_state else [(0, p.start)]
-        for col, bnd in ends + [(n, p.end)]:
-            for row, value in bnd.fixed_states().items():
-                lbx_x[row, col] = ubx_x[row, col] = value
-        lbx_m = np.full((STATE_SIZE, n), -np.inf)
-        ubx_m = np.full((STATE_SIZE, n), np.inf)
-        lbx_m[2:4, :] = p.min_length
-        u_lo, u_hi = p.tension_bounds
-        lbx_u = np.full((3, n + 1), u_lo)
-        ubx_u = np.full((3, n + 1), u_hi)
-        if not p.closed:
-            lbx_u[2, :] = ubx_u[2, :] = 0.0
-        lbx = [lbx_x.ravel(order='F'), lbx_m.ravel(order='F'), lbx_u.ravel(order='F')]
-        ubx = [ubx_x.ravel(order='F'), ubx_m.ravel(order='F'), ubx_u.ravel(order='F')]
-        if free_time:
-            lbx.append([p.final_time_bounds[0]])
-            ubx.append([p.final_time_bounds[1]])
-
+                add(phi_nodes[_LAMBDA_3, col], bnd.lambda_3, bnd.lambda_3, 1, where, False)
         if p.cost == 'min_time':
-            cost = tf
+            cost = s
         else:
-            w1, w2 = p.weights
+            cost = ca.sum2(h / 6.0 * (phi_nodes[_INTEGRAND, :-1] + 4.0 * phi_mids[_INTEGRAND, :]
+                                      + phi_nodes[_INTEGRAND, 1:]))
+        v = ca.vertcat(ca.vec(x), ca.vec(xm), ca.vec(u))
+        phi = ca.vertcat(ca.vec(phi_nodes), ca.vec(phi_mids))
+        lifted = ca.Function('lifted', [v, s, phi], [ca.vertcat(*g), cost])
+        return lifted, tuple(blocks), (np.concatenate(lbg), np.concatenate(ubg))
 
-            def integrand(states, inputs, derivs, count):
-                lacc = model.length_accelerations.map(count)(states, inputs)
-                return (w1 * ca.sum1(derivs[4:6, :] ** 2) + w2 * ca.sum1(lacc ** 2))
-
-            g_nodes = integrand(x, u, f_nodes, n + 1)
-            g_mid = integrand(xm, um, f_mid, n)
-            cost = ca.sum2(h / 6.0 * (g_nodes[:, :-1] + 4.0 * g_mid + g_nodes[:, 1:]))
-
-        self._w, self._p = w, param
-        self.layout = NlpLayout(n, free_time, tuple(blocks), self.fractions)
-        self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
-        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
-        nlp = {'x': w, 'f': cost, 'g': ca.vertcat(*g), 'p': param}
-        self._nlp = nlp
-        self._structure: str | None = None
-        self._g = ca.Function('g', [w, param], [nlp['g']])
-        self._f = ca.Function('f', [w, param], [cost])
+    def lifted_derivatives(self) -> LiftedDerivatives:
+        """Return the point-by-point derivatives of this NLP (:mod:`.lifted_derivatives`)."""
+        n, lay = self.n, self.layout
+        nodes = np.arange(lay.nodes.stop).reshape(n + 1, STATE_SIZE).T
+        mids = lay.midpoints.start + np.arange(STATE_SIZE * n).reshape(n, STATE_SIZE).T
+        tens = lay.tensions.start + np.arange(3 * (n + 1)).reshape(n + 1, 3).T
+        node_phi, mid_phi = self._points
+        groups = [PointGroup(node_phi, np.vstack([nodes, tens])),
+                  PointGroup(mid_phi, np.vstack([mids, tens[:, :-1], tens[:, 1:]]))]
+        return LiftedDerivatives(self._lifted_fn, groups, lay.size, self._scale,
+                                 self._p.numel())
 
     def structure_key(self) -> str:
         """Return a digest of the symbolic NLP and its solver options.
@@ -373,7 +421,7 @@ class HermiteSimpson:
         if self._structure is None:
             nlp = self._nlp
             text = ca.Function('nlp', [nlp['x'], nlp['p']], [nlp['f'], nlp['g']]).serialize()
-            text += f'|{self.max_iter}|{self.max_wall_time_s!r}'
+            text += f'|{self.max_iter}|{self.max_wall_time_s!r}|{self.derivatives}'
             self._structure = hashlib.sha256(text.encode()).hexdigest()
         return self._structure
 
@@ -400,6 +448,12 @@ class HermiteSimpson:
                          # Inertia-free curvature test: near the optimum it spares the
                          # repeated factorisations of inertia correction on fine grids.
                          'ipopt.neg_curv_test_tol': 1e-10})
+        if self.derivatives == 'lifted':
+            if self._derivatives is None:
+                lifted = self.lifted_derivatives()
+                self._derivatives = (lifted.gradient_function(), lifted.jacobian_function(),
+                                     lifted.hessian_function())
+            opts['grad_f'], opts['jac_g'], opts['hess_lag'] = self._derivatives
         if progress is not None:
             # CasADi keeps only a weak reference to a Python callback: hold it here, or it
             # is collected and IPOPT fails at its first report.
@@ -593,6 +647,33 @@ class HermiteSimpson:
         viol_g = np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)
         viol_x = np.maximum(lbx - w, 0.0) + np.maximum(w - ubx, 0.0)
         return float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0)))
+
+
+def point_outputs(model: FormationModel, problem: ManeuverProblem
+                  ) -> tuple[ca.Function, ca.Function]:
+    """Return what the collocation NLP needs of the model at a node and at a midpoint.
+
+    SX functions of the point's variables: ``(x, u)`` at a node, ``(x, u_left, u_right)``
+    at a midpoint (whose tension is the mean of its interval's ends), to the state
+    derivative, the third tether's length and, for an acceleration cost, the integrand
+    ``w1 |spin accelerations|^2 + w2 |length accelerations|^2``. Everything nonlinear in
+    the NLP passes through them (:mod:`.lifted_derivatives`).
+    """
+    x = ca.SX.sym('x', STATE_SIZE)
+    u = ca.SX.sym('u', 3)
+    xdot = model.dynamics(x, u)
+    rows = [xdot, model.lengths(x)[0][2]]
+    if problem.cost != 'min_time':
+        w1, w2 = problem.weights
+        rows.append(w1 * ca.sumsqr(xdot[4:6])
+                    + w2 * ca.sumsqr(model.length_accelerations(x, u)))
+    outputs = ca.Function('outputs', [x, u], [ca.vertcat(*rows)])
+    z = ca.SX.sym('z', STATE_SIZE + 3)
+    node = ca.Function('node_outputs', [z], [outputs(z[:STATE_SIZE], z[STATE_SIZE:])])
+    zm = ca.SX.sym('zm', STATE_SIZE + 6)
+    mid = ca.Function('mid_outputs', [zm], [outputs(
+        zm[:STATE_SIZE], 0.5 * (zm[STATE_SIZE:STATE_SIZE + 3] + zm[STATE_SIZE + 3:]))])
+    return node, mid
 
 
 def normalised_nodes(n: int, fractions: Sequence[float] | None = None) -> np.ndarray:
