@@ -101,3 +101,18 @@ def test_an_unknown_derivative_kind_is_refused():
     with pytest.raises(ValueError, match='derivatives'):
         HermiteSimpson(build_problem({'maneuver': 'spin_up', 'n_intervals': 4}),
                        derivatives='finite')
+
+
+def test_without_a_compiler_the_same_derivatives(monkeypatch):
+    problem = build_problem({'maneuver': 'deploy', 'n_intervals': 6})
+    values = []
+    for no_compile in ('0', '1'):
+        monkeypatch.setenv('TF_NO_COMPILE', no_compile)
+        nlp = HermiteSimpson(problem, mapped=True)
+        lifted = nlp.lifted_derivatives()
+        kinds = {part.hess.class_name() for part in lifted._parts}
+        w, param, lam = _point(nlp, 3)
+        values.append((kinds, np.asarray(ca.densify(
+            lifted.hessian_function()(w, param, 1.0, lam)))))
+    assert values[1][0] == {'SXFunction'}  # the virtual machine's
+    assert np.max(np.abs(values[0][1] - values[1][1])) <= 1e-12 * np.max(np.abs(values[1][1]))

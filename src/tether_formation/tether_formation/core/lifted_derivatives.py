@@ -33,6 +33,8 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from .compiled import external
+
 
 @dataclass(frozen=True)
 class PointGroup:
@@ -130,6 +132,7 @@ class _GroupDerivatives:
     """The SX derivatives of one point group and where their nonzeros go."""
 
     group: PointGroup
+    outputs: ca.Function  # z -> phi
     jac: ca.Function      # z -> nonzeros of dphi/dz
     jac_rows: np.ndarray  # output row of each of those nonzeros
     jac_cols: np.ndarray  # local column (variable) of each
@@ -149,12 +152,14 @@ class _GroupDerivatives:
         hess = ca.triu(ca.hessian(weighted, z)[0])
         jr, jc = (np.asarray(a) for a in jac.sparsity().get_triplet())
         hr, hc = (np.asarray(a) for a in hess.sparsity().get_triplet())
-        return cls(group,
-                   ca.Function('point_jac', [z], [ca.vertcat(*jac.nonzeros())]),
+        # Compiled to C (when a compiler is there): evaluated at every point of every
+        # iteration, they are most of an iteration's work on CasADi's virtual machine.
+        return cls(group, external(phi_fn),
+                   external(ca.Function('point_jac', [z], [ca.vertcat(*jac.nonzeros())])),
                    jr, jc,
-                   ca.Function('point_hess', [z, k], [ca.vertcat(*hess.nonzeros())]),
+                   external(ca.Function('point_hess', [z, k], [ca.vertcat(*hess.nonzeros())])),
                    hr, hc,
-                   ca.Function('point_grad', [z, k], [ca.gradient(weighted, z)]))
+                   external(ca.Function('point_grad', [z, k], [ca.gradient(weighted, z)])))
 
 
 class LiftedDerivatives:
@@ -340,8 +345,8 @@ class LiftedDerivatives:
 
     def _outputs(self, z: list[ca.MX]) -> ca.MX:
         """Return the point outputs ``phi`` of every group, point after point."""
-        return ca.vertcat(*[ca.vec(g.function.map(g.points)(zg))
-                            for g, zg in zip(self.groups, z)])
+        return ca.vertcat(*[ca.vec(part.outputs.map(part.group.points)(zg))
+                            for part, zg in zip(self._parts, z)])
 
     def jacobian_function(self) -> ca.Function:
         """Return ``(w, p) -> (g, dg/dw)`` (the ``jac_g`` option of ``nlpsol``)."""
