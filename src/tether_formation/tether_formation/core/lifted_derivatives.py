@@ -93,6 +93,15 @@ def _ragged_columns(matrix: sp.csc_matrix, columns: np.ndarray
     return owner, matrix.indices[taken], matrix.data[taken]
 
 
+def _per_point(points: int, rows: np.ndarray, cols: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return a point's entries' local rows and columns repeated over the points.
+
+    With them, each entry's flat index in the mapped output (point after point).
+    """
+    return np.tile(rows, points), np.tile(cols, points), np.arange(points * rows.size)
+
+
 class _Pattern:
     """A sparsity pattern gathered from (row, col) contributions, summed where they meet."""
 
@@ -251,13 +260,6 @@ class LiftedDerivatives:
                 f'against {f_lin:.6g})')
 
     # ------------------------------------------------------------------ patterns
-    def _point_entries(self, part: _GroupDerivatives, rows: np.ndarray, cols: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point of a group: its entries' local rows, columns and flat output index."""
-        points, per = part.group.points, rows.size
-        flat = np.arange(points * per)
-        return np.tile(rows, points), np.tile(cols, points), flat
-
     def _build_jacobian(self) -> None:
         A = sp.coo_matrix(self.A)
         parts_rc = [(A.row, A.col)]
@@ -267,7 +269,7 @@ class LiftedDerivatives:
         for part in self._parts:
             group = part.group
             n_out = group.function.size1_out(0)
-            out_row, local_col, flat = self._point_entries(part, part.jac_rows, part.jac_cols)
+            out_row, local_col, flat = _per_point(group.points, part.jac_rows, part.jac_cols)
             point = flat // part.jac_rows.size
             q = phi_offset + point * n_out + out_row          # global output index
             col = group.indices[local_col, point]             # global variable
@@ -304,7 +306,7 @@ class LiftedDerivatives:
         free = self.scale == 'decision'
         for part in self._parts:
             group = part.group
-            lr, lc, flat = self._point_entries(part, part.hess_rows, part.hess_cols)
+            lr, lc, flat = _per_point(group.points, part.hess_rows, part.hess_cols)
             point = flat // part.hess_rows.size
             r, c = group.indices[lr, point], group.indices[lc, point]
             lo, hi = np.minimum(r, c), np.maximum(r, c)

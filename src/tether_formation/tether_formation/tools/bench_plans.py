@@ -1,4 +1,4 @@
-"""Planner benchmarks: seconds to a validated plan (cold and warm) and grid scaling.
+"""Planner benchmarks: seconds to a validated plan (first, cold, warm) and grid scaling.
 
 ``python -m tether_formation.tools.bench_plans OUT.json CONFIG...`` prints a table and
 writes the ``plans``, ``opti_baseline``, ``plan_over_opti`` and ``scaling`` entries of
@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import tempfile
 import time
 
 from .opti_baseline import opti_search
@@ -26,18 +27,38 @@ def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
 
 
 def bench_plans(configs: list[str]) -> dict:
-    """Cold (new planner: worker start-up, solver construction) and warm (same planner)."""
+    """Time each file's plan three ways: first, cold and warm.
+
+    First: a new planner with an empty compile cache (the planner's per-point derivatives
+    and the validation flight's functions are compiled to C once per machine and problem
+    kind, :mod:`..core.compiled`); cold: a new planner (its workers start and build their
+    solvers), the cache filled; warm: that planner again. The first file's first plan also
+    pays what all files share.
+    """
     plans = {}
-    for path in configs:
-        problem, settings = problem_and_settings(load_planner_values(path))
-        planner = Planner(settings)
-        cold, first = _timed_plan(planner, problem)
-        warm, second = _timed_plan(planner, problem)
-        planner.close()
-        plans[os.path.basename(path)] = {
-            'cold_s': cold, 'warm_s': warm, 'status': second.status,
-            'status_cold': first.status,
-            'cost': float(second.solution.cost) if second.solution else math.nan}
+    saved = os.environ.get('TF_CACHE_DIR')
+    with tempfile.TemporaryDirectory(prefix='tf_bench_cache_') as cache:
+        # Set before the first planner starts its fork server, which its workers inherit.
+        os.environ['TF_CACHE_DIR'] = cache
+        try:
+            for path in configs:
+                problem, settings = problem_and_settings(load_planner_values(path))
+                planner = Planner(settings)
+                first, _ = _timed_plan(planner, problem)
+                planner.close()
+                planner = Planner(settings)
+                cold, result_cold = _timed_plan(planner, problem)
+                warm, result = _timed_plan(planner, problem)
+                planner.close()
+                plans[os.path.basename(path)] = {
+                    'first_s': first, 'cold_s': cold, 'warm_s': warm, 'status': result.status,
+                    'status_cold': result_cold.status,
+                    'cost': float(result.solution.cost) if result.solution else math.nan}
+        finally:
+            if saved is None:
+                os.environ.pop('TF_CACHE_DIR', None)
+            else:
+                os.environ['TF_CACHE_DIR'] = saved
     return plans
 
 
@@ -45,9 +66,9 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[d
     """Solve each file's Opti baseline; divide the planner's times by the baseline's.
 
     Returns the ``opti_baseline`` entries (wall time, cheapest cost, starts converged)
-    and ``plan_over_opti``: cold and warm time to a validated plan over the baseline's
-    wall time (aim <= 0.1), and the planner's cost less the baseline's (<= 0: the planner
-    found an optimum at least as good).
+    and ``plan_over_opti``: first, cold and warm time to a validated plan over the
+    baseline's wall time (aim <= 0.1), and the planner's cost less the baseline's (<= 0:
+    the planner found an optimum at least as good).
     """
     baseline, ratios = {}, {}
     for path in configs:
@@ -58,7 +79,8 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[d
         baseline[name] = {'wall_s': search.wall_s, 'cost': search.cost, 'tau_f': search.tau_f,
                           'starts': starts, 'starts_converged': converged,
                           'n_intervals': problem.n_intervals}
-        ratios[name] = {'cold': plans[name]['cold_s'] / search.wall_s,
+        ratios[name] = {'first': plans[name]['first_s'] / search.wall_s,
+                        'cold': plans[name]['cold_s'] / search.wall_s,
                         'warm': plans[name]['warm_s'] / search.wall_s,
                         'cost_difference': plans[name]['cost'] - search.cost}
     return baseline, ratios
@@ -116,27 +138,34 @@ def main(argv: list[str]) -> int:
         'scaling': scaling,
         'scaling_ratio_400_over_100': {name: grid['400']['solve_s'] / grid['100']['solve_s']
                                        for name, grid in scaling.items()},
-        'scaling_exponent': {name: growth_exponent(grid) for name, grid in scaling.items()}}
+        'scaling_exponent': {name: growth_exponent(grid) for name, grid in scaling.items()},
+        # What a finer grid costs per IPOPT iteration, apart from needing more of them.
+        'scaling_per_iteration_400_over_100': {
+            name: (grid['400']['solve_s'] / max(grid['400']['iterations'], 1))
+            / (grid['100']['solve_s'] / max(grid['100']['iterations'], 1))
+            for name, grid in scaling.items()}}
     update_json(out_path, data)
-    print('| plan | cold s | warm s | status |')
-    print('|---|---|---|---|')
+    print('| plan | first s (empty compile cache) | cold s | warm s | status |')
+    print('|---|---|---|---|---|')
     for name, v in plans.items():
-        print(f"| {name} | {v['cold_s']:.2f} | {v['warm_s']:.2f} | {v['status']} |")
-    print('| plan | Opti 12 starts s | converged | Opti cost | planner cost | cold/Opti '
-          '| warm/Opti |')
-    print('|---|---|---|---|---|---|---|')
+        print(f"| {name} | {v['first_s']:.2f} | {v['cold_s']:.2f} | {v['warm_s']:.2f} "
+              f"| {v['status']} |")
+    print('| plan | Opti 12 starts s | converged | Opti cost | planner cost | first/Opti '
+          '| cold/Opti | warm/Opti |')
+    print('|---|---|---|---|---|---|---|---|')
     for name, v in baseline.items():
         r = over_opti[name]
         print(f"| {name} | {v['wall_s']:.1f} | {v['starts_converged']}/{v['starts']} "
-              f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['cold']:.3f} "
-              f"| {r['warm']:.3f} |")
+              f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['first']:.3f} "
+              f"| {r['cold']:.3f} | {r['warm']:.3f} |")
     print('| plan | n_intervals | refine solve s | iterations |')
     print('|---|---|---|---|')
     for name, grid in scaling.items():
         for n, v in grid.items():
             print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} |")
         print(f"| {name} | 400/100 | {data['scaling_ratio_400_over_100'][name]:.2f} "
-              '(linear: 4.0) | |')
+              '(linear: 4.0), per iteration '
+              f"{data['scaling_per_iteration_400_over_100'][name]:.2f} | |")
         exponent = data['scaling_exponent'][name]
         print(f"| {name} | exponent | {exponent['from_100']:.2f} (all), "
               f"{exponent['from_200']:.2f} (200-800); linear: 1.0 | |")
