@@ -353,8 +353,8 @@ class LiftedDerivatives:
     def jacobian_function(self) -> ca.Function:
         """Return ``(w, p) -> (g, dg/dw)`` (the ``jac_g`` option of ``nlpsol``)."""
         w, p, s, z = self._symbols()
-        d = ca.vertcat(*[ca.vec(part.jac.map(g.points)(zg))
-                         for part, g, zg in zip(self._parts, self.groups, z)])
+        d = ca.vertcat(*[ca.vec(part.jac.map(part.group.points)(zg))
+                         for part, zg in zip(self._parts, z)])
         phi = self._outputs(z)
         v = w[:self.n_v]
         b1_phi = ca.mtimes(_to_dm(self.B1), phi)
@@ -367,14 +367,21 @@ class LiftedDerivatives:
         return ca.Function('lifted_jac_g', [w, p], [g, ca.MX(self._jac_pattern.sparsity, nz)],
                            ['x', 'p'], ['g', 'jac_g_x'])
 
+    def _by_group(self, z: list[ca.MX], k: ca.MX
+                  ) -> list[tuple[_GroupDerivatives, ca.MX, ca.MX]]:
+        """Cut weights of every point output into (outputs, points) blocks per group."""
+        out, offset = [], 0
+        for part, zg in zip(self._parts, z):
+            g = part.group
+            out.append((part, zg, ca.reshape(k[offset:offset + g.size],
+                                             g.function.size1_out(0), g.points)))
+            offset += g.size
+        return out
+
     def _point_gradients(self, z: list[ca.MX], k: ca.MX) -> ca.MX:
         """Return the gradients of ``k_p' phi_p`` of every point, point after point."""
-        out, offset = [], 0
-        for part, g, zg in zip(self._parts, self.groups, z):
-            kg = ca.reshape(k[offset:offset + g.size], g.function.size1_out(0), g.points)
-            offset += g.size
-            out.append(ca.vec(part.grad.map(g.points)(zg, kg)))
-        return ca.vertcat(*out)
+        return ca.vertcat(*[ca.vec(part.grad.map(part.group.points)(zg, kg))
+                            for part, zg, kg in self._by_group(z, k)])
 
     def gradient_function(self) -> ca.Function:
         """Return ``(w, p) -> (f, df/dw)`` (the ``grad_f`` option of ``nlpsol``)."""
@@ -401,11 +408,8 @@ class LiftedDerivatives:
         duals = ca.vertcat(lam_g, sigma)
         k0, k1 = (ca.mtimes(m, duals) for m in self._weights)
         k = k0 + s * k1
-        hess, offset = [], 0
-        for part, g, zg in zip(self._parts, self.groups, z):
-            kg = ca.reshape(k[offset:offset + g.size], g.function.size1_out(0), g.points)
-            offset += g.size
-            hess.append(ca.vec(part.hess.map(g.points)(zg, kg)))
+        hess = [ca.vec(part.hess.map(part.group.points)(zg, kg))
+                for part, zg, kg in self._by_group(z, k)]
         nz = ca.mtimes(self._hess_scatter, ca.vertcat(*hess))
         if self.scale == 'decision':
             nz += ca.mtimes(self._grad_scatter, self._point_gradients(z, k1))
