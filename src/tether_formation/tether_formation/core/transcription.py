@@ -439,6 +439,11 @@ class HermiteSimpson:
             'ipopt.mumps_pivot_order': 2,
         }
         if warm:
+            # QAMD, made for quasi-dense rows (a free final time couples every node): on
+            # the warm-started fine grids it took 21 % off the spin-up's 400-interval
+            # solve and 24 % off the despin's, with the same iterations; on the search's
+            # coarse grids from cold starts it was 20 % slower than AMF.
+            opts['ipopt.mumps_pivot_order'] = 6
             # Start from given multipliers near the optimum: a small barrier and no push
             # away from active bounds (bang-bang tensions sit on them).
             opts.update({'ipopt.warm_start_init_point': 'yes', 'ipopt.mu_init': 1e-6,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -86,11 +87,13 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[d
     return baseline, ratios
 
 
-def bench_scaling(config: str, grids=(100, 200, 400, 800)) -> dict:
+def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> dict:
     """Time the refinement solve against n_intervals.
 
     As the planner refines: from the best coarse-grid optimum of the search, with a
-    primal-dual warm start.
+    primal-dual warm start. The grids are solved in turn, ``rounds`` times over, and each
+    keeps its median time: the machine's speed drifts within minutes, and taking the
+    grids in turn exposes them all to the same drift.
     """
     problem, settings = problem_and_settings(load_planner_values(config))
     planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1,
@@ -98,15 +101,19 @@ def bench_scaling(config: str, grids=(100, 200, 400, 800)) -> dict:
     result = planner.plan(problem)
     planner.close()
     start = result.coarse  # the search's optimum the planner refined
+    times: dict[int, list[float]] = {n: [] for n in grids}
     out = {}
-    for n in grids:
-        fine, solver = _nlp(problem, n, settings, mapped=True, warm=True)
-        guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
-                                            start.lam_x)
-        t0 = time.perf_counter()
-        sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
-        out[str(n)] = {'solve_s': time.perf_counter() - t0, 'iterations': sol.iterations,
-                       'status': sol.status, 'tau_f': sol.tau_f, 'cost': sol.cost}
+    for _ in range(rounds):
+        for n in grids:
+            fine, solver = _nlp(problem, n, settings, mapped=True, warm=True)
+            guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
+                                                start.lam_x)
+            t0 = time.perf_counter()
+            sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
+            times[n].append(time.perf_counter() - t0)
+            out[str(n)] = {'solve_s': statistics.median(times[n]), 'solve_times_s': times[n],
+                           'iterations': sol.iterations, 'status': sol.status,
+                           'tau_f': sol.tau_f, 'cost': sol.cost}
     return out
 
 
