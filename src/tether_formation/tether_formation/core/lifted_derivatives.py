@@ -28,6 +28,7 @@ outside it are refused, not differentiated wrongly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
 
 import casadi as ca
 import numpy as np
@@ -152,23 +153,34 @@ class _GroupDerivatives:
 
     @classmethod
     def of(cls, group: PointGroup) -> '_GroupDerivatives':
-        phi_fn = group.function
-        z = ca.SX.sym('z', phi_fn.size1_in(0))
-        k = ca.SX.sym('k', phi_fn.size1_out(0))
-        phi = phi_fn(z)
-        jac = ca.jacobian(phi, z)
-        weighted = ca.dot(k, phi)
-        hess = ca.triu(ca.hessian(weighted, z)[0])
-        jr, jc = (np.asarray(a) for a in jac.sparsity().get_triplet())
-        hr, hc = (np.asarray(a) for a in hess.sparsity().get_triplet())
-        # Compiled to C (when a compiler is there): evaluated at every point of every
-        # iteration, they are most of an iteration's work on CasADi's virtual machine.
-        return cls(group, external(phi_fn),
-                   external(ca.Function('point_jac', [z], [ca.vertcat(*jac.nonzeros())])),
-                   jr, jc,
-                   external(ca.Function('point_hess', [z, k], [ca.vertcat(*hess.nonzeros())])),
-                   hr, hc,
-                   external(ca.Function('point_grad', [z, k], [ca.gradient(weighted, z)])))
+        # Every NLP of a problem kind (each grid, each refinement round) has the same
+        # point functions: derive and compile them once per process (with or without the
+        # compiler, which TF_NO_COMPILE can switch off).
+        key = (group.function.serialize(), os.environ.get('TF_NO_COMPILE') == '1')
+        if key not in _POINT_DERIVATIVES:
+            _POINT_DERIVATIVES[key] = _point_derivatives(group.function)
+        return cls(group, *_POINT_DERIVATIVES[key])
+
+
+_POINT_DERIVATIVES: dict[tuple[str, bool], tuple] = {}
+
+
+def _point_derivatives(phi_fn: ca.Function) -> tuple:
+    """Return a point function and its derivatives, in the order of _GroupDerivatives."""
+    z = ca.SX.sym('z', phi_fn.size1_in(0))
+    k = ca.SX.sym('k', phi_fn.size1_out(0))
+    phi = phi_fn(z)
+    jac = ca.jacobian(phi, z)
+    weighted = ca.dot(k, phi)
+    hess = ca.triu(ca.hessian(weighted, z)[0])
+    jr, jc = (np.asarray(a) for a in jac.sparsity().get_triplet())
+    hr, hc = (np.asarray(a) for a in hess.sparsity().get_triplet())
+    # Compiled to C (when a compiler is there): evaluated at every point of every
+    # iteration, they are most of an iteration's work on CasADi's virtual machine.
+    return (external(phi_fn),
+            external(ca.Function('point_jac', [z], [ca.vertcat(*jac.nonzeros())])), jr, jc,
+            external(ca.Function('point_hess', [z, k], [ca.vertcat(*hess.nonzeros())])), hr, hc,
+            external(ca.Function('point_grad', [z, k], [ca.gradient(weighted, z)])))
 
 
 class LiftedDerivatives:
