@@ -103,19 +103,21 @@ def test_a_replan_that_never_comes_is_waited_out(tmp_path):
     """The planner frozen after its first plan: the flight goes on after replan_wait_s."""
     out = str(tmp_path)
     env = isolated_env()
-    # One replan, at 1001 s: a thousand steps after the plan to freeze the planner in.
+    # The listeners join before the run starts: matched only once the plan is out, they
+    # would hear of it when the flight, and the replan, may already be past.
+    probe = Probe(int(env['ROS_DOMAIN_ID']))
+    diag = DiagnosticsWatch(probe)
+    infos = []
+    probe.node.create_subscription(Float64MultiArray, PLAN_INFO_TOPIC, infos.append, PLAN_QOS)
+    # One replan, at 1001 s: two thousand steps of 0.5 s after the plan to freeze the
+    # planner in (a replan takes only some 0.05 s, so the steps are the margin).
     proc = subprocess.Popen(
         [RUN, SPIN_UP, '--out', out, '--timeout', '500', 'planner:replan_period_s:=1000.0',
          'planner:replan_min_horizon_s:=300.0', 'simulator:settle_orbits:=0.02',
-         'tension_controller:replan_wait_s:=1.0'],
+         'tension_controller:replan_wait_s:=1.0', 'control_period_s:=0.5'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    probe = Probe(int(env['ROS_DOMAIN_ID']))
     planner = None
     try:
-        diag = DiagnosticsWatch(probe)
-        infos = []
-        probe.node.create_subscription(Float64MultiArray, PLAN_INFO_TOPIC, infos.append,
-                                       PLAN_QOS)
         probe.wait_for(lambda: bool(infos), 240.0, 'the first plan')
         planner = run_node_pid('planner', out)
         os.kill(planner, signal.SIGSTOP)
