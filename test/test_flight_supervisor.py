@@ -311,13 +311,6 @@ def _started(out: str) -> dict[str, list[dict]]:
     return found
 
 
-def _assert_all_stopped(out: str) -> None:
-    for node, starts in _started(out).items():
-        for start in starts:
-            with pytest.raises(ProcessLookupError):
-                os.kill(start['pid'], 0)
-
-
 def _running(pid: int) -> bool:
     # A stopped node whose supervisor is gone may stay a zombie until something reaps it.
     try:
@@ -325,6 +318,16 @@ def _running(pid: int) -> bool:
             return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
     except FileNotFoundError:
         return False
+
+
+def _assert_all_stopped(out: str) -> None:
+    # The supervisor has exited: none of its nodes may still run. A node it could not
+    # reap in time is a zombie (it has exited), which os.kill(pid, 0) would still find.
+    pids = [start['pid'] for starts in _started(out).values() for start in starts]
+    deadline = time.monotonic() + 5.0
+    while any(_running(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [pid for pid in pids if _running(pid)]
 
 
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
