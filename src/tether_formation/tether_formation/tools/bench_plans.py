@@ -16,6 +16,7 @@ import tempfile
 import time
 
 from .opti_baseline import opti_search
+from ..core.bound_activity import weakly_active
 from ..core.planner import _nlp, Planner, PlanResult
 from ..json_file import update_json
 from ..planner_config import load_planner_values, problem_and_settings
@@ -93,7 +94,9 @@ def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> d
     As the planner refines: from the best coarse-grid optimum of the search, with a
     primal-dual warm start. The grids are solved in turn, ``rounds`` times over, and each
     keeps its median time: the machine's speed drifts within minutes, and taking the
-    grids in turn exposes them all to the same drift.
+    grids in turn exposes them all to the same drift. Each grid also counts its weakly
+    active tension bounds (:mod:`..core.bound_activity`), where IPOPT converges only
+    linearly: what a finer grid's extra iterations go to.
     """
     problem, settings = problem_and_settings(load_planner_values(config))
     planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1,
@@ -111,9 +114,13 @@ def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> d
             t0 = time.perf_counter()
             sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
             times[n].append(time.perf_counter() - t0)
+            tensions = fine.layout.tensions
+            weak = weakly_active(sol.decision[tensions], sol.lam_x[tensions],
+                                 fine.lbx[tensions], fine.ubx[tensions])
             out[str(n)] = {'solve_s': statistics.median(times[n]), 'solve_times_s': times[n],
                            'iterations': sol.iterations, 'status': sol.status,
-                           'tau_f': sol.tau_f, 'cost': sol.cost}
+                           'tau_f': sol.tau_f, 'cost': sol.cost,
+                           'weakly_active_tension_bounds': int(weak.sum())}
     return out
 
 
@@ -165,17 +172,18 @@ def main(argv: list[str]) -> int:
         print(f"| {name} | {v['wall_s']:.1f} | {v['starts_converged']}/{v['starts']} "
               f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['first']:.3f} "
               f"| {r['cold']:.3f} | {r['warm']:.3f} |")
-    print('| plan | n_intervals | refine solve s | iterations |')
-    print('|---|---|---|---|')
+    print('| plan | n_intervals | refine solve s | iterations | weakly active bounds |')
+    print('|---|---|---|---|---|')
     for name, grid in scaling.items():
         for n, v in grid.items():
-            print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} |")
+            print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} "
+                  f"| {v['weakly_active_tension_bounds']} |")
         print(f"| {name} | 400/100 | {data['scaling_ratio_400_over_100'][name]:.2f} "
               '(linear: 4.0), per iteration '
-              f"{data['scaling_per_iteration_400_over_100'][name]:.2f} | |")
+              f"{data['scaling_per_iteration_400_over_100'][name]:.2f} | | |")
         exponent = data['scaling_exponent'][name]
         print(f"| {name} | exponent | {exponent['from_100']:.2f} (all), "
-              f"{exponent['from_200']:.2f} (200-800); linear: 1.0 | |")
+              f"{exponent['from_200']:.2f} (200-800); linear: 1.0 | | |")
     return 0
 
 
