@@ -400,10 +400,9 @@ class HermiteSimpson:
 
     def lifted_derivatives(self) -> LiftedDerivatives:
         """Return the point-by-point derivatives of this NLP (:mod:`.lifted_derivatives`)."""
-        n, lay = self.n, self.layout
-        nodes = np.arange(lay.nodes.stop).reshape(n + 1, STATE_SIZE).T
-        mids = lay.midpoints.start + np.arange(STATE_SIZE * n).reshape(n, STATE_SIZE).T
-        tens = lay.tensions.start + np.arange(3 * (n + 1)).reshape(n + 1, 3).T
+        lay = self.layout
+        # Where each node's and midpoint's variables lie: the layout split of the indices.
+        nodes, mids, tens, _ = (a.astype(np.intp) for a in lay.split(np.arange(lay.size)))
         node_phi, mid_phi = self._points
         groups = [PointGroup(node_phi, np.vstack([nodes, tens])),
                   PointGroup(mid_phi, np.vstack([mids, tens[:, :-1], tens[:, 1:]]))]
