@@ -1,5 +1,5 @@
 # Deployment from 0.1 L to L at 2 rev/orbit in one orbit, minimum acceleration
-# (SPEC.md maneuver 3).
+# (doc/model.md, maneuver 3).
 # Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
 # m w^2 L, time tau = w t, spin rates in rev/orbit).
 /**:

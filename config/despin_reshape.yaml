@@ -1,5 +1,5 @@
 # Minimum-time despin from 3 to 1 rev/orbit while reshaping to an isosceles triangle
-# with Lambda_3 = 1.5 (SPEC.md maneuver 2).
+# with Lambda_3 = 1.5 (doc/model.md, maneuver 2).
 # Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
 # m w^2 L, time tau = w t, spin rates in rev/orbit).
 /**:

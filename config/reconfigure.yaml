@@ -1,4 +1,4 @@
-# A general reconfiguration (SPEC.md maneuver 5): here, shrink an equilateral
+# A general reconfiguration (doc/model.md, maneuver 5): here, shrink an equilateral
 # triangle spinning at 2 rev/orbit to 0.6 L and spin it up to 3 rev/orbit in half an orbit.
 # start / end: [theta_rel_deg, spin 1, spin 2, Lambda 1, Lambda 2, rate 1, rate 2];
 # .nan leaves a component free. final_time <= 0 makes the final time free.

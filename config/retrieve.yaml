@@ -1,5 +1,5 @@
 # Retrieval from L to 0.1 L at 2 rev/orbit in one orbit, minimum acceleration
-# (SPEC.md maneuver 4: deployment with start and end swapped).
+# (doc/model.md, maneuver 4: deployment with start and end swapped).
 # Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
 # m w^2 L, time tau = w t, spin rates in rev/orbit).
 /**:

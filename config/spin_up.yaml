@@ -1,5 +1,5 @@
 # Minimum-time spin-up from 1 to 3 rev/orbit, equilateral, tensions in [0.01, 2]
-# (SPEC.md maneuver 1; the paper's optimum is tau_f = 1.503).
+# (doc/model.md, maneuver 1; the paper's optimum is tau_f = 1.503).
 # Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
 # m w^2 L, time tau = w t, spin rates in rev/orbit).
 /**:

@@ -60,9 +60,9 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
 round_trip() {
     # $1: executor (events or single_threaded), $2: repetition, $3: --raw for CDR bytes
     local name=$1${3:+_raw}
-    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip echo ${3:-} &
+    TF_EXECUTOR=$1 python -m bench.round_trip echo ${3:-} &
     local echo_pid=$!
-    TF_EXECUTOR=$1 python -m tether_formation.tools.round_trip ping --count "$count" ${3:-} \
+    TF_EXECUTOR=$1 python -m bench.round_trip ping --count "$count" ${3:-} \
         > "$out/round_trip_${name}_$2.json" \
         || { kill -INT $echo_pid; wait $echo_pid || true; return 1; }
     kill -INT $echo_pid
@@ -89,10 +89,10 @@ section_loop() {
         closed_loop "closed_loop_$rep" --no-record \
             "simulator:timeline_file:=$out/timeline_simulator_$rep.npz" \
             "tension_controller:timeline_file:=$out/timeline_controller_$rep.npz"
-        python -m tether_formation.tools.step_timeline "$out/timeline_simulator_$rep.npz" \
+        python -m bench.step_timeline "$out/timeline_simulator_$rep.npz" \
             "$out/timeline_controller_$rep.npz" > "$out/step_timeline_$rep.json"
         closed_loop "closed_loop_recorded_$rep"
-        python -m tether_formation.tools.step_profile "$TF_ROOT/config/station_keeping.yaml" \
+        python -m bench.step_profile "$TF_ROOT/config/station_keeping.yaml" \
             --steps "$count" > "$out/step_profile_$rep.json" 2> "$out/step_profile_$rep.log"
     done
 
@@ -208,7 +208,7 @@ PY
 }
 section_plans() {
     echo "[bench] planning: cold and warm plans, grid scaling"
-    python -m tether_formation.tools.bench_plans "$out/bench.json" \
+    python -m bench.bench_plans "$out/bench.json" \
         "$TF_ROOT"/config/{spin_up,despin_reshape,deploy,retrieve}.yaml
 }
 section_demo() {
@@ -294,12 +294,12 @@ PY
 }
 section_replan() {
     echo "[bench] replanning: the mismatched deployment at 5 rev/orbit, a replan every 285 s"
-    python -m tether_formation.tools.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
+    python -m bench.bench_replan "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
 }
 
 section_campaign() {
     echo "[bench] campaigns: dispersed deployment samples on one and two Dask workers"
-    python -m tether_formation.tools.bench_campaign "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
+    python -m bench.bench_campaign "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
 }
 
 for section in loop plans demo feedback replan campaign; do

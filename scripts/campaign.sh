@@ -30,4 +30,4 @@ source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 tf_help_if_asked "$0" "$@"
 tf_ensure_setup
 tf_activate
-exec python -m tether_formation.tools.campaign "$@"
+exec python -m tether_formation.tools.campaign_cli "$@"

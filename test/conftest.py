@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from tether_formation.core import FormationModel, state_from_boundary
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.state import state_from_boundary
 
 # No test of the suite takes ten minutes; one that runs for 20 has hung. The run then
 # ends with every thread's stack printed, not at the CI's bound with no trace.

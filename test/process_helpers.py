@@ -209,7 +209,7 @@ def wait_for_sim_time(domain: int, seconds: float, timeout: float) -> None:
 
 def last_reports(bag: str) -> dict[str, dict[str, str]]:
     """Key/values of the last /diagnostics status of each node recorded in a run's bag."""
-    from tether_formation.bag_file import read_bag
+    from tether_formation.records.bag_file import read_bag
     reports: dict[str, dict[str, str]] = {}
     for _, _, msg in read_bag(bag, ['/diagnostics']):
         for status in msg.status:

@@ -18,14 +18,14 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, ROOT, write_params
 import pytest
 from rclpy.parameter import Parameter
-from tether_formation.fault_relay_node import FaultRelayNode
-from tether_formation.node_schemas import EXECUTABLE_SPECS
-from tether_formation.planner_config import load_planner_values
-from tether_formation.planner_node import PlannerNode
-from tether_formation.recorder_node import RecorderNode
-from tether_formation.ros_params import ConfigurationError
-from tether_formation.simulator_node import SimulatorNode
-from tether_formation.tension_controller_node import TensionControllerNode
+from tether_formation.ros.fault_relay_node import FaultRelayNode
+from tether_formation.ros.node_schemas import EXECUTABLE_SPECS
+from tether_formation.ros.params import ConfigurationError
+from tether_formation.ros.planner_config import load_planner_values
+from tether_formation.ros.planner_node import PlannerNode
+from tether_formation.ros.recorder_node import RecorderNode
+from tether_formation.ros.simulator_node import SimulatorNode
+from tether_formation.ros.tension_controller_node import TensionControllerNode
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
-from tether_formation.bag_file import bag_counts, BagTopic, BagWriter, read_bag
+from tether_formation.records.bag_file import bag_counts, BagTopic, BagWriter, read_bag
 from tether_formation.tools.bag_reindex import main as reindex_main
 
 
@@ -44,7 +44,7 @@ def test_bag_round_trip_keeps_messages_and_counts(tmp_path):
 
 _KILLED_WRITER = """
 import os, signal, sys
-from tether_formation.bag_file import BagTopic, BagWriter
+from tether_formation.records.bag_file import BagTopic, BagWriter
 writer = BagWriter(sys.argv[1], [BagTopic('/a', 'std_msgs/msg/String', depth=7),
                                  BagTopic('/b', 'std_msgs/msg/String',
                                           transient_local=True)])

@@ -9,11 +9,10 @@ which; IPOPT's iterations also show why the planning bench counts these bounds.
 
 from __future__ import annotations
 
+from bench.bound_activity import weakly_active
 import casadi as ca
 import numpy as np
 import pytest
-
-from tether_formation.core.bound_activity import weakly_active
 
 
 def _solve(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

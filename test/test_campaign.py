@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 import pytest
-from tether_formation.core.campaign import CampaignCase, end_errors, fly_sample
-from tether_formation.core.dispersion import DispersionSpec, draw_sample
-from tether_formation.tools.campaign import (
+from tether_formation.campaign.dispersion import DispersionSpec, draw_sample
+from tether_formation.campaign.flights import CampaignCase, end_errors, fly_sample
+from tether_formation.tools.campaign_cli import (
     campaign_jobs, flown_samples, make_case, RowWriter, run_campaign, SAMPLES_PER_TASK,
     split_overrides,
 )

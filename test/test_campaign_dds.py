@@ -7,7 +7,7 @@ import os
 import subprocess
 
 from process_helpers import next_domain
-from tether_formation.core.model import STATE_NAMES
+from tether_formation.dynamics.model import STATE_NAMES
 from tether_formation.tools.campaign_dds import AGREEMENT, compare, final_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tether_formation.core.control_law import TensionLaw
-from tether_formation.core.integrator import (
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.integrator import (
     HeldTensionIntegrator, OrbitIntegrator, world_integrator,
 )
-from tether_formation.core.model import FormationModel, OrbitModel
+from tether_formation.dynamics.model import FormationModel, OrbitModel
 
 MASSES = (100.0, 150.0, 80.0)
 SEMI_MAJOR_AXIS_M = 7.0e6

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tether_formation.core import FormationModel, Scaling, state_from_boundary
-from tether_formation.core.problem import Boundary
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import state_from_boundary
+from tether_formation.planning.problem import Boundary
 from tether_formation.report.flight_data import Flight, Trajectory
 from tether_formation.report.flight_report import analyse
 

@@ -8,14 +8,15 @@ import os
 import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
-from tether_formation.bag_file import BagTopic, BagWriter
-from tether_formation.core import FormationModel, JOINT_NAMES, Scaling
-from tether_formation.core.state import joint_arrays
-from tether_formation.core.topics import (
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import joint_arrays, JOINT_NAMES
+from tether_formation.interface.topics import (
     in_namespace, normalised_namespace, REFERENCE_TOPIC, STATE_TOPIC, TRUE_STATE_TOPIC,
 )
+from tether_formation.records.bag_file import BagTopic, BagWriter
 from tether_formation.report.flight_data import bag_namespace, load_flight
-from tether_formation.tools.flight_report import main as report_main
+from tether_formation.tools.flight_report_cli import main as report_main
 
 SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
 MODEL = FormationModel.from_masses(SCALING.masses_kg)

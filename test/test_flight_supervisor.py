@@ -19,10 +19,10 @@ import pytest
 from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
-    check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
-    watch_sees_simulator, write_overrides,
+    check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters, watch_sees_simulator,
+    write_overrides,
 )
-from tether_formation.param_files import shared_names
+from tether_formation.interface.param_files import shared_names
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -8,8 +8,11 @@ import re
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from tether_formation.core import FormationModel, JOINT_NAMES, Scaling, state_from_boundary
-from tether_formation.core.state import joint_arrays, TETHER_NAMES
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import (
+    joint_arrays, JOINT_NAMES, state_from_boundary, TETHER_NAMES,
+)
 from tether_formation.tools.foxglove_layout import layout, render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

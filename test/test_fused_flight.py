@@ -12,12 +12,12 @@ import math
 
 import numpy as np
 import pytest
-from tether_formation.core import FormationModel, TensionLaw
-from tether_formation.core.control_law import SingularGeometryError
-from tether_formation.core.integrator import HeldTensionIntegrator
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import flight_law, Planner, SearchSettings
-from tether_formation.core.tracking import fly, PlanTracker
+from tether_formation.control.control_law import SingularGeometryError, TensionLaw
+from tether_formation.control.tracking import fly, PlanTracker
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import flight_law, Planner, SearchSettings
 
 SETTINGS = SearchSettings(starts=3, mirror=False)
 

@@ -20,9 +20,9 @@ from process_helpers import (
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from tether_formation.core import JOINT_NAMES, TETHER_NAMES
-from tether_formation.core.run_protocol import RUN_STATUS_LABELS
-from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
+from tether_formation.dynamics.state import JOINT_NAMES, TETHER_NAMES
+from tether_formation.ros.common import PLAN_QOS, stamp, STREAM_QOS
+from tether_formation.world.run_protocol import RUN_STATUS_LABELS
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.integration

@@ -16,8 +16,8 @@ import time
 
 from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch
 import pytest
-from tether_formation.bag_file import read_bag
-from tether_formation.json_file import read_json
+from tether_formation.records.bag_file import read_bag
+from tether_formation.records.json_file import read_json
 
 pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')

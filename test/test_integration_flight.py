@@ -14,8 +14,9 @@ from process_helpers import (
 )
 import pytest
 from sensor_msgs.msg import JointState
-from tether_formation.core import orbit_rate, TETHER_NAMES
-from tether_formation.ros_common import PLAN_QOS, stamp, STREAM_QOS
+from tether_formation.dynamics.scaling import orbit_rate
+from tether_formation.dynamics.state import TETHER_NAMES
+from tether_formation.ros.common import PLAN_QOS, stamp, STREAM_QOS
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.integration

@@ -27,9 +27,9 @@ import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
-from tether_formation.bag_file import bag_counts, read_bag
-from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
-from tether_formation.json_file import read_json
+from tether_formation.records.bag_file import bag_counts, read_bag
+from tether_formation.records.json_file import read_json
+from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 import yaml
 
 pytestmark = pytest.mark.integration

@@ -13,8 +13,9 @@ import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
-from tether_formation.core import JOINT_NAMES, orbit_rate, TETHER_NAMES
-from tether_formation.ros_common import PLAN_QOS
+from tether_formation.dynamics.scaling import orbit_rate
+from tether_formation.dynamics.state import JOINT_NAMES, TETHER_NAMES
+from tether_formation.ros.common import PLAN_QOS
 from trajectory_msgs.msg import JointTrajectory
 
 pytestmark = pytest.mark.integration

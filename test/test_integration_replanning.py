@@ -18,8 +18,8 @@ import subprocess
 from process_helpers import CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid
 import pytest
 from std_msgs.msg import Float64MultiArray
-from tether_formation.json_file import read_json
-from tether_formation.ros_common import PLAN_INFO_TOPIC, PLAN_QOS
+from tether_formation.records.json_file import read_json
+from tether_formation.ros.common import PLAN_INFO_TOPIC, PLAN_QOS
 
 pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')

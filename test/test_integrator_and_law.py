@@ -11,11 +11,12 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from tether_formation.core import (
-    FormationModel, HeldTensionIntegrator, Scaling, SingularGeometryError,
-    state_from_boundary, TensionLaw,
-)
-from tether_formation.core.compiled import CompiledFunction, KEEP_RECENT_S, prune_cache
+from tether_formation.control.control_law import SingularGeometryError, TensionLaw
+from tether_formation.dynamics.compiled import CompiledFunction, KEEP_RECENT_S, prune_cache
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import state_from_boundary
 
 
 def test_held_tension_step_matches_dop853(model):

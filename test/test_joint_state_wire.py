@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
-from tether_formation.core import JOINT_NAMES, TETHER_NAMES
-from tether_formation.joint_state_wire import (
+from tether_formation.dynamics.state import JOINT_NAMES, TETHER_NAMES
+from tether_formation.ros.common import stamp
+from tether_formation.ros.joint_state_wire import (
     CdrError, joint_state_from_cdr, JointStateWire, read_cdr_joint_state,
 )
-from tether_formation.ros_common import stamp
 
 RNG = np.random.default_rng(11)
 

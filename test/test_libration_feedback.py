@@ -13,17 +13,19 @@ import math
 import numpy as np
 import pytest
 
-from tether_formation.core import FormationModel, HeldTensionIntegrator, TensionLaw
-from tether_formation.core.collocated import CollocatedPlan, sample_plan, sample_times
-from tether_formation.core.gain_schedule import (
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.gain_schedule import (
     cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, linearisation_of,
     LqrWeights,
 )
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.plan_contract import PlanContract
-from tether_formation.core.planner import Planner, SearchSettings
-from tether_formation.core.tracking import fly, PlanTracker
-from tether_formation.core.trajectory import LengthProfile, Reference
+from tether_formation.control.plan_contract import PlanContract
+from tether_formation.control.tracking import fly, PlanTracker
+from tether_formation.control.trajectory import LengthProfile, Reference
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.planning.collocated import CollocatedPlan, sample_plan, sample_times
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import Planner, SearchSettings
 
 # One second at 500 km, in tau: the suite's control period.
 PERIOD = 1.1068e-3
@@ -279,8 +281,8 @@ def test_plan_contract_round_trip_and_differences():
 
 
 def test_mismatch_targets_are_relative_spin_absolute_length_and_angle():
-    from tether_formation.core.problem import Boundary
-    from tether_formation.tools.lqr_sensitivity import _within_targets
+    from tether_formation.planning.problem import Boundary
+    from bench.lqr_sensitivity import _within_targets
     end = Boundary.from_vector([-120.0, 5.0, 5.0, 1.0, 1.0, 0.0, 0.0])
     good = {'spin_rate_1': 0.049, 'spin_rate_2': 0.0, 'length_1': 4.9e-3,
             'theta_rel_deg': 0.49}

@@ -3,7 +3,7 @@
 Every NLP form the planner and the replanner build (free and fixed final time, the
 acceleration cost, the open formation, a refined grid, the replanning form with its final
 time a parameter, a boundary on the third length) is differentiated twice: by
-:mod:`tether_formation.core.lifted_derivatives` and by CasADi's automatic
+:mod:`tether_formation.planning.lifted_derivatives` and by CasADi's automatic
 differentiation of the whole graph. The two must agree to rounding at a random point
 with random multipliers; a form outside the lifted one must be refused.
 """
@@ -14,12 +14,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from tether_formation.core.guess import linear_guess
-from tether_formation.core.lifted_derivatives import (
+from tether_formation.planning.guess import linear_guess
+from tether_formation.planning.lifted_derivatives import (
     LiftedDerivatives, LiftedFormError, PointGroup,
 )
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.transcription import HermiteSimpson
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.transcription import HermiteSimpson
 
 CASES = {
     'spin_up': ({'maneuver': 'spin_up', 'n_intervals': 12}, {}),

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from tether_formation.core.link_faults import FaultRates, FaultyLink
+from tether_formation.world.link_faults import FaultRates, FaultyLink
 
 N = 20000
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from tether_formation.core.matrix_exp import expm_stack
+from tether_formation.dynamics.matrix_exp import expm_stack
 
 
 def test_rotation_generators_give_cos_and_sin():

@@ -16,7 +16,8 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from tether_formation.core import state_from_boundary, TensionLaw
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.state import state_from_boundary
 
 
 def _jacobi(model, x):

@@ -1,7 +1,7 @@
 """The Hill-frame model against an independent Lagrangian derivation in (theta, Lambda).
 
 The reference is built here from scratch: positions of the masses from the generalised
-coordinates (SPEC.md), the Lagrangian of Hill's problem
+coordinates (doc/model.md), the Lagrangian of Hill's problem
 ``sum mu_j [|r_j'|^2 / 2 + (x_j y_j' - y_j x_j') + 3 x_j^2 / 2]``, generalised tether
 forces ``Q = -sum_k u_k dLambda_k/dq`` with Lambda_3 from the law of cosines, and the
 Euler-Lagrange equations solved for q''. Nothing of it is shared with the model, which is
@@ -16,7 +16,7 @@ from conftest import random_states
 import numpy as np
 import pytest
 
-from tether_formation.core import mass_fractions
+from tether_formation.dynamics.model import mass_fractions
 
 
 def lagrangian_accelerations(masses):
@@ -63,7 +63,10 @@ def test_matches_lagrangian_form(model, masses):
 
 
 def test_corrected_leading_factors(masses):
-    """Diagonal mass-matrix terms of the length equations (SPEC.md's misprint note)."""
+    """Diagonal mass-matrix terms of the length equations.
+
+    The paper prints the Lambda_2 one with a misprint (doc/model.md).
+    """
     mu1, mu2, mu3 = mass_fractions(masses)
     _, mass, _ = lagrangian_accelerations(masses)
     m = np.asarray(mass(random_states(1, seed=5)[0][0:4], np.zeros(4)))
@@ -100,7 +103,7 @@ def test_centre_of_mass_stays_at_origin(model):
         r, v = (np.asarray(a) for a in model.positions(x))
         np.testing.assert_allclose(model.mu @ r, 0.0, atol=1e-14)
         np.testing.assert_allclose(model.mu @ v, 0.0, atol=1e-13)
-        # The generalised coordinates are the relative positions of SPEC.md.
+        # The generalised coordinates are the relative positions of doc/model.md.
         np.testing.assert_allclose(r[1] - r[0], x[2] * np.array([np.cos(x[0]), np.sin(x[0])]),
                                    atol=1e-14)
         np.testing.assert_allclose(r[2] - r[1], x[3] * np.array([np.cos(x[1]), np.sin(x[1])]),

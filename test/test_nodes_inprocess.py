@@ -16,24 +16,26 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from tether_formation.core import (
-    FormationModel, JOINT_NAMES, Scaling, state_from_boundary, TensionLaw, TETHER_NAMES,
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import (
+    joint_arrays, JOINT_NAMES, state_from_boundary, TETHER_NAMES,
 )
-from tether_formation.core.maneuvers import (
+from tether_formation.planning.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
 )
-from tether_formation.core.planner import SearchSettings
-from tether_formation.core.problem import ManeuverProblem
-from tether_formation.core.run_protocol import EndReason, RunState, RunStatus
-from tether_formation.core.state import joint_arrays
-from tether_formation.joint_state_wire import JointStateWire
-from tether_formation.json_file import read_json
-from tether_formation.planner_config import PLANNER_SPECS, problem_and_settings
-from tether_formation.recorder_node import RECORDER_SPECS, RecorderNode
-from tether_formation.ros_common import duration, seconds as stamp_seconds, stamp
-from tether_formation.ros_params import ConfigurationError, markdown_table
-from tether_formation.simulator_node import SIMULATOR_SPECS, SimulatorNode
-from tether_formation.tension_controller_node import CONTROLLER_SPECS, TensionControllerNode
+from tether_formation.planning.planner import SearchSettings
+from tether_formation.planning.problem import ManeuverProblem
+from tether_formation.records.json_file import read_json
+from tether_formation.ros.common import duration, seconds as stamp_seconds, stamp
+from tether_formation.ros.joint_state_wire import JointStateWire
+from tether_formation.ros.params import ConfigurationError, markdown_table
+from tether_formation.ros.planner_config import PLANNER_SPECS, problem_and_settings
+from tether_formation.ros.recorder_node import RECORDER_SPECS, RecorderNode
+from tether_formation.ros.simulator_node import SIMULATOR_SPECS, SimulatorNode
+from tether_formation.ros.tension_controller_node import CONTROLLER_SPECS, TensionControllerNode
+from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
@@ -543,7 +545,7 @@ def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(cont
 def test_step_profile_accounts_for_the_in_process_step():
     # tools/step_profile drives the real callbacks: the stages it times are parts of the
     # step (no times are asserted, only that the parts add up to no more than the whole).
-    from tether_formation.tools.step_profile import profile, STAGES
+    from bench.step_profile import profile, STAGES
     result = profile(STATION_KEEPING, steps=50, warmup=10)
     times = result['per_step_us']
     assert set(STAGES) <= set(times) and all(times[k] >= 0.0 for k in STAGES)
@@ -565,7 +567,7 @@ def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_p
 
     The diagnostics print 9 digits; the integrator runs at its default tolerances.
     """
-    from tether_formation.core.integrator import HeldTensionIntegrator, OrbitIntegrator
+    from tether_formation.dynamics.integrator import HeldTensionIntegrator, OrbitIntegrator
     runs = {}
     for e in (0.0, 0.2):
         node = _simulator(tmp_path, control_period_s=10.0, start_time_s=100.0,

@@ -1,20 +1,19 @@
 """The Opti baseline of the planner benchmark: a second transcription of the same problems.
 
-Written apart from core.transcription (Opti's constraint stack, one symbolic expression
+Written apart from planning.transcription (Opti's constraint stack, one symbolic expression
 per interval), its optimum must satisfy every constraint of the planner's transcription
 on the same grid with the same cost, be a stationary point the planner's solver accepts
-at once, and reproduce the paper's minimum spin-up time (1.5032, SPEC.md).
+at once, and reproduce the paper's minimum spin-up time (1.5032, doc/model.md).
 """
 
 from __future__ import annotations
 
 import math
 
+from bench.opti_baseline import opti_search
 import pytest
-
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import _nlp, SearchSettings
-from tether_formation.tools.opti_baseline import opti_search
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import _nlp, SearchSettings
 
 N = 30
 

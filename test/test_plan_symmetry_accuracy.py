@@ -14,19 +14,19 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tether_formation.core import FormationModel
-from tether_formation.core.accuracy import CollocationErrorEstimator, refine_fractions
-from tether_formation.core.collocated import CollocatedPlan
-from tether_formation.core.guess import linear_guess
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import distinct_optima, Planner, SearchSettings, StartResult
-from tether_formation.core.problem import Boundary
-from tether_formation.core.state import state_from_boundary
-from tether_formation.core.symmetry import (
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.state import state_from_boundary
+from tether_formation.planning.accuracy import CollocationErrorEstimator, refine_fractions
+from tether_formation.planning.collocated import CollocatedPlan
+from tether_formation.planning.guess import linear_guess
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import distinct_optima, Planner, SearchSettings, StartResult
+from tether_formation.planning.problem import Boundary
+from tether_formation.planning.symmetry import (
     mirror_problem, mirror_solution, mirror_states, mirror_tensions, orientation_period,
     search_orientations, wrap_start_orientation,
 )
-from tether_formation.core.transcription import HermiteSimpson
+from tether_formation.planning.transcription import HermiteSimpson
 
 # Unequal masses, so that relabelling satellites 1 and 3 is exercised.
 MASSES = (90.0, 100.0, 115.0)

@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tether_formation.core import FormationModel, TensionLaw
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import commanded_length_violation, Planner, SearchSettings
-from tether_formation.core.problem import Boundary, ManeuverProblem
-from tether_formation.core.state import boundary_from_state
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.state import boundary_from_state
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import commanded_length_violation, Planner, SearchSettings
+from tether_formation.planning.problem import Boundary, ManeuverProblem
 
 
 @pytest.fixture(scope='module')
@@ -52,7 +53,7 @@ def _boundary_errors(result):
 
 
 def test_spin_up_matches_the_published_optimum(spin_up):
-    """SPEC.md calibration: tau_f = 1.503 (within 0.5 %), with bang-bang tensions."""
+    """The paper's calibration: tau_f = 1.503 (within 0.5 %), with bang-bang tensions."""
     assert spin_up.ok, spin_up.message
     assert spin_up.solution.tau_f == pytest.approx(1.503, rel=5e-3)
     u = spin_up.solution.tensions
@@ -189,7 +190,7 @@ def test_despin_reshape_reaches_lambda_3(planner):
 
 def test_resampling_onto_the_same_grid_is_the_identity(deploy):
     """The multiplier layout survives a round trip (catches a mis-ordered block)."""
-    from tether_formation.core.transcription import HermiteSimpson
+    from tether_formation.planning.transcription import HermiteSimpson
     sol = deploy.solution
     nlp = HermiteSimpson(deploy.problem, deploy.problem.n_intervals)
     w, lam_g, lam_x = nlp.resample(nlp, sol.decision, sol.lam_g, sol.lam_x)
@@ -200,7 +201,7 @@ def test_resampling_onto_the_same_grid_is_the_identity(deploy):
 
 def test_primal_dual_warm_start_lands_on_the_same_optimum(deploy):
     """Refining with moved multipliers and without them gives the same plan."""
-    from tether_formation.core.transcription import HermiteSimpson
+    from tether_formation.planning.transcription import HermiteSimpson
     coarse = HermiteSimpson(deploy.problem, deploy.problem.n_intervals)
     sol = deploy.solution
     fine = HermiteSimpson(deploy.problem, 2 * deploy.problem.n_intervals, mapped=True)
@@ -214,8 +215,8 @@ def test_primal_dual_warm_start_lands_on_the_same_optimum(deploy):
 
 def test_solver_reports_iteration_progress():
     """The per-iteration progress callback reports while IPOPT runs and does not disturb it."""
-    from tether_formation.core.guess import linear_guess
-    from tether_formation.core.transcription import HermiteSimpson
+    from tether_formation.planning.guess import linear_guess
+    from tether_formation.planning.transcription import HermiteSimpson
     nlp = HermiteSimpson(build_problem({'maneuver': 'spin_up', 'n_intervals': 20}))
     reports = []
     sol = nlp.solve(linear_guess(nlp, 0.5, 1.5),
@@ -229,7 +230,7 @@ def test_solver_reports_iteration_progress():
                                     {'maneuver': 'deploy', 'n_intervals': 5}])
 def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
     """Unpacked bound vectors hold the problem's bounds in the right rows and columns."""
-    from tether_formation.core.transcription import HermiteSimpson
+    from tether_formation.planning.transcription import HermiteSimpson
     problem = build_problem(config)
     nlp = HermiteSimpson(problem)
     layout = nlp.layout
@@ -255,7 +256,7 @@ def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
 
 def test_a_candidate_that_fails_validation_gives_way_to_the_next(planner, monkeypatch):
     """The validation is real; a stand-in fails the first (cheapest) candidate's."""
-    import tether_formation.core.planner as planner_module
+    import tether_formation.planning.planner as planner_module
     real = planner_module.validate_result
     calls = []
 

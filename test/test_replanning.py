@@ -14,13 +14,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tether_formation.core import FormationModel, HeldTensionIntegrator, TensionLaw
-from tether_formation.core.maneuvers import build_problem
-from tether_formation.core.planner import collocated, Planner, SearchSettings
-from tether_formation.core.replanning import (
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.tracking import PlanTracker
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import collocated, Planner, SearchSettings
+from tether_formation.planning.replanning import (
     fly_with_replanning, remainder, Replanner, ReplanSchedule,
 )
-from tether_formation.core.tracking import PlanTracker
 
 # One second at 500 km, in tau: the suite's control period.
 PERIOD = 1.1068e-3

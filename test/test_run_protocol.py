@@ -12,9 +12,9 @@ import random
 import re
 
 import pytest
-from tether_formation.core.log_throttle import LogThrottle
-from tether_formation.core.replan_gate import GateDecision, ReplanGate
-from tether_formation.core.run_protocol import (
+from tether_formation.control.replan_gate import GateDecision, ReplanGate
+from tether_formation.records.log_throttle import LogThrottle
+from tether_formation.world.run_protocol import (
     EndReason, RUN_STATUS_LABELS, RunProtocol, RunState, RunStatus, Tick, Verdict,
 )
 

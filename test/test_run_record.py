@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from tether_formation.core.run_record import RunRecord
+from tether_formation.records.run_record import RunRecord
 
 
 def test_run_record_counts_states_left_without_a_command():

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from tether_formation.core import (
-    boundary_from_state, FormationModel, joint_arrays, lambda_3, orbit_rate, Scaling,
-    state_from_boundary, state_from_joint_arrays, theta_rel_for_lambda_3, wrap_angle,
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import orbit_rate, Scaling
+from tether_formation.dynamics.state import (
+    boundary_from_state, joint_arrays, lambda_3, state_from_boundary, state_from_joint_arrays,
+    theta_rel_for_lambda_3, wrap_angle,
 )
 
 
@@ -77,7 +79,7 @@ def test_law_of_cosines_helpers():
 
 
 def test_joint_order_finds_each_wanted_name_and_leaves_out_an_optional_one():
-    from tether_formation.core.state import joint_order
+    from tether_formation.dynamics.state import joint_order
     names = ['tether_2', 'theta_2', 'tether_1', 'theta_1']
     wanted = ('theta_1', 'theta_2', 'tether_1', 'tether_2', 'tether_3')
     assert joint_order(names, wanted, wanted[:4]) == [3, 1, 2, 0, None]
@@ -99,14 +101,14 @@ def test_joint_order_finds_each_wanted_name_and_leaves_out_an_optional_one():
      "missing joint names ['tether_1', 'tether_3']; expected each of"),
 ])
 def test_joint_order_names_the_reason(names, kwargs, reason):
-    from tether_formation.core.state import joint_order, JointNameError
+    from tether_formation.dynamics.state import joint_order, JointNameError
     with pytest.raises(JointNameError) as err:
         joint_order(names, ('tether_1', 'tether_2', 'tether_3'), what='state', **kwargs)
     assert reason in str(err.value)
 
 
 def test_tension_names_order_maps_each_value_to_its_tether():
-    from tether_formation.ros_common import tension_names_order
+    from tether_formation.ros.common import tension_names_order
     values = np.array([30.0, 10.0, 20.0])  # for tether_3, tether_1, tether_2
     order = tension_names_order(['tether_3', 'tether_1', 'tether_2'])
     tensions = np.empty(3)

@@ -17,16 +17,18 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from tether_formation.core import (
-    FormationModel, HeldTensionIntegrator, JOINT_NAMES, state_from_boundary,
-    state_from_joint_arrays, TensionLaw,
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.state import (
+    JOINT_NAMES, state_from_boundary, state_from_joint_arrays,
 )
-from tether_formation.core.simulated_world import INITIAL_STREAM, truth_rng
-from tether_formation.core.topics import TRUE_STATE_TOPIC
-from tether_formation.json_file import read_json
-from tether_formation.recorder_node import RecorderNode
-from tether_formation.simulator_node import SimulatorNode
-from tether_formation.tension_controller_node import TensionControllerNode
+from tether_formation.interface.topics import TRUE_STATE_TOPIC
+from tether_formation.records.json_file import read_json
+from tether_formation.ros.recorder_node import RecorderNode
+from tether_formation.ros.simulator_node import SimulatorNode
+from tether_formation.ros.tension_controller_node import TensionControllerNode
+from tether_formation.world.simulated_world import INITIAL_STREAM, truth_rng
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 W = math.sqrt(398600.4418e9 / 6878.137e3 ** 3)  # rad/s at 500 km
@@ -152,7 +154,7 @@ def test_measurement_noise_on_formation_state_has_its_moments(tmp_path):
 
 
 def _scaling():
-    from tether_formation.core import Scaling
+    from tether_formation.dynamics.scaling import Scaling
     return Scaling.create([100.0, 100.0, 100.0], 500.0, L)
 
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 
+from bench import step_timeline as tool
 import numpy as np
 import pytest
-from tether_formation.core import step_timeline
-from tether_formation.core.step_timeline import (
+from tether_formation.records import step_timeline
+from tether_formation.records.step_timeline import (
     CONTROLLER_EVENTS, PARTS, SIMULATOR_EVENTS, step_parts, StepTimeline, summary_us,
 )
-from tether_formation.tools import step_timeline as tool
 
 PERIOD_NS = 1_000_000_000
 

@@ -30,7 +30,7 @@ def test_sweep_row_units_peaks_and_target_errors():
     # Peak lengths in L, the deployed length, for both directions.
     assert row['peak_length_3'] == pytest.approx(1.5)
     assert row['peak_length_2'] == pytest.approx(0.6)
-    # SPEC.md: one unit of length rate is 1.107 m/s per km of L at 500 km.
+    # doc/model.md: one unit of length rate is 1.107 m/s per km of L at 500 km.
     assert row['peak_reel_rate_m_s'] == pytest.approx(0.5 * 10.0 * 1.107, rel=1e-3)
     assert row['flight_lqr_mismatch_spin_run_end'] == pytest.approx(0.02 / 2.0)
     assert row['flight_lqr_mismatch_length_run_end'] == pytest.approx(4e-3)

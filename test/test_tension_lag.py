@@ -7,16 +7,17 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from tether_formation.core import FormationModel, Scaling, state_from_boundary
-from tether_formation.core.integrator import HeldTensionIntegrator
-from tether_formation.core.simulated_world import (
-    ACTUATION_STREAM, INITIAL_STREAM, MEASUREMENT_STREAM, SimulatedWorld, truth_rng,
-    TruthSettings,
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import state_from_boundary
+from tether_formation.world.simulated_world import (
+    ACTUATION_STREAM, INITIAL_STREAM, MEASUREMENT_STREAM, SimulatedWorld, truth_rng, TruthSettings,
 )
-from tether_formation.core.tension_lag import (
+from tether_formation.world.tension_lag import (
     held_tension_stepper, lag_constants, LaggedTensionIntegrator,
 )
-from tether_formation.core.truth_model import MeasurementNoise
+from tether_formation.world.truth_model import MeasurementNoise
 
 SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
 MODEL = FormationModel([1.0, 1.0, 1.0])

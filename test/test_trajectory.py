@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tether_formation.core import parse_length_trajectory, TrajectoryError
+from tether_formation.control.trajectory import parse_length_trajectory, TrajectoryError
 
 NAMES = ['tether_1', 'tether_2', 'tether_3']
 

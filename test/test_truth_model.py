@@ -6,9 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from tether_formation.core import FormationModel, Scaling, state_from_boundary
-from tether_formation.core.integrator import HeldTensionIntegrator
-from tether_formation.core.truth_model import (
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.dynamics.state import state_from_boundary
+from tether_formation.world.truth_model import (
     ActuationErrors, dispersed_state, MeasurementNoise, TruthWorld,
 )
 

@@ -13,10 +13,10 @@ import time
 
 import pytest
 
-from tether_formation.core.maneuvers import build_problem
-import tether_formation.core.planner as planner_module
-from tether_formation.core.planner import Planner, SearchSettings
-from tether_formation.core.worker_pool import WorkerFailure, WorkerPool
+from tether_formation.planning.maneuvers import build_problem
+import tether_formation.planning.planner as planner_module
+from tether_formation.planning.planner import Planner, SearchSettings
+from tether_formation.planning.worker_pool import WorkerFailure, WorkerPool
 
 
 def _square(x: int) -> tuple[int, int]:

@@ -18,11 +18,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'simulator = tether_formation.simulator_node:main',
-            'tension_controller = tether_formation.tension_controller_node:main',
-            'recorder = tether_formation.recorder_node:main',
-            'planner = tether_formation.planner_node:main',
-            'fault_relay = tether_formation.fault_relay_node:main',
+            'simulator = tether_formation.ros.simulator_node:main',
+            'tension_controller = tether_formation.ros.tension_controller_node:main',
+            'recorder = tether_formation.ros.recorder_node:main',
+            'planner = tether_formation.ros.planner_node:main',
+            'fault_relay = tether_formation.ros.fault_relay_node:main',
         ],
     },
 )

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import os
 import re
 
-from ..core.topics import normalised_namespace
+from ..interface.topics import normalised_namespace
 
 START_MODES = ('plan', 'measured')
 _OVERRIDE = re.compile(r'^(?:(?P<node>[a-z_]+):)?(?P<name>[A-Za-z_][A-Za-z0-9_.]*):=(?P<text>.+)$')

@@ -17,11 +17,10 @@ from typing import Any
 import yaml
 
 from .options import FlightOptions, UsageError
-from ..node_schemas import declared_names
-from ..param_files import (
-    in_namespace_document, is_shared_section, read_sections, section_node,
-    unknown_name_reason,
+from ..interface.param_files import (
+    in_namespace_document, is_shared_section, read_sections, section_node, unknown_name_reason,
 )
+from ..ros.node_schemas import declared_names
 
 
 @dataclass(frozen=True)

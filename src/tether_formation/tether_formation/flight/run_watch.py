@@ -16,8 +16,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64MultiArray
 
-from ..core.run_protocol import RunState, RunStatus
-from ..ros_common import PLAN_INFO_TOPIC, PLAN_QOS, RUN_STATUS_TOPIC
+from ..ros.common import PLAN_INFO_TOPIC, PLAN_QOS, RUN_STATUS_TOPIC
+from ..world.run_protocol import RunState, RunStatus
 
 
 class RunWatch:

@@ -22,17 +22,17 @@ from typing import IO, Sequence
 from .options import FlightOptions, UsageError
 from .processes import installed_executable, NodeProcess, stop_in_order
 from .run_files import (
-    check_config, check_netns, flight_nodes, maneuver_of, NodeLaunch, run_parameters,
-    STOP_ORDER, watch_sees_simulator, write_config_in_namespace, write_overrides,
+    check_config, check_netns, flight_nodes, maneuver_of, NodeLaunch, run_parameters, STOP_ORDER,
+    watch_sees_simulator, write_config_in_namespace, write_overrides,
 )
 from .run_watch import RunWatch
-from ..json_file import write_json
+from ..records.json_file import write_json
 
 # Nodes whose output is copied to the terminal: their progress lines are what a user
 # watches.
 _ECHOED = ('planner', 'simulator')
 _POLL_S = 0.2
-_REPORT_MODULE = 'tether_formation.tools.flight_report'
+_REPORT_MODULE = 'tether_formation.tools.flight_report_cli'
 # How long the recorder may take to record the final state after the simulator exits.
 RECORDER_END_WAIT_S = 10.0
 EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 1, 2, 124, 130

@@ -12,7 +12,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from ..core.campaign import CampaignCase  # noqa: E402
+from ..campaign.flights import CampaignCase  # noqa: E402
 
 _MODE_COLOURS = {'none': 'tab:grey', 'lqr': 'tab:blue', 'lqr_replan': 'tab:green'}
 

@@ -11,7 +11,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from ..core.model import FormationModel  # noqa: E402
+from ..dynamics.model import FormationModel  # noqa: E402
 
 _TETHER_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 

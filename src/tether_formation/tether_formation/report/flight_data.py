@@ -6,13 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bag_file import bag_counts, read_bag
-from ..core import JOINT_NAMES, Scaling, state_from_joint_arrays
-from ..core.stamps import seconds
-from ..core.state import joint_order
-from ..core.topics import (
+from ..dynamics.scaling import Scaling
+from ..dynamics.state import JOINT_NAMES, joint_order, state_from_joint_arrays
+from ..interface.stamps import seconds
+from ..interface.topics import (
     in_namespace, namespaces_of, REFERENCE_TOPIC, STATE_TOPIC, TRUE_STATE_TOPIC,
 )
+from ..records.bag_file import bag_counts, read_bag
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,10 @@ import numpy as np
 
 from .figures import shape_snapshots, time_histories
 from .flight_data import Flight
-from ..core.model import FormationModel
-from ..core.problem import Boundary
-from ..core.scaling import Scaling
-from ..core.validation import state_deviation
+from ..dynamics.model import FormationModel
+from ..dynamics.scaling import Scaling
+from ..planning.problem import Boundary
+from ..planning.validation import state_deviation
 
 STATE_LABELS = ('theta_1', 'theta_2', 'Lambda_1', 'Lambda_2', "theta_1'", "theta_2'",
                 "Lambda_1'", "Lambda_2'")

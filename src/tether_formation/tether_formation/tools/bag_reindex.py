@@ -23,7 +23,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 import yaml
 
-from ..bag_file import BagTopic, BagWriter
+from ..records.bag_file import BagTopic, BagWriter
 
 _METADATA = 'metadata.yaml'
 

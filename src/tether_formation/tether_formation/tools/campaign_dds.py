@@ -23,9 +23,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..core.campaign import CampaignCase, end_errors, simulator_settings
-from ..core.dispersion import draw_sample
-from ..core.model import STATE_NAMES
+from ..campaign.dispersion import draw_sample
+from ..campaign.flights import CampaignCase, end_errors, simulator_settings
+from ..dynamics.model import STATE_NAMES
 
 # Offline and DDS flights of one sample agree when their final true states differ by at
 # most this (nondimensional: rad, L, w, w L): the conversions through SI on the topics and

@@ -14,11 +14,11 @@ import argparse
 import json
 from typing import Any
 
-from ..core.state import JOINT_NAMES, TETHER_NAMES
-from ..core.topics import (
+from ..dynamics.state import JOINT_NAMES, TETHER_NAMES
+from ..interface.topics import (
     in_namespace, MARKERS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
-from ..ros_common import ORBITAL_FRAME
+from ..ros.common import ORBITAL_FRAME
 
 # One colour per tether and per spin rate, the same in every plot.
 _COLOURS = ('#1f77b4', '#ff7f0e', '#2ca02c')

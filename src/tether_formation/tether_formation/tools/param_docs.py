@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..node_schemas import EXECUTABLE_SPECS
-from ..ros_common import FORMATION_SPECS, LAW_SPECS
-from ..ros_params import markdown_table
+from ..ros.common import FORMATION_SPECS, LAW_SPECS
+from ..ros.node_schemas import EXECUTABLE_SPECS
+from ..ros.params import markdown_table
 BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 
 

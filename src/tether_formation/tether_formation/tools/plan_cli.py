@@ -14,12 +14,12 @@ import os
 import sys
 import time
 
-from ..core.model import FormationModel
-from ..core.planner import Planner
-from ..json_file import write_json
-from ..planner_config import load_planner_values, plan_record, problem_and_settings
+from ..dynamics.model import FormationModel
+from ..planning.planner import Planner
+from ..records.json_file import write_json
 from ..report.figures import shape_snapshots, time_histories
-from ..ros_params import ConfigurationError
+from ..ros.params import ConfigurationError
+from ..ros.planner_config import load_planner_values, plan_record, problem_and_settings
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,14 +27,14 @@ import sys
 import time
 from typing import Sequence
 
-from ..core.planner import Planner
-from ..core.scaling import Scaling
-from ..core.state import lambda_3
-from ..core.tracking import FEEDBACK_MODES
-from ..json_file import read_json, write_json
-from ..planner_config import load_planner_values, plan_record, problem_and_settings
+from ..control.tracking import FEEDBACK_MODES
+from ..dynamics.scaling import Scaling
+from ..dynamics.state import lambda_3
+from ..planning.planner import Planner
+from ..records.json_file import read_json, write_json
 from ..report.figures import spin_rate_comparison
 from ..report.flight_data import load_flight
+from ..ros.planner_config import load_planner_values, plan_record, problem_and_settings
 
 
 # The flown modes: the libration-feedback modes, and lqr with replanning.

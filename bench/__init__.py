@@ -1,0 +1,1 @@
+"""Benchmarks and research tools: run by ``scripts/bench.sh``, not installed."""

@@ -1,0 +1,191 @@
+"""Planner benchmarks: seconds to a validated plan (first, cold, warm) and grid scaling.
+
+``python -m bench.bench_plans OUT.json CONFIG...`` prints a table and
+writes the ``plans``, ``opti_baseline``, ``plan_over_opti`` and ``scaling`` entries of
+results/bench/bench.json. The baseline (:mod:`.opti_baseline`, a plain 12-start Opti
+search) is solved in the same run for the spin-up and deployment files.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+
+from bench.bound_activity import weakly_active
+from bench.opti_baseline import opti_search
+from tether_formation.planning.planner import _nlp, Planner, PlanResult
+from tether_formation.records.json_file import update_json
+from tether_formation.ros.planner_config import load_planner_values, problem_and_settings
+
+
+def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
+    t0 = time.perf_counter()
+    result = planner.plan(problem)
+    return time.perf_counter() - t0, result
+
+
+def bench_plans(configs: list[str]) -> dict:
+    """Time each file's plan three ways: first, cold and warm.
+
+    First: a new planner with an empty compile cache (the planner's per-point derivatives
+    and the validation flight's functions are compiled to C once per machine and problem
+    kind, :mod:`tether_formation.dynamics.compiled`); cold: a new planner (its workers
+    start and build their solvers), the cache filled; warm: that planner again. The first
+    file's first plan also pays what all files share.
+    """
+    plans = {}
+    saved = os.environ.get('TF_CACHE_DIR')
+    with tempfile.TemporaryDirectory(prefix='tf_bench_cache_') as cache:
+        # Set before the first planner starts its fork server, which its workers inherit.
+        os.environ['TF_CACHE_DIR'] = cache
+        try:
+            for path in configs:
+                problem, settings = problem_and_settings(load_planner_values(path))
+                planner = Planner(settings)
+                first, _ = _timed_plan(planner, problem)
+                planner.close()
+                planner = Planner(settings)
+                cold, result_cold = _timed_plan(planner, problem)
+                warm, result = _timed_plan(planner, problem)
+                planner.close()
+                plans[os.path.basename(path)] = {
+                    'first_s': first, 'cold_s': cold, 'warm_s': warm, 'status': result.status,
+                    'status_cold': result_cold.status,
+                    'cost': float(result.solution.cost) if result.solution else math.nan}
+        finally:
+            if saved is None:
+                os.environ.pop('TF_CACHE_DIR', None)
+            else:
+                os.environ['TF_CACHE_DIR'] = saved
+    return plans
+
+
+def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[dict, dict]:
+    """Solve each file's Opti baseline; divide the planner's times by the baseline's.
+
+    Returns the ``opti_baseline`` entries (wall time, cheapest cost, starts converged)
+    and ``plan_over_opti``: first, cold and warm time to a validated plan over the
+    baseline's wall time (aim <= 0.1), and the planner's cost less the baseline's (<= 0:
+    the planner found an optimum at least as good).
+    """
+    baseline, ratios = {}, {}
+    for path in configs:
+        name = os.path.basename(path)
+        problem, _ = problem_and_settings(load_planner_values(path))
+        search = opti_search(problem, starts)
+        converged = sum(s == 'Solve_Succeeded' for s in search.statuses)
+        baseline[name] = {'wall_s': search.wall_s, 'cost': search.cost, 'tau_f': search.tau_f,
+                          'starts': starts, 'starts_converged': converged,
+                          'n_intervals': problem.n_intervals}
+        ratios[name] = {'first': plans[name]['first_s'] / search.wall_s,
+                        'cold': plans[name]['cold_s'] / search.wall_s,
+                        'warm': plans[name]['warm_s'] / search.wall_s,
+                        'cost_difference': plans[name]['cost'] - search.cost}
+    return baseline, ratios
+
+
+def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> dict:
+    """Time the refinement solve against n_intervals.
+
+    As the planner refines: from the best coarse-grid optimum of the search, with a
+    primal-dual warm start. The grids are solved in turn, ``rounds`` times over, and each
+    keeps its median time: the machine's speed drifts within minutes, and taking the
+    grids in turn exposes them all to the same drift. Each grid also counts its weakly
+    active tension bounds (:mod:`bench.bound_activity`), where IPOPT converges only
+    linearly: what a finer grid's extra iterations go to.
+    """
+    problem, settings = problem_and_settings(load_planner_values(config))
+    planner = Planner(settings.__class__(**{**settings.__dict__, 'workers': 1,
+                                            'accuracy': 0.0}))
+    result = planner.plan(problem)
+    planner.close()
+    start = result.coarse  # the search's optimum the planner refined
+    times: dict[int, list[float]] = {n: [] for n in grids}
+    out = {}
+    for _ in range(rounds):
+        for n in grids:
+            fine, solver = _nlp(problem, n, settings, mapped=True, warm=True)
+            guess, lam_g, lam_x = fine.resample(start.layout, start.decision, start.lam_g,
+                                                start.lam_x)
+            t0 = time.perf_counter()
+            sol = fine.solve(guess, solver=solver, lam_g0=lam_g, lam_x0=lam_x)
+            times[n].append(time.perf_counter() - t0)
+            tensions = fine.layout.tensions
+            weak = weakly_active(sol.decision[tensions], sol.lam_x[tensions],
+                                 fine.lbx[tensions], fine.ubx[tensions])
+            out[str(n)] = {'solve_s': statistics.median(times[n]), 'solve_times_s': times[n],
+                           'iterations': sol.iterations, 'status': sol.status,
+                           'tau_f': sol.tau_f, 'cost': sol.cost,
+                           'weakly_active_tension_bounds': int(weak.sum())}
+    return out
+
+
+def growth_exponent(grid: dict) -> dict:
+    """Least-squares slope of log(solve time) against log(n_intervals), in two ranges.
+
+    1 is linear growth. ``from_100`` spans all grids, ``from_200`` leaves out the
+    smallest, whose KKT system still fits the processor caches.
+    """
+    def slope(keys):
+        xs = [math.log(int(k)) for k in keys]
+        ys = [math.log(grid[k]['solve_s']) for k in keys]
+        mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+        return (sum((x - mx) * (y - my) for x, y in zip(xs, ys))
+                / sum((x - mx) ** 2 for x in xs))
+    keys = sorted(grid, key=int)
+    return {'from_100': slope(keys), 'from_200': slope([k for k in keys if int(k) >= 200])}
+
+
+def main(argv: list[str]) -> int:
+    """Run both benchmarks and merge them into the bench JSON file."""
+    out_path, configs = argv[0], argv[1:]
+    plans = bench_plans(configs)
+    compared = [c for c in configs if 'spin_up' in c or 'deploy' in c]
+    baseline, over_opti = bench_baseline(compared, plans)
+    scaling = {os.path.basename(c): bench_scaling(c) for c in compared}
+    data = {
+        'plans': plans, 'opti_baseline': baseline, 'plan_over_opti': over_opti,
+        'scaling': scaling,
+        'scaling_ratio_400_over_100': {name: grid['400']['solve_s'] / grid['100']['solve_s']
+                                       for name, grid in scaling.items()},
+        'scaling_exponent': {name: growth_exponent(grid) for name, grid in scaling.items()},
+        # What a finer grid costs per IPOPT iteration, apart from needing more of them.
+        'scaling_per_iteration_400_over_100': {
+            name: (grid['400']['solve_s'] / max(grid['400']['iterations'], 1))
+            / (grid['100']['solve_s'] / max(grid['100']['iterations'], 1))
+            for name, grid in scaling.items()}}
+    update_json(out_path, data)
+    print('| plan | first s (empty compile cache) | cold s | warm s | status |')
+    print('|---|---|---|---|---|')
+    for name, v in plans.items():
+        print(f"| {name} | {v['first_s']:.2f} | {v['cold_s']:.2f} | {v['warm_s']:.2f} "
+              f"| {v['status']} |")
+    print('| plan | Opti 12 starts s | converged | Opti cost | planner cost | first/Opti '
+          '| cold/Opti | warm/Opti |')
+    print('|---|---|---|---|---|---|---|---|')
+    for name, v in baseline.items():
+        r = over_opti[name]
+        print(f"| {name} | {v['wall_s']:.1f} | {v['starts_converged']}/{v['starts']} "
+              f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['first']:.3f} "
+              f"| {r['cold']:.3f} | {r['warm']:.3f} |")
+    print('| plan | n_intervals | refine solve s | iterations | weakly active bounds |')
+    print('|---|---|---|---|---|')
+    for name, grid in scaling.items():
+        for n, v in grid.items():
+            print(f"| {name} | {n} | {v['solve_s']:.3f} | {v['iterations']} "
+                  f"| {v['weakly_active_tension_bounds']} |")
+        print(f"| {name} | 400/100 | {data['scaling_ratio_400_over_100'][name]:.2f} "
+              '(linear: 4.0), per iteration '
+              f"{data['scaling_per_iteration_400_over_100'][name]:.2f} | | |")
+        exponent = data['scaling_exponent'][name]
+        print(f"| {name} | exponent | {exponent['from_100']:.2f} (all), "
+              f"{exponent['from_200']:.2f} (200-800); linear: 1.0 | | |")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""Dispersion campaigns: seeded dispersions and the offline flight of one sample."""

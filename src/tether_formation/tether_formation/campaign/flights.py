@@ -1,0 +1,259 @@
+"""One dispersed flight of a campaign, with the core objects the nodes fly with.
+
+Each sample flies the campaign's plan in a world of its own (drawn by
+:func:`.dispersion.draw_sample`): the law and the libration feedback of the nodes, the
+truth model of :mod:`.truth_model` and the simulator's integrator (on the spec's orbit,
+circular unless it says otherwise), one command per control period, without DDS. The
+result is one flat row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, SampleDraw
+from ..control.control_law import SingularGeometryError
+from ..control.tracking import PlanTracker
+from ..dynamics.model import FormationModel, STATE_NAMES
+from ..dynamics.safety import PhysicalLimits, state_violations
+from ..dynamics.scaling import Scaling
+from ..planning.planner import flight_law, PlanResult, SearchSettings
+from ..planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
+from ..planning.validation import state_deviation
+from ..world.simulated_world import SimulatedWorld, TruthSettings
+
+MODES = ('none', 'lqr', 'lqr_replan')
+# The modes that replan from the measured state (seconds per sample, not a fraction).
+REPLANNING_MODES = ('lqr_replan',)
+
+
+@dataclass(frozen=True)
+class EndTolerances:
+    """When a sample meets its end conditions (at the plan's end).
+
+    Attributes
+    ----------
+    spin_rate_fraction : float
+        Largest spin-rate error, as a fraction of the target spin rate.
+    length : float
+        Largest length error, L.
+    angle_deg : float
+        Largest error of theta_1 - theta_2, deg.
+    """
+
+    spin_rate_fraction: float = 0.01
+    length: float = 5e-3
+    angle_deg: float = 0.5
+
+
+@dataclass(frozen=True)
+class CampaignCase:
+    """What every sample of a campaign shares.
+
+    Attributes
+    ----------
+    plan : PlanResult
+        The validated plan, computed once.
+    settings : SearchSettings
+        The law, the feedback weights and the control period it was made for.
+    scaling : Scaling
+        Units of the nominal formation.
+    spec : DispersionSpec
+        What varies between samples.
+    seed : int
+        The campaign's seed.
+    replan_period, replan_min_horizon, blend : float
+        Replanning of the ``lqr_replan`` mode (tau), as the nodes do it.
+    tolerances : EndTolerances
+        The success criterion.
+    """
+
+    plan: PlanResult
+    settings: SearchSettings
+    scaling: Scaling
+    spec: DispersionSpec
+    seed: int
+    replan_period: float
+    replan_min_horizon: float
+    blend: float
+    tolerances: EndTolerances = field(default_factory=EndTolerances)
+
+
+_REPLANNERS: dict[SearchSettings, Replanner] = {}
+
+
+def _replanner(settings: SearchSettings) -> Replanner:
+    # One per worker process and settings: its NLP is built once and reused by every
+    # sample the process flies.
+    if settings not in _REPLANNERS:
+        _REPLANNERS[settings] = Replanner(settings)
+    return _REPLANNERS[settings]
+
+
+def end_errors(case: CampaignCase, x_end: np.ndarray) -> dict[str, float]:
+    """Return the end errors that decide success: spin (fraction), length (L), angle (deg)."""
+    end = case.plan.problem.end
+    errors = end.errors(x_end)
+    targets = end.vector()
+    spin_errors = []
+    for k in (1, 2):
+        key = f'spin_rate_{k}'
+        if key in errors:
+            spin_errors.append(errors[key] / abs(targets[k]) if targets[k] else errors[key])
+    spin = max(spin_errors, default=0.0)
+    lengths = [errors[k] for k in ('length_1', 'length_2', 'lambda_3') if k in errors]
+    return {'spin_rate_error': float(spin),
+            'length_error': float(max(lengths)) if lengths else 0.0,
+            'angle_error_deg': float(errors.get('theta_rel_deg', 0.0))}
+
+
+def sample_truth_seed(seed: int, index: int) -> int:
+    """Return the ``truth.seed`` of sample ``index``: its world's noise, from the campaign's."""
+    sequence = np.random.SeedSequence([int(seed), int(index), FLIGHT_STREAM])
+    return int(sequence.generate_state(1, np.uint32)[0] >> 1)  # within a ROS int32 range
+
+
+@dataclass(frozen=True)
+class SampleWorld:
+    """What a simulator needs to fly one sample's world.
+
+    Attributes
+    ----------
+    scaling : Scaling
+        The world's units: its own masses, the nominal orbit and length.
+    truth : TruthSettings
+        Its actuation errors and measurement noise (SI) and its seed.
+    eccentricity, true_anomaly : float
+        Its orbit (rad for the anomaly).
+    """
+
+    scaling: Scaling
+    truth: TruthSettings
+    eccentricity: float
+    true_anomaly: float
+
+
+def simulator_settings(case: CampaignCase, draw: SampleDraw) -> SampleWorld:
+    """Return the world of a sample as a simulator node's parameters would give it."""
+    nominal, spec = case.scaling, case.spec
+    scaling = Scaling(tuple(draw.masses_kg), nominal.altitude_km, nominal.reference_length_m)
+    truth = TruthSettings(tension_scale=draw.tension_scale,
+                          tension_bias_n=draw.tension_bias_n,
+                          tension_noise=spec.tension_noise, tension_lag_s=draw.tension_lag_s,
+                          noise=spec.measurement_noise(),
+                          seed=sample_truth_seed(case.seed, draw.index))
+    return SampleWorld(scaling, truth, spec.eccentricity,
+                       math.radians(spec.start_true_anomaly_deg))
+
+
+class _SampleWorld:
+    """A simulator's world seen by the nominal law: commands and states in its units.
+
+    The law commands tensions in the nominal formation's units (the newtons it means are
+    ``u m_nominal w^2 L``); the world applies them in its own (the same newtons over its
+    own mass).
+    """
+
+    def __init__(self, world: SimulatedWorld, unit_ratio: float) -> None:
+        self.world, self.unit_ratio = world, unit_ratio
+        self.lengths: np.ndarray | None = None  # at the state of the last step
+
+    def step(self, x: np.ndarray, command: np.ndarray, dt: float) -> np.ndarray:
+        x, self.lengths, _ = self.world.step_observed(x, np.asarray(command) * self.unit_ratio,
+                                                      dt)
+        return x
+
+
+@dataclass(frozen=True)
+class SampleResult:
+    """One flown sample.
+
+    Attributes
+    ----------
+    row : dict
+        Its flat result row (draw, end errors, deviation, peak tension, status).
+    spins : numpy.ndarray or None
+        Time (orbits) and the two spin rates (rev/orbit) on ``history_points`` times,
+        when asked for (3, P); None otherwise or after a failure.
+    """
+
+    row: dict[str, Any]
+    spins: np.ndarray | None = None
+
+
+def end_state_columns(x: np.ndarray) -> dict[str, float]:
+    """Return the true state at the plan's end as row columns (``end_theta_1``, ...)."""
+    return {f'end_{name}': float(value) for name, value in zip(STATE_NAMES, x)}
+
+
+def fly_sample(case: CampaignCase, index: int, mode: str,
+               history_points: int = 0) -> SampleResult:
+    """Fly sample ``index`` of ``case`` with the law of ``mode``.
+
+    A flight that breaks down (a folded triangle, a diverging integration) is a row
+    with status ``failed`` and the reason, not an exception.
+    """
+    if mode not in MODES:
+        raise ValueError(f'mode {mode!r} is not one of {", ".join(MODES)}')
+    t0 = time.perf_counter()
+    plan, settings, scaling = case.plan, case.settings, case.scaling
+    draw = draw_sample(case.spec, plan.problem.masses, case.seed, index)
+    world_settings = simulator_settings(case, draw)
+    simulated = SimulatedWorld(world_settings.truth, FormationModel.from_masses(draw.masses_kg),
+                               world_settings.scaling, eccentricity=world_settings.eccentricity,
+                               true_anomaly=world_settings.true_anomaly)
+    world = _SampleWorld(simulated,
+                         scaling.tension_unit_n / world_settings.scaling.tension_unit_n)
+    measure = simulated.measure if simulated.noisy else None
+    # The simulator's default limits: a sample halts where a simulator would.
+    limits = PhysicalLimits(closed=plan.problem.closed)
+    world_model = simulated.model
+
+    def check(x: np.ndarray) -> list[str]:
+        # Checked right after each step: the lengths the step observed are those of x.
+        return state_violations(world_model, x, limits, world.lengths)
+    tracker = PlanTracker(flight_law(plan.problem, settings),
+                          'none' if mode == 'none' else 'lqr', settings.lqr_weights)
+    schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
+                              case.replan_min_horizon)
+    row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
+                           'truth_seed': world_settings.truth.seed, **draw.columns()}
+    x0 = plan.sampled.states[:, 0] + np.asarray(draw.initial_offset)
+    tau_f = plan.solution.tau_f
+    try:
+        flight = fly_with_replanning(plan, tracker, world, _replanner(settings), schedule,
+                                     tau_f, case.blend, x0=x0, measure=measure, check=check)
+    except (SingularGeometryError, RuntimeError) as exc:
+        row.update(status='failed', reason=str(exc), spin_rate_error=math.nan,
+                   length_error=math.nan, angle_error_deg=math.nan,
+                   max_deviation_from_plan=math.nan, peak_tension_n=math.nan,
+                   saturated_steps=tracker.saturated_steps, replans=0, replans_failed=0,
+                   **end_state_columns(np.full(len(STATE_NAMES), math.nan)),
+                   wall_time_s=time.perf_counter() - t0)
+        return SampleResult(row)
+    errors = end_errors(case, flight.states[:, -1])
+    tol = case.tolerances
+    met = (errors['spin_rate_error'] <= tol.spin_rate_fraction
+           and errors['length_error'] <= tol.length
+           and errors['angle_error_deg'] <= tol.angle_deg)
+    deviation = state_deviation(flight.times, flight.states, plan.sampled.times,
+                                plan.sampled.states)
+    row.update(errors)
+    row.update(
+        status='met' if met else 'missed', reason='',
+        max_deviation_from_plan=float(deviation.max()),
+        peak_tension_n=float(scaling.to_newtons(np.max(flight.tensions))),
+        saturated_steps=int(tracker.saturated_steps), replans=len(flight.replans),
+        replans_failed=sum(1 for _, status in flight.replans if status != 'converged'),
+        **end_state_columns(flight.states[:, -1]), wall_time_s=time.perf_counter() - t0)
+    spins = None
+    if history_points > 0:
+        grid = np.linspace(0.0, flight.times[-1], history_points)
+        spins = np.vstack([grid / (2.0 * math.pi), np.interp(grid, flight.times, flight.states[4]),
+                           np.interp(grid, flight.times, flight.states[5])])
+    return SampleResult(row, spins)

@@ -1,0 +1,227 @@
+"""The paper's Eq. 22 tension law and its inverse.
+
+    u_j = u0_j + k1_j (Lambda_j - Lambda_c_j) + k2_j Lambda_j'
+
+``u0`` is the exact tension vector that makes every length acceleration vanish at the
+current state (a linear solve on the model's tension map, never a printed formula).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..dynamics.compiled import CompiledFunction
+from ..dynamics.model import FormationModel, STATE_SIZE
+
+REFERENCE_K1 = 100.0
+REFERENCE_K2 = 10.0
+# |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
+SINGULAR_DETERMINANT = 1e-9
+
+
+class SingularGeometryError(ValueError):
+    """Raised when ``u0`` cannot be computed because the triangle has degenerated."""
+
+
+def check_geometry(det: float) -> None:
+    """Raise :class:`SingularGeometryError` when the tension system's determinant is ~0."""
+    if not abs(det) > SINGULAR_DETERMINANT:
+        raise SingularGeometryError(
+            f'tension system singular (det = {det:.3e}): the triangle has degenerated, '
+            'theta_1 - theta_2 is near 0 or -180 deg')
+
+
+def _per_tether(name: str, value: float | Sequence[float]) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name}: values must be finite, got {arr.tolist()}')
+    return arr
+
+
+@dataclass(frozen=True)
+class LawOutput:
+    """One evaluation of the law.
+
+    Attributes
+    ----------
+    tensions : numpy.ndarray
+        Tensions to apply, clipped to the limits (nondimensional).
+    unclipped : numpy.ndarray
+        The law's value before clipping.
+    u0 : numpy.ndarray
+        The equilibrium tensions at the state.
+    saturated : numpy.ndarray
+        Boolean mask of the tethers whose tension hit a limit.
+    lengths, length_rates : numpy.ndarray
+        The three tether lengths and their rates at the state.
+    """
+
+    tensions: np.ndarray
+    unclipped: np.ndarray
+    u0: np.ndarray
+    saturated: np.ndarray
+    lengths: np.ndarray
+    length_rates: np.ndarray
+
+
+class TensionLaw:
+    """Eq. 22 for one model, with gains and tension limits.
+
+    Parameters
+    ----------
+    model : FormationModel
+        The formation model (provides the exact ``u0``).
+    k1, k2 : float or sequence of 3 floats
+        Nondimensional gains per tether.
+    u_min, u_max : float
+        Tension limits (nondimensional). ``u_min >= 0``: a tether cannot push.
+    closed : bool
+        ``False`` for the open (V) formation: ``u_3 = 0`` and only two lengths are held.
+    """
+
+    def __init__(self, model: FormationModel, k1: float | Sequence[float] = REFERENCE_K1,
+                 k2: float | Sequence[float] = REFERENCE_K2, u_min: float = 0.0,
+                 u_max: float = np.inf, closed: bool = True) -> None:
+        self.model = model
+        self.closed = bool(closed)
+        # u0 and the determinant of its linear system: the one source of both.
+        self._equilibrium = (model.equilibrium_tensions if self.closed
+                             else model.equilibrium_tensions_open)
+        self.set_gains(k1, k2)
+        self.set_limits(u_min, u_max)
+        self._law = self._build_law()
+        self._inverse: ca.Function | None = None
+
+    def symbolic(self, x: ca.SX, lam_c: ca.SX, k1: ca.SX, k2: ca.SX,
+                 correction: ca.SX | None = None) -> tuple[ca.SX, ...]:
+        """Eq. 22 as CasADi expressions: the one definition every evaluation uses.
+
+        Returns
+        -------
+        tuple of casadi.SX
+            The unclipped tensions (plus ``correction``, if given), ``u0``, the
+            determinant of the tension system, the lengths and their rates.
+        """
+        u0, det = self._equilibrium(x)
+        lam, dlam = self.model.lengths(x)
+        raw = u0 + k1 * (lam - lam_c) + k2 * dlam
+        if correction is not None:
+            raw = raw + correction
+        if not self.closed:
+            raw = ca.vertcat(raw[0:2], 0.0)
+        return raw, u0, det, lam, dlam
+
+    def _build_law(self) -> CompiledFunction:
+        """One CasADi function for the whole law: a single call per control step."""
+        x = ca.SX.sym('x', STATE_SIZE)
+        lam_c = ca.SX.sym('lambda_c', 3)
+        k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+        lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
+        raw, u0, det, lam, dlam = self.symbolic(x, lam_c, k1, k2)
+        clipped = ca.fmin(ca.fmax(raw, lo), hi)
+        if not self.closed:
+            clipped = ca.vertcat(clipped[0:2], 0.0)
+        return CompiledFunction(ca.Function(
+            'eq22_closed' if self.closed else 'eq22_open', [x, lam_c, k1, k2, lo, hi],
+            [clipped, raw, u0, det, lam, dlam]))
+
+    def set_gains(self, k1: float | Sequence[float], k2: float | Sequence[float]) -> None:
+        """Replace both gains (validated: finite and >= 0)."""
+        k1a, k2a = _per_tether('k1', k1), _per_tether('k2', k2)
+        if np.any(k1a <= 0.0):
+            raise ValueError(f'k1: gains must be > 0, got {k1a.tolist()}')
+        if np.any(k2a < 0.0):
+            raise ValueError(f'k2: gains must be >= 0, got {k2a.tolist()}')
+        self.k1, self.k2 = k1a, k2a
+
+    def set_limits(self, u_min: float, u_max: float) -> None:
+        """Replace the tension limits (``0 <= u_min < u_max``)."""
+        if not np.isfinite(u_min) or u_min < 0.0:
+            raise ValueError(f'u_min: must be finite and >= 0, got {u_min}')
+        if np.isnan(u_max) or u_max <= u_min:
+            raise ValueError(f'u_max: must exceed u_min = {u_min}, got {u_max}')
+        self.u_min, self.u_max = float(u_min), float(u_max)
+
+    def equilibrium(self, x: np.ndarray) -> np.ndarray:
+        """Exact ``u0`` at state ``x``.
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
+        """
+        u0, det = self._equilibrium(x)
+        check_geometry(float(det))
+        return np.asarray(u0).ravel()
+
+    def equilibria(self, xs: np.ndarray) -> np.ndarray:
+        """Exact ``u0`` at each column of ``xs`` (8, K), in one call; returns (3, K).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate at any of the states.
+        """
+        count = xs.shape[1]
+        u0, det = self._equilibrium.map(count)(xs)
+        check_geometry(float(np.min(np.abs(np.asarray(det)))))
+        return np.asarray(u0)
+
+    def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
+        """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
+        """
+        upper = self.u_max if np.isfinite(self.u_max) else 1e300
+        out = self._law(x, lambda_c, self.k1, self.k2, self.u_min, upper)
+        check_geometry(float(out[3][0]))
+        clipped, raw = out[0], out[1]
+        saturated = (raw < self.u_min) | (raw > self.u_max)
+        if not self.closed:
+            saturated[2] = False
+        return LawOutput(clipped, raw, out[2], saturated, out[4], out[5])
+
+    def commanded_lengths(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Invert the law: lengths that make it return ``u`` at state ``x``."""
+        lam, dlam = self.model.length_state(x)
+        u0 = self.equilibrium(x)
+        return lam - (np.asarray(u, dtype=float) - u0 - self.k2 * dlam) / self.k1
+
+    def commanded_lengths_with_rates(self, x: np.ndarray, u: np.ndarray, dx: np.ndarray,
+                                     du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Invert the law along a trajectory, with the exact rate of the result.
+
+        Parameters
+        ----------
+        x, dx : numpy.ndarray
+            States and their time derivatives (8, K).
+        u, du : numpy.ndarray
+            Tensions and their time derivatives (3, K).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            Commanded lengths and their rates, (3, K) each.
+        """
+        if self._inverse is None:
+            xs, us = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
+            dxs, dus = ca.SX.sym('dx', STATE_SIZE), ca.SX.sym('du', 3)
+            k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+            # Eq. 22 solved for Lambda_c: zero commanded length gives the law's offset.
+            raw, _, _, lam, _ = self.symbolic(xs, ca.SX.zeros(3), k1, k2)
+            lam_c = (raw - us) / k1
+            if not self.closed:
+                lam_c = ca.vertcat(lam_c[0:2], lam[2])  # tether 3 is slack: any length
+            rate = ca.jtimes(lam_c, ca.vertcat(xs, us), ca.vertcat(dxs, dus))
+            self._inverse = ca.Function('eq22_inverse', [xs, us, dxs, dus, k1, k2],
+                                        [lam_c, rate])
+        count = np.shape(x)[1]
+        lam_c, rate = self._inverse.map(count)(x, u, dx, du, self.k1, self.k2)
+        return np.asarray(lam_c), np.asarray(rate)

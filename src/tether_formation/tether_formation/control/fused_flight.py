@@ -1,0 +1,172 @@
+"""A validation flight in compiled blocks: the tracker and the model's step fused.
+
+:func:`tracking.fly` steps the tracker and the integrator from Python, two compiled calls
+and their bookkeeping per control period. For a flight in the model itself (a plain
+:class:`HeldTensionIntegrator`, no bumpless transfer), everything a period does is a
+function of the state, the integral of the length errors and the inputs of that period,
+which do not depend on the state: the commanded lengths, the reference and the gain.
+Those are precomputed for the whole flight, and ``_BLOCK`` periods at a time run as one
+compiled ``mapaccum`` of Eq. 22 with its feedback, the integral's update and one
+Dormand-Prince step over the period.
+
+The adaptive integrator takes exactly that single step whenever its error estimate
+accepts it, which is the rule at the control periods of the suite. A block whose estimate
+rejects a step, or whose triangle degenerates, hands the flight back to the stepwise path
+at that period, so the result is the stepwise flight's to rounding either way.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .control_law import check_geometry, SINGULAR_DETERMINANT
+from .gain_schedule import AUGMENTED_SIZE
+from ..dynamics.compiled import CompiledFunction
+from ..dynamics.integrator import HeldTensionIntegrator
+from ..dynamics.model import STATE_SIZE
+
+# Control periods per compiled call.
+_BLOCK = 64
+_GAIN_SIZE = 3 * AUGMENTED_SIZE
+_FUSED: dict[tuple, CompiledFunction] = {}
+
+
+def can_fuse(tracker, integrator) -> bool:
+    """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks."""
+    return (type(integrator) is HeldTensionIntegrator and tracker.profile is not None
+            and tracker.blend is None)
+
+
+def _fused_block(tracker, integrator) -> CompiledFunction:
+    """``_BLOCK`` periods of tracker and step, compiled once per law, mode and world."""
+    law = tracker.law
+    feedback = tracker.schedule is not None
+    key = (tuple(np.asarray(law.model.mu).tolist()), law.closed, feedback,
+           tuple(np.asarray(integrator.model.mu).tolist()), integrator.rel_tol,
+           integrator.abs_tol)
+    if key in _FUSED:
+        return _FUSED[key]
+    track, rk = tracker._step.function, integrator._rk.function
+    x, z = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('z', 3)
+    pending, valid = ca.SX.sym('pending', 3), ca.SX.sym('valid')
+    lam_c, x_ref = ca.SX.sym('lambda_c', 3), ca.SX.sym('x_ref', STATE_SIZE)
+    gain, dtau = ca.SX.sym('gain', _GAIN_SIZE), ca.SX.sym('dtau')
+    k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+    lo, hi, h = ca.SX.sym('u_min'), ca.SX.sym('u_max'), ca.SX.sym('h')
+    lqr = feedback
+    # The tracker's rules: the last period's length error is added before it is used,
+    # unless a tension saturated then; without feedback the error is the state's own.
+    z_now = z + valid * pending * dtau if lqr else z
+    reference = x_ref if lqr else x
+    gain_now = gain if lqr else ca.SX.zeros(_GAIN_SIZE)
+    clipped, raw, _, det, length_error = track(x, lam_c, k1, k2, lo, hi, reference,
+                                               ca.reshape(gain_now, 3, AUGMENTED_SIZE), z_now)
+    tethers = 3 if law.closed else 2
+    hit = [ca.logic_or(raw[i] < lo, raw[i] > hi) for i in range(tethers)]
+    saturated = hit[0]
+    for flag in hit[1:]:
+        saturated = ca.logic_or(saturated, flag)
+    if not law.closed:
+        length_error = ca.vertcat(length_error[0:2], 0.0)
+    x_next, error = rk(x, clipped, h)[0:2]
+    step = ca.Function('fused_period', [x, z, pending, valid, lam_c, x_ref, gain, dtau, k1,
+                                        k2, lo, hi, h],
+                       [x_next, z_now, length_error, 1.0 - saturated, error, det, saturated])
+    _FUSED[key] = CompiledFunction(step.mapaccum('fused_flight', _BLOCK, 4))
+    return _FUSED[key]
+
+
+def _inputs(tracker, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Commanded lengths (3, K), references (8, K) and flat gains (33, K) at ``taus``.
+
+    What :meth:`PlanTracker.commanded` and the gain schedule give at each time (without
+    a transfer), for all the times at once.
+    """
+    plan_tau = taus - tracker.start
+    lam = tracker.commanded_lengths_many(plan_tau)
+    if tracker.schedule is None:
+        return lam.T, np.zeros((STATE_SIZE, taus.size)), np.zeros((_GAIN_SIZE, taus.size))
+    refs, gains = tracker.schedule.at_many(plan_tau)
+    return lam.T, refs.T, gains.T
+
+
+def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
+              times: Sequence[float], control_period: float, states: np.ndarray) -> int:
+    """Fly as :func:`tracking.fly` does, in compiled blocks, into ``states`` (8, K).
+
+    Leaves the tracker's integral, pending error and saturation count as the stepwise
+    flight would, and the integrator's step count.
+
+    Returns
+    -------
+    int
+        The commands given: ``states[:, :done + 1]`` are flown, and the stepwise path
+        goes on with the command at ``times[done]`` (none left when ``len(times) - 1``).
+
+    Raises
+    ------
+    SingularGeometryError
+        Where the stepwise flight would raise it.
+    """
+    taus = np.asarray(times, dtype=float)
+    count = taus.size
+    states[:, 0] = x0
+    if count < 2:
+        return 0
+    block = _fused_block(tracker, integrator)
+    law = tracker.law
+    upper = law.u_max if np.isfinite(law.u_max) else 1e300
+    lam, refs, gains = _inputs(tracker, taus[:-1])
+    # The tracker's own state before the first command.
+    x = np.asarray(x0, dtype=float).copy()
+    z = tracker.integral.copy()
+    feedback = tracker.schedule is not None
+    if feedback and tracker._pending is not None \
+            and tracker._last_tau is not None and taus[0] > tracker._last_tau:
+        pending, valid, first_dtau = tracker._pending.copy(), 1.0, taus[0] - tracker._last_tau
+    else:
+        pending, valid, first_dtau = np.zeros(3), 0.0, 0.0
+    dtaus = np.concatenate([[first_dtau], np.diff(taus[:-1])])
+    constants = [np.tile(law.k1, _BLOCK), np.tile(law.k2, _BLOCK),
+                 np.full(_BLOCK, law.u_min), np.full(_BLOCK, upper),
+                 np.full(_BLOCK, control_period)]
+    done = 0  # commands given
+    while done < count - 1:
+        n = min(_BLOCK, count - 1 - done)
+        part = slice(done, done + n)
+
+        def padded(values: np.ndarray) -> np.ndarray:
+            out = np.repeat(values[:, -1:], _BLOCK, axis=1)
+            out[:, :n] = values[:, part]
+            return out.ravel(order='F')
+        xs, zs, pends, valids, errors, dets, sats = block(
+            x, z, pending, valid, padded(lam), padded(refs), padded(gains),
+            padded(dtaus[None, :]), *constants)
+        xs = xs.reshape(_BLOCK, STATE_SIZE).T
+        # A non-finite state left to the stepwise path raises its own error there.
+        bad = np.flatnonzero(~(np.abs(dets[:n]) > SINGULAR_DETERMINANT)
+                             | ~(errors[:n] <= 1.0) | ~np.all(np.isfinite(xs[:, :n]), axis=0))
+        good = int(bad[0]) if bad.size else n
+        if good < n:
+            # The first period that does not go as one step: a degenerate triangle raises
+            # where the stepwise flight would, a rejected step is left to it.
+            check_geometry(float(dets[good]))
+        if good:
+            states[:, done + 1:done + 1 + good] = xs[:, :good]
+            z = zs[3 * (good - 1):3 * good].copy()
+            pending = pends[3 * (good - 1):3 * good].copy()
+            valid = float(valids[good - 1])
+            x = xs[:, good - 1].copy()
+            tracker.saturated_steps += int(np.sum(sats[:good]))
+            integrator.steps_taken += good
+            done += good
+        if good < n:
+            break
+    if feedback and done:
+        tracker.integral = z
+        tracker._pending = pending if valid else None
+        tracker._last_tau = float(taus[done - 1])
+    return done

@@ -1,0 +1,473 @@
+"""Libration feedback: a time-varying LQR on the full state error, on top of Eq. 22.
+
+Eq. 22 stays the inner length loop. The model is linearised along the plan with its own
+CasADi derivatives, discretised with the zero-order hold of the controller (the tensions
+are held over each control period), and closed with Eq. 22 sampled as the controller
+samples it,
+
+    dx_{k+1} = (Phi_k + Gamma_k G_k) dx_k + Gamma_k v_k,     G = d(Eq. 22)/dx,
+
+then augmented with the integral of the three length errors, so that a
+model error (wrong masses, hence a wrong u0) leaves no steady length offset. A backward
+Riccati recursion over the plan gives the gains ``K_k`` of the correction
+
+    v = -K_k [x - x_ref(tau_k); z],     z = integral of (Lambda - Lambda_ref) dtau.
+
+After the plan the formation is held in the plan's final state: the lengths held, the
+spin rate kept, the orientation advancing at that rate. The linearisation then depends on
+the orientation only (gravity gradient), with period pi / spin, so the hold gains are the
+periodic solution of the same recursion over one such period; the plan's recursion starts
+from it, and the gains are continuous at the end of the plan.
+
+The conserved angular momentum of an isotropic formation is a direction no tension can
+change; the Riccati matrix grows along it while the gains, which never see it, converge.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import OrderedDict
+from dataclasses import dataclass, fields
+from functools import cached_property
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from .control_law import TensionLaw
+from ..dynamics.compiled import CompiledFunction
+from ..dynamics.matrix_exp import expm_stack
+from ..dynamics.model import STATE_SIZE
+
+AUGMENTED_SIZE = STATE_SIZE + 3
+# Convergence of the periodic hold gains: largest change over a period, relative.
+_HOLD_TOLERANCE = 1e-6
+_HOLD_MAX_PERIODS = 400
+_HOLD_MAX_STEPS = 200000
+
+
+@dataclass(frozen=True)
+class LqrWeights:
+    """Weights of the libration feedback (nondimensional state and tension units).
+
+    Attributes
+    ----------
+    relative_angle : float
+        On the error of ``theta_1 - theta_2`` (per rad^2).
+    orientation : float
+        On the error of the mean orientation ``(theta_1 + theta_2) / 2`` (per rad^2);
+        the end conditions leave it free, so by default it is not held.
+    spin_rate : float
+        On each libration-rate error ``theta_j'`` (per (rev/orbit)^2).
+    length : float
+        On each of the three tether length errors (per L^2).
+    length_rate : float
+        On each tether length-rate error (per (w L)^2).
+    length_integral : float
+        On each integrated length error (per (L tau)^2).
+    tension : float
+        On each tension correction (per (m w^2 L)^2).
+    """
+
+    relative_angle: float = 10.0
+    orientation: float = 0.0
+    spin_rate: float = 100.0
+    length: float = 100.0
+    length_rate: float = 1.0
+    length_integral: float = 100.0
+    tension: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'lqr weight {f.name} must be finite and >= 0, got {value}')
+        if self.tension <= 0.0:
+            raise ValueError(f'lqr weight tension must be > 0, got {self.tension}')
+
+
+class Linearisation:
+    """CasADi derivatives of the model and of Eq. 22, for one law (model and openness).
+
+    ``evaluate(x, u, k1, k2)`` returns, at K reference points, ``A = f_x`` (K, 8, 8),
+    ``B = f_u`` (K, 8, 3), ``G`` = d(Eq. 22)/dx (K, 3, 8) and the Jacobians of the
+    lengths and of their rates (K, 3, 8) each.
+    """
+
+    def __init__(self, law: TensionLaw) -> None:
+        model = law.model
+        x, u = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
+        k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+        raw, _, _, lam, dlam = law.symbolic(x, ca.SX.zeros(3), k1, k2)
+        f = model.dynamics(x, u)
+        f_u = ca.jacobian(f, u)
+        if not law.closed:
+            f_u = ca.horzcat(f_u[:, 0:2], ca.SX.zeros(STATE_SIZE, 1))
+        self.function = ca.Function(
+            'linearisation', [x, u, k1, k2],
+            [ca.jacobian(f, x), f_u, ca.jacobian(raw, x), ca.jacobian(lam, x),
+             ca.jacobian(dlam, x)])
+        self.closed = law.closed
+        self._shapes = [self.function.size_out(i) for i in range(self.function.n_out())]
+        self._block: CompiledFunction | None = None  # compiled at the first evaluation
+
+    def evaluate(self, x: np.ndarray, u: np.ndarray, k1: np.ndarray,
+                 k2: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Evaluate at the columns of ``x`` (8, K) and ``u`` (3, K)."""
+        if self._block is None:
+            self._block = CompiledFunction(self.function.map(_LINEARISATION_BLOCK))
+        count, block = x.shape[1], _LINEARISATION_BLOCK
+        blocks = -(-count // block)
+        # Padded at the end with the last point (its results discarded), and each block's
+        # points side by side in the column-major order the compiled function reads.
+        xs = np.empty((STATE_SIZE, blocks * block))
+        us = np.empty((3, blocks * block))
+        xs[:, :count], us[:, :count] = x, u
+        xs[:, count:], us[:, count:] = x[:, -1:], u[:, -1:]
+        # Every mapped input has a column per point, the gains too.
+        k1, k2 = (np.tile(np.asarray(k, dtype=float), block) for k in (k1, k2))
+        parts = [self._block(xs[:, j * block:(j + 1) * block].ravel(order='F'),
+                             us[:, j * block:(j + 1) * block].ravel(order='F'), k1, k2)
+                 for j in range(blocks)]
+        out = []
+        for i, (rows, cols) in enumerate(self._shapes):
+            # A mapped output is the horizontal concatenation of the per-point matrices.
+            flat = np.concatenate([p[i] for p in parts])
+            out.append(flat.reshape(blocks * block, cols, rows)[:count].transpose(0, 2, 1))
+        return tuple(out)
+
+
+# Points per compiled call of the linearisation (a plan has 1e3 to 1e4 of them).
+_LINEARISATION_BLOCK = 64
+_LINEARISATIONS: dict[tuple, Linearisation] = {}
+
+
+def linearisation_of(law: TensionLaw) -> Linearisation:
+    """Return the (kept) linearisation of a law's model and openness."""
+    key = (tuple(np.asarray(law.model.mu).tolist()), law.closed)
+    if key not in _LINEARISATIONS:
+        _LINEARISATIONS[key] = Linearisation(law)
+    return _LINEARISATIONS[key]
+
+
+def _weights(weights: LqrWeights, closed: bool, c_len: np.ndarray,
+             c_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """State weight (K, 11, 11) and tension weight (3, 3) of the augmented system."""
+    count = c_len.shape[0]
+    tethers = np.ones(3) if closed else np.array([1.0, 1.0, 0.0])
+    q = np.zeros((count, AUGMENTED_SIZE, AUGMENTED_SIZE))
+    rel = np.array([1.0, -1.0])
+    mean = np.array([0.5, 0.5])
+    q[:, 0:2, 0:2] = (weights.relative_angle * np.outer(rel, rel)
+                      + weights.orientation * np.outer(mean, mean))
+    q[:, 4, 4] = q[:, 5, 5] = weights.spin_rate
+    w_len = weights.length * tethers
+    w_rate = weights.length_rate * tethers
+    q[:, :STATE_SIZE, :STATE_SIZE] += (
+        np.einsum('kji,j,kjl->kil', c_len, w_len, c_len)
+        + np.einsum('kji,j,kjl->kil', c_rate, w_rate, c_rate))
+    q[:, STATE_SIZE:, STATE_SIZE:] = np.diag(weights.length_integral * tethers)
+    return q, weights.tension * np.eye(3)
+
+
+def _discretise(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
+                steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold transition (K, 11, 11) and input (K, 11, 3) matrices.
+
+    Eq. 22 acts on the state at the start of each period, as the correction does; the
+    integral of the length errors is accumulated as the controller does, once per period
+    from the error at its start.
+    """
+    count = a.shape[0]
+    block = np.zeros((count, STATE_SIZE + 3, STATE_SIZE + 3))
+    block[:, :STATE_SIZE, :STATE_SIZE] = a
+    block[:, :STATE_SIZE, STATE_SIZE:] = b
+    blocks = expm_stack(block * steps[:, None, None])
+    held = blocks[:, :STATE_SIZE, STATE_SIZE:]
+    phi = np.zeros((count, AUGMENTED_SIZE, AUGMENTED_SIZE))
+    phi[:, :STATE_SIZE, :STATE_SIZE] = blocks[:, :STATE_SIZE, :STATE_SIZE] + held @ g
+    phi[:, STATE_SIZE:, :STATE_SIZE] = c_len * steps[:, None, None]
+    phi[:, STATE_SIZE:, STATE_SIZE:] = np.eye(3)
+    gamma = np.zeros((count, AUGMENTED_SIZE, 3))
+    gamma[:, :STATE_SIZE, :] = held
+    return phi, gamma
+
+
+# Steps of the backward recursion per compiled call (it runs 1e4 to 1e5 steps per plan).
+_BLOCK = 64
+
+
+def _riccati_block() -> CompiledFunction:
+    """``_BLOCK`` steps of the backward recursion, in generated C."""
+    n = AUGMENTED_SIZE
+    p, f = ca.SX.sym('p', n, n), ca.SX.sym('phi', n, n)
+    g, q = ca.SX.sym('gamma', n, 3), ca.SX.sym('q', n, n)
+    r = ca.SX.sym('r', 3, 3)
+    pg = ca.mtimes(p, g)
+    gain = ca.solve(r + ca.mtimes(g.T, pg), ca.mtimes(pg.T, f))
+    p_new = q + ca.mtimes(f.T, ca.mtimes(p, f) - ca.mtimes(pg, gain))
+    one = ca.Function('riccati_step', [p, f, g, q, r], [0.5 * (p_new + p_new.T), gain])
+    return CompiledFunction(one.mapaccum('riccati_block', _BLOCK))
+
+
+_RICCATI_BLOCK: CompiledFunction | None = None
+
+
+@dataclass(frozen=True)
+class _RiccatiInputs:
+    """The matrices of a backward recursion, stacked as the compiled blocks read them."""
+
+    count: int
+    phi: np.ndarray
+    gamma: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+
+
+def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
+                    steps: np.ndarray) -> _RiccatiInputs:
+    """Stack K steps of the recursion, with the stage weights of each period ``Q h``, ``R h``."""
+    count = phi.shape[0]
+    blocks = -(-count // _BLOCK)
+    padded = blocks * _BLOCK
+
+    def stacked(a: np.ndarray) -> np.ndarray:
+        # Latest step first (the recursion runs backwards), padded at the far end with
+        # steps whose results are discarded; each block's matrices side by side, in the
+        # column-major order the compiled function reads.
+        rev = np.zeros((padded,) + a.shape[1:])
+        rev[:count] = a[::-1]
+        if padded > count:
+            rev[count:] = a[0]
+        return rev.transpose(0, 2, 1).reshape(blocks, -1)
+
+    return _RiccatiInputs(count, stacked(phi), stacked(gamma),
+                          stacked(q * steps[:, None, None]),
+                          stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None]))
+
+
+def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Backward recursion over K steps; returns the gains (K, 3, 11) and P at the start.
+
+    Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
+    """
+    global _RICCATI_BLOCK
+    if _RICCATI_BLOCK is None:
+        _RICCATI_BLOCK = _riccati_block()
+    block = _RICCATI_BLOCK
+    n, count = AUGMENTED_SIZE, inputs.count
+    blocks = inputs.phi.shape[0]
+    padded = blocks * _BLOCK
+    p = np.asarray(p_end, dtype=float).ravel(order='F')
+    p_out, gain_out = [], []
+    for b in range(blocks):
+        ps, gs = block(p, inputs.phi[b], inputs.gamma[b], inputs.q[b], inputs.r[b])
+        p = ps[-n * n:]
+        p_out.append(ps)
+        gain_out.append(gs)
+    ps = np.concatenate(p_out).reshape(padded, n, n)[:count]
+    gains = np.concatenate(gain_out).reshape(padded, n, 3)[:count].transpose(0, 2, 1)
+    # Column-major blocks read back as transposes; P is symmetric.
+    return gains[::-1].copy(), ps[-1].copy()
+
+
+@dataclass(frozen=True)
+class GainSchedule:
+    """Gains and reference of the libration feedback along one plan, and after it.
+
+    Attributes
+    ----------
+    times : numpy.ndarray
+        Reference times, tau from the plan's start (K,).
+    states, tensions : numpy.ndarray
+        Reference states (8, K) and tensions (3, K).
+    gains : numpy.ndarray
+        ``K_k`` (K, 3, 11), applied from ``times[k]`` to ``times[k + 1]``.
+    hold_state : numpy.ndarray
+        The held final state (length rates zero, spin rates their mean).
+    hold_period : float
+        Period of the hold gains (tau; 0 when the hold is not spinning).
+    hold_gains : numpy.ndarray
+        Hold gains (M, 3, 11) over one period, from the end of the plan on.
+    compute_time_s : float
+        Wall time of the computation.
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    tensions: np.ndarray
+    gains: np.ndarray
+    hold_state: np.ndarray
+    hold_period: float
+    hold_gains: np.ndarray
+    compute_time_s: float
+
+    @property
+    def duration(self) -> float:
+        """End of the plan, tau."""
+        return float(self.times[-1])
+
+    def hold_reference(self, tau: float) -> np.ndarray:
+        """Return the held final state at plan time ``tau`` >= the plan's end."""
+        x = self.hold_state.copy()
+        x[0:2] += x[4:6] * (tau - self.duration)
+        return x
+
+    def at(self, tau: float, flat: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference state and gain at plan time ``tau`` (gains held per period).
+
+        ``flat``: the gain as its 33 entries in column-major order (what the compiled
+        tracker takes), instead of a (3, 11) matrix.
+        """
+        times, rows, plan_gains, hold_gains = self._tables(flat)
+        if tau >= self.duration:
+            x = self.hold_reference(tau)
+            if self.hold_period <= 0.0:
+                return x, hold_gains[0]
+            phase = ((tau - self.duration) % self.hold_period) / self.hold_period
+            return x, hold_gains[min(int(phase * len(hold_gains)), len(hold_gains) - 1)]
+        tau = max(tau, 0.0)
+        k = bisect.bisect_right(times, tau) - 1
+        s = (tau - times[k]) / (times[k + 1] - times[k])
+        return rows[k] + s * (rows[k + 1] - rows[k]), plan_gains[k]
+
+    def at_many(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`at` (flat gains) at each of the times ``tau`` (K,): states (K, 8), gains (K, 33).
+
+        The same arithmetic per time, so the same values to the last bit.
+        """
+        times, rows, plan_gains, hold_gains = self._tables(True)
+        tau = np.asarray(tau, dtype=float)
+        states = np.empty((tau.size, STATE_SIZE))
+        gains = np.empty((tau.size, plan_gains.shape[1]))
+        after = tau >= self.duration
+        for k in np.flatnonzero(after):  # the hold: rare in a flight of a plan
+            states[k], gains[k] = self.at(float(tau[k]), flat=True)
+        during = ~after
+        t = np.maximum(tau[during], 0.0)
+        grid = np.asarray(times)
+        k = np.searchsorted(grid, t, side='right') - 1
+        s = (t - grid[k]) / (grid[k + 1] - grid[k])
+        states[during] = rows[k] + s[:, None] * (rows[k + 1] - rows[k])
+        gains[during] = plan_gains[k]
+        return states, gains
+
+    def _tables(self, flat: bool) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+        if flat:
+            return self._flat_tables
+        return self._flat_tables[0], self._flat_tables[1], self.gains, self.hold_gains
+
+    @cached_property
+    def _flat_tables(self) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+        # The controller looks the reference up at every state: a list bisects fastest,
+        # contiguous rows interpolate fastest, and flattened gains need no copy.
+        def column_major(g: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(g.transpose(0, 2, 1).reshape(g.shape[0], -1))
+
+        return (self.times.tolist(), np.ascontiguousarray(self.states.T),
+                column_major(self.gains), column_major(self.hold_gains))
+
+
+def hold_state(final: np.ndarray) -> np.ndarray:
+    """Return the state held after a plan: its final lengths, mean spin, no length rates."""
+    x = np.asarray(final, dtype=float).copy()
+    x[4:6] = 0.5 * (x[4] + x[5])
+    x[6:8] = 0.0
+    return x
+
+
+def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray,
+                          tensions: np.ndarray, weights: LqrWeights,
+                          hold_step: float) -> GainSchedule:
+    """Gains of the libration feedback along a sampled plan and in the hold after it.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 as flown (model, gains and openness).
+    times, states, tensions : numpy.ndarray
+        The plan sampled on the control grid: tau (K,), states (8, K), tensions (3, K).
+    weights : LqrWeights
+        The LQR weights.
+    hold_step : float
+        Control period in the hold after the plan (tau).
+    """
+    t0 = time.perf_counter()
+    lin = linearisation_of(law)
+    k1, k2 = law.k1, law.k2
+
+    # Hold: the final state advancing at its spin rate, with the equilibrium tensions.
+    x_hold = hold_state(states[:, -1])
+    spin = float(x_hold[4])
+    if abs(spin) > 1e-6:
+        count = max(int(round(math.pi / abs(spin) / hold_step)), 1)
+        period = count * hold_step
+    else:
+        count, period = 1, 0.0
+    offsets = np.arange(count) * hold_step
+    xs = np.repeat(x_hold[:, None], count, axis=1)
+    xs[0:2] += x_hold[4:6, None] * offsets[None, :]
+    us = law.equilibria(xs)
+    a, b, g, c_len, c_rate = lin.evaluate(xs, us, k1, k2)
+    q, r = _weights(weights, law.closed, c_len, c_rate)
+    steps = np.full(count, hold_step)
+    phi, gamma = _discretise(a, b, g, c_len, steps)
+    p = q[0] * hold_step
+    hold_gains = None
+    period_inputs = _riccati_inputs(phi, gamma, q, r, steps)  # the same every period
+    for _ in range(min(_HOLD_MAX_PERIODS, max(_HOLD_MAX_STEPS // count, 1))):
+        gains, p = _riccati(period_inputs, p)
+        if hold_gains is not None:
+            change = np.max(np.abs(gains - hold_gains)) / max(np.max(np.abs(gains)), 1e-300)
+            if change < _HOLD_TOLERANCE:
+                hold_gains = gains
+                break
+        hold_gains = gains
+
+    # The plan, backwards from the hold's Riccati matrix.
+    a, b, g, c_len, c_rate = lin.evaluate(states, tensions, k1, k2)
+    q, r = _weights(weights, law.closed, c_len, c_rate)
+    steps = np.diff(times)
+    phi, gamma = _discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
+    gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps), p)
+    gains = np.concatenate([gains, hold_gains[:1]])
+    return GainSchedule(np.asarray(times, dtype=float), np.asarray(states),
+                        np.asarray(tensions), gains, x_hold, period, hold_gains,
+                        time.perf_counter() - t0)
+
+
+# Schedules of the last few references flown: a plan is validated and then flown (and a
+# campaign flies one plan in every sample), with the same law and weights each time.
+_CACHE_SIZE = 8
+_CACHE: OrderedDict[tuple, tuple[tuple[np.ndarray, ...], GainSchedule]] = OrderedDict()
+
+
+def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
+                         hold_step: float) -> GainSchedule:
+    """Return :func:`compute_gain_schedule` of a reference, computed once per law.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 as flown.
+    reference : Reference
+        The plan on the control grid (``times``, ``states``, ``tensions``). Its arrays are
+        recognised by identity, so they must not be changed in place once flown.
+    weights : LqrWeights
+        The LQR weights.
+    hold_step : float
+        Control period in the hold (tau).
+    """
+    arrays = (reference.times, reference.states, reference.tensions)
+    key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
+           law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step))
+    entry = _CACHE.get(key)
+    if entry is not None and all(a is b for a, b in zip(entry[0], arrays)):
+        _CACHE.move_to_end(key)
+        return entry[1]
+    schedule = compute_gain_schedule(law, *arrays, weights, hold_step)
+    _CACHE[key] = (arrays, schedule)
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return schedule

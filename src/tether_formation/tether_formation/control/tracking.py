@@ -1,0 +1,340 @@
+"""What flies a plan: Eq. 22 on the commanded lengths, plus the libration feedback.
+
+One object serves the planner's validation flight and the controller node, so that a
+plan is validated with exactly the law it is flown with. It is stepped once per control
+period with the time and the measured state (``command``); it keeps the integral of the
+length errors across plans, frozen while a tension saturates (no wind-up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .control_law import check_geometry, TensionLaw
+from .fused_flight import can_fuse, fly_fused
+from .gain_schedule import (
+    AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state, LqrWeights,
+)
+from .trajectory import LengthProfile, Reference
+from ..dynamics.compiled import CompiledFunction
+from ..dynamics.model import STATE_SIZE
+from ..dynamics.state import wrap_angle
+
+FEEDBACK_MODES = ('none', 'lqr')
+_NO_GAIN = np.zeros(3 * AUGMENTED_SIZE)
+
+
+@dataclass(frozen=True)
+class TrackingOutput:
+    """One command.
+
+    Attributes
+    ----------
+    tensions : numpy.ndarray
+        Tensions to apply, within the limits.
+    correction : numpy.ndarray
+        The libration feedback's share before clipping (zero with ``none``).
+    commanded, commanded_rates : numpy.ndarray
+        The commanded lengths Eq. 22 used and their rates.
+    saturated : numpy.ndarray
+        Tethers whose tension hit a limit.
+    phase : str
+        'following' the plan or 'station keeping' after it.
+    """
+
+    tensions: np.ndarray
+    correction: np.ndarray
+    commanded: np.ndarray
+    commanded_rates: np.ndarray
+    saturated: np.ndarray
+    phase: str
+
+
+@dataclass(frozen=True)
+class Transfer:
+    """A bumpless switch between plans: what is faded out after it.
+
+    Attributes
+    ----------
+    span : float
+        Duration of the fade (tau).
+    offset, rate_offset : numpy.ndarray
+        Old minus new commanded lengths and rates at the switch.
+    ref_offset : numpy.ndarray or None
+        Old minus new reference state at the switch (None without feedback).
+    """
+
+    span: float
+    offset: np.ndarray
+    rate_offset: np.ndarray
+    ref_offset: np.ndarray | None
+
+    def active(self, tau: float) -> bool:
+        """Whether plan time ``tau`` lies in the fade."""
+        return 0.0 <= tau < self.span
+
+    def lengths(self, tau: float, lengths: np.ndarray,
+                rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add the fading offset: a cubic Hermite from (offset, rate offset) to zero."""
+        s, h = tau / self.span, self.span
+        return (lengths + (2 * s**3 - 3 * s**2 + 1) * self.offset
+                + (s**3 - 2 * s**2 + s) * h * self.rate_offset,
+                rates + (6 * s**2 - 6 * s) / h * self.offset
+                + (3 * s**2 - 4 * s + 1) * self.rate_offset)
+
+    def reference(self, tau: float, x_ref: np.ndarray) -> np.ndarray:
+        """Add the fading reference offset (smoothstep from one to zero)."""
+        if self.ref_offset is None:
+            return x_ref
+        s = tau / self.span
+        return x_ref + (2 * s**3 - 3 * s**2 + 1) * self.ref_offset
+
+
+class PlanTracker:
+    """Eq. 22 with optional LQR libration feedback, for one plan at a time.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 (model, gains k1 and k2, tension limits).
+    feedback : str
+        'none' (Eq. 22 alone, as in the paper) or 'lqr'.
+    weights : LqrWeights
+        Weights of the libration feedback.
+    """
+
+    def __init__(self, law: TensionLaw, feedback: str = 'lqr',
+                 weights: LqrWeights = LqrWeights()) -> None:
+        self.law = law
+        self.set_feedback(feedback, weights)
+        self.profile: LengthProfile | None = None
+        self.schedule: GainSchedule | None = None
+        self.hold_lengths: np.ndarray | None = None
+        self.start = 0.0
+        self.blend: Transfer | None = None
+        self.integral = np.zeros(3)
+        self.saturated_steps = 0
+        self._last_tau: float | None = None
+        self._pending: np.ndarray | None = None
+        self._step = self._build_step()
+
+    def set_feedback(self, feedback: str, weights: LqrWeights) -> None:
+        """Choose the mode and weights (gains follow at the next :meth:`set_plan`)."""
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f'libration_feedback: {feedback!r} is not one of '
+                             f'{list(FEEDBACK_MODES)}')
+        self.feedback, self.weights = feedback, weights
+
+    def _build_step(self) -> CompiledFunction:
+        """Eq. 22 plus the correction from a gain and an error, as one compiled call."""
+        x, x_ref = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('x_ref', STATE_SIZE)
+        lam_c = ca.SX.sym('lambda_c', 3)
+        k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+        gain = ca.SX.sym('gain', 3, AUGMENTED_SIZE)
+        z = ca.SX.sym('z', 3)
+        lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
+        err = x - x_ref
+        # Angles may differ by whole turns between the plan and the flight.
+        err[0:2] = ca.atan2(ca.sin(err[0:2]), ca.cos(err[0:2]))
+        correction = -ca.mtimes(gain, ca.vertcat(err, z))
+        raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction)
+        clipped = ca.fmin(ca.fmax(raw, lo), hi)
+        if not self.law.closed:
+            clipped = ca.vertcat(clipped[0:2], 0.0)
+        length_error = lam - self.law.model.lengths(x_ref)[0]
+        return CompiledFunction(ca.Function(
+            'eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open',
+            [x, lam_c, k1, k2, lo, hi, x_ref, gain, z],
+            [clipped, raw, correction, det, length_error]))
+
+    # ------------------------------------------------------------------ plans
+    def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
+                 hold_step: float, blend: float = 0.0) -> float:
+        """Fly a new plan from now on.
+
+        Parameters
+        ----------
+        start : float
+            Time (tau) of the plan's first point.
+        profile : LengthProfile
+            Commanded lengths (L) against tau.
+        reference : Reference or None
+            The optimal trajectory on the plan's grid; needed for the LQR and for holding
+            the final state afterwards (without it the final commanded lengths are held
+            and the feedback is off).
+        hold_step : float
+            Control period (tau) for the hold gains.
+        blend : float
+            Bumpless transfer from the plan in force (tau; 0: switch at once). The
+            differences between the old and the new commanded lengths, their rates and
+            the reference at ``start`` are added to the new ones and faded out over this
+            time along cubics, so the command stays continuous through the switch.
+
+        Returns
+        -------
+        float
+            Wall time of the gain computation, s (0 without feedback; for gains
+            computed before for the same reference, the time they took then).
+        """
+        schedule = None
+        hold = None
+        if reference is not None:
+            if self.feedback == 'lqr':
+                schedule = cached_gain_schedule(self.law, reference, self.weights, hold_step)
+            hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
+        transfer = None
+        if blend > 0.0 and self.profile is not None:
+            old, old_rates, _ = self.commanded(start - self.start)
+            new, new_rates = profile.sample(0.0)
+            offset, rate_offset = old - new, old_rates - new_rates
+            # Tether 3 of an open formation has no commanded length.
+            offset[~np.isfinite(offset)] = 0.0
+            rate_offset[~np.isfinite(rate_offset)] = 0.0
+            ref_offset = None
+            if self.schedule is not None and schedule is not None:
+                # The reference moves with the commanded lengths, or the feedback would
+                # fight Eq. 22 through the transfer.
+                ref_offset = self._reference(start - self.start)[0] - schedule.at(0.0)[0]
+                ref_offset[0:2] = wrap_angle(ref_offset[0:2])
+            transfer = Transfer(float(blend), offset, rate_offset, ref_offset)
+        # The integral carries over: a model error does not change with the plan.
+        self.start, self.profile, self.schedule, self.hold_lengths, self.blend = \
+            start, profile, schedule, hold, transfer
+        return schedule.compute_time_s if schedule is not None else 0.0
+
+    def reset(self) -> None:
+        """Forget the plan in force and the integral: the next plan is a first one."""
+        self.integral = np.zeros(3)
+        self._last_tau = self._pending = None
+        self.profile = self.schedule = self.hold_lengths = self.blend = None
+        self.saturated_steps = 0
+
+    # ------------------------------------------------------------------ stepping
+    def commanded(self, tau: float) -> tuple[np.ndarray, np.ndarray, str]:
+        """Commanded lengths and rates at plan time ``tau`` (from its start), and the phase."""
+        profile = self.profile
+        if tau >= profile.duration:
+            lengths, rates, phase = self._held_lengths().copy(), np.zeros(3), 'station keeping'
+        else:
+            lengths, rates = profile.sample(tau)
+            phase = 'following'
+        if self.blend is not None and self.blend.active(tau):
+            lengths, rates = self.blend.lengths(tau, lengths, rates)
+        return lengths, rates, phase
+
+    def commanded_lengths_many(self, plan_tau: np.ndarray) -> np.ndarray:
+        """:meth:`commanded`'s lengths at each of the plan times ``plan_tau`` (K, 3).
+
+        Without a transfer in progress (the caller's to check); the same values to the bit.
+        """
+        lengths = self.profile.sample_many(plan_tau)[0]
+        held = plan_tau >= self.profile.duration
+        if held.any():
+            lengths[held] = self._held_lengths()
+        return lengths
+
+    def _held_lengths(self) -> np.ndarray:
+        """Return the lengths held after the plan: its final state's, else its last command."""
+        return self.profile.final_lengths if self.hold_lengths is None else self.hold_lengths
+
+    def _reference(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference state (with a transfer's fading offset) and flat gain."""
+        x_ref, gain = self.schedule.at(plan_tau, flat=True)
+        if self.blend is not None and self.blend.active(plan_tau):
+            x_ref = self.blend.reference(plan_tau, x_ref)
+        return x_ref, gain
+
+    def command(self, tau: float, x: np.ndarray) -> TrackingOutput:
+        """Tensions for the measured state ``x`` at time ``tau`` (a plan must be set).
+
+        Raises
+        ------
+        SingularGeometryError
+            If the triangle is (nearly) degenerate.
+        """
+        plan_tau = tau - self.start
+        lam_c, dlam_c, phase = self.commanded(plan_tau)
+        law = self.law
+        upper = law.u_max if np.isfinite(law.u_max) else 1e300
+        schedule = self.schedule
+        if schedule is None:
+            x_ref, gain = x, _NO_GAIN
+        else:
+            x_ref, gain = self._reference(plan_tau)
+            self._accumulate(tau)
+        clipped, raw, correction, det, length_error = self._step(
+            x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)
+        check_geometry(float(det[0]))
+        saturated = (raw < law.u_min) | (raw > law.u_max)
+        if not law.closed:
+            saturated[2] = False
+        any_saturated = bool(saturated.any())
+        if any_saturated:
+            self.saturated_steps += 1
+        if schedule is not None:
+            self._hold_error(length_error, any_saturated)
+        return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
+
+    def _accumulate(self, tau: float) -> None:
+        """Add the last period's length error, over its length, before it is used.
+
+        As in the recursion that made the gains, the error at the start of each period
+        counts over the whole period. A state answered twice (a resend) adds nothing the
+        second time, so that it gets the same command.
+        """
+        if self._last_tau is not None and self._pending is not None and tau > self._last_tau:
+            self.integral = self.integral + self._pending * (tau - self._last_tau)
+            self._pending = None
+        if self._last_tau is None or tau > self._last_tau:
+            self._last_tau = tau
+
+    def _hold_error(self, error: np.ndarray, saturated: bool) -> None:
+        """Keep this period's length error for the next step; none while saturated.
+
+        A saturated step adds nothing: the correction could not act, and integrating
+        anyway would wind it up.
+        """
+        if not self.law.closed:
+            error = np.array([error[0], error[1], 0.0])
+        self._pending = None if saturated else error
+
+
+def fly(tracker: PlanTracker, integrator, x0: np.ndarray, times: Sequence[float],
+        control_period: float, fused: bool = True) -> np.ndarray:
+    """Fly ``tracker`` on the exact dynamics, one command per control period.
+
+    Parameters
+    ----------
+    tracker : PlanTracker
+        With its plan set.
+    integrator : HeldTensionIntegrator
+        The dynamics of the world flown in.
+    x0 : numpy.ndarray
+        Initial state.
+    times : sequence of float
+        The command times (tau), ``control_period`` apart.
+    control_period : float
+        Zero-order hold of the tensions (tau).
+    fused : bool
+        Fly in compiled blocks where :mod:`.fused_flight` can (the same flight to
+        rounding); False steps every period from Python.
+
+    Returns
+    -------
+    numpy.ndarray
+        States at ``times`` (8, K).
+    """
+    states = np.empty((STATE_SIZE, len(times)))
+    states[:, 0] = x0
+    done = 0
+    if fused and can_fuse(tracker, integrator):
+        done = fly_fused(tracker, integrator, x0, times, control_period, states)
+    x = states[:, done].copy()
+    for k in range(done, len(times) - 1):
+        x = integrator.step(x, tracker.command(times[k], x).tensions, control_period)
+        states[:, k + 1] = x
+    return states

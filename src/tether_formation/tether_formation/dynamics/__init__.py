@@ -1,0 +1,1 @@
+"""The formation model, defined once with CasADi: equations, scaling, state maps, propagation."""

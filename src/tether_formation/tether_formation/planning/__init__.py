@@ -1,0 +1,1 @@
+"""Optimal maneuvers: problems, their collocation, the search over local optima, validation."""

@@ -1,0 +1,57 @@
+"""A validated plan in SI units, as the planner node publishes it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .planner import PlanResult
+from ..dynamics.model import FormationModel
+from ..dynamics.scaling import Scaling
+
+
+@dataclass(frozen=True)
+class PlanSI:
+    """Commanded lengths and the optimal reference of a plan, SI.
+
+    Attributes
+    ----------
+    times_s : numpy.ndarray
+        Time from the start of the maneuver, s (M,).
+    commanded_lengths_m, commanded_rates_m_s : numpy.ndarray
+        Commanded lengths and rates (M, 3).
+    angles_rad, angle_rates_rad_s : numpy.ndarray
+        theta_1, theta_2 and their rates (M, 2).
+    lengths_m, length_rates_m_s : numpy.ndarray
+        Optimal tether lengths and rates (M, 3).
+    tensions_n : numpy.ndarray
+        Optimal tensions (M, 3).
+    """
+
+    times_s: np.ndarray
+    commanded_lengths_m: np.ndarray
+    commanded_rates_m_s: np.ndarray
+    angles_rad: np.ndarray
+    angle_rates_rad_s: np.ndarray
+    lengths_m: np.ndarray
+    length_rates_m_s: np.ndarray
+    tensions_n: np.ndarray
+
+
+def plan_in_si(result: PlanResult, scaling: Scaling) -> PlanSI:
+    """Convert a converged plan, sampled on the control grid, to SI units."""
+    if result.solution is None or result.sampled is None:
+        raise ValueError('plan has no converged solution to export')
+    plan = result.sampled
+    model = FormationModel.from_masses(result.problem.masses)
+    lam, dlam = (np.asarray(v) for v in model.lengths.map(plan.times.size)(plan.states))
+    return PlanSI(
+        times_s=np.asarray(scaling.to_seconds(plan.times)),
+        commanded_lengths_m=np.asarray(scaling.to_metres(plan.commanded)),
+        commanded_rates_m_s=np.asarray(scaling.to_metres_per_second(plan.commanded_rates)),
+        angles_rad=plan.states[0:2].T.copy(),
+        angle_rates_rad_s=np.asarray(scaling.to_rad_per_second(plan.states[4:6].T)),
+        lengths_m=np.asarray(scaling.to_metres(lam.T)),
+        length_rates_m_s=np.asarray(scaling.to_metres_per_second(dlam.T)),
+        tensions_n=np.asarray(scaling.to_newtons(plan.tensions.T)))

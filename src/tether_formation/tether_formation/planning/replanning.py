@@ -1,0 +1,288 @@
+"""Replanning the remainder of a maneuver from a measured state.
+
+A replan solves the same problem (same end conditions, bounds and cost) from the state
+measured at a replan time over the time that remains, or with a free final time for a
+minimum-time maneuver. Everything that changes from one replan to the next (the start
+state, the remaining time) is an input of one NLP in its replanning form, so the NLP and
+its solvers are built once per problem structure and reused. Each replan is warm-started
+with the remainder of the plan in force, primal and dual: by the principle of optimality
+the tail of an optimum is the optimum of the tail, so a flight on its plan replans in a
+few iterations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from .collocated import sample_plan
+from .planner import collocated, flight_law, PlanResult, Progress, SearchSettings, validate_result
+from .problem import Boundary, ManeuverProblem
+from .transcription import HermiteSimpson
+from ..control.tracking import PlanTracker
+from ..dynamics.integrator import HeldTensionIntegrator
+from ..dynamics.state import boundary_from_state, wrap_angle
+
+
+@dataclass(frozen=True)
+class ReplanSchedule:
+    """When replans happen (one time unit throughout: s on the nodes, tau in the core).
+
+    Attributes
+    ----------
+    period : float
+        Time between a plan's start and its replan (<= 0: no replanning).
+    min_horizon : float
+        A replan is scheduled only if at least this much of the plan remains after it;
+        after the last one the plan in force is flown to its end.
+    """
+
+    period: float = 0.0
+    min_horizon: float = 0.0
+
+    def next_replan(self, start: float, end: float) -> float | None:
+        """Time of the replan of a plan from ``start`` to ``end``, or None for none."""
+        if self.period <= 0.0:
+            return None
+        when = start + self.period
+        return when if end - when >= max(self.min_horizon, 0.0) else None
+
+
+def structure_of(problem: ManeuverProblem) -> ManeuverProblem:
+    """Return the problem with what a replan changes taken out: the key of its NLP.
+
+    The start conditions and a fixed final time are inputs of the replanning form; the
+    name is only a label.
+    """
+    fixed = problem.final_time is not None
+    return replace(problem, name='', start=Boundary(), final_time=1.0 if fixed else None)
+
+
+def start_boundary(x: np.ndarray) -> Boundary:
+    """Return the boundary conditions that fix every component of the state ``x``."""
+    return Boundary.from_vector(boundary_from_state(x).tolist(),
+                                theta_1_deg=math.degrees(float(x[0])))
+
+
+class Replanner:
+    """Replans plans from measured states, keeping one NLP per problem structure.
+
+    Parameters
+    ----------
+    settings : SearchSettings
+        Solver limits and the law the replans are validated for.
+    """
+
+    def __init__(self, settings: SearchSettings) -> None:
+        self.settings = settings
+        self._nlps: dict[ManeuverProblem, tuple[HermiteSimpson, Any, Any]] = {}
+        self.builds = 0
+
+    def solvers(self, problem: ManeuverProblem) -> tuple[HermiteSimpson, Any, Any]:
+        """Return the replanning NLP of a problem with its warm and cold IPOPT (built once)."""
+        key = structure_of(problem)
+        if key not in self._nlps:
+            s = self.settings
+            nlp = HermiteSimpson(key, problem.n_intervals, s.max_iter, s.max_wall_time_s,
+                                 mapped=True, from_state=True)
+            self._nlps[key] = (nlp, nlp.solver(warm=True), nlp.solver())
+            self.builds += 1
+        return self._nlps[key]
+
+    def prepare(self, problem: ManeuverProblem) -> None:
+        """Build the replanning NLP of a problem ahead of its first replan."""
+        self.solvers(problem)
+
+    def replan(self, current: PlanResult, elapsed: float, x: np.ndarray,
+               progress: Progress | None = None) -> PlanResult:
+        """Replan the remainder of ``current`` from the state ``x`` at plan time ``elapsed``.
+
+        Parameters
+        ----------
+        current : PlanResult
+            The plan in force (converged).
+        elapsed : float
+            Time since its start (tau).
+        x : numpy.ndarray
+            Measured state then (nondimensional).
+        progress : callable, optional
+            Receives progress lines.
+
+        Returns
+        -------
+        PlanResult
+            Converged and validated (starting at ``x``, times from the replan), or a
+            failure status with the reason; never raises for a bad state.
+        """
+        say = progress or (lambda _msg: None)
+        t0 = time.perf_counter()
+        sol = current.solution
+        base = current.problem
+        x = np.asarray(x, dtype=float)
+        if sol is None or not current.ok:
+            return PlanResult('invalid_problem', 'no plan in force to replan', base)
+        remaining = sol.tau_f - elapsed
+        if x.shape != (8,) or not np.all(np.isfinite(x)):
+            return PlanResult('invalid_problem', f'measured state is not 8 finite values: '
+                              f'{x.tolist()}', base)
+        if not remaining > 0.0:
+            return PlanResult('invalid_problem', f'nothing remains of the plan at '
+                              f'{elapsed:.6g} (tau_f {sol.tau_f:.6g})', base)
+        planned = collocated(current)
+        x0 = x.copy()
+        # The angles as close as whole turns allow to the plan's, so that the warm start and
+        # the reference stay continuous with the plan in force.
+        x_plan = planned.evaluate(np.array([elapsed]))[0][:, 0]
+        x0[0:2] = x_plan[0:2] + wrap_angle(x[0:2] - x_plan[0:2])
+        fixed_time = base.final_time is not None
+        problem = replace(base, start=start_boundary(x0),
+                          final_time=remaining if fixed_time else None)
+        reasons = problem.problems()
+        if reasons:
+            return PlanResult('invalid_problem', '; '.join(reasons), problem)
+        nlp, warm_solver, cold_solver = self.solvers(base)
+        window = (elapsed / sol.tau_f, 1.0)
+        guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
+                                       sol.lam_x, sol.layout, window)
+        inputs = {'start_state': x0, 'final_time': remaining if fixed_time else None}
+        new = None
+        if lam_g is not None:
+            new = nlp.solve(guess, solver=warm_solver, lam_g0=lam_g, lam_x0=lam_x, **inputs)
+        if new is None or not new.converged:
+            if new is not None:
+                say(f'replan: primal-dual warm start ended {new.status}; retrying from the '
+                    'primal guess')
+            new = nlp.solve(guess, solver=cold_solver, **inputs)
+        say(f'replan at {elapsed:.6g} of {sol.tau_f:.6g}: {new.status} ({new.message}), '
+            f'cost to go {new.cost:.6g}, {new.iterations} iterations, '
+            f'{new.solve_time_s:.2f} s')
+        result = PlanResult(new.status, new.message, problem, new, starts_tried=1,
+                            starts_converged=int(new.converged),
+                            start_costs=[new.cost] if new.converged else [],
+                            chosen_theta_1=float(x0[0]))
+        if new.converged:
+            validate_result(result, self.settings, say, with_eq22=False)
+        result.total_time_s = time.perf_counter() - t0
+        return result
+
+
+def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> PlanResult:
+    """Return what remains of a plan from plan time ``elapsed`` on, sampled from then.
+
+    This is what a failed replan keeps in force, so that it can be sent stamped at the
+    replan time like a replan.
+    """
+    sampled = sample_plan(collocated(result), flight_law(result.problem, settings),
+                          settings.control_period, start=elapsed)
+    return replace(result, sampled=sampled)
+
+
+@dataclass
+class ReplannedFlight:
+    """An offline flight with replanning (nondimensional).
+
+    Attributes
+    ----------
+    times, states : numpy.ndarray
+        Command times (K,) and the states flown (8, K).
+    commanded : numpy.ndarray
+        Commanded lengths Eq. 22 used at each time (3, K).
+    replans : list of tuple
+        (time, status) of each replan, in order.
+    plans : list of tuple
+        (start time, plan) of every plan flown, the first at 0.
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    commanded: np.ndarray
+    replans: list
+    plans: list
+    tensions: np.ndarray | None = None
+
+
+def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTensionIntegrator,
+                        replanner: Replanner, schedule: ReplanSchedule, duration: float,
+                        blend: float = 0.0, x0: np.ndarray | None = None,
+                        measure: Callable[[np.ndarray], np.ndarray] | None = None,
+                        check: Callable[[np.ndarray], list[str]] | None = None
+                        ) -> ReplannedFlight:
+    """Fly a plan in ``world`` with ``tracker``, replanning as the nodes do over DDS.
+
+    Parameters
+    ----------
+    first : PlanResult
+        The validated plan, started at time 0 from its first state.
+    tracker : PlanTracker
+        The law flown (reset first).
+    world : HeldTensionIntegrator
+        The dynamics flown in (another model than the plan's for a model error).
+    replanner : Replanner
+        Replans the plan in force at each replan time from the state then.
+    schedule : ReplanSchedule
+        Replan times, in tau.
+    duration : float
+        Length of the flight, tau (past the plan's end: station keeping).
+    blend : float
+        Bumpless transfer time at each switch (tau).
+    x0 : numpy.ndarray, optional
+        The true start state (default: the plan's first state).
+    measure : callable, optional
+        ``x -> measured x``: what the law and the replans see of the true state
+        (default: the truth itself).
+    check : callable, optional
+        ``x -> reasons``: the physical limits of the true state, checked at every step
+        as the simulator checks them (default: none).
+
+    Returns
+    -------
+    ReplannedFlight
+        The true states; ``tensions`` holds the commanded tensions (3, K).
+
+    Raises
+    ------
+    RuntimeError
+        When the integration breaks down, or (with ``check``) when a state violates the
+        limits: the flight halts there, as the simulator halts.
+    """
+    step = replanner.settings.control_period
+    tracker.reset()
+    tracker.set_plan(0.0, first.sampled.profile, first.sampled.reference, step)
+    force, force_start = first, 0.0
+    end = first.solution.tau_f
+    due = schedule.next_replan(0.0, end)
+    count = int(np.ceil(duration / step - 1e-9)) + 1
+    times = np.arange(count) * step
+    states = np.empty((8, count))
+    commanded = np.empty((3, count))
+    tensions = np.empty((3, count))
+    replans, plans = [], [(0.0, first)]
+    x = (first.sampled.states[:, 0] if x0 is None else np.asarray(x0, dtype=float)).copy()
+    for k, t in enumerate(times):
+        seen = x if measure is None else measure(x)
+        if due is not None and t >= due - 1e-12:
+            new = replanner.replan(force, t - force_start, seen)
+            replans.append((float(t), new.status))
+            if new.ok:
+                force, force_start = new, float(t)
+                plans.append((float(t), new))
+                sampled = new.sampled
+            else:
+                sampled = remainder(force, t - force_start, replanner.settings).sampled
+            tracker.set_plan(float(t), sampled.profile, sampled.reference, step, blend)
+            due = schedule.next_replan(float(t), end)
+        states[:, k] = x
+        out = tracker.command(float(t), seen)
+        commanded[:, k] = out.commanded
+        tensions[:, k] = out.tensions
+        if k + 1 < count:
+            x = world.step(x, out.tensions, step)
+            reasons = check(x) if check is not None else None
+            if reasons:
+                raise RuntimeError(f'halted at {times[k + 1] / (2.0 * np.pi):.4f} orbits: '
+                                   + '; '.join(reasons))
+    return ReplannedFlight(times, states, commanded, replans, plans, tensions)

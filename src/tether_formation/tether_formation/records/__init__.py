@@ -1,0 +1,1 @@
+"""What a run leaves behind: run records, step timelines, bags, JSON files, throttled logs."""

@@ -1,0 +1,1 @@
+"""Everything that imports rclpy: the nodes and what they share."""

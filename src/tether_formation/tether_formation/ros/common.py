@@ -1,0 +1,372 @@
+"""What the nodes share: topic names, QoS, the formation parameters, stamps, diagnostics."""
+
+from __future__ import annotations
+
+import array
+import math
+import os
+import time
+from typing import Any, Mapping, Sequence
+
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from .params import ParamSpec
+from ..control.control_law import REFERENCE_K1, REFERENCE_K2
+from ..control.gain_schedule import LqrWeights
+from ..control.tracking import FEEDBACK_MODES
+from ..dynamics.model import FormationModel
+from ..dynamics.scaling import Scaling
+from ..dynamics.state import (
+    JOINT_NAMES, joint_order, JointNameError, state_from_joint_arrays, TETHER_NAMES,
+)
+from ..interface.stamps import seconds
+from ..interface.topics import (  # noqa: F401 (the nodes import the topic names from here)
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC, REFERENCE_TOPIC,
+    RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
+)
+from ..planning.problem import PAPER_MASSES_KG
+from ..records.log_throttle import LogThrottle
+from ..records.step_timeline import StepTimeline
+
+ORBITAL_FRAME = 'orbital_frame'
+
+# Lockstep needs every state and every command: reliable. A reliable keep-last writer
+# can resend only what is still in its history, so the depth sets how long a reader (a
+# recorder on a loaded machine, say) may miss samples and still get them repaired: 5000
+# samples is about 4 s at the lockstep rate, longer than Fast DDS's 3 s heartbeat period.
+STREAM_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE)
+# A plan is a latched value: a late subscriber gets the last one.
+PLAN_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def make_executor() -> Executor:
+    """Return the executor every executable spins.
+
+    rclpy's C++ EventsExecutor (rclpy.experimental, Jazzy) when present: it dispatches a
+    message several times faster than the Python SingleThreadedExecutor, which matters
+    for the lockstep round trip. ``TF_EXECUTOR=single_threaded`` forces the Python one.
+    """
+    if os.environ.get('TF_EXECUTOR', 'events') != 'single_threaded':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def _positive_masses(value: Sequence[float]) -> str | None:
+    return None if all(v > 0.0 for v in value) else 'every mass must be > 0'
+
+
+FORMATION_SPECS = (
+    ParamSpec('masses_kg', list(PAPER_MASSES_KG), 'Masses of satellites 1, 2, 3', 'kg',
+              read_only=True, low=1e-6, high=1e9, size=3, check=_positive_masses),
+    ParamSpec('altitude_km', 500.0, 'Altitude of the circular orbit of the centre of mass',
+              'km', read_only=True, low=100.0, high=100000.0),
+    ParamSpec('reference_length_m', 10000.0,
+              'Reference tether length L (fully deployed); Lambda = l / L', 'm',
+              read_only=True, low=1.0, high=1e8),
+    ParamSpec('closed_formation', True,
+              'Closed triangle (three tethers); false: open V formation with u_3 = 0',
+              read_only=True),
+)
+
+
+_WEIGHT_DOCS = {
+    'relative_angle': ('LQR weight on the theta_1 - theta_2 error', '1/rad^2'),
+    'orientation': ('LQR weight on the mean orientation error (the end conditions leave it '
+                    'free)', '1/rad^2'),
+    'spin_rate': ("LQR weight on each libration-rate error theta_j'", '1/(rev/orbit)^2'),
+    'length': ('LQR weight on each tether length error', '1/L^2'),
+    'length_rate': ('LQR weight on each tether length-rate error', '1/(w L)^2'),
+    'length_integral': ('LQR weight on each integrated length error (integral action: no '
+                        'steady length offset under a model error)', '1/(L tau)^2'),
+    'tension': ('LQR weight on each tension correction', '1/(m w^2 L)^2'),
+}
+_DEFAULT_WEIGHTS = LqrWeights()
+
+# The law a plan is flown with: the controller flies it, the planner inverts and validates
+# plans with it. Put them under /** so that both see the same values.
+LAW_SPECS = (
+    ParamSpec('k1', REFERENCE_K1,
+              'Eq. 22 length gain (u per unit of Lambda - Lambda_c); the planner inverts and '
+              'validates plans with it', 'nondimensional', low=1e-6, high=1e6),
+    ParamSpec('k2', REFERENCE_K2,
+              "Eq. 22 length-rate gain (u per unit of Lambda'); the planner inverts and "
+              'validates plans with it', 'nondimensional', low=0.0, high=1e6),
+    ParamSpec('libration_feedback', 'lqr',
+              'none: Eq. 22 alone, as in the paper; lqr: plus a time-varying LQR correction '
+              'on the full state error against formation/reference, with integral action on '
+              'the lengths (gains from the linearised model along the plan)',
+              choices=FEEDBACK_MODES),
+) + tuple(
+    ParamSpec(f'lqr.{name}', getattr(_DEFAULT_WEIGHTS, name), text, unit,
+              low=1e-9 if name == 'tension' else 0.0, high=1e9)
+    for name, (text, unit) in _WEIGHT_DOCS.items())
+
+
+# The simulator and the controller mark when each state and command comes and goes
+# (records.step_timeline), to split a lockstep step's time between DDS and the nodes.
+TIMELINE_SPEC = ParamSpec(
+    'timeline_file', '',
+    'Write the monotonic times at which each state and command arrived and left to this '
+    '.npz file at exit (tools/step_timeline splits each lockstep step with the files of '
+    'both nodes); empty: off', read_only=True)
+
+
+def timeline_from(values: Mapping[str, Any], events: Sequence[str]) -> StepTimeline | None:
+    """Return the node's step timeline, or None when ``timeline_file`` is empty."""
+    return StepTimeline(events) if values['timeline_file'] else None
+
+
+def weights_from(values: Mapping[str, Any]) -> LqrWeights:
+    """Return the LQR weights given by the ``lqr.*`` values of :data:`LAW_SPECS`."""
+    return LqrWeights(**{name: values[f'lqr.{name}'] for name in _WEIGHT_DOCS})
+
+
+def scaling_from(values: Mapping[str, Any]) -> Scaling:
+    """Return the scaling given by the values of :data:`FORMATION_SPECS`."""
+    return Scaling.from_parameters(values)
+
+
+def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
+    """Model and scaling from the values of :data:`FORMATION_SPECS`."""
+    scaling = scaling_from(values)
+    return FormationModel.from_masses(scaling.masses_kg), scaling
+
+
+def _sec_nanosec(seconds_value: float) -> dict[str, int]:
+    total_ns = int(round(seconds_value * 1e9))
+    return {'sec': total_ns // 1_000_000_000, 'nanosec': total_ns % 1_000_000_000}
+
+
+def stamp(seconds_value: float) -> Time:
+    """builtin_interfaces/Time for a time in seconds (>= 0)."""
+    return Time(**_sec_nanosec(seconds_value))
+
+
+def duration(seconds_value: float) -> Duration:
+    """Return the builtin_interfaces/Duration of a time span in seconds (>= 0)."""
+    return Duration(**_sec_nanosec(seconds_value))
+
+
+def stamp_ns(msg_stamp: Time) -> int:
+    """Integer nanoseconds of a stamp (exact comparison of stamps)."""
+    return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
+
+
+_TETHER_LIST = list(TETHER_NAMES)
+_TETHER_ORDER = [0, 1, 2]
+_JOINT_LIST = list(JOINT_NAMES)
+
+
+class StateMessageError(ValueError):
+    """A JointState on formation/state was rejected; the message says why."""
+
+
+def check_joint_values(position: np.ndarray, velocity: np.ndarray) -> None:
+    """Check the five SI joint positions and velocities (order JOINT_NAMES) of a state.
+
+    Raises
+    ------
+    StateMessageError
+        For NaN/Inf or non-positive lengths.
+    """
+    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
+        raise StateMessageError('NaN or Inf in positions or velocities')
+    if not (position[2:5] > 0.0).all():
+        raise StateMessageError(f'non-positive tether length in {position[2:].tolist()}')
+
+
+def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """SI joint positions and velocities (order JOINT_NAMES) of a formation/state message.
+
+    Raises
+    ------
+    StateMessageError
+        For missing or unknown names, mismatched sizes, NaN/Inf or non-positive lengths.
+    """
+    names = list(msg.name)
+    if names == _JOINT_LIST and len(msg.position) == 5 and len(msg.velocity) == 5:
+        # Fast path for the simulator's own layout; same checks as below.
+        pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(
+            msg.position, array.array) else np.asarray(msg.position, dtype=float)
+        vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(
+            msg.velocity, array.array) else np.asarray(msg.velocity, dtype=float)
+        check_joint_values(pos, vel)
+        return pos.copy(), vel.copy()
+    try:  # tether_3 is optional: an open formation has none
+        order = joint_order(names, JOINT_NAMES, JOINT_NAMES[:4], what='state')
+    except JointNameError as exc:
+        raise StateMessageError(str(exc)) from None
+    if len(msg.position) != len(names) or len(msg.velocity) != len(names):
+        raise StateMessageError(
+            f'{len(names)} names but {len(msg.position)} positions and '
+            f'{len(msg.velocity)} velocities')
+    pos = np.full(5, np.nan)
+    vel = np.full(5, np.nan)
+    used = [j for j, i in enumerate(order) if i is not None]
+    for j in used:
+        pos[j] = msg.position[order[j]]
+        vel[j] = msg.velocity[order[j]]
+    if not np.all(np.isfinite(pos[used])) or not np.all(np.isfinite(vel[used])):
+        raise StateMessageError('NaN or Inf in positions or velocities')
+    if np.any(pos[2:4] <= 0.0) or (np.isfinite(pos[4]) and pos[4] <= 0.0):
+        raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
+    return pos, vel
+
+
+def float_array(values: np.ndarray) -> array.array:
+    """Return a float64 message field: an array.array skips rclpy's per-element checks."""
+    out = array.array('d')
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
+def measured_state(msg: JointState,
+                   scaling: Scaling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the model state and the SI joint arrays of a formation/state message.
+
+    Raises
+    ------
+    StateMessageError
+        As :func:`parse_state_message`.
+    """
+    position, velocity = parse_state_message(msg)
+    return state_from_joint_arrays(position, velocity, scaling), position, velocity
+
+
+def reference_start(msg: JointTrajectory,
+                    scaling: Scaling) -> tuple[np.ndarray, float, float]:
+    """Start state, duration (s) and start stamp (s, 0: now) of a formation/reference plan.
+
+    Raises
+    ------
+    StateMessageError
+        For an empty plan, times that do not increase, or a first point that is not a
+        valid formation state (the reasons of :func:`parse_state_message`).
+    """
+    if not msg.points:
+        raise StateMessageError('reference has no points')
+    times = np.array([seconds(p.time_from_start) for p in msg.points])
+    if times[0] != 0.0 or np.any(np.diff(times) <= 0.0):
+        raise StateMessageError(
+            'reference time_from_start must start at 0 and increase strictly')
+    first = msg.points[0]
+    state = JointState(name=list(msg.joint_names), position=list(first.positions),
+                       velocity=list(first.velocities))
+    x, _, _ = measured_state(state, scaling)
+    return x, float(times[-1]), seconds(msg.header.stamp)
+
+
+def tension_names_order(names: Sequence[str]) -> list[int]:
+    """Return indices into TETHER_NAMES of a tension message's names (validated).
+
+    Raises
+    ------
+    JointNameError
+        (a ValueError) unless the names are the three tethers, each once.
+    """
+    names = list(names)
+    if names == _TETHER_LIST:
+        return _TETHER_ORDER
+    order = joint_order(names, TETHER_NAMES, what='command')
+    tethers = [0, 0, 0]  # the inverse permutation: the tether of each of the values
+    for tether, position in enumerate(order):
+        tethers[position] = tether
+    return tethers
+
+
+# How long a rejected input keeps an otherwise healthy node at WARN, s (wall).
+RECENT_ERROR_S = 5.0
+# Shortest wall time between two log lines of one kind of error, s: a flood of bad input
+# logs a line a second with its count; /diagnostics keeps the exact counts.
+ERROR_LOG_PERIOD_S = 1.0
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f'{value:.9g}' if math.isfinite(value) else str(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return '[' + ', '.join(_format(float(v)) for v in value) + ']'
+    return str(value)
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus per node on /diagnostics.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The reporting node (its fully qualified name names the status).
+    """
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.level = 'OK'
+        self.message = 'starting'
+        self.values: dict[str, Any] = {}
+        self.last_error = ''
+        self.error_count = 0
+        self._last_error_wall = -math.inf
+        self._throttle = LogThrottle(ERROR_LOG_PERIOD_S)
+
+    def update_status(self, level: str, message: str, **values: Any) -> None:
+        """Set the summary (level one of OK, WARN, ERROR, STALE) and update values."""
+        self.level, self.message = level, message
+        self.values.update(values)
+
+    def error(self, reason: str, kind: str | None = None) -> None:
+        """Record an error, shown as last_error until the next one, and log it.
+
+        Errors of one ``kind`` (default: the reason itself) are logged at most once per
+        ERROR_LOG_PERIOD_S, the line saying how many it stands for; ``error_count`` and
+        ``last_error`` take every error.
+        """
+        now = time.monotonic()
+        self.last_error = reason
+        self.error_count += 1
+        self._last_error_wall = now
+        line = self._throttle.offer(reason if kind is None else kind, reason, now)
+        if line is not None:
+            self._node.get_logger().error(line)
+
+    def publish(self, stamp_msg: Time | None = None) -> None:
+        """Publish the current status now.
+
+        An OK status is raised to WARN while an error is recent (RECENT_ERROR_S), so that
+        a rejected input is visible on /diagnostics and not only in the log. Errors
+        held back by the log limit are logged now if their period is over.
+        """
+        for line in self._throttle.flush(time.monotonic()):
+            self._node.get_logger().error(line)
+        level, message = self.level, self.message
+        if level == 'OK' and time.monotonic() - self._last_error_wall < RECENT_ERROR_S:
+            level, message = 'WARN', f'{message}; {self.last_error}'
+        status = DiagnosticStatus(
+            level=LEVELS[level], name=self._node.get_fully_qualified_name(),
+            message=message, hardware_id='tether_formation')
+        values = dict(self.values)
+        values['last_error'] = self.last_error
+        values['error_count'] = self.error_count
+        status.values = [KeyValue(key=k, value=_format(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        if stamp_msg is not None:
+            array.header.stamp = stamp_msg
+        self.publisher.publish(array)

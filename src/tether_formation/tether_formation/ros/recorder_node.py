@@ -1,0 +1,404 @@
+"""``recorder``: records a run into a rosbag2 bag and writes its summary when it stops.
+
+Records the formation topics, /clock and /diagnostics into ``<output_dir>/bag`` (MCAP
+storage, the bytes as DDS delivered them). When the simulator publishes
+formation/true_state (its truth model is on), the summary's final state, length errors and
+ranges are those of the true state, the measured ones go under ``measured``, and
+``errors_from`` names the source. It also matches each formation/tension_cmd
+with the state it answers and, on shutdown (Ctrl-C, SIGTERM or the end of the
+simulator's run), closes the bag and writes ``<output_dir>/summary.json``.
+
+The end of the run comes on formation/run_status (typed and latched, not parsed out of
+/diagnostics): the recorder then waits, for at most FINAL_STATE_WAIT_S, for the final
+state it names and for one more report of every node that reported lately, so that
+node_reports in the summary holds each node's counts at the end.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from .common import (
+    check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
+    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
+    REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC, StateMessageError,
+    STREAM_QOS, tension_names_order, TENSION_TOPIC, TRUE_STATE_TOPIC,
+)
+from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
+from .node_main import exit_process, ManagedNode, run
+from .params import ConfigurationError, ParameterSet, ParamSpec
+from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from ..records.bag_file import BagTopic, BagWriter
+from ..records.json_file import write_json
+from ..records.run_record import RunRecord
+from ..world.run_protocol import EndReason, RunState, RunStatus
+
+# Deep queue: the recorder must not drop states when it falls briefly behind.
+RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                        reliability=ReliabilityPolicy.RELIABLE)
+# Longest wall wait after the end for the final state and the nodes' last reports, s.
+FINAL_STATE_WAIT_S = 3.0
+# A node that reported within this wall time before the end is waited for, s.
+REPORTING_NODE_S = 5.0
+
+RECORDER_SPECS = FORMATION_SPECS + (
+    ParamSpec('output_dir', 'results/run', 'Directory of summary.json', read_only=True),
+    ParamSpec('simulator_name', '/simulator',
+              'Fully qualified name of the simulator whose /diagnostics give the halt '
+              'reason in summary.json (the end itself comes on formation/run_status)',
+              read_only=True),
+    ParamSpec('stop_with_simulator', True,
+              'Exit once formation/run_status says the run finished or halted (after the '
+              'final state and the last reports, at most 3 s later)'),
+    ParamSpec('start_after_command_publishers', 1,
+              'Subscribe to formation/state (and so count as a listener for a simulator that '
+              'waits for its listeners) only once formation/tension_cmd has this many '
+              'publishers, so that the commands of the first steps are recorded too; 0: at '
+              'once', '', read_only=True, low=0, high=100),
+    ParamSpec('bag.enabled', True, 'Record the run into a rosbag2 bag (MCAP storage)',
+              read_only=True),
+    ParamSpec('bag.path', '',
+              'Bag directory, which must not exist yet (empty: <output_dir>/bag)',
+              read_only=True),
+)
+
+_OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# topic, message class, subscription QoS, offered QoS stored in the bag
+_RECORDED = (
+    (STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (TRUE_STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (TENSION_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
+    (LENGTHS_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
+    (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
+    (PLAN_INFO_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
+    (RUN_STATUS_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
+    (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
+    (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
+    (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),
+)
+
+# What the summary takes from the true state when the simulator publishes it.
+_TRUTH_KEYS = ('final_state', 'max_length_error', 'lengths', 'spin_rates', 'tensions')
+
+
+def _level(level) -> int:
+    # diagnostic_msgs levels are a byte, which rclpy gives as bytes.
+    return level[0] if isinstance(level, bytes) else int(level)
+
+
+_LEVEL_NAMES = {_level(value): name for name, value in LEVELS.items()}
+
+
+def _msgtype(cls) -> str:
+    module = cls.__module__.split('.')  # e.g. sensor_msgs.msg._joint_state
+    return f'{module[0]}/msg/{cls.__name__}'
+
+
+def _bag_topic(name: str, cls, offered: QoSProfile) -> BagTopic:
+    return BagTopic(name, _msgtype(cls),
+                    reliable=offered.reliability == ReliabilityPolicy.RELIABLE,
+                    transient_local=offered.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                    depth=offered.depth)
+
+
+class RecorderNode(ManagedNode):
+    """Collects a run into a :class:`RunRecord` and writes its summary."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('recorder', **kwargs)
+        self.params = ParameterSet(self, RECORDER_SPECS)
+        p = self.params.values()
+        self.scaling = scaling_from(p)
+        self.record = RunRecord()
+        self.truth = RunRecord()  # formation/true_state, when the simulator sends it
+        self.run_state = 'unknown'
+        self.end_reason = EndReason.NONE
+        self.steps: int | None = None
+        self.halt_reason = ''
+        self.sim_values: dict[str, str] = {}
+        self.final_stamp_ns: int | None = None
+        self.stop_deadline: float | None = None
+        # After the end: the nodes whose next report is still awaited.
+        self.awaited_reports: set[str] = set()
+        self.report_wall: dict[str, float] = {}
+        self.written = False
+        self.bag: BagWriter | None = None
+        self.bag_error = ''
+        self.reports: dict[str, dict[str, str]] = {}
+        if p['bag.enabled']:
+            self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
+        # States and commands of the simulator's and the controller's layout are read from
+        # their bytes in place (see JointStateWire); anything else is deserialised.
+        self.state_wire = JointStateWire(JOINT_NAMES)
+        self.command_wire = JointStateWire(TETHER_NAMES)
+        handlers = {TENSION_TOPIC: self._on_command_data,
+                    TRUE_STATE_TOPIC: self._on_true_state_data,
+                    DIAGNOSTICS_TOPIC: self._typed(DiagnosticArray, self._on_diagnostics),
+                    RUN_STATUS_TOPIC: self._typed(Float64MultiArray, self._on_run_status)}
+        # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
+        # summary needs is deserialised. formation/state may have to wait (see below).
+        self._state_subscribed = False
+        for topic, cls, qos, _ in _RECORDED:
+            if topic != STATE_TOPIC:
+                self._subscribe(topic, cls, qos, handlers.get(topic))
+        self.diagnostics = Diagnostics(self)
+        self.params.report = self.diagnostics.error
+        self.diagnostics.update_status('OK', 'recording')
+        self._subscribe_to_states_when_ready()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self.create_timer(0.05, self._check_stop, clock=steady)
+
+    def _subscribe(self, topic: str, cls, qos: QoSProfile, handler) -> None:
+        name = self.resolve_topic_name(topic)
+        self.create_subscription(cls, topic, self._recorder(name, cls, handler), qos, raw=True)
+
+    def _subscribe_to_states_when_ready(self) -> None:
+        # A lockstep simulator starts once its listeners subscribe to formation/state: by
+        # then the controller's command publisher must reach this recorder too, or the
+        # first commands go unrecorded (seen as 155 lost steps on a loaded machine).
+        if self._state_subscribed:
+            return
+        wanted = self.params.value('start_after_command_publishers')
+        if self.count_publishers(self.resolve_topic_name(TENSION_TOPIC)) < wanted:
+            self.diagnostics.update_status(
+                'OK', f'waiting for {wanted} formation/tension_cmd publishers before '
+                'subscribing to formation/state')
+            return
+        self._subscribe(STATE_TOPIC, JointState, RECORD_QOS, self._on_state_data)
+        self._state_subscribed = True
+        self.diagnostics.update_status('OK', 'recording')
+
+    def _open_bag(self, path: str) -> BagWriter:
+        topics = [_bag_topic(self.resolve_topic_name(topic), cls, offered)
+                  for topic, cls, _, offered in _RECORDED]
+        try:
+            return BagWriter(path, topics)
+        except (FileExistsError, OSError) as exc:
+            raise ConfigurationError(f'bag.path: cannot record: {exc}') from exc
+
+    def _typed(self, cls, handler):
+        """Return a handler of CDR bytes that deserialises them for ``handler``."""
+        def on_data(data: bytes) -> None:
+            try:
+                msg = deserialize_message(data, cls)
+            except RuntimeError as exc:  # bytes of no such message (rclpy's RMWError)
+                self.diagnostics.error(f'ignored a {cls.__name__} that cannot be read: '
+                                       f'{str(exc).splitlines()[0]}', kind='unreadable')
+                return
+            handler(msg)
+        return on_data
+
+    def _recorder(self, name: str, cls, handler):
+        def on_message(data: bytes) -> None:
+            if self.bag is not None and not self.bag.closed and not self.bag_error:
+                try:
+                    self.bag.write(name, time.time_ns(), data)
+                except (OSError, ValueError) as exc:
+                    # A full disk, say: keep the summary going, say what the bag lacks.
+                    self.bag_error = f'bag write failed on {name}, recording stopped: {exc}'
+                    self.diagnostics.error(self.bag_error)
+            if handler is not None:
+                handler(data)
+        return on_message
+
+    def _on_true_state_data(self, data: bytes) -> None:
+        self._on_state_data(data, self.truth)
+
+    def _on_state_data(self, data: bytes, record: RunRecord | None = None) -> None:
+        record = self.record if record is None else record
+        fields = self.state_wire.decode(data)
+        if fields is None:
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError as exc:
+                self.diagnostics.error(f'ignored state: {exc}', kind='state')
+                return
+            self._on_state(msg, record)
+            return
+        sec, nanosec, position, velocity, effort = fields
+        try:
+            check_joint_values(position, velocity)
+        except StateMessageError as exc:
+            self.diagnostics.error(f'ignored state: {exc}', kind='state')
+            return
+        s = self.scaling
+        record.add_state(
+            sec * 1_000_000_000 + nanosec, state_from_joint_arrays(position, velocity, s),
+            s.to_lambda(position[2:5]), s.to_lambda_rate(velocity[2:5]),
+            s.to_u(effort[2:5]), time.monotonic())
+
+    def _on_state(self, msg: JointStateLike, record: RunRecord | None = None) -> None:
+        record = self.record if record is None else record
+        try:
+            x, position, velocity = measured_state(msg, self.scaling)
+        except StateMessageError as exc:
+            self.diagnostics.error(f'ignored state: {exc}', kind='state')
+            return
+        tensions = np.zeros(3)
+        if len(msg.effort) == len(msg.name):
+            effort = dict(zip(msg.name, msg.effort))
+            tensions = self.scaling.to_u(np.array([effort.get(n, 0.0) for n in TETHER_NAMES]))
+        record.add_state(
+            stamp_ns(msg.header.stamp), x, self.scaling.to_lambda(position[2:5]),
+            self.scaling.to_lambda_rate(velocity[2:5]), tensions, time.monotonic())
+
+    def _on_command_data(self, data: bytes) -> None:
+        fields = self.command_wire.decode(data)
+        if fields is None:
+            try:
+                msg = joint_state_from_cdr(data)
+            except CdrError:
+                return  # the simulator reports bad commands; the summary skips them
+            self._on_command(msg)
+            return
+        sec, nanosec, position, _, _ = fields
+        lam_c = self.scaling.to_lambda(position)
+        self.record.add_command(sec * 1_000_000_000 + nanosec, lam_c)
+        self.truth.add_command(sec * 1_000_000_000 + nanosec, lam_c)
+
+    def _on_command(self, msg: JointStateLike) -> None:
+        try:
+            order = tension_names_order(msg.name)
+        except ValueError:
+            return
+        if len(msg.position) != 3:
+            return
+        lam_c = np.empty(3)
+        lam_c[order] = self.scaling.to_lambda(np.asarray(msg.position, dtype=float))
+        self.record.add_command(stamp_ns(msg.header.stamp), lam_c)
+        self.truth.add_command(stamp_ns(msg.header.stamp), lam_c)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        name = self.params.value('simulator_name')
+        now = time.monotonic()
+        for status in msg.status:
+            self.reports[status.name] = {
+                'level': _LEVEL_NAMES.get(_level(status.level), str(status.level)),
+                'message': status.message, **{kv.key: kv.value for kv in status.values}}
+            self.report_wall[status.name] = now
+            if status.name != name:
+                self.awaited_reports.discard(status.name)
+                continue
+            # For people: the reason in words (the end itself is on run_status).
+            self.sim_values = {kv.key: kv.value for kv in status.values}
+            self.halt_reason = self.sim_values.get('halt_reason', self.halt_reason)
+            if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
+                self.awaited_reports.discard(status.name)
+
+    def _on_run_status(self, msg: Float64MultiArray) -> None:
+        try:
+            status = RunStatus.from_labelled_values([d.label for d in msg.layout.dim],
+                                                    list(msg.data))
+        except ValueError as exc:
+            self.diagnostics.error(f'rejected run_status: {exc}', kind='run_status')
+            return
+        self.run_state, self.end_reason, self.steps = \
+            status.state.value, status.end_reason, status.steps
+        if (status.state.ended and self.stop_deadline is None
+                and self.params.value('stop_with_simulator')):
+            self.final_stamp_ns = status.stamp_ns
+            self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
+            self._await_last_reports()
+
+    def _await_last_reports(self) -> None:
+        # Counters change until the end (a replan timeout in the last second, say) but
+        # /diagnostics comes once a period: wait for one report after the end from each
+        # node that reports, and the simulator's final one.
+        now = time.monotonic()
+        me = self.get_fully_qualified_name()
+        self.awaited_reports = {n for n, wall in self.report_wall.items()
+                                if n != me and now - wall < REPORTING_NODE_S}
+        if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
+            self.awaited_reports.discard(self.params.value('simulator_name'))
+
+    def _check_stop(self) -> None:
+        self._subscribe_to_states_when_ready()
+        # Stop once the simulator's final state and the last reports are in, or after a
+        # bounded wait for them.
+        if self.stop_deadline is None:
+            return
+        have_final = all(r.last_stamp is not None and r.last_stamp >= self.final_stamp_ns
+                         for r in (self.record, self.truth) if r is self.record or r.states)
+        if (have_final and not self.awaited_reports) or time.monotonic() > self.stop_deadline:
+            if not have_final:
+                self.diagnostics.error("the simulator's final state never arrived")
+            elif self.awaited_reports:
+                self.get_logger().warning(
+                    'no report after the end from ' + ', '.join(sorted(self.awaited_reports))
+                    + ': their node_reports in summary.json may miss the last counts')
+            self.request_exit(0)
+
+    def _publish_diagnostics(self) -> None:
+        if self.bag_error:
+            self.diagnostics.update_status('ERROR', self.bag_error)
+        self.diagnostics.values.update({'states': self.record.states,
+                                        'commands': self.record.commands})
+        self.diagnostics.publish()
+
+    def write_summary(self) -> str:
+        """Write summary.json now; returns its path."""
+        out_dir = self.params.value('output_dir')
+        os.makedirs(out_dir, exist_ok=True)
+        summary = self.record.summary()
+        summary['states_recorded'] = summary.pop('states')
+        if self.truth.states:
+            # The errors of the run are those of the truth; the noisy state is kept aside.
+            truth = self.truth.summary()
+            summary['measured'] = {k: summary[k] for k in _TRUTH_KEYS if k in summary}
+            summary.update({k: truth[k] for k in _TRUTH_KEYS if k in truth})
+            summary['true_states_recorded'] = truth['states']
+            summary['errors_from'] = TRUE_STATE_TOPIC
+        else:
+            summary['errors_from'] = STATE_TOPIC
+        if self.steps is not None and self.end_reason != EndReason.NONE:
+            summary['steps'] = self.steps  # exact, from the run's end on run_status
+        elif 'steps' in self.sim_values:  # an interrupted run: the latest report's count
+            summary['steps'] = int(self.sim_values['steps'])
+        summary['run_state'] = self.run_state
+        summary['end_reason'] = self.end_reason.value
+        summary['halt_reason'] = self.halt_reason
+        if self.bag is not None:
+            summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',
+                              'messages': dict(self.bag.counts), 'error': self.bag_error}
+        # The last word of every node, counters of rejected, lost and resent messages too.
+        summary['node_reports'] = dict(sorted(self.reports.items()))
+        summary['units'] = {
+            'lengths': 'L', 'length_rates': 'w L', 'spin_rates': 'rev/orbit (w)',
+            'tensions': 'm w^2 L', 'reference_length_m': self.scaling.reference_length_m,
+            'orbit_rate_rad_s': self.scaling.rate, 'tension_unit_n': self.scaling.tension_unit_n,
+            'tethers': list(TETHER_NAMES)}
+        path = write_json(os.path.join(out_dir, 'summary.json'), summary)
+        self.written = True
+        return path
+
+    def on_shutdown(self) -> None:
+        """Close the bag and write the summary whatever ended the run."""
+        if self.bag is not None:
+            self.bag.close()
+        if not self.written:
+            path = self.write_summary()
+            print(f'[recorder] wrote {path} ({self.record.states} states)', flush=True)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run tether_formation recorder``."""
+    exit_process(run(RecorderNode, args))
+
+
+if __name__ == '__main__':
+    main()

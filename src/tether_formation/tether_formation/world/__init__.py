@@ -1,0 +1,1 @@
+"""The simulated world: truth model, tension lag, link faults and the simulator run protocol."""
