@@ -26,7 +26,7 @@ def _security_hint() -> str:
             'security plugins and a keystore with an enclave for this node '
             f'(ROS_SECURITY_KEYSTORE={os.environ.get("ROS_SECURITY_KEYSTORE", "unset")}). '
             'The Fast DDS of the PyPI wheels has no security plugins; unset '
-            'ROS_SECURITY_ENABLE or use a ROS 2 install whose DDS has them (README, '
+            'ROS_SECURITY_ENABLE or use a ROS 2 install whose DDS has them (doc/world.md, '
             'Security).')
 
 
