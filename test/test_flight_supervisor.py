@@ -435,3 +435,18 @@ def test_flight_without_the_recorder_needs_no_summary(stand_ins, tmp_path):
     timeline = list(record['timeline_s'])
     assert timeline.index('nodes_started') < timeline.index('simulator_exited') \
         < timeline.index('nodes_stopped')
+
+
+def test_the_run_line_gives_the_final_state_not_the_commanded_length_gap():
+    from tether_formation.flight.supervisor import summary_lines
+    summary = {'run_state': 'finished', 'steps': 10, 'sim_time_s': 10.0, 'wall_time_s': 1.0,
+               'final_state': {'lengths': [1.0, 0.5, 1.25], 'spin_rates': [2.0, 2.5],
+                               'theta_rel_deg': -120.0},
+               'max_length_error': [0.06, 0.01, 0.02]}
+    lines = summary_lines(summary)
+    assert lines[0] == '[run] finished: 10 steps, 10.0 s simulated in 1.0 s wall'
+    assert lines[1] == ('[run] final lengths [1.0, 0.5, 1.25] L, spin rates [2.0, 2.5] '
+                        'rev/orbit, relative angle -120.0000 deg')
+    assert not any('0.06' in line or 'error' in line for line in lines)
+    halted = summary_lines({**summary, 'halt_reason': 'tether 1 shorter than 0.01 L'})
+    assert halted[-1] == '[run] halted: tether 1 shorter than 0.01 L'

@@ -70,10 +70,13 @@ def summary_lines(summary: dict) -> list[str]:
              f"{summary.get('wall_time_s', 0.0):.1f} s wall"]
     final = summary.get('final_state') or {}
     if final:
+        # Not the gap between measured and commanded lengths (summary.json's
+        # max_length_error): Eq. 22's commanded lengths encode the tensions, so that gap is
+        # large by design. A maneuver's deviation from its plan follows in the report line.
         lines.append(
             f"[run] final lengths {[round(v, 6) for v in final['lengths']]} L, spin rates "
-            f"{[round(v, 6) for v in final['spin_rates']]} rev/orbit; max length error "
-            f"{max(summary['max_length_error']):.3e} L")
+            f"{[round(v, 6) for v in final['spin_rates']]} rev/orbit, relative angle "
+            f"{final['theta_rel_deg']:.4f} deg")
     if summary.get('halt_reason'):
         lines.append(f"[run] halted: {summary['halt_reason']}")
     return lines
