@@ -8,6 +8,9 @@ the next run. The planner turns the error into a failed plan.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 
@@ -98,3 +101,32 @@ def test_the_planner_reports_a_dead_search_worker_as_a_failed_plan(monkeypatch):
         planner.close()
     assert result.status == 'failed' and not result.ok
     assert 'search' in result.message and 'died' in result.message
+
+
+def test_a_closed_pool_leaves_no_semaphores_to_an_executable_that_ends_with_os_exit(tmp_path):
+    # The nodes end with os._exit (no interpreter teardown); the resource tracker, which
+    # outlives the process and writes to its stderr, must find nothing left to clean up.
+    script = tmp_path / 'pool_then_exit.py'
+    script.write_text(textwrap.dedent("""
+        import os
+        import time
+
+        from tether_formation.planning.worker_pool import WorkerPool
+
+
+        def slow_square(x):
+            time.sleep(0.2)
+            return x * x
+
+
+        if __name__ == '__main__':
+            pool = WorkerPool(2, 'forkserver')
+            assert pool.run(slow_square, [1, 2, 3, 4], 60.0) == [1, 4, 9, 16]
+            pool.close()
+            os._exit(0)
+    """))
+    for _ in range(2):
+        run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                             timeout=120)
+        assert run.returncode == 0, run.stderr
+        assert 'leaked' not in run.stderr, run.stderr

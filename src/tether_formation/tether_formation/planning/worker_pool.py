@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor, TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
+import gc
 import multiprocessing
 import os
 import time
@@ -96,9 +97,18 @@ class WorkerPool:
         # stuck solve does not outlive the pool. (_processes is the executor's own map of
         # its children; absent, shutdown alone still frees the pool.)
         children = list((getattr(executor, '_processes', None) or {}).values())
+        manager = getattr(executor, '_executor_manager_thread', None)
         executor.shutdown(wait=False, cancel_futures=True)
         for child in children:
             if child.is_alive():
                 child.terminate()
         for child in children:
             child.join(timeout=5.0)
+        # The executor's queues hold semaphores that the resource tracker unregisters only
+        # when they are collected. Once the manager thread has closed them, drop the last
+        # references now: an executable that ends with os._exit right after (the nodes do)
+        # would otherwise leave the tracker to warn of leaked semaphores at shutdown.
+        if manager is not None:
+            manager.join(timeout=5.0)
+        del executor, manager, children
+        gc.collect()
