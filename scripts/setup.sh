@@ -65,8 +65,8 @@ else
     say "dependencies up to date"
 fi
 
-# Stage 2: the colcon build.
-src_hash=$( (find src colcon.meta -type f -not -name '*.pyc' -not -path '*/__pycache__/*' \
+# Stage 2: the colcon build (-L: src/tether_formation/config links to config/).
+src_hash=$( (find -L src colcon.meta -type f -not -name '*.pyc' -not -path '*/__pycache__/*' \
     -print0 | sort -z | xargs -0 sha256sum; cat "$stamp") | sha256sum | cut -c1-16)
 build_stamp="$TF_ROOT/install/.tf_source"
 if [ "$force" = 1 ] || [ ! -f "$build_stamp" ] || [ "$(cat "$build_stamp")" != "$src_hash" ]; then

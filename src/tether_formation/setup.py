@@ -1,6 +1,24 @@
+import glob
+import os
+
 from setuptools import find_packages, setup
 
 package_name = 'tether_formation'
+
+
+def config_files():
+    """Return the data_files entries installing config/ to share/<package>/config.
+
+    config here is a link to the repository's top-level config/ folder.
+    """
+    entries = []
+    for directory in sorted({os.path.dirname(p) for p in glob.glob('config/**/*.*',
+                                                                   recursive=True)}):
+        files = sorted(p for p in glob.glob(os.path.join(directory, '*.*'))
+                       if os.path.isfile(p))
+        entries.append((os.path.join('share', package_name, directory), files))
+    return entries
+
 
 setup(
     name=package_name,
@@ -9,6 +27,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        *config_files(),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
