@@ -24,6 +24,7 @@ from typing import Any, Callable
 import rclpy
 from rclpy.serialization import deserialize_message, serialize_message
 
+from tether_formation.interface.param_files import params_file_args
 from tether_formation.interface.topics import STATE_TOPIC, TENSION_TOPIC
 from tether_formation.ros.simulator_node import SimulatorNode
 from tether_formation.ros.tension_controller_node import TensionControllerNode
@@ -82,7 +83,7 @@ def _subscription(node, topic: str):
 
 def profile(config: str, steps: int, warmup: int = 300) -> dict[str, Any]:
     """Fly ``warmup + steps`` lockstep steps in-process; return the stage times per step."""
-    args = ['--ros-args', '--params-file', config]
+    args = ['--ros-args', *params_file_args(config)]
     sim = SimulatorNode(cli_args=args + ['-p', 'start_after_subscribers:=0',
                                          '-p', 'shutdown_at_end:=false'])
     ctl = TensionControllerNode(cli_args=args)

@@ -2,25 +2,7 @@
 # with Lambda_3 = 1.5 (doc/model.md, maneuver 2).
 # Units: SI where the name says so; otherwise nondimensional (lengths in L, tensions in
 # m w^2 L, time tau = w t, spin rates in rev/orbit).
-/**:
-  ros__parameters:
-    masses_kg: [100.0, 100.0, 100.0]
-    altitude_km: 500.0
-    reference_length_m: 10000.0
-    closed_formation: true
-    # Simulated time at which the run and its plan start (simulator and planner). Not
-    # zero: a plan stamped zero starts at whatever state its controller sees next, so a
-    # controller restarted mid-maneuver could not resume it at the right point.
-    start_time_s: 1.0
-    # The law plans are made, validated and flown with: Eq. 22 (the paper's gains) and
-    # the libration feedback (lqr; none: Eq. 22 alone). The lqr.* weights keep their
-    # defaults (README, parameters).
-    k1: 100.0
-    k2: 10.0
-    libration_feedback: lqr
-    # Simulated time between states: the simulator steps with it, the planner samples
-    # and validates its plans with it.
-    control_period_s: 1.0
+# The formation and the law are those of formation.yaml, the first --params-file.
 
 planner:
   ros__parameters:

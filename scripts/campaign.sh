@@ -5,7 +5,8 @@
 #                       [--scheduler ADDRESS] [--workers W] [--dds K] [--name NAME]
 #                       [--out DIR] [name:=value ...]
 #
-# CONFIG       a maneuver file (config/deploy.yaml, ...); its plan is made once and shared
+# CONFIG       a maneuver file (config/deploy.yaml, ...), read after the formation.yaml
+#              beside it (config/formation.yaml); its plan is made once and shared
 # --samples    dispersed samples per mode (each mode flies the same N worlds)
 # --seed       campaign seed (default 1): the same seed gives the same rows on any number
 #              of workers

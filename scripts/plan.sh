@@ -2,8 +2,9 @@
 # Plan a maneuver offline (no DDS): search, refine, validate, write plan.json and figures.
 #   scripts/plan.sh CONFIG [--out DIR] [name:=value ...]
 # CONFIG is a maneuver parameter file (config/spin_up.yaml, ...); the planner section and
-# the shared /** section are read. Output: DIR/plan.json, DIR/plan_histories.png,
-# DIR/plan_shapes.png (default DIR: results/plan/<config name>).
+# the shared /** section are read, after those of the formation.yaml beside CONFIG
+# (config/formation.yaml), as the nodes get them. Output: DIR/plan.json,
+# DIR/plan_histories.png, DIR/plan_shapes.png (default DIR: results/plan/<config name>).
 # Exit status: 0 validated plan, 1 no validated plan, 2 bad arguments or configuration.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh

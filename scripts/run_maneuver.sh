@@ -7,7 +7,10 @@
 #
 # CONFIG   a ROS 2 parameter file (config/*.yaml). A maneuver file (one with a planner
 #          section) also starts the planner: the validated plan is flown, then the final
-#          lengths are held for the simulator's settle_orbits.
+#          lengths are held for the simulator's settle_orbits. The formation.yaml beside
+#          CONFIG (config/formation.yaml: masses, orbit, L, the law) is added before it:
+#          each node gets --params-file formation.yaml --params-file CONFIG, and
+#          CONFIG's entries win.
 # --out    output directory (default results/<config name>): summary.json, bag/ (rosbag2,
 #          MCAP), logs/, and for maneuvers plan.json, report.md and the flight figures
 # --start  plan (default): the simulator starts from the plan's first state;

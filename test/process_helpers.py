@@ -12,12 +12,13 @@ import os
 import signal
 import subprocess
 import time
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from tether_formation.interface.param_files import parameter_files
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -59,10 +60,22 @@ def in_process_ros(offset: int) -> Iterator[None]:
         rclpy.try_shutdown()
 
 
-def params_args(*files: str) -> list[str]:
-    """Return the ROS command line that loads these parameter files, in order."""
-    args = ['--ros-args']
+def params_files(files: Iterable[str]) -> list[str]:
+    """Return the parameter files a run with ``files`` gives its nodes, in order.
+
+    Each file comes after the shared formation.yaml beside it, as the scripts give them
+    (a file named twice is given once, where it first comes).
+    """
+    out: list[str] = []
     for f in files:
+        out += [p for p in parameter_files(f) if p not in out]
+    return out
+
+
+def params_args(*files: str) -> list[str]:
+    """Return the ROS command line that loads these parameter files (see params_files)."""
+    args = ['--ros-args']
+    for f in params_files(files):
         args += ['--params-file', f]
     return args
 
@@ -82,9 +95,7 @@ class NodeProcess:
         self.name = name
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-        args = [os.path.join(EXE_DIR, name), '--ros-args']
-        for p in params:
-            args += ['--params-file', p]
+        args = [os.path.join(EXE_DIR, name), *params_args(*params)]
         self.log_path = os.path.join(log_dir, f'{name}.log')
         self._log = open(self.log_path, 'w', encoding='utf-8')
         self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT, env=env)

@@ -319,7 +319,7 @@ def test_security_enabled_without_dds_support_is_refused_clearly(tmp_path):
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     exe = os.path.join(ROOT, 'install', 'tether_formation', 'lib', 'tether_formation',
                        'tension_controller')
-    run = subprocess.run([exe, '--ros-args', '--params-file', STATION_KEEPING], env=env,
+    run = subprocess.run([exe, *params_args(STATION_KEEPING)], env=env,
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2, run.stdout[-1500:] + run.stderr[-1500:]
     assert '[FATAL] cannot create the node' in run.stderr

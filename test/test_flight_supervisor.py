@@ -29,6 +29,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_DIR = os.path.join(ROOT, 'config')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+FORMATION = os.path.join(CONFIG_DIR, 'formation.yaml')
 
 
 def _options(config: str, out: str, *overrides: str, **kwargs) -> FlightOptions:
@@ -220,8 +221,7 @@ _STAND_IN = textwrap.dedent("""\
     import json, os, signal, sys, time
     import yaml
     name = os.path.basename(sys.argv[0])
-    overrides = sys.argv[sys.argv.index('--params-file', sys.argv.index('--params-file') + 1)
-                         + 1]
+    overrides = sys.argv[len(sys.argv) - sys.argv[::-1].index('--params-file')]
     out = os.path.dirname(overrides)
     case = os.environ['STAND_IN_CASE']
     node = name
@@ -392,21 +392,25 @@ def test_completed_flight_starts_nodes_as_ros2_run_does_and_sums_up(stand_ins, t
     assert sorted(started) == ['command_relay', 'recorder', 'simulator', 'state_relay',
                                'tension_controller']
     overrides = os.path.join(out, 'overrides.yaml')
+    formation = os.path.join(out, 'formation.yaml')
     parameters = os.path.join(out, 'parameters.yaml')
     for node, [start] in started.items():
-        assert start['argv'][:5] == ['--ros-args', '--params-file', parameters,
+        # The shared formation first, then CONFIG, then the overrides: later files win.
+        assert start['argv'][:7] == ['--ros-args', '--params-file', formation,
+                                     '--params-file', parameters,
                                      '--params-file', overrides], node
         assert start['argv'][-2:] == ['-r', '__ns:=/sat_a'], node
-    # rcl matches node sections by fully qualified name: in a namespace both files key
+    # rcl matches node sections by fully qualified name: in a namespace the files key
     # them so, and shared sections stay shared.
-    with open(parameters, encoding='utf-8') as f:
-        keyed = yaml.safe_load(f)
-    with open(STATION_KEEPING, encoding='utf-8') as f:
-        original = yaml.safe_load(f)
-    assert keyed == {(k if k == '/**' else f'/sat_a/{k}'): v for k, v in original.items()}
+    for copy, source in [(parameters, STATION_KEEPING), (formation, FORMATION)]:
+        with open(copy, encoding='utf-8') as f:
+            keyed = yaml.safe_load(f)
+        with open(source, encoding='utf-8') as f:
+            original = yaml.safe_load(f)
+        assert keyed == {(k if k == '/**' else f'/sat_a/{k}'): v for k, v in original.items()}
     with open(overrides, encoding='utf-8') as f:
         assert set(yaml.safe_load(f)) == {'/sat_a/recorder', '/sat_a/simulator'}
-    assert '-r' in started['tension_controller'][0]['argv'][5:7]
+    assert '-r' in started['tension_controller'][0]['argv'][7:9]
     assert 'formation/state:=relayed/formation/state' in started['tension_controller'][0][
         'argv']
     _assert_all_stopped(out)
@@ -423,7 +427,12 @@ def test_respawn_restarts_the_controller_and_the_flight_goes_on(stand_ins, tmp_p
 def test_flight_without_the_recorder_needs_no_summary(stand_ins, tmp_path):
     run, out = _fly(stand_ins, tmp_path, 'ends', STATION_KEEPING, '--no-record')
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    assert sorted(_started(out)) == ['simulator', 'tension_controller']
+    started = _started(out)
+    assert sorted(started) == ['simulator', 'tension_controller']
+    # Outside a namespace the nodes get the shipped files themselves.
+    assert started['simulator'][0]['argv'][:7] == [
+        '--ros-args', '--params-file', FORMATION, '--params-file', STATION_KEEPING,
+        '--params-file', os.path.join(out, 'overrides.yaml')]
     with open(os.path.join(out, 'overrides.yaml'), encoding='utf-8') as f:
         written = yaml.safe_load(f)
     # The controller is the only listener the simulator waits for.

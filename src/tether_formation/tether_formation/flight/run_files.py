@@ -18,7 +18,8 @@ import yaml
 
 from .options import FlightOptions, UsageError
 from ..interface.param_files import (
-    in_namespace_document, is_shared_section, read_sections, section_node, unknown_name_reason,
+    in_namespace_document, is_shared_section, merged_sections, parameter_files, read_sections,
+    section_node, unknown_name_reason,
 )
 from ..ros.node_schemas import declared_names
 
@@ -54,13 +55,15 @@ STOP_ORDER = ('simulator', 'tension_controller', 'planner', 'recorder', 'state_r
 def maneuver_of(config: str) -> str:
     """Return the maneuver a parameter file plans ('' when it has no planner section).
 
+    The shared formation.yaml beside it counts too (see ``parameter_files``).
+
     Raises
     ------
     UsageError
         If the file is not a readable ROS parameter file.
     """
     try:
-        sections = read_sections(config)
+        sections = merged_sections(parameter_files(config))
     except ValueError as exc:
         raise UsageError(f"CONFIG '{config}' is not a readable YAML parameter file: "
                          f'{exc}') from exc

@@ -26,6 +26,7 @@ from .run_files import (
     watch_sees_simulator, write_config_in_namespace, write_overrides,
 )
 from .run_watch import RunWatch
+from ..interface.param_files import parameter_files
 from ..records.json_file import write_json
 
 # Nodes whose output is copied to the terminal: their progress lines are what a user
@@ -101,10 +102,14 @@ class Flight:
         self.maneuver = maneuver_of(options.config)
         self.nodes = flight_nodes(self.maneuver, options.relay, options.record)
         self.overrides_path = os.path.join(options.out, 'overrides.yaml')
-        # The parameter file the nodes get: CONFIG itself, or in a namespace its copy with
-        # the node sections keyed for the namespace.
-        self.parameters_path = (os.path.join(options.out, 'parameters.yaml')
-                                if options.namespace else options.config)
+        # The parameter files the nodes get, before the overrides: the shared formation.yaml
+        # beside CONFIG, then CONFIG; in a namespace their copies with the node sections
+        # keyed for it (formation.yaml and parameters.yaml in the output directory).
+        self.config_files = parameter_files(options.config)
+        self.parameters_paths = [
+            os.path.join(options.out, 'parameters.yaml' if path == options.config
+                         else os.path.basename(path)) if options.namespace else path
+            for path in self.config_files]
         self.processes: dict[str, NodeProcess] = {}
         self.watch: RunWatch | None = None
         self._preload: threading.Thread | None = None
@@ -121,8 +126,9 @@ class Flight:
             For anything the run cannot start with.
         """
         options = self.options
-        for warning in check_config(options.config, self.nodes):
-            self._say(f'run_maneuver.sh: {warning}', self.stderr)
+        for path in self.config_files:
+            for warning in check_config(path, self.nodes):
+                self._say(f'run_maneuver.sh: {warning}', self.stderr)
         values = run_parameters(options, self.maneuver, self.nodes)
         check_netns(options.netns, self.nodes)
         if not watch_sees_simulator(options.netns):
@@ -138,14 +144,17 @@ class Flight:
             os.remove(self._path('plan_failure.json'))
         write_overrides(self.overrides_path, options.config, values, options.namespace)
         if options.namespace:
-            write_config_in_namespace(self.parameters_path, options.config, options.namespace)
+            for copy, path in zip(self.parameters_paths, self.config_files):
+                write_config_in_namespace(copy, path, options.namespace)
 
     def command(self, node: NodeLaunch) -> list[str]:
         """Return the command line of a node: what ``ros2 run`` would execute."""
         netns = self.options.netns.get(node.name)
         prefix = ['ip', 'netns', 'exec', netns] if netns else []
-        args = ['--ros-args', '--params-file', self.parameters_path,
-                '--params-file', self.overrides_path, *node.ros_arguments()]
+        args = ['--ros-args']
+        for path in [*self.parameters_paths, self.overrides_path]:
+            args += ['--params-file', path]
+        args += node.ros_arguments()
         if self.options.namespace:
             args += ['-r', f'__ns:={self.options.namespace}']
         return [*prefix, installed_executable(self.prefix, node.executable), *args]

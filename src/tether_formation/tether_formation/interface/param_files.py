@@ -5,11 +5,18 @@ silently ignores an entry that names no declared parameter, so a misspelt name w
 as if it had not been written. The nodes and the flight supervisor refuse such an entry
 when it is aimed at one node (its own section, a ``node:name:=value`` override); shared
 entries stay shared, since each node takes only the names it declares.
+
+The formation every node shares (masses, orbit, L, the law's gains, ...) is stated once,
+in the ``formation.yaml`` beside the maneuver files; each node gets it as a first
+``--params-file`` and the maneuver file as a second one, whose entries win
+(:func:`parameter_files`). Offline tools merge the two files the way rcl does
+(:func:`merged_sections`, :func:`node_values`).
 """
 
 from __future__ import annotations
 
 import difflib
+import os
 from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
@@ -79,6 +86,63 @@ def read_sections(path: str) -> dict[str, dict[str, Any]]:
             raise ValueError(f'{path}: section {key!r} has no ros__parameters mapping')
         sections[str(key)] = flatten(params)
     return sections
+
+
+SHARED_FILE = 'formation.yaml'
+
+
+def parameter_files(config: str) -> list[str]:
+    """Return the parameter files the nodes of a run with ``config`` get, in order.
+
+    That is the ``formation.yaml`` in the directory of ``config`` (when there is one and
+    it is not ``config`` itself), then ``config``: later files override earlier ones.
+    """
+    shared = os.path.join(os.path.dirname(config), SHARED_FILE)
+    if not os.path.isfile(shared) or (os.path.exists(config)
+                                      and os.path.samefile(shared, config)):
+        return [config]
+    return [shared, config]
+
+
+def params_file_args(config: str) -> list[str]:
+    """Return the ``--params-file`` arguments of :func:`parameter_files` of ``config``."""
+    args: list[str] = []
+    for path in parameter_files(config):
+        args += ['--params-file', path]
+    return args
+
+
+def merged_sections(paths: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Return ``section -> {dotted name: value}`` of parameter files given in this order.
+
+    As rcl merges ``--params-file`` arguments: a later file's entry replaces an earlier
+    file's entry of the same section and name, and sections keep the order in which they
+    first appear (the order rcl applies the sections that match a node in).
+
+    Raises
+    ------
+    ValueError
+        If a file cannot be read or is not a ROS parameter file.
+    """
+    merged: dict[str, dict[str, Any]] = {}
+    for path in paths:
+        for key, params in read_sections(path).items():
+            merged.setdefault(key, {}).update(params)
+    return merged
+
+
+def node_values(sections: Mapping[str, Mapping[str, Any]], node: str) -> dict[str, Any]:
+    """Return the entries a node named ``node`` (no namespace) takes from ``sections``.
+
+    The sections that apply to it (shared ones and its own) are applied in order, so a
+    node's own entry wins over a shared one stated before it. Names the node does not
+    declare are kept: the caller filters by its schema.
+    """
+    values: dict[str, Any] = {}
+    for key, params in sections.items():
+        if is_shared_section(key) or section_node(key) == node:
+            values.update(params)
+    return values
 
 
 def _ros_args(argv: Sequence[str]) -> list[tuple[str, str]]:

@@ -20,7 +20,8 @@ from .common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
 from .params import ConfigurationError, ParamSpec
 from ..control.plan_contract import PlanContract
 from ..interface.param_files import (
-    is_shared_section, read_sections, section_node, unknown_name_reason,
+    is_shared_section, merged_sections, parameter_files, read_sections, section_node,
+    unknown_name_reason,
 )
 from ..planning import maneuvers
 from ..planning.maneuvers import build_problem, MANEUVERS
@@ -215,7 +216,8 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
                         node: str = 'planner') -> dict[str, Any]:
     """Read, merge (``/**`` then the node's section, then overrides) and validate.
 
-    The file is parsed by rclpy, as the planner node would be given it. Entries of the
+    The file is read after the shared formation.yaml beside it (``parameter_files``) and
+    parsed by rclpy, as the planner node would be given them. Entries of the
     shared section that the planner does not declare are left to the other nodes.
 
     Parameters
@@ -233,24 +235,27 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
         For an unreadable file, a name of the node's section that the planner node does
         not declare, an override that names no planner parameter, or an invalid value.
     """
+    files = parameter_files(path)
     try:
-        sections = read_sections(path)
+        file_sections = {file: read_sections(file) for file in files}
     except ValueError as exc:
         raise ConfigurationError(str(exc)) from exc
     specs = {s.name: s for s in PLANNER_SPECS}
     node_names = {s.name for s in PLANNER_NODE_SPECS} | {'use_sim_time'}
     values = {s.name: s.default for s in PLANNER_SPECS}
-    for section in sections:
+    # Sections in the order rcl applies them, each merged over the files in their order.
+    for section, file in [(section, file) for section in merged_sections(files)
+                          for file in files if section in file_sections[file]]:
         shared = is_shared_section(section)
         if not shared and section_node(section) != node:
             continue
-        given = _section_values(path, section)
+        given = _section_values(file, section)
         unknown = set(given) - node_names
         if unknown and not shared:
             raise ConfigurationError(unknown_name_reason(
-                node, unknown, node_names, f'section {section!r} of {path}'))
+                node, unknown, node_names, f'section {section!r} of {file}'))
         for name in given.keys() & specs.keys():
-            values[name] = _coerce(specs[name], given[name], f'{path} [{section}] ')
+            values[name] = _coerce(specs[name], given[name], f'{file} [{section}] ')
     for rule in overrides:
         name, sep, text = rule.partition(':=')
         if not sep or name not in specs:
