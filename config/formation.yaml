@@ -17,7 +17,7 @@
     start_time_s: 1.0
     # The law plans are made, validated and flown with: Eq. 22 (the paper's gains) and
     # the libration feedback (lqr; none: Eq. 22 alone). The lqr.* weights keep their
-    # defaults (README, parameters).
+    # defaults (doc/parameters.md).
     k1: 100.0
     k2: 10.0
     libration_feedback: lqr

@@ -10,14 +10,14 @@
 #    between the two closed loops of each repetition;
 # 2b. where a step's time goes, measured in the unrecorded closed loops: the simulator and
 #    the controller mark each state's and command's arrival and departure
-#    (timeline_file; tools/step_timeline splits every step into the two deliveries, the
+#    (timeline_file; bench/step_timeline splits every step into the two deliveries, the
 #    two callbacks and the two publish calls), with the integrator and the law timed
-#    in-process (tools/step_profile) inside their callbacks.
+#    in-process (bench/step_profile) inside their callbacks.
 # 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
 # 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
 #    start-up and solver construction included) and warm (same planner again), over the
 #    wall time of a plain 12-start Opti search of the same problem in the same run
-#    (tools/opti_baseline; spin-up and deployment; aim <= 0.1), and the refinement solve
+#    (bench/opti_baseline; spin-up and deployment; aim <= 0.1), and the refinement solve
 #    time against n_intervals 100, 200, 400, 800 (aim: 400/100 <= 4).
 # 4. the demo (planned deployment flown over DDS): wall time, split by the supervisor's
 #    timeline (run.json) into start-up, planning (the planner's time to a validated
@@ -53,6 +53,8 @@ while [ $# -gt 0 ]; do
 done
 tf_ensure_setup
 tf_activate
+# The benchmarks live in the repository (bench/), not in the installed package.
+export PYTHONPATH="$TF_ROOT${PYTHONPATH:+:$PYTHONPATH}"
 out="$TF_ROOT/results/bench"
 mkdir -p "$out"
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(tf_random_domain)}
