@@ -19,11 +19,12 @@ import time
 from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.planning.planner import flight_law, Planner
 from tether_formation.planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
+from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
-from tether_formation.ros.common import scaling_from
-from tether_formation.ros.planner_config import load_planner_values, problem_and_settings
 
 MISMATCH = (105.0, 100.0, 95.0)
 
@@ -33,7 +34,7 @@ def bench_replanning(config: str, overrides: list[str], period_s: float,
     """Plan, fly with replanning in a mismatched world, and time every replan."""
     values = load_planner_values(config, overrides)
     problem, settings = problem_and_settings(values)
-    scaling = scaling_from(values)
+    scaling = Scaling.from_parameters(values)
     planner = Planner(settings)
     t0 = time.perf_counter()
     try:

@@ -22,8 +22,8 @@ import numpy as np
 
 from tether_formation.dynamics.model import FormationModel, STATE_SIZE
 from tether_formation.planning.guess import linear_guess
-from tether_formation.planning.planner import SearchSettings
 from tether_formation.planning.problem import ManeuverProblem
+from tether_formation.planning.settings import SearchSettings
 from tether_formation.planning.transcription import HermiteSimpson
 
 # The planner's default guess of a free final time, so that both start from one guess.

@@ -18,10 +18,10 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, ROOT, write_params
 import pytest
 from rclpy.parameter import Parameter
+from tether_formation.interface.param_schema import ConfigurationError
+from tether_formation.interface.schemas.executables import EXECUTABLE_SPECS
+from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.ros.fault_relay_node import FaultRelayNode
-from tether_formation.ros.node_schemas import EXECUTABLE_SPECS
-from tether_formation.ros.params import ConfigurationError
-from tether_formation.ros.planner_config import load_planner_values
 from tether_formation.ros.planner_node import PlannerNode
 from tether_formation.ros.recorder_node import RecorderNode
 from tether_formation.ros.simulator_node import SimulatorNode

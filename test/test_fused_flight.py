@@ -17,7 +17,8 @@ from tether_formation.control.tracking import fly, PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import flight_law, Planner, SearchSettings
+from tether_formation.planning.planner import flight_law, Planner
+from tether_formation.planning.settings import SearchSettings
 
 SETTINGS = SearchSettings(starts=3, mirror=False)
 

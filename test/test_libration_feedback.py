@@ -16,8 +16,8 @@ import pytest
 from tether_formation.control.control_law import TensionLaw
 from tether_formation.control.gain_schedule import (
     cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, linearisation_of,
-    LqrWeights,
 )
+from tether_formation.control.law_settings import LqrWeights
 from tether_formation.control.plan_contract import PlanContract
 from tether_formation.control.tracking import fly, PlanTracker
 from tether_formation.control.trajectory import LengthProfile, Reference
@@ -25,7 +25,8 @@ from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.collocated import CollocatedPlan, sample_plan, sample_times
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import Planner, SearchSettings
+from tether_formation.planning.planner import Planner
+from tether_formation.planning.settings import SearchSettings
 
 # One second at 500 km, in tau: the suite's control period.
 PERIOD = 1.1068e-3

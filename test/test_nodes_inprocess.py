@@ -22,19 +22,22 @@ from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import (
     joint_arrays, JOINT_NAMES, state_from_boundary, TETHER_NAMES,
 )
+from tether_formation.interface.param_schema import ConfigurationError, markdown_table
+from tether_formation.interface.schemas.planner import PLANNER_SPECS
+from tether_formation.interface.schemas.recorder import RECORDER_SPECS
+from tether_formation.interface.schemas.simulator import SIMULATOR_SPECS
+from tether_formation.interface.schemas.tension_controller import CONTROLLER_SPECS
 from tether_formation.planning.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
 )
-from tether_formation.planning.planner import SearchSettings
 from tether_formation.planning.problem import ManeuverProblem
+from tether_formation.planning.settings import problem_and_settings, SearchSettings
 from tether_formation.records.json_file import read_json
 from tether_formation.ros.common import duration, seconds as stamp_seconds, stamp
 from tether_formation.ros.joint_state_wire import JointStateWire
-from tether_formation.ros.params import ConfigurationError, markdown_table
-from tether_formation.ros.planner_config import PLANNER_SPECS, problem_and_settings
-from tether_formation.ros.recorder_node import RECORDER_SPECS, RecorderNode
-from tether_formation.ros.simulator_node import SIMULATOR_SPECS, SimulatorNode
-from tether_formation.ros.tension_controller_node import CONTROLLER_SPECS, TensionControllerNode
+from tether_formation.ros.recorder_node import RecorderNode
+from tether_formation.ros.simulator_node import SimulatorNode
+from tether_formation.ros.tension_controller_node import TensionControllerNode
 from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 

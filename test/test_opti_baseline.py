@@ -13,7 +13,8 @@ import math
 from bench.opti_baseline import opti_search
 import pytest
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import _nlp, SearchSettings
+from tether_formation.planning.planner import _nlp
+from tether_formation.planning.settings import SearchSettings
 
 N = 30
 

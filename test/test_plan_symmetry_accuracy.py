@@ -20,8 +20,9 @@ from tether_formation.planning.accuracy import CollocationErrorEstimator, refine
 from tether_formation.planning.collocated import CollocatedPlan
 from tether_formation.planning.guess import linear_guess
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import distinct_optima, Planner, SearchSettings, StartResult
+from tether_formation.planning.planner import distinct_optima, Planner, StartResult
 from tether_formation.planning.problem import Boundary
+from tether_formation.planning.settings import SearchSettings
 from tether_formation.planning.symmetry import (
     mirror_problem, mirror_solution, mirror_states, mirror_tensions, orientation_period,
     search_orientations, wrap_start_orientation,

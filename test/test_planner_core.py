@@ -17,8 +17,9 @@ from tether_formation.control.control_law import TensionLaw
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.state import boundary_from_state
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import commanded_length_violation, Planner, SearchSettings
+from tether_formation.planning.planner import commanded_length_violation, Planner
 from tether_formation.planning.problem import Boundary, ManeuverProblem
+from tether_formation.planning.settings import SearchSettings
 
 
 @pytest.fixture(scope='module')

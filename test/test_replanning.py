@@ -19,10 +19,11 @@ from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import collocated, Planner, SearchSettings
+from tether_formation.planning.planner import collocated, Planner
 from tether_formation.planning.replanning import (
     fly_with_replanning, remainder, Replanner, ReplanSchedule,
 )
+from tether_formation.planning.settings import SearchSettings
 
 # One second at 500 km, in tau: the suite's control period.
 PERIOD = 1.1068e-3

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from tether_formation.dynamics.geometry import lambda_3, theta_rel_for_lambda_3
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import orbit_rate, Scaling
 from tether_formation.dynamics.state import (
-    boundary_from_state, joint_arrays, lambda_3, state_from_boundary, state_from_joint_arrays,
-    theta_rel_for_lambda_3, wrap_angle,
+    boundary_from_state, joint_arrays, state_from_boundary, state_from_joint_arrays, wrap_angle,
 )
 
 

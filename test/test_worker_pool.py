@@ -15,7 +15,8 @@ import pytest
 
 from tether_formation.planning.maneuvers import build_problem
 import tether_formation.planning.planner as planner_module
-from tether_formation.planning.planner import Planner, SearchSettings
+from tether_formation.planning.planner import Planner
+from tether_formation.planning.settings import SearchSettings
 from tether_formation.planning.worker_pool import WorkerFailure, WorkerPool
 
 

@@ -22,8 +22,9 @@ from ..control.tracking import PlanTracker
 from ..dynamics.model import FormationModel, STATE_NAMES
 from ..dynamics.safety import PhysicalLimits, state_violations
 from ..dynamics.scaling import Scaling
-from ..planning.planner import flight_law, PlanResult, SearchSettings
+from ..planning.planner import flight_law, PlanResult
 from ..planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
+from ..planning.settings import SearchSettings
 from ..planning.validation import state_deviation
 from ..world.simulated_world import SimulatedWorld, TruthSettings
 

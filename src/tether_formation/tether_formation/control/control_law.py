@@ -14,11 +14,10 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .law_settings import REFERENCE_K1, REFERENCE_K2
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.model import FormationModel, STATE_SIZE
 
-REFERENCE_K1 = 100.0
-REFERENCE_K2 = 10.0
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
 SINGULAR_DETERMINANT = 1e-9
 

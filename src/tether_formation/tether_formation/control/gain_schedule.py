@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import bisect
 from collections import OrderedDict
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cached_property
 import math
 import time
@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from .control_law import TensionLaw
+from .law_settings import LqrWeights
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.matrix_exp import expm_stack
 from ..dynamics.model import STATE_SIZE
@@ -45,46 +46,6 @@ AUGMENTED_SIZE = STATE_SIZE + 3
 _HOLD_TOLERANCE = 1e-6
 _HOLD_MAX_PERIODS = 400
 _HOLD_MAX_STEPS = 200000
-
-
-@dataclass(frozen=True)
-class LqrWeights:
-    """Weights of the libration feedback (nondimensional state and tension units).
-
-    Attributes
-    ----------
-    relative_angle : float
-        On the error of ``theta_1 - theta_2`` (per rad^2).
-    orientation : float
-        On the error of the mean orientation ``(theta_1 + theta_2) / 2`` (per rad^2);
-        the end conditions leave it free, so by default it is not held.
-    spin_rate : float
-        On each libration-rate error ``theta_j'`` (per (rev/orbit)^2).
-    length : float
-        On each of the three tether length errors (per L^2).
-    length_rate : float
-        On each tether length-rate error (per (w L)^2).
-    length_integral : float
-        On each integrated length error (per (L tau)^2).
-    tension : float
-        On each tension correction (per (m w^2 L)^2).
-    """
-
-    relative_angle: float = 10.0
-    orientation: float = 0.0
-    spin_rate: float = 100.0
-    length: float = 100.0
-    length_rate: float = 1.0
-    length_integral: float = 100.0
-    tension: float = 0.1
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f'lqr weight {f.name} must be finite and >= 0, got {value}')
-        if self.tension <= 0.0:
-            raise ValueError(f'lqr weight tension must be > 0, got {self.tension}')
 
 
 class Linearisation:

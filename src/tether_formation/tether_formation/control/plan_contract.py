@@ -12,8 +12,7 @@ from dataclasses import asdict, dataclass, fields
 import math
 from typing import Sequence
 
-from .gain_schedule import LqrWeights
-from .tracking import FEEDBACK_MODES
+from .law_settings import FEEDBACK_MODES, LqrWeights
 
 # Relative difference below which two figures are the same (they cross DDS as doubles).
 _SAME = 1e-9

@@ -16,15 +16,13 @@ import numpy as np
 
 from .control_law import check_geometry, TensionLaw
 from .fused_flight import can_fuse, fly_fused
-from .gain_schedule import (
-    AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state, LqrWeights,
-)
+from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
+from .law_settings import FEEDBACK_MODES, LqrWeights
 from .trajectory import LengthProfile, Reference
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.model import STATE_SIZE
 from ..dynamics.state import wrap_angle
 
-FEEDBACK_MODES = ('none', 'lqr')
 _NO_GAIN = np.zeros(3 * AUGMENTED_SIZE)
 
 

@@ -23,10 +23,12 @@ There ``w`` is the mean motion, so that ``e = 0`` is the circular model.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple, Sequence, Union
+from typing import Any, Mapping, NamedTuple, Sequence, Union
 
 import casadi as ca
 import numpy as np
+
+from .scaling import Scaling
 
 STATE_SIZE = 8
 INPUT_SIZE = 3
@@ -348,3 +350,9 @@ class OrbitModel:
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Evaluate the derivative of the nine-component state numerically."""
         return np.asarray(self.dynamics(x, u)).ravel()
+
+
+def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
+    """Return the model and scaling given by a node's formation parameter values."""
+    scaling = Scaling.from_parameters(values)
+    return FormationModel.from_masses(scaling.masses_kg), scaling

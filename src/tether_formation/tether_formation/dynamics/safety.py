@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 
+from .geometry import relative_angle
 from .model import FormationModel
-from .state import relative_angle, TETHER_NAMES
+from .state import TETHER_NAMES
 
 
 @dataclass(frozen=True)

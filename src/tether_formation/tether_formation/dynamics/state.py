@@ -11,6 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .geometry import relative_angle
 from .model import FormationModel, STATE_SIZE
 from .scaling import Scaling
 
@@ -87,12 +88,6 @@ def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
-def relative_angle(x: np.ndarray) -> float:
-    """Relative angle ``theta_1 - theta_2`` wrapped into ``(-pi, pi]``, rad."""
-    rel = math.remainder(float(x[0] - x[1]), 2.0 * math.pi)
-    return math.pi if rel == -math.pi else rel
-
-
 def state_from_boundary(boundary: Sequence[float], theta_1: float = 0.0) -> np.ndarray:
     """Build a full state from the paper's boundary-condition vector.
 
@@ -121,20 +116,6 @@ def state_from_boundary(boundary: Sequence[float], theta_1: float = 0.0) -> np.n
 def boundary_from_state(x: np.ndarray) -> np.ndarray:
     """Inverse of :func:`state_from_boundary` (drops the absolute orientation)."""
     return np.array([math.degrees(relative_angle(x)), x[4], x[5], x[2], x[3], x[6], x[7]])
-
-
-def lambda_3(lam1: float, lam2: float, theta_rel: float) -> float:
-    """Length of tether 3 from the law of cosines (``theta_rel`` in rad)."""
-    return math.sqrt(lam1 ** 2 + lam2 ** 2 + 2.0 * lam1 * lam2 * math.cos(theta_rel))
-
-
-def theta_rel_for_lambda_3(lam1: float, lam2: float, lam3: float) -> float:
-    """Relative angle (rad, in ``(-pi, 0)``) that gives tether 3 the length ``lam3``."""
-    c = (lam3 ** 2 - lam1 ** 2 - lam2 ** 2) / (2.0 * lam1 * lam2)
-    if not -1.0 < c < 1.0:
-        raise ValueError(
-            f'Lambda_3 = {lam3} cannot close a triangle with sides {lam1} and {lam2}')
-    return -math.acos(c)
 
 
 def joint_arrays(x: np.ndarray, model: FormationModel, scaling: Scaling,

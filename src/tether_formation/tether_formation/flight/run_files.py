@@ -20,7 +20,7 @@ from .options import FlightOptions, UsageError
 from ..interface.param_files import (
     in_namespace_document, is_shared_section, read_sections, section_node, unknown_name_reason,
 )
-from ..ros.node_schemas import declared_names
+from ..interface.schemas.executables import declared_names
 
 
 @dataclass(frozen=True)

@@ -81,6 +81,41 @@ def read_sections(path: str) -> dict[str, dict[str, Any]]:
     return sections
 
 
+def parameter_value(text: str) -> Any:
+    """Return the value rclpy gives a parameter written as ``text`` (a file entry, -p).
+
+    rclpy reads the text as YAML and keeps a bool, an integer, a double or a list of one
+    kind of them (or of strings) as such; anything else is the string itself. rclpy
+    types a parameter-file entry by the text of its YAML value, so that ``1`` is an
+    integer where a double is meant and ``1.0e-3`` a string (YAML 1.1 floats have a
+    decimal point).
+
+    Raises
+    ------
+    ValueError
+        For a text that is YAML but neither of those (a mapping), or that YAML cannot
+        scan; rclpy refuses both.
+    """
+    try:
+        value = yaml.safe_load(text)
+    except yaml.parser.ParserError:
+        return text
+    except yaml.YAMLError as exc:
+        raise ValueError(f'{text!r} is not a parameter value: {exc}') from exc
+    if isinstance(value, (bool, int, float)):
+        return value
+    if isinstance(value, list):
+        for kind in (bool, int, float, str):
+            if all(isinstance(v, kind) for v in value):
+                return value
+        return text
+    if value is None:
+        return text
+    if isinstance(value, str):
+        return value
+    raise ValueError(f'{text!r} is not a parameter value')
+
+
 def _ros_args(argv: Sequence[str]) -> list[tuple[str, str]]:
     """Return the (flag, value) pairs of ``--params-file`` and ``-p`` in ``--ros-args``."""
     pairs = []

@@ -9,8 +9,8 @@ import numpy as np
 from .problem import Boundary, ManeuverProblem, NOMINAL_BOUNDARY
 from .transcription import HermiteSimpson
 from ..control.control_law import SingularGeometryError, TensionLaw
+from ..dynamics.geometry import theta_rel_for_lambda_3
 from ..dynamics.model import STATE_SIZE
-from ..dynamics.state import theta_rel_for_lambda_3
 
 
 def _filled(bnd: Boundary, other: Boundary) -> list[float]:

@@ -6,7 +6,7 @@ import math
 from typing import Any, Mapping
 
 from .problem import Boundary, ManeuverProblem, NOMINAL_BOUNDARY
-from ..dynamics.state import theta_rel_for_lambda_3
+from ..dynamics.geometry import theta_rel_for_lambda_3
 
 MANEUVERS = ('spin_up', 'despin_reshape', 'deploy', 'retrieve', 'reconfigure')
 # The problem's own defaults (masses, grid, bounds, weights) are those of ManeuverProblem;

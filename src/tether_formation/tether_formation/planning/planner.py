@@ -26,6 +26,7 @@ from .accuracy import CollocationError, CollocationErrorEstimator, refine_fracti
 from .collocated import CollocatedPlan, sample_plan, SampledPlan
 from .guess import linear_guess
 from .problem import ManeuverProblem
+from .settings import SearchSettings
 from .symmetry import (
     has_mirror, mirror_problem, mirror_solution, orientation_period, search_orientations,
     wrap_start_orientation,
@@ -33,84 +34,13 @@ from .symmetry import (
 from .transcription import HermiteSimpson, Solution
 from .validation import validate, Validation
 from .worker_pool import WorkerFailure, WorkerPool
-from ..control.control_law import REFERENCE_K1, REFERENCE_K2, SingularGeometryError, TensionLaw
-from ..control.gain_schedule import LqrWeights
+from ..control.control_law import SingularGeometryError, TensionLaw
 from ..control.tracking import PlanTracker
 from ..control.trajectory import LengthProfile
 from ..dynamics.model import FormationModel
 from ..dynamics.state import boundary_from_state
 
 Progress = Callable[[str], None]
-
-
-@dataclass(frozen=True)
-class SearchSettings:
-    """How hard to search and how to validate.
-
-    Attributes
-    ----------
-    starts : int
-        Initial orientations tried on the coarse grid.
-    coarse_intervals : int
-        Collocation intervals of the search.
-    workers : int
-        Parallel processes (0: one per core).
-    tau_f_guess : float
-        Initial guess of a free final time.
-    k1, k2 : float
-        Gains of the law the plan will be flown with.
-    feedback : str
-        Libration feedback it will be flown with ('none' or 'lqr').
-    lqr_weights : LqrWeights
-        Weights of that feedback.
-    control_period : float
-        Control period of the flight (tau): the commanded lengths and the reference are
-        sampled on this grid, and the validation flight holds the tensions over it.
-    validation_tolerance : float
-        Largest accepted state difference between flown and collocated trajectories.
-    max_wall_time_s : float
-        IPOPT wall-time limit of each solve.
-    max_iter : int
-        IPOPT iteration limit of each solve.
-    tau_f_factors : tuple of float
-        A free final time is searched from each of these multiples of ``tau_f_guess``.
-    refine_best : int
-        Distinct optima of the search (the cheapest first) solved on the starting grid;
-        the best of them is kept.
-    mirror : bool
-        Also search the time-reversed mirror image of the problem (where it has one) and
-        map its optima back.
-    accuracy : float
-        Largest accepted collocation error estimate of any interval (nondimensional); the
-        grid is refined until it is met (0: no refinement, the estimate is still made).
-    max_intervals : int
-        Most intervals refinement may reach.
-    max_refinements : int
-        Most refinement rounds (each a solve on a new grid).
-    optimum_rtol : float
-        Relative difference of converged search costs below which two starts count as
-        having reached the same local optimum.
-    """
-
-    starts: int = 6
-    coarse_intervals: int = 40
-    workers: int = 0
-    tau_f_guess: float = 1.5
-    k1: float = REFERENCE_K1
-    k2: float = REFERENCE_K2
-    feedback: str = 'lqr'
-    lqr_weights: LqrWeights = LqrWeights()
-    control_period: float = 1.1068e-3
-    validation_tolerance: float = 0.02
-    max_wall_time_s: float = 300.0
-    max_iter: int = 3000
-    mirror: bool = True
-    tau_f_factors: tuple[float, ...] = (0.7, 1.0, 1.4)
-    refine_best: int = 3
-    accuracy: float = 1e-4
-    max_intervals: int = 1600
-    max_refinements: int = 4
-    optimum_rtol: float = 1e-6
 
 
 @dataclass

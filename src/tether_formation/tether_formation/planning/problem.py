@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Optional, Sequence
 
-from ..dynamics.state import lambda_3 as third_length, relative_angle
+from ..dynamics.geometry import lambda_3 as third_length, relative_angle
 
 Value = Optional[float]
 # Names of the components of the 7-vector form, in order.

@@ -20,8 +20,9 @@ from typing import Any, Callable
 import numpy as np
 
 from .collocated import sample_plan
-from .planner import collocated, flight_law, PlanResult, Progress, SearchSettings, validate_result
+from .planner import collocated, flight_law, PlanResult, Progress, validate_result
 from .problem import Boundary, ManeuverProblem
+from .settings import SearchSettings
 from .transcription import HermiteSimpson
 from ..control.tracking import PlanTracker
 from ..dynamics.integrator import HeldTensionIntegrator

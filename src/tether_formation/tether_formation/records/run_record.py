@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..dynamics.state import relative_angle
+from ..dynamics.geometry import relative_angle
 
 # Commands and states are matched by stamp; keep this many unmatched ones of each.
 _MATCH_WINDOW = 256

@@ -1,4 +1,4 @@
-"""What the nodes share: topic names, QoS, the formation parameters, stamps, diagnostics."""
+"""What the nodes share: topic names, QoS, stamps, state messages, diagnostics."""
 
 from __future__ import annotations
 
@@ -17,11 +17,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from .params import ParamSpec
-from ..control.control_law import REFERENCE_K1, REFERENCE_K2
-from ..control.gain_schedule import LqrWeights
-from ..control.tracking import FEEDBACK_MODES
-from ..dynamics.model import FormationModel
 from ..dynamics.scaling import Scaling
 from ..dynamics.state import (
     JOINT_NAMES, joint_order, JointNameError, state_from_joint_arrays, TETHER_NAMES,
@@ -31,7 +26,6 @@ from ..interface.topics import (  # noqa: F401 (the nodes import the topic names
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC, REFERENCE_TOPIC,
     RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
-from ..planning.problem import PAPER_MASSES_KG
 from ..records.log_throttle import LogThrottle
 from ..records.step_timeline import StepTimeline
 
@@ -67,85 +61,9 @@ def make_executor() -> Executor:
     return SingleThreadedExecutor()
 
 
-def _positive_masses(value: Sequence[float]) -> str | None:
-    return None if all(v > 0.0 for v in value) else 'every mass must be > 0'
-
-
-FORMATION_SPECS = (
-    ParamSpec('masses_kg', list(PAPER_MASSES_KG), 'Masses of satellites 1, 2, 3', 'kg',
-              read_only=True, low=1e-6, high=1e9, size=3, check=_positive_masses),
-    ParamSpec('altitude_km', 500.0, 'Altitude of the circular orbit of the centre of mass',
-              'km', read_only=True, low=100.0, high=100000.0),
-    ParamSpec('reference_length_m', 10000.0,
-              'Reference tether length L (fully deployed); Lambda = l / L', 'm',
-              read_only=True, low=1.0, high=1e8),
-    ParamSpec('closed_formation', True,
-              'Closed triangle (three tethers); false: open V formation with u_3 = 0',
-              read_only=True),
-)
-
-
-_WEIGHT_DOCS = {
-    'relative_angle': ('LQR weight on the theta_1 - theta_2 error', '1/rad^2'),
-    'orientation': ('LQR weight on the mean orientation error (the end conditions leave it '
-                    'free)', '1/rad^2'),
-    'spin_rate': ("LQR weight on each libration-rate error theta_j'", '1/(rev/orbit)^2'),
-    'length': ('LQR weight on each tether length error', '1/L^2'),
-    'length_rate': ('LQR weight on each tether length-rate error', '1/(w L)^2'),
-    'length_integral': ('LQR weight on each integrated length error (integral action: no '
-                        'steady length offset under a model error)', '1/(L tau)^2'),
-    'tension': ('LQR weight on each tension correction', '1/(m w^2 L)^2'),
-}
-_DEFAULT_WEIGHTS = LqrWeights()
-
-# The law a plan is flown with: the controller flies it, the planner inverts and validates
-# plans with it. Put them under /** so that both see the same values.
-LAW_SPECS = (
-    ParamSpec('k1', REFERENCE_K1,
-              'Eq. 22 length gain (u per unit of Lambda - Lambda_c); the planner inverts and '
-              'validates plans with it', 'nondimensional', low=1e-6, high=1e6),
-    ParamSpec('k2', REFERENCE_K2,
-              "Eq. 22 length-rate gain (u per unit of Lambda'); the planner inverts and "
-              'validates plans with it', 'nondimensional', low=0.0, high=1e6),
-    ParamSpec('libration_feedback', 'lqr',
-              'none: Eq. 22 alone, as in the paper; lqr: plus a time-varying LQR correction '
-              'on the full state error against formation/reference, with integral action on '
-              'the lengths (gains from the linearised model along the plan)',
-              choices=FEEDBACK_MODES),
-) + tuple(
-    ParamSpec(f'lqr.{name}', getattr(_DEFAULT_WEIGHTS, name), text, unit,
-              low=1e-9 if name == 'tension' else 0.0, high=1e9)
-    for name, (text, unit) in _WEIGHT_DOCS.items())
-
-
-# The simulator and the controller mark when each state and command comes and goes
-# (records.step_timeline), to split a lockstep step's time between DDS and the nodes.
-TIMELINE_SPEC = ParamSpec(
-    'timeline_file', '',
-    'Write the monotonic times at which each state and command arrived and left to this '
-    '.npz file at exit (tools/step_timeline splits each lockstep step with the files of '
-    'both nodes); empty: off', read_only=True)
-
-
 def timeline_from(values: Mapping[str, Any], events: Sequence[str]) -> StepTimeline | None:
     """Return the node's step timeline, or None when ``timeline_file`` is empty."""
     return StepTimeline(events) if values['timeline_file'] else None
-
-
-def weights_from(values: Mapping[str, Any]) -> LqrWeights:
-    """Return the LQR weights given by the ``lqr.*`` values of :data:`LAW_SPECS`."""
-    return LqrWeights(**{name: values[f'lqr.{name}'] for name in _WEIGHT_DOCS})
-
-
-def scaling_from(values: Mapping[str, Any]) -> Scaling:
-    """Return the scaling given by the values of :data:`FORMATION_SPECS`."""
-    return Scaling.from_parameters(values)
-
-
-def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:
-    """Model and scaling from the values of :data:`FORMATION_SPECS`."""
-    scaling = scaling_from(values)
-    return FormationModel.from_masses(scaling.masses_kg), scaling
 
 
 def _sec_nanosec(seconds_value: float) -> dict[str, int]:

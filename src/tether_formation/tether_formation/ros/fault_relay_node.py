@@ -14,7 +14,6 @@ delivered; messages still held or delayed when it stops are counted as lost at e
 from __future__ import annotations
 
 import heapq
-import importlib
 import itertools
 import time
 
@@ -22,45 +21,11 @@ from rclpy.clock import Clock, ClockType
 
 from .common import Diagnostics, STREAM_QOS
 from .node_main import exit_process, ManagedNode, run
-from .params import ParameterSet, ParamSpec
+from .params import ParameterSet
+from ..interface.schemas.fault_relay import message_type, RELAY_SPECS
 from ..world.link_faults import FaultRates, FaultyLink
 
 _RATE_NAMES = ('loss', 'duplicate', 'reorder', 'delay_s', 'jitter_s')
-
-
-def _message_class(name: str) -> str | None:
-    try:
-        _message_type(name)
-    except (ImportError, AttributeError, ValueError) as exc:
-        return f'not an importable message type ({exc})'
-    return None
-
-
-def _message_type(name: str):
-    package, kind, cls = name.split('/')
-    if kind != 'msg':
-        raise ValueError(f'{name} is not a message type (pkg/msg/Name)')
-    return getattr(importlib.import_module(f'{package}.msg'), cls)
-
-
-RELAY_SPECS = (
-    ParamSpec('message_type', 'sensor_msgs/msg/JointState',
-              'Type of the relayed topic (package/msg/Name)', read_only=True,
-              check=_message_class),
-    ParamSpec('seed', 1, 'Seed of the fault decisions (the same seed repeats a run)', '',
-              read_only=True, low=0, high=2 ** 31 - 1),
-    ParamSpec('loss', 0.0, 'Probability that a message is dropped', '', low=0.0, high=1.0),
-    ParamSpec('duplicate', 0.0, 'Probability that a message is delivered twice', '',
-              low=0.0, high=1.0),
-    ParamSpec('reorder', 0.0,
-              'Probability that a message is held back until the next one is delivered', '',
-              low=0.0, high=1.0),
-    ParamSpec('delay_s', 0.0, 'Delay of every delivery (wall time)', 's', low=0.0, high=60.0),
-    ParamSpec('jitter_s', 0.0, 'Upper bound of a uniform extra delay per delivery', 's',
-              low=0.0, high=60.0),
-    ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
-              low=0.05, high=60.0),
-)
 
 
 class FaultRelayNode(ManagedNode):
@@ -71,7 +36,7 @@ class FaultRelayNode(ManagedNode):
         self.params = ParameterSet(self, RELAY_SPECS, on_change=self._on_params)
         p = self.params.values()
         self.link: FaultyLink[bytes] = FaultyLink(self._rates(p), p['seed'])
-        cls = _message_type(p['message_type'])
+        cls = message_type(p['message_type'])
         self.queue: list[tuple[float, int, bytes]] = []
         self._order = itertools.count()
         self.pub = self.create_publisher(cls, 'output', STREAM_QOS)

@@ -12,7 +12,9 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from .common import make_executor
-from .params import ConfigurationError, set_command_line
+from .params import set_command_line
+from ..interface.param_schema import ConfigurationError
+from ..interface.schemas.executables import EXECUTABLE_SPECS
 
 
 def _first_line(exc: Exception) -> str:
@@ -57,7 +59,6 @@ def help_text(factory: Callable[[], ManagedNode], argv: list[str]) -> str | None
     """
     if not any(a in ('-h', '--help') for a in remove_ros_args(argv)[1:]):
         return None
-    from .node_schemas import EXECUTABLE_SPECS  # the schemas import the node modules
     module = sys.modules[factory.__module__]
     executable = os.path.basename(argv[0]) if argv else ''
     lines = [(module.__doc__ or '').strip(), '',

@@ -1,14 +1,13 @@
-"""Declare and validate node parameters from one schema.
+"""Declare and validate a node's parameters on the node, from its schema.
 
-Each node lists its parameters once as :class:`ParamSpec` entries. From that list this
-module declares them with full descriptors (description with unit and range, read-only
-flag, scalar ranges), validates the start-up values and every run-time change with a
-reason that names the parameter, and renders a Markdown table for the README.
+A schema is a list of :class:`~..interface.param_schema.ParamSpec` entries
+(interface.schemas). This module declares them with full descriptors (description with
+unit and range, read-only flag, scalar ranges) and validates the start-up values and
+every run-time change with a reason that names the parameter.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 import sys
 from typing import Any, Callable, Iterable, Sequence
@@ -20,6 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..interface.param_files import shared_names, unknown_name_reason
+from ..interface.param_schema import ConfigurationError, ParamSpec
 
 # The command line rclpy was initialised with (ros_main.run sets it; sys.argv otherwise).
 _command_line: list[str] | None = None
@@ -31,153 +31,51 @@ def set_command_line(argv: Sequence[str] | None) -> None:
     _command_line = None if argv is None else list(argv)
 
 
-_TYPE_NAMES = {
-    ParameterType.PARAMETER_NOT_SET: 'no value', ParameterType.PARAMETER_BOOL: 'a bool',
-    ParameterType.PARAMETER_INTEGER: 'an integer', ParameterType.PARAMETER_DOUBLE: 'a double',
-    ParameterType.PARAMETER_STRING: 'a string',
-    ParameterType.PARAMETER_BYTE_ARRAY: 'a byte array',
-    ParameterType.PARAMETER_BOOL_ARRAY: 'a bool array',
-    ParameterType.PARAMETER_INTEGER_ARRAY: 'an integer array',
-    ParameterType.PARAMETER_DOUBLE_ARRAY: 'a double array',
-    ParameterType.PARAMETER_STRING_ARRAY: 'a string array',
+# rcl_interfaces ParameterType -> the kind of interface.param_schema
+_KINDS = {
+    ParameterType.PARAMETER_NOT_SET: 'not_set', ParameterType.PARAMETER_BOOL: 'bool',
+    ParameterType.PARAMETER_INTEGER: 'integer', ParameterType.PARAMETER_DOUBLE: 'double',
+    ParameterType.PARAMETER_STRING: 'string',
+    ParameterType.PARAMETER_BYTE_ARRAY: 'byte_array',
+    ParameterType.PARAMETER_BOOL_ARRAY: 'bool_array',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer_array',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double_array',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string_array',
 }
+_TYPES = {kind: param_type for param_type, kind in _KINDS.items()}
 
 
-class ConfigurationError(ValueError):
-    """A node cannot start because a parameter is invalid; the message names it."""
+def validate_type(spec: ParamSpec, param_type: int) -> str | None:
+    """Return why a value of rcl_interfaces type ``param_type`` is not ``spec``'s."""
+    return spec.validate_kind(_KINDS.get(param_type, str(param_type)))
 
 
-_TYPES = {
-    bool: ParameterType.PARAMETER_BOOL,
-    int: ParameterType.PARAMETER_INTEGER,
-    float: ParameterType.PARAMETER_DOUBLE,
-    str: ParameterType.PARAMETER_STRING,
-}
+def has_range_descriptor(spec: ParamSpec) -> bool:
+    """Whether the descriptor of ``spec`` carries a range (which rclpy then enforces)."""
+    if spec.low is None or spec.high is None:
+        return False
+    if spec.kind == 'double':
+        return math.isfinite(spec.high)
+    return spec.kind == 'integer'
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: type (from the default), description and constraints.
-
-    Parameters
-    ----------
-    name : str
-        Parameter name (dots for groups).
-    default : bool, int, float, str or list of float
-        Default value; its Python type fixes the parameter type (a list is a double array).
-    description : str
-        What the parameter does.
-    unit : str
-        Unit, shown in the description.
-    read_only : bool
-        Whether the value is fixed after start-up.
-    low, high : float, optional
-        Inclusive bounds (scalars and every element of an array).
-    choices : tuple of str, optional
-        Allowed values of a string parameter.
-    size : int, optional
-        Exact length of an array parameter.
-    allow_inf : bool
-        Whether +/-Inf is acceptable (NaN never is).
-    check : callable, optional
-        ``value -> reason or None`` for anything the fields above cannot say.
-    """
-
-    name: str
-    default: Any
-    description: str
-    unit: str = ''
-    read_only: bool = False
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] | None = None
-    size: int | None = None
-    allow_inf: bool = False
-    check: Callable[[Any], str | None] | None = None
-
-    @property
-    def param_type(self) -> int:
-        """Return the rcl_interfaces ParameterType of this parameter."""
-        if isinstance(self.default, (list, tuple)):
-            return ParameterType.PARAMETER_DOUBLE_ARRAY
-        return _TYPES[type(self.default)]
-
-    def describe(self) -> str:
-        """Return the description with unit, bounds and choices appended."""
-        text = self.description
-        extras = []
-        if self.unit:
-            extras.append(f'unit: {self.unit}')
-        if self.low is not None or self.high is not None:
-            extras.append(f'range: [{self.low}, {self.high}]')
-        if self.choices:
-            extras.append('one of: ' + ', '.join(self.choices))
-        if self.size is not None:
-            extras.append(f'{self.size} values')
-        return text + (' (' + '; '.join(extras) + ')' if extras else '')
-
-    def descriptor(self) -> ParameterDescriptor:
-        """Build a ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
-        # dynamic_typing: the type is checked here (validate_type), so that a value of the
-        # wrong type gets a reason that names the parameter and reaches /diagnostics.
-        desc = ParameterDescriptor(
-            name=self.name, type=self.param_type, description=self.describe(),
-            read_only=self.read_only, dynamic_typing=True)
-        if self.choices:
-            desc.additional_constraints = 'one of: ' + ', '.join(self.choices)
-        if self.has_range_descriptor:
-            if self.param_type == ParameterType.PARAMETER_DOUBLE:
-                desc.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
-            else:
-                desc.integer_range = [IntegerRange(
-                    from_value=int(self.low), to_value=int(self.high), step=1)]
-        return desc
-
-    @property
-    def has_range_descriptor(self) -> bool:
-        """Whether the descriptor carries a range (which rclpy then enforces itself)."""
-        if self.low is None or self.high is None:
-            return False
-        if self.param_type == ParameterType.PARAMETER_DOUBLE:
-            return math.isfinite(self.high)
-        return self.param_type == ParameterType.PARAMETER_INTEGER
-
-    def validate_type(self, param_type: int) -> str | None:
-        """Return why a value of rcl_interfaces type ``param_type`` is not this one's."""
-        if param_type == self.param_type:
-            return None
-        integers_for_doubles = {
-            ParameterType.PARAMETER_DOUBLE: ParameterType.PARAMETER_INTEGER,
-            ParameterType.PARAMETER_DOUBLE_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY}
-        hint = (' (write 1.0, not 1)'
-                if integers_for_doubles.get(self.param_type) == param_type else '')
-        return (f'expected {_TYPE_NAMES[self.param_type]}{hint}, got '
-                f'{_TYPE_NAMES.get(param_type, str(param_type))}')
-
-    def validate(self, value: Any) -> str | None:
-        """Return why ``value`` is unacceptable, or None."""
-        values: Sequence[Any]
-        if self.param_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
-            values = list(value)
-            if self.size is not None and len(values) != self.size:
-                return f'expected {self.size} values, got {len(values)}'
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """Build a ParameterDescriptor; scalar ranges are also enforced by rclpy itself."""
+    # dynamic_typing: the type is checked here (validate_type), so that a value of the
+    # wrong type gets a reason that names the parameter and reaches /diagnostics.
+    desc = ParameterDescriptor(
+        name=spec.name, type=_TYPES[spec.kind], description=spec.describe(),
+        read_only=spec.read_only, dynamic_typing=True)
+    if spec.choices:
+        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if has_range_descriptor(spec):
+        if spec.kind == 'double':
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
         else:
-            values = [value]
-        for v in values:
-            if isinstance(v, float):
-                if math.isnan(v) or (math.isinf(v) and not self.allow_inf):
-                    return f'{v} is not a finite number'
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                if self.low is not None and v < self.low:
-                    return f'{v} is below the minimum {self.low}'
-                if self.high is not None and v > self.high:
-                    return f'{v} is above the maximum {self.high}'
-        if self.choices is not None and value not in self.choices:
-            return f'{value!r} is not one of {list(self.choices)}'
-        if self.check is not None:
-            return self.check(value)
-        return None
+            desc.integer_range = [IntegerRange(
+                from_value=int(spec.low), to_value=int(spec.high), step=1)]
+    return desc
 
 
 class ParameterSet:
@@ -215,12 +113,12 @@ class ParameterSet:
         errors = []
         for spec in self.specs.values():
             try:
-                node.declare_parameter(spec.name, spec.default, spec.descriptor())
+                node.declare_parameter(spec.name, spec.default, descriptor(spec))
             except Exception as exc:  # rclpy raises several types for bad overrides
                 errors.append(f'{spec.name}: {exc}')
                 continue
             declared = node.get_parameter(spec.name)
-            reason = spec.validate_type(declared.type_.value) or spec.validate(declared.value)
+            reason = validate_type(spec, declared.type_.value) or spec.validate(declared.value)
             if reason:
                 errors.append(f'{spec.name}: {reason}')
                 continue
@@ -256,7 +154,7 @@ class ParameterSet:
 
     def _read(self, name: str) -> Any:
         value = self._node.get_parameter(name).value
-        if self.specs[name].param_type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        if self.specs[name].kind == 'double_array':
             return [float(v) for v in value]
         return value
 
@@ -271,7 +169,7 @@ class ParameterSet:
                 continue
             if spec.read_only:
                 return self._refuse(f'{p.name}: read-only, set it at start-up')
-            reason = spec.validate_type(p.type_.value) or spec.validate(p.value)
+            reason = validate_type(spec, p.type_.value) or spec.validate(p.value)
             if reason:
                 return self._refuse(f'{p.name}: {reason}')
         if self._cross_check is not None:
@@ -291,7 +189,7 @@ class ParameterSet:
                 continue
             if spec.read_only:
                 self._report(f'{p.name}: read-only, set it at start-up')
-            elif spec.validate_type(p.type_.value) is None and spec.has_range_descriptor:
+            elif validate_type(spec, p.type_.value) is None and has_range_descriptor(spec):
                 value = p.value
                 if not (spec.low <= value <= spec.high):  # also true for NaN
                     self._report(f'{p.name}: {spec.validate(value)}')
@@ -314,12 +212,3 @@ class ParameterSet:
             self._cache[name] = self._read(name)
         if changed and self._on_change is not None:
             self._on_change(changed)
-
-
-def markdown_table(specs: Iterable[ParamSpec]) -> str:
-    """Render a schema as a Markdown table (name, type, default, read-only, description)."""
-    rows = ['| name | default | read-only | description |', '|---|---|---|---|']
-    for s in specs:
-        rows.append(f'| `{s.name}` | `{s.default}` | {"yes" if s.read_only else "no"} '
-                    f'| {s.describe()} |')
-    return '\n'.join(rows)

@@ -33,17 +33,19 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .common import (
     Diagnostics, duration, LENGTHS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
-    REFERENCE_TOPIC, scaling_from, seconds, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    REFERENCE_TOPIC, seconds, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
 )
 from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
-from .planner_config import plan_contract, plan_record, PLANNER_NODE_SPECS, problem_and_settings
 from ..control.plan_contract import PlanContract
+from ..dynamics.scaling import Scaling
 from ..dynamics.state import boundary_from_state, JOINT_NAMES, TETHER_NAMES
-from ..planning.plan_export import plan_in_si, PlanSI
+from ..interface.schemas.planner import PLANNER_NODE_SPECS
+from ..planning.plan_export import plan_contract, plan_in_si, plan_record, PlanSI
 from ..planning.planner import Planner, PlanResult
 from ..planning.problem import Boundary
 from ..planning.replanning import remainder, Replanner, ReplanSchedule
+from ..planning.settings import problem_and_settings
 from ..records.json_file import write_json
 
 
@@ -108,7 +110,7 @@ class PlannerNode(ManagedNode):
         # The cross-check refuses a maneuver that cannot be posed, at start-up and later.
         self.params = ParameterSet(self, PLANNER_NODE_SPECS, on_change=self._on_params,
                                    cross_check=_problem_reason)
-        self.scaling = scaling_from(self.params.values())
+        self.scaling = Scaling.from_parameters(self.params.values())
         self.lengths_pub = self.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, REFERENCE_TOPIC, PLAN_QOS)
         self.info_pub = self.create_publisher(Float64MultiArray, PLAN_INFO_TOPIC, PLAN_QOS)

@@ -31,15 +31,18 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
-    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
-    REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC, StateMessageError,
-    STREAM_QOS, tension_names_order, TENSION_TOPIC, TRUE_STATE_TOPIC,
+    check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, LEVELS,
+    MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC,
+    stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS, tension_names_order, TENSION_TOPIC,
+    TRUE_STATE_TOPIC,
 )
 from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
 from .node_main import exit_process, ManagedNode, run
-from .params import ConfigurationError, ParameterSet, ParamSpec
+from .params import ParameterSet
+from ..dynamics.scaling import Scaling
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from ..interface.param_schema import ConfigurationError
+from ..interface.schemas.recorder import RECORDER_SPECS
 from ..records.bag_file import BagTopic, BagWriter
 from ..records.json_file import write_json
 from ..records.run_record import RunRecord
@@ -52,27 +55,6 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 FINAL_STATE_WAIT_S = 3.0
 # A node that reported within this wall time before the end is waited for, s.
 REPORTING_NODE_S = 5.0
-
-RECORDER_SPECS = FORMATION_SPECS + (
-    ParamSpec('output_dir', 'results/run', 'Directory of summary.json', read_only=True),
-    ParamSpec('simulator_name', '/simulator',
-              'Fully qualified name of the simulator whose /diagnostics give the halt '
-              'reason in summary.json (the end itself comes on formation/run_status)',
-              read_only=True),
-    ParamSpec('stop_with_simulator', True,
-              'Exit once formation/run_status says the run finished or halted (after the '
-              'final state and the last reports, at most 3 s later)'),
-    ParamSpec('start_after_command_publishers', 1,
-              'Subscribe to formation/state (and so count as a listener for a simulator that '
-              'waits for its listeners) only once formation/tension_cmd has this many '
-              'publishers, so that the commands of the first steps are recorded too; 0: at '
-              'once', '', read_only=True, low=0, high=100),
-    ParamSpec('bag.enabled', True, 'Record the run into a rosbag2 bag (MCAP storage)',
-              read_only=True),
-    ParamSpec('bag.path', '',
-              'Bag directory, which must not exist yet (empty: <output_dir>/bag)',
-              read_only=True),
-)
 
 _OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                         reliability=ReliabilityPolicy.RELIABLE,
@@ -122,7 +104,7 @@ class RecorderNode(ManagedNode):
         super().__init__('recorder', **kwargs)
         self.params = ParameterSet(self, RECORDER_SPECS)
         p = self.params.values()
-        self.scaling = scaling_from(p)
+        self.scaling = Scaling.from_parameters(p)
         self.record = RunRecord()
         self.truth = RunRecord()  # formation/true_state, when the simulator sends it
         self.run_state = 'unknown'

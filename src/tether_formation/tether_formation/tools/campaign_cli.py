@@ -37,9 +37,10 @@ from ..campaign.dispersion import DispersionSpec
 from ..campaign.flights import (
     CampaignCase, EndTolerances, fly_sample, MODES, REPLANNING_MODES, SampleResult,
 )
+from ..dynamics.scaling import Scaling
+from ..interface.schemas.planner import load_planner_values
 from ..planning.planner import Planner
-from ..ros.common import scaling_from
-from ..ros.planner_config import load_planner_values, problem_and_settings
+from ..planning.settings import problem_and_settings
 
 # Tasks in flight per worker: enough to keep it busy, few enough that memory stays
 # bounded whatever the campaign's size.
@@ -148,7 +149,7 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
     spec, planner_overrides = split_overrides(overrides)
     values = load_planner_values(config, planner_overrides)
     problem, settings = problem_and_settings(values)
-    scaling = scaling_from(values)
+    scaling = Scaling.from_parameters(values)
     planner = Planner(settings)
     try:
         plan = planner.plan(problem, progress)

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import argparse
 
-from ..ros.common import FORMATION_SPECS, LAW_SPECS
-from ..ros.node_schemas import EXECUTABLE_SPECS
-from ..ros.params import markdown_table
+from ..interface.param_schema import markdown_table
+from ..interface.schemas.executables import EXECUTABLE_SPECS
+from ..interface.schemas.shared import FORMATION_SPECS, LAW_SPECS
+
 BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 
 

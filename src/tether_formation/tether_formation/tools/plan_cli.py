@@ -15,11 +15,13 @@ import sys
 import time
 
 from ..dynamics.model import FormationModel
+from ..interface.param_schema import ConfigurationError
+from ..interface.schemas.planner import load_planner_values
+from ..planning.plan_export import plan_record
 from ..planning.planner import Planner
+from ..planning.settings import problem_and_settings
 from ..records.json_file import write_json
 from ..report.figures import shape_snapshots, time_histories
-from ..ros.params import ConfigurationError
-from ..ros.planner_config import load_planner_values, plan_record, problem_and_settings
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,14 +27,16 @@ import sys
 import time
 from typing import Sequence
 
-from ..control.tracking import FEEDBACK_MODES
+from ..control.law_settings import FEEDBACK_MODES
+from ..dynamics.geometry import lambda_3
 from ..dynamics.scaling import Scaling
-from ..dynamics.state import lambda_3
+from ..interface.schemas.planner import load_planner_values
+from ..planning.plan_export import plan_record
 from ..planning.planner import Planner
+from ..planning.settings import problem_and_settings
 from ..records.json_file import read_json, write_json
 from ..report.figures import spin_rate_comparison
 from ..report.flight_data import load_flight
-from ..ros.planner_config import load_planner_values, plan_record, problem_and_settings
 
 
 # The flown modes: the libration-feedback modes, and lqr with replanning.

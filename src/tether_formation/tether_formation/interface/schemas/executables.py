@@ -1,13 +1,17 @@
-"""Every executable's parameter schema, for the tools that check or document parameters."""
+"""Every executable's parameter schema, by executable name.
+
+For what checks or documents parameters: the flight supervisor, param_docs, each node's
+``--help``.
+"""
 
 from __future__ import annotations
 
-from .fault_relay_node import RELAY_SPECS
-from .params import ParamSpec
-from .planner_config import PLANNER_NODE_SPECS
-from .recorder_node import RECORDER_SPECS
-from .simulator_node import SIMULATOR_SPECS
-from .tension_controller_node import CONTROLLER_SPECS
+from .fault_relay import RELAY_SPECS
+from .planner import PLANNER_NODE_SPECS
+from .recorder import RECORDER_SPECS
+from .simulator import SIMULATOR_SPECS
+from .tension_controller import CONTROLLER_SPECS
+from ..param_schema import ParamSpec
 
 EXECUTABLE_SPECS: dict[str, tuple[ParamSpec, ...]] = {
     'simulator': SIMULATOR_SPECS,

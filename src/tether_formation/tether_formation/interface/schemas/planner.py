@@ -1,31 +1,25 @@
-"""The planner's parameters: one schema for the planner node and the offline plan.sh.
+"""The planner's parameters: one schema for the planner node and the offline tools.
 
-Maneuver files are ROS parameter files. The offline tools read their shared and
-``planner`` sections with rclpy's parser (no DDS), validate them with the same schema as
-the node, and build the same problem and search settings.
+Maneuver files are ROS parameter files. The offline tools (plan.sh, sweep, campaigns)
+read their shared and ``planner`` sections here, without ROS, typed as rclpy types them,
+validate them with the same schema as the node, and build the same problem and search
+settings from them (planning.settings).
 """
 
 from __future__ import annotations
 
-import array
-import dataclasses
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
-from rclpy.parameter import (
-    get_parameter_value, parameter_dict_from_yaml_file, parameter_value_to_python,
+from .shared import FORMATION_SPECS, LAW_SPECS
+from ..param_files import (
+    is_shared_section, parameter_value, read_sections, section_node, unknown_name_reason,
 )
-
-from .common import FORMATION_SPECS, LAW_SPECS, scaling_from, weights_from
-from .params import ConfigurationError, ParamSpec
-from ..control.plan_contract import PlanContract
-from ..interface.param_files import (
-    is_shared_section, read_sections, section_node, unknown_name_reason,
-)
-from ..planning import maneuvers
-from ..planning.maneuvers import build_problem, MANEUVERS
-from ..planning.planner import PlanResult, SearchSettings
-from ..planning.problem import ManeuverProblem, NOMINAL_BOUNDARY
+from ..param_schema import ConfigurationError, defaults, ParamSpec
+from ...planning import maneuvers
+from ...planning.maneuvers import MANEUVERS
+from ...planning.problem import ManeuverProblem, NOMINAL_BOUNDARY
+from ...planning.settings import SearchSettings
 
 
 def _pair_increasing(value: Sequence[float]) -> str | None:
@@ -152,35 +146,6 @@ PLANNER_NODE_SPECS = PLANNER_SPECS + (
 )
 
 
-def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, SearchSettings]:
-    """Return the problem and search settings a set of planner parameter values asks for."""
-    scaling = scaling_from(values)
-    config = {
-        'maneuver': values['maneuver'], 'masses': scaling.masses_kg,
-        'n_intervals': values['n_intervals'], 'min_length': values['min_length'],
-        'theta_rel_bounds_deg': values['theta_rel_bounds_deg'],
-        'weights': values['weights'], 'closed': values['closed_formation'],
-        'tension_bounds': values['tension_bounds'], 'spin_rate': values['spin_rate'],
-        'duration_orbits': values['duration_orbits'],
-        'final_lambda_3': values['final_lambda_3'], 'start': values['start'],
-        'end': values['end'], 'cost': values['cost'], 'final_time': values['final_time'],
-    }
-    settings = SearchSettings(
-        starts=values['search.starts'], coarse_intervals=values['search.coarse_intervals'],
-        workers=values['search.workers'], tau_f_guess=values['search.tau_f_guess'],
-        k1=values['k1'], k2=values['k2'], feedback=values['libration_feedback'],
-        lqr_weights=weights_from(values),
-        control_period=scaling.to_tau(values['control_period_s']),
-        validation_tolerance=values['validation.tolerance'],
-        max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'],
-        mirror=values['search.mirror'],
-        tau_f_factors=tuple(values['search.tau_f_factors']),
-        refine_best=values['search.refine_best'], accuracy=values['accuracy'],
-        max_intervals=values['refine.max_intervals'],
-        max_refinements=values['refine.max_rounds'])
-    return build_problem(config), settings
-
-
 def _coerce(spec: ParamSpec, value: Any, where: str) -> Any:
     """Apply ROS typing rules: a double needs a decimal point, arrays hold doubles."""
     kind = type(spec.default)
@@ -198,25 +163,13 @@ def _coerce(spec: ParamSpec, value: Any, where: str) -> Any:
     return value
 
 
-def _section_values(path: str, section: str) -> dict[str, Any]:
-    """Return one section of a parameter file as rclpy parses it (names dotted)."""
-    try:
-        messages = parameter_dict_from_yaml_file(path, target_nodes=[section])
-    except (RuntimeError, TypeError, ValueError) as exc:  # rclpy's refusals of bad entries
-        raise ConfigurationError(f'{path} [{section}]: {exc}') from exc
-    values = {}
-    for name, message in messages.items():
-        value = parameter_value_to_python(message.value)
-        values[name] = list(value) if isinstance(value, (list, tuple, array.array)) else value
-    return values
-
-
 def load_planner_values(path: str, overrides: Sequence[str] = (),
                         node: str = 'planner') -> dict[str, Any]:
     """Read, merge (``/**`` then the node's section, then overrides) and validate.
 
-    The file is parsed by rclpy, as the planner node would be given it. Entries of the
-    shared section that the planner does not declare are left to the other nodes.
+    Each entry is typed as rclpy types it (:func:`..param_files.parameter_value`), as the
+    planner node would be given it. Entries of the shared section that the planner does
+    not declare are left to the other nodes.
 
     Parameters
     ----------
@@ -239,12 +192,16 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
         raise ConfigurationError(str(exc)) from exc
     specs = {s.name: s for s in PLANNER_SPECS}
     node_names = {s.name for s in PLANNER_NODE_SPECS} | {'use_sim_time'}
-    values = {s.name: s.default for s in PLANNER_SPECS}
-    for section in sections:
+    values = defaults(PLANNER_SPECS)
+    for section, entries in sections.items():
         shared = is_shared_section(section)
         if not shared and section_node(section) != node:
             continue
-        given = _section_values(path, section)
+        try:
+            # rclpy types a file's entry by the text of its YAML value.
+            given = {name: parameter_value(str(value)) for name, value in entries.items()}
+        except ValueError as exc:
+            raise ConfigurationError(f'{path} [{section}]: {exc}') from exc
         unknown = set(given) - node_names
         if unknown and not shared:
             raise ConfigurationError(unknown_name_reason(
@@ -256,41 +213,13 @@ def load_planner_values(path: str, overrides: Sequence[str] = (),
         if not sep or name not in specs:
             raise ConfigurationError(
                 f'override {rule!r}: expected name:=value with a planner parameter name')
-        values[name] = _coerce(
-            specs[name], parameter_value_to_python(get_parameter_value(text)), 'override ')
-        if isinstance(values[name], (tuple, array.array)):
-            values[name] = list(values[name])
+        try:
+            value = parameter_value(text)
+        except ValueError as exc:
+            raise ConfigurationError(f'override {rule!r}: {exc}') from exc
+        values[name] = _coerce(specs[name], value, 'override ')
     errors = [f'{n}: {r}' for n, r in ((n, specs[n].validate(v)) for n, v in values.items())
               if r]
     if errors:
         raise ConfigurationError('invalid parameters: ' + '; '.join(errors))
     return values
-
-
-def plan_contract(result: PlanResult, values: Mapping[str, Any], start_time_s: float,
-                  next_replan_s: float = 0.0) -> PlanContract:
-    """Return what a validated plan was made for, from the parameters it came from."""
-    eq22 = result.validation_eq22
-    return PlanContract(
-        start_time_s=start_time_s, k1=values['k1'], k2=values['k2'],
-        control_period_s=values['control_period_s'],
-        libration_feedback=values['libration_feedback'], weights=weights_from(values),
-        validation_error=result.validation.max_state_error,
-        validation_error_eq22=eq22.max_state_error if eq22 is not None else math.nan,
-        next_replan_s=next_replan_s)
-
-
-def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]:
-    """Return the plan.json content: the plan's summary and the parameters it came from.
-
-    ``validated_for`` names the law the commanded lengths were made and validated for
-    (the controller reports flying them with another one).
-    """
-    record = result.summary()
-    record['validated_for'] = {
-        'k1': values['k1'], 'k2': values['k2'],
-        'libration_feedback': values['libration_feedback'],
-        'lqr_weights': dataclasses.asdict(weights_from(values)),
-        'control_period_s': values['control_period_s']}
-    record['parameters'] = dict(values)
-    return record

@@ -1,0 +1,62 @@
+"""What a plan is flown with, as light data: Eq. 22's reference gains and the feedback.
+
+The tension law (control_law), its libration feedback (gain_schedule, tracking) and the
+parameter schemas all take these from here; nothing here needs CasADi.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+import math
+from typing import Any, Mapping
+
+# The paper's gains of Eq. 22 (u per unit of Lambda - Lambda_c, and of Lambda').
+REFERENCE_K1 = 100.0
+REFERENCE_K2 = 10.0
+# Libration feedback on top of Eq. 22: none (the paper) or a time-varying LQR correction.
+FEEDBACK_MODES = ('none', 'lqr')
+
+
+@dataclass(frozen=True)
+class LqrWeights:
+    """Weights of the libration feedback (nondimensional state and tension units).
+
+    Attributes
+    ----------
+    relative_angle : float
+        On the error of ``theta_1 - theta_2`` (per rad^2).
+    orientation : float
+        On the error of the mean orientation ``(theta_1 + theta_2) / 2`` (per rad^2);
+        the end conditions leave it free, so by default it is not held.
+    spin_rate : float
+        On each libration-rate error ``theta_j'`` (per (rev/orbit)^2).
+    length : float
+        On each of the three tether length errors (per L^2).
+    length_rate : float
+        On each tether length-rate error (per (w L)^2).
+    length_integral : float
+        On each integrated length error (per (L tau)^2).
+    tension : float
+        On each tension correction (per (m w^2 L)^2).
+    """
+
+    relative_angle: float = 10.0
+    orientation: float = 0.0
+    spin_rate: float = 100.0
+    length: float = 100.0
+    length_rate: float = 1.0
+    length_integral: float = 100.0
+    tension: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'lqr weight {f.name} must be finite and >= 0, got {value}')
+        if self.tension <= 0.0:
+            raise ValueError(f'lqr weight tension must be > 0, got {self.tension}')
+
+
+def weights_from(values: Mapping[str, Any]) -> LqrWeights:
+    """Return the LQR weights given by the ``lqr.<weight>`` entries of parameter values."""
+    return LqrWeights(**{f.name: values[f'lqr.{f.name}'] for f in fields(LqrWeights)})

@@ -1,0 +1,1 @@
+"""Every executable's parameter schema, as data (no ROS, no CasADi)."""
