@@ -86,9 +86,9 @@ def parameter_value(text: str) -> Any:
 
     rclpy reads the text as YAML and keeps a bool, an integer, a double or a list of one
     kind of them (or of strings) as such; anything else is the string itself. rclpy
-    types a parameter-file entry by the text of its YAML value, so that ``1`` is an
-    integer where a double is meant and ``1.0e-3`` a string (YAML 1.1 floats have a
-    decimal point).
+    types a parameter-file entry by Python's text of its YAML value, so that ``1`` is an
+    integer where a double is meant, and ``1.0e-10`` (Python's ``1e-10``) a string:
+    YAML 1.1 floats have a decimal point.
 
     Raises
     ------
