@@ -13,7 +13,8 @@ run, and turning one part on does not change the draws of another.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Sequence
+import math
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -59,6 +60,22 @@ class TruthSettings:
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
     initial_sigma: MeasurementNoise = field(default_factory=MeasurementNoise)
     seed: int = 0
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> 'TruthSettings':
+        """Build from the simulator's ``truth.*`` parameter values (SI, angles in deg)."""
+        def sigmas(group: str) -> MeasurementNoise:
+            return MeasurementNoise(
+                angle_rad=math.radians(values[f'truth.{group}.angle_deg']),
+                rate_rad_s=math.radians(values[f'truth.{group}.rate_deg_s']),
+                length_m=values[f'truth.{group}.length_m'],
+                length_rate_m_s=values[f'truth.{group}.length_rate_m_s'])
+        return cls(tension_scale=tuple(values['truth.tension_scale']),
+                   tension_bias_n=tuple(values['truth.tension_bias_n']),
+                   tension_noise=values['truth.tension_noise'],
+                   tension_lag_s=tuple(values['truth.tension_lag_s']),
+                   noise=sigmas('noise'), initial_sigma=sigmas('initial_sigma'),
+                   seed=values['truth.seed'])
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'tension_lag_s', tuple(lag_constants(self.tension_lag_s)))
