@@ -95,12 +95,13 @@ def profile(config: str, steps: int, warmup: int = 300) -> dict[str, Any]:
         sim.state_pub, ctl.cmd_pub = states, commands
         sim.clock_pub = _Handover(clock, 'conversion_sim', True, None)
         sim.marker_pub = _Handover(clock, 'conversion_sim', True, None)
-        sim.integrator.step_observed = clock.wrap('integrator', sim.integrator.step_observed)
+        integrator = sim.run.integrator
+        integrator.step_observed = clock.wrap('integrator', integrator.step_observed)
         ctl.law.evaluate = clock.wrap('law', ctl.law.evaluate)
         ctl.tracker.command = clock.wrap('law', ctl.tracker.command)
         on_state = clock.wrap('controller', state_sub.callback)
         on_command = clock.wrap('simulator', cmd_sub.callback)
-        sim._start()
+        sim.run.listener.publish()  # the first state, to the handover
         t_start = 0
         for k in range(warmup + steps):
             if k == warmup:
@@ -114,8 +115,8 @@ def profile(config: str, steps: int, warmup: int = 300) -> dict[str, Any]:
             on_command(commands.last)
             commands.last = None
         wall_ns = time.perf_counter_ns() - t_start
-        if sim.step_index < warmup + steps:
-            raise RuntimeError(f'only {sim.step_index} steps taken: {sim.halt_reason}')
+        if sim.run.step_index < warmup + steps:
+            raise RuntimeError(f'only {sim.run.step_index} steps taken: {sim.run.halt_reason}')
     finally:
         ctl.destroy_node()
         sim.destroy_node()

@@ -42,7 +42,7 @@ def ros():
 def _state_of(node) -> object:
     """Return what the node must keep through a refused change (beyond its parameters)."""
     if isinstance(node, SimulatorNode):
-        return node.x.copy(), node.run_state, node.step_index, node.world is None
+        return node.run.x.copy(), node.run.state, node.run.step_index, node.run.world is None
     if isinstance(node, TensionControllerNode):
         return (node.law.k1.copy(), node.law.k2.copy(), node.law.u_min, node.law.u_max,
                 node.profile)

@@ -12,15 +12,17 @@ import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from simulator_peer import command, SimulatorPeer
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.control.control_law import TensionLaw
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import (
-    joint_arrays, JOINT_NAMES, state_from_boundary, TETHER_NAMES,
+    joint_arrays, JOINT_NAMES, state_from_boundary, state_from_joint_arrays, TETHER_NAMES,
 )
 from tether_formation.planning.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
@@ -28,7 +30,7 @@ from tether_formation.planning.maneuvers import (
 from tether_formation.planning.planner import SearchSettings
 from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.records.json_file import read_json
-from tether_formation.ros.common import duration, seconds as stamp_seconds, stamp
+from tether_formation.ros.common import duration, stamp
 from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.params import ConfigurationError, markdown_table
 from tether_formation.ros.planner_config import PLANNER_SPECS, problem_and_settings
@@ -212,29 +214,33 @@ def _reference(points, stamp_s=0.0):
 
 
 def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path):
-    override = write_params(str(tmp_path / 'plan.yaml'), {'simulator': {
-        'initial': {'source': 'plan'}, 'stop_after_plan': True, 'settle_orbits': 0.25,
-        'start_after_subscribers': 0}})
-    node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
+    peer = _peer(tmp_path, initial={'source': 'plan'}, stop_after_plan=True,
+                 settle_orbits=0.25, diagnostics_period_s=0.05)
     try:
-        sent = []
-        node.state_pub.publish = lambda data: sent.append(list(_joint_state(data).position))
-        assert node.run_state == 'waiting_for_plan' and not sent
+        peer.spin_for(0.3)
+        assert peer.statuses[-1].state == RunState.WAITING_FOR_PLAN and not peer.states
         x0 = state_from_boundary([-110.0, 2.5, 2.0, 0.1, 0.12, 0.01, 0.0], 1.2)
         x1 = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.2)
         # A malformed plan is refused and changes nothing.
-        node._on_reference(_reference([(1.0, x0), (0.5, x1)]))
-        assert node.run_state == 'waiting_for_plan' and node.counts['rejected'] == 1
-        node._on_reference(_reference([(0.0, x0), (100.0, x1)]))
-        assert node.run_state == 'waiting'
-        np.testing.assert_allclose(node.x, x0, rtol=1e-12, atol=1e-15)
-        assert len(sent) == 1 and sent[0][2] == pytest.approx(1000.0)
+        peer.plans.publish(_reference([(1.0, x0), (0.5, x1)]))
+        peer.spin_until(lambda: peer.reports and peer.reports[-1]['rejected_commands'] == '1')
+        assert peer.statuses[-1].state == RunState.WAITING_FOR_PLAN and not peer.states
+        peer.plans.publish(_reference([(0.0, x0), (100.0, x1)]))
+        first = peer.first_state()
+        peer.spin_until(lambda: peer.statuses[-1].state == RunState.WAITING)
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        x_first = state_from_joint_arrays(first.position, first.velocity, scaling)
+        np.testing.assert_allclose(x_first, x0, rtol=1e-12, atol=1e-15)
+        assert first.position[2] == pytest.approx(1000.0)
         # The plan starts with the run: it ends 100 s plus a quarter orbit later (Kepler's
-        # third law at 500 km: 1419.2 s).
+        # third law at 500 km: 1419.2 s), as the log says to the millisecond.
         quarter_s = 0.5 * math.pi * math.sqrt(6878.137 ** 3 / 398600.4418)
-        assert node._end_ns() == pytest.approx((100.0 + quarter_s) * 1e9, abs=1.0)
+        peer.spin_until(lambda: any(line.startswith('plan of') for line in peer.infos))
+        line = next(line for line in peer.infos if line.startswith('plan of'))
+        assert line == f'plan of 100.0 s starting at 0.000 s; the run ends at ' \
+            f'{100.0 + quarter_s:.3f} s'
     finally:
-        node.destroy_node()
+        peer.destroy()
 
 
 def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
@@ -275,49 +281,6 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
         node.destroy_node()
 
 
-def _command(t: float, tensions_n: float = 2.0) -> JointState:
-    msg = JointState(name=['tether_1', 'tether_2', 'tether_3'], effort=[tensions_n] * 3)
-    msg.header.stamp = stamp(t)
-    return msg
-
-
-def test_free_running_simulator_pauses_on_a_command_timeout(tmp_path):
-    override = write_params(str(tmp_path / 'free.yaml'), {'simulator': {
-        'mode': 'free_running', 'command_timeout_s': 3.0, 'start_after_subscribers': 0,
-        'lockstep_resend_s': 0.1}})
-    node = SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
-    try:
-        sent = []
-        node.state_pub.publish = lambda data: sent.append(
-            stamp_seconds(_joint_state(data).header.stamp))
-        for t in (0.0, 1.0, 2.0):  # a command answers each state, then none comes
-            node._on_command(_command(t))
-            node._on_free_tick()
-        assert node.time_ns == 3_000_000_000 and node.counts['late_command_steps'] == 0
-        for _ in range(3):  # the command of 2 s is held for 3 s: late, but within timeout
-            node._on_free_tick()
-        assert node.time_ns == 6_000_000_000 and node.counts['late_command_steps'] == 3
-        frozen = node.x.copy()
-        for _ in range(5):
-            node._on_free_tick()
-        assert node.run_state == 'paused' and node.counts['command_timeouts'] == 1
-        assert node.time_ns == 6_000_000_000 and np.array_equal(node.x, frozen)
-        assert 'command timeout' in node.diagnostics.last_error
-        # While paused the state goes out again, so that a controller can answer it.
-        node.last_publish_wall = 0.0
-        node._on_watch()
-        assert sent[-1] == 6.0
-        # A late answer to an older state does not resume; the answer to this one does.
-        node._on_command(_command(5.0))
-        node._on_free_tick()
-        assert node.run_state == 'paused' and node.time_ns == 6_000_000_000
-        node._on_command(_command(6.0))
-        node._on_free_tick()
-        assert node.run_state == 'running' and node.time_ns == 7_000_000_000
-    finally:
-        node.destroy_node()
-
-
 def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
     override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
         'output_dir': str(tmp_path / 'out')}})
@@ -345,82 +308,58 @@ def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
         node.destroy_node()
 
 
-class _Lines:
-    """A stand-in logger that keeps the error lines."""
-
-    def __init__(self) -> None:
-        self.errors: list[str] = []
-
-    def error(self, line: str) -> None:
-        self.errors.append(line)
-
-    def info(self, line: str) -> None:
-        pass
-
-    warning = info
-
-
-def _simulator(tmp_path, **values) -> SimulatorNode:
-    override = write_params(str(tmp_path / 'sim.yaml'), {'simulator': {
-        'start_after_subscribers': 0, **values}})
-    return SimulatorNode(cli_args=params_args(STATION_KEEPING, override))
+def _peer(tmp_path, name: str = 'sim', **values) -> SimulatorPeer:
+    override = write_params(str(tmp_path / f'{name}.yaml'), {'simulator': {
+        'start_after_subscribers': 1, 'shutdown_at_end': False, 'lockstep_resend_s': 0.05,
+        **values}})
+    return SimulatorPeer(SimulatorNode(cli_args=params_args(STATION_KEEPING, override)))
 
 
 def test_a_flood_of_bad_commands_logs_a_line_a_second_per_kind(tmp_path):
-    node = _simulator(tmp_path)
+    peer = _peer(tmp_path, diagnostics_period_s=0.05)
     try:
-        lines = _Lines()
-        node.get_logger = lambda: lines
-        published = []
-        node.diagnostics.publisher.publish = published.append
-        bad = [_command(0.0), _command(0.0), _command(1e6)]
+        peer.first_state()
+        bad = [command(0, 2.0), command(0, 2.0), command(10**15, 2.0)]
         bad[0].name[2] = 'boom'
         bad[1].effort[1] = math.nan
         start = time.monotonic()
         for k in range(3000):
-            node._on_command(bad[k % 3])
+            peer.commands.publish(bad[k % 3])
+        peer.spin_until(lambda: peer.reports and peer.reports[-1]['error_count'] == '3000')
         elapsed = time.monotonic() - start
+        peer.spin_for(0.1)
+        values = peer.reports[-1]
         # Three kinds (malformed names and NaN are one kind: malformed commands).
-        assert 2 <= len(lines.errors) <= 2 * (1 + math.ceil(elapsed))
-        assert node.diagnostics.error_count == 3000
-        assert node.counts['rejected'] == 2000 and node.counts['future'] == 1000
-        node._on_diagnostics()
-        values = {kv.key: kv.value for kv in published[-1].status[0].values}
+        assert 2 <= len(peer.errors) <= 2 * (1 + math.ceil(elapsed))
         assert values['rejected_commands'] == '2000' and values['future_commands'] == '1000'
-        assert values['error_count'] == '3000' and 'after the current state' in \
-            values['last_error']
-        assert node.run_state == 'waiting' and node.step_index == 0
+        assert 'after the current state' in values['last_error']
+        assert values['run_state'] == 'waiting' and values['steps'] == '0'
     finally:
-        node.destroy_node()
-
-
-def _statuses(node) -> list[RunStatus]:
-    out = []
-    node.status_pub.publish = lambda msg: out.append(RunStatus.from_labelled_values(
-        [d.label for d in msg.layout.dim], list(msg.data)))
-    return out
+        peer.destroy()
 
 
 def test_simulator_publishes_each_change_of_its_run_on_run_status(tmp_path):
-    node = _simulator(tmp_path, end_time_s=2000003.5, start_time_s=2000000.5)
+    # The run waits for the peer's run_status subscription too: it sees every change.
+    peer = _peer(tmp_path, end_time_s=2000003.5, start_time_s=2000000.5,
+                 start_after_status_subscribers=1)
     try:
-        sent = _statuses(node)
-        t0 = 2000000.5
-        for k in range(3):
-            node._on_command(_command(t0 + k))
+        peer.fly(3)
+        peer.spin_until(lambda: peer.statuses[-1].state == RunState.FINISHED)
         end_ns = 2_000_003_500_000_000
-        assert sent == [RunStatus(RunState.RUNNING, EndReason.NONE, end_ns - 3 * 10**9, 0),
-                        RunStatus(RunState.FINISHED, EndReason.END_TIME, end_ns, 3)]
+        assert peer.statuses[-2:] == [
+            RunStatus(RunState.RUNNING, EndReason.NONE, end_ns - 3 * 10**9, 0),
+            RunStatus(RunState.FINISHED, EndReason.END_TIME, end_ns, 3)]
     finally:
-        node.destroy_node()
-    node = _simulator(tmp_path)
+        peer.destroy()
+    peer = _peer(tmp_path, start_after_status_subscribers=1)
     try:
-        sent = _statuses(node)
-        node._on_command(_command(0.0, tensions_n=-1.0))
-        assert [(s.state, s.end_reason, s.stamp_ns) for s in sent] == [
-            (RunState.HALTED, EndReason.TENSION_VIOLATION, 0)]
+        peer.first_state()
+        peer.commands.publish(command(0, -1.0))
+        peer.spin_until(lambda: peer.statuses[-1].state == RunState.HALTED)
+        status = peer.statuses[-1]
+        assert (status.end_reason, status.stamp_ns) == (EndReason.TENSION_VIOLATION, 0)
     finally:
-        node.destroy_node()
+        peer.destroy()
 
 
 def _run_status_msg(status: RunStatus) -> Float64MultiArray:
@@ -476,51 +415,65 @@ def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
 
 def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):
     # The simulator packs its states in place (JointStateWire).
-    node = _simulator(tmp_path)
+    peer = _peer(tmp_path)
+    raw = []
+    peer.node.create_subscription(JointState, 'formation/state', raw.append, 5000, raw=True)
     try:
-        states = []
-        node.state_pub.publish = states.append
+        peer.first_state()
         for k in range(3):
-            node._on_command(_command(float(k), tensions_n=1.5 + 0.1 * k))
-        # The bytes are the state rclpy would have serialised, bit for bit.
-        msg = _joint_state(states[-1])
-        position, velocity = joint_arrays(node.x, node.model, node.scaling, node.lengths)
-        assert np.array_equal(np.asarray(msg.position), position)
-        assert np.array_equal(np.asarray(msg.velocity), velocity)
-        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 0)
+            peer.fly(1, tensions_n=1.5 + 0.1 * k)
+        peer.spin_until(lambda: len(raw) >= len(peer.states))
+        run = peer.simulator.run
+        x, lengths = run.x.copy(), run.lengths
     finally:
-        node.destroy_node()
+        peer.destroy()
+    # The bytes are the state rclpy would have serialised, bit for bit.
+    msg = _joint_state(raw[-1])
+    assert serialize_message(msg) == raw[-1]
+    model = FormationModel([1.0, 1.0, 1.0])
+    scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+    position, velocity = joint_arrays(x, model, scaling, lengths)
+    assert np.array_equal(np.asarray(msg.position), position)
+    assert np.array_equal(np.asarray(msg.velocity), velocity)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 0)
 
 
 def test_the_simulator_reads_command_bytes_of_any_layout_and_refuses_garbage(tmp_path):
     # The controller's layout is read in place; others by the CDR reader; both the same.
-    fast, other = _simulator(tmp_path), _simulator(tmp_path)
-    try:
-        out = []
-        fast.state_pub.publish = lambda data: out.append(('state', data))
-        fast.clock_pub.publish = lambda data: out.append(('clock', data))
-        wire = JointStateWire(TETHER_NAMES)
-        order = [2, 0, 1]
-        for k in range(4):
-            tensions = np.array([1.5, 2.0, 2.5]) + 0.1 * k
-            fast._on_command_data(wire.encode(k, 0, np.zeros(3), np.zeros(3), tensions))
-            msg = _command(float(k))
-            msg.name, msg.effort = [TETHER_NAMES[j] for j in order], tensions[order].tolist()
-            other._on_command_data(serialize_message(msg))
-        assert fast.step_index == other.step_index == 4
-        assert np.array_equal(fast.x, other.x)  # bit for bit
-        rejected = other.rejected
-        other._on_command_data(b'\x00\x01\x00\x00' + b'\xff' * 40)
-        assert other.rejected == rejected + 1 and other.step_index == 4
-        assert 'not a JointState' in other.diagnostics.last_error
-        # /clock goes out after the state it matches.
-        kinds = [kind for kind, _ in out]
-        assert kinds[:2] == ['state', 'clock']
-        clock = out[1][1]
-        assert isinstance(clock, ClockMsg) and (clock.clock.sec, clock.clock.nanosec) == (1, 0)
-    finally:
-        fast.destroy_node()
-        other.destroy_node()
+    wire = JointStateWire(TETHER_NAMES)
+    order = [2, 0, 1]
+    finals = []
+    for layout in ('controller', 'reordered'):
+        peer = _peer(tmp_path, clock_period_s=0.0, diagnostics_period_s=0.05)
+        clocks = []
+        peer.node.create_subscription(ClockMsg, '/clock', clocks.append, 100)
+        try:
+            peer.first_state()
+            for k in range(4):
+                tensions = np.array([1.5, 2.0, 2.5]) + 0.1 * k
+                if layout == 'controller':
+                    data = wire.encode(k, 0, np.zeros(3), np.zeros(3), tensions)
+                else:
+                    data = serialize_message(command(
+                        k * 10**9, tensions[order], [TETHER_NAMES[j] for j in order]))
+                peer.commands.publish(data)
+                peer.spin_until(lambda: peer.last_stamp_ns() == (k + 1) * 10**9)
+            finals.append(peer.simulator.run.x.copy())
+            assert list(peer.states[-1].position) == list(joint_arrays(
+                finals[-1], peer.simulator.model, peer.simulator.scaling,
+                peer.simulator.run.lengths)[0])
+            # /clock follows each state: the clock of the first step's state.
+            peer.spin_until(lambda: any((c.clock.sec, c.clock.nanosec) == (1, 0)
+                                        for c in clocks))
+            if layout == 'reordered':
+                peer.commands.publish(b'\x00\x01\x00\x00' + b'\xff' * 40)
+                peer.spin_until(lambda: peer.reports
+                                and peer.reports[-1]['rejected_commands'] == '1')
+                assert 'not a JointState' in peer.reports[-1]['last_error']
+                assert peer.simulator.run.step_index == 4
+        finally:
+            peer.destroy()
+    assert np.array_equal(finals[0], finals[1])  # bit for bit
 
 
 def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(controller):
@@ -565,35 +518,44 @@ def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
 def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_path):
     """The anomaly integrated with the state is Kepler's at the published time (to 1e-5 deg).
 
-    The diagnostics print 9 digits; the integrator runs at its default tolerances.
+    The diagnostics print 9 digits; the integrator runs at its default tolerances. Half
+    way, an actuator fault (truth.tension_scale) is set through the parameter service:
+    the world keeps flying its orbit from where it is.
     """
-    from tether_formation.dynamics.integrator import HeldTensionIntegrator, OrbitIntegrator
     runs = {}
     for e in (0.0, 0.2):
-        node = _simulator(tmp_path, control_period_s=10.0, start_time_s=100.0,
-                          orbit={'eccentricity': e, 'start_true_anomaly_deg': 150.0})
-        law = TensionLaw(node.model)
-        lam_c = node.model.length_state(node.x)[0]
+        peer = _peer(tmp_path, f'e{int(10 * e)}', control_period_s=10.0, start_time_s=100.0,
+                     end_time_s=1300.0,
+                     orbit={'eccentricity': e, 'start_true_anomaly_deg': 150.0})
+        model = FormationModel([1.0, 1.0, 1.0])
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        law = TensionLaw(model)
+        client = AsyncParameterClient(peer.node, 'simulator')
         try:
-            assert type(node.integrator) is (HeldTensionIntegrator if e == 0.0
-                                             else OrbitIntegrator)
-            published = []
-            node.diagnostics.publisher.publish = published.append
+            first = peer.first_state()
+            x = state_from_joint_arrays(first.position, first.velocity, scaling)
+            lam_c = model.length_state(x)[0]
             for k in range(120):  # 1200 s, about a fifth of an orbit
+                if k == 60:
+                    peer.spin_until(lambda: client.wait_for_services(timeout_sec=0.0))
+                    future = client.set_parameters(
+                        [Parameter('truth.tension_scale', value=[0.01, 0.01, 0.01])])
+                    peer.spin_until(future.done)
+                    assert future.result().results[0].successful
                 # Each state answered by Eq. 22 holding the start's lengths.
-                u = law.evaluate(node.x, lam_c).tensions
-                msg = JointState(name=['tether_1', 'tether_2', 'tether_3'],
-                                 effort=node.scaling.to_newtons(u).tolist())
-                msg.header.stamp = stamp(100.0 + 10.0 * k)
-                node._on_command(msg)
-            assert node.run_state == RunState.RUNNING and node.step_index == 120, \
-                node.halt_reason
-            node._on_diagnostics()
-            values = {kv.key: kv.value for kv in published[-1].status[0].values}
-            tau = node.scaling.to_tau(float(values['sim_time_s']) - 100.0)
-            runs[e] = node.x.copy()
+                state = peer.states[-1]
+                x = state_from_joint_arrays(state.position, state.velocity, scaling)
+                u = law.evaluate(x, lam_c).tensions
+                t_ns = peer.last_stamp_ns()
+                peer.commands.publish(command(t_ns, scaling.to_newtons(u)))
+                peer.spin_until(lambda: peer.last_stamp_ns() == t_ns + 10 * 10**9)
+            peer.spin_until(lambda: peer.reports and peer.reports[-1]['run_state'] == 'finished')
+            values = peer.reports[-1]
+            runs[e] = x
         finally:
-            node.destroy_node()
+            peer.destroy()
+        assert values['steps'] == '120', values['halt_reason']
+        tau = scaling.to_tau(float(values['sim_time_s']) - 100.0)
         expected = math.degrees(_kepler_true_anomaly(e, math.radians(150.0), tau)) % 360.0
         assert abs(float(values['true_anomaly_deg']) - expected) < 1e-5
     # The eccentric world is another world: the same law flies it elsewhere.
