@@ -17,10 +17,10 @@ import time
 
 from bench.bound_activity import weakly_active
 from bench.opti_baseline import opti_search
-from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.planning.planner import _nlp, Planner, PlanResult
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
+from tether_formation.schemas.planner import load_planner_values
 
 
 def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:

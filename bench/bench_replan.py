@@ -20,11 +20,11 @@ from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import Scaling
-from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.planning.planner import flight_law, Planner
 from tether_formation.planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
+from tether_formation.schemas.planner import load_planner_values
 
 MISMATCH = (105.0, 100.0, 95.0)
 

@@ -27,11 +27,11 @@ from tether_formation.control.law_settings import LqrWeights, REFERENCE_K1, REFE
 from tether_formation.control.tracking import fly, PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
-from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.planning.planner import Planner
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.planning.validation import state_deviation
 from tether_formation.records.json_file import write_json
+from tether_formation.schemas.planner import load_planner_values
 from tether_formation.tools.sweep import cases, MISMATCH_MASSES
 
 # A quarter orbit of station keeping after each plan, as the maneuver files fly it.

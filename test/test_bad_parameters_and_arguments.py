@@ -19,13 +19,13 @@ from process_helpers import CONFIG_DIR, in_process_ros, params_args, ROOT, write
 import pytest
 from rclpy.parameter import Parameter
 from tether_formation.interface.param_schema import ConfigurationError
-from tether_formation.interface.schemas.executables import EXECUTABLE_SPECS
-from tether_formation.interface.schemas.planner import load_planner_values
 from tether_formation.ros.fault_relay_node import FaultRelayNode
 from tether_formation.ros.planner_node import PlannerNode
 from tether_formation.ros.recorder_node import RecorderNode
 from tether_formation.ros.simulator_node import SimulatorNode
 from tether_formation.ros.tension_controller_node import TensionControllerNode
+from tether_formation.schemas.executables import EXECUTABLE_SPECS
+from tether_formation.schemas.planner import load_planner_values
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')

@@ -17,8 +17,8 @@ import pytest
 from tether_formation.interface.param_files import (
     is_shared_section, merged_sections, node_values, parameter_files, read_sections,
 )
-from tether_formation.interface.schemas.executables import declared_names
-from tether_formation.interface.schemas.planner import load_planner_values
+from tether_formation.schemas.executables import declared_names
+from tether_formation.schemas.planner import load_planner_values
 import yaml
 
 FORMATION = os.path.join(CONFIG_DIR, 'formation.yaml')

@@ -25,10 +25,6 @@ from tether_formation.dynamics.state import (
     joint_arrays, JOINT_NAMES, state_from_boundary, state_from_joint_arrays, TETHER_NAMES,
 )
 from tether_formation.interface.param_schema import ConfigurationError, markdown_table
-from tether_formation.interface.schemas.planner import PLANNER_SPECS
-from tether_formation.interface.schemas.recorder import RECORDER_SPECS
-from tether_formation.interface.schemas.simulator import SIMULATOR_SPECS
-from tether_formation.interface.schemas.tension_controller import CONTROLLER_SPECS
 from tether_formation.planning.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
 )
@@ -40,6 +36,10 @@ from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.recorder_node import RecorderNode
 from tether_formation.ros.simulator_node import SimulatorNode
 from tether_formation.ros.tension_controller_node import TensionControllerNode
+from tether_formation.schemas.planner import PLANNER_SPECS
+from tether_formation.schemas.recorder import RECORDER_SPECS
+from tether_formation.schemas.simulator import SIMULATOR_SPECS
+from tether_formation.schemas.tension_controller import CONTROLLER_SPECS
 from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 

@@ -27,8 +27,8 @@ def _loaded(module: str, names: tuple[str, ...]) -> list[str]:
 
 @pytest.mark.parametrize('module', [
     'tether_formation.flight.run_files',
-    'tether_formation.interface.schemas.executables',
-    'tether_formation.interface.schemas.planner',
+    'tether_formation.schemas.executables',
+    'tether_formation.schemas.planner',
     'tether_formation.planning.settings',
 ])
 def test_the_schemas_and_the_supervisors_checks_load_neither_ros_nor_casadi(module):

@@ -21,7 +21,7 @@ from ..interface.param_files import (
     in_namespace_document, is_shared_section, merged_sections, parameter_files, read_sections,
     section_node, unknown_name_reason,
 )
-from ..interface.schemas.executables import declared_names
+from ..schemas.executables import declared_names
 
 
 @dataclass(frozen=True)

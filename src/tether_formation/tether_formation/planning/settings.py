@@ -1,7 +1,7 @@
 """How the planner searches, and the planner parameters' values as problem and settings.
 
 The planner node and the offline tools (plan.sh, sweep, campaigns) turn one set of
-parameter values (the planner's schema, interface.schemas.planner) into the same problem
+parameter values (the planner's schema, schemas.planner) into the same problem
 and search settings here. Light: no CasADi, no ROS.
 """
 

@@ -22,7 +22,7 @@ from rclpy.clock import Clock, ClockType
 from .common import Diagnostics, STREAM_QOS
 from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
-from ..interface.schemas.fault_relay import message_type, RELAY_SPECS
+from ..schemas.fault_relay import message_type, RELAY_SPECS
 from ..world.link_faults import FaultRates, FaultyLink
 
 _RATE_NAMES = ('loss', 'duplicate', 'reorder', 'delay_s', 'jitter_s')

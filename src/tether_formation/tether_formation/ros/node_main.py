@@ -14,7 +14,7 @@ from rclpy.utilities import remove_ros_args
 from .common import make_executor
 from .params import set_command_line
 from ..interface.param_schema import ConfigurationError
-from ..interface.schemas.executables import EXECUTABLE_SPECS
+from ..schemas.executables import EXECUTABLE_SPECS
 
 
 def _first_line(exc: Exception) -> str:

@@ -1,7 +1,7 @@
 """Declare and validate a node's parameters on the node, from its schema.
 
 A schema is a list of :class:`~..interface.param_schema.ParamSpec` entries
-(interface.schemas). This module declares them with full descriptors (description with
+(schemas). This module declares them with full descriptors (description with
 unit and range, read-only flag, scalar ranges) and validates the start-up values and
 every run-time change with a reason that names the parameter.
 """

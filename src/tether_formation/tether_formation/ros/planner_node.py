@@ -40,13 +40,13 @@ from .params import ParameterSet
 from ..control.plan_contract import PlanContract
 from ..dynamics.scaling import Scaling
 from ..dynamics.state import boundary_from_state, JOINT_NAMES, TETHER_NAMES
-from ..interface.schemas.planner import PLANNER_NODE_SPECS
 from ..planning.plan_export import plan_contract, plan_in_si, plan_record, PlanSI
 from ..planning.planner import Planner, PlanResult
 from ..planning.problem import Boundary
 from ..planning.replanning import remainder, Replanner, ReplanSchedule
 from ..planning.settings import problem_and_settings
 from ..records.json_file import write_json
+from ..schemas.planner import PLANNER_NODE_SPECS
 
 
 @dataclass

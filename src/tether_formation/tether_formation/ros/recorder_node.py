@@ -42,10 +42,10 @@ from .params import ParameterSet
 from ..dynamics.scaling import Scaling
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
 from ..interface.param_schema import ConfigurationError
-from ..interface.schemas.recorder import RECORDER_SPECS
 from ..records.bag_file import BagTopic, BagWriter
 from ..records.json_file import write_json
 from ..records.run_record import RunRecord
+from ..schemas.recorder import RECORDER_SPECS
 from ..world.run_protocol import EndReason, RunState, RunStatus
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.

@@ -45,8 +45,8 @@ from .params import ParameterSet
 from ..dynamics.model import formation_from
 from ..dynamics.state import joint_arrays, JOINT_NAMES, TETHER_NAMES
 from ..interface.param_schema import ConfigurationError
-from ..interface.schemas.simulator import SIMULATOR_SPECS
 from ..records.step_timeline import SIMULATOR_EVENTS
+from ..schemas.simulator import SIMULATOR_SPECS
 from ..world.run_protocol import RunState, RunStatus
 from ..world.simulation_run import RunListener, RunSettings, SimulationRun
 

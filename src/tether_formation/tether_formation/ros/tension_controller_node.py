@@ -49,8 +49,8 @@ from ..control.trajectory import (
 )
 from ..dynamics.model import formation_from
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
-from ..interface.schemas.tension_controller import CONTROLLER_SPECS
 from ..records.step_timeline import CONTROLLER_EVENTS
+from ..schemas.tension_controller import CONTROLLER_SPECS
 
 
 # States seen before their spacing counts as the control period (its minimum: a lost

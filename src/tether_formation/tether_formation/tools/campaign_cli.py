@@ -38,9 +38,9 @@ from ..campaign.flights import (
     CampaignCase, EndTolerances, fly_sample, MODES, REPLANNING_MODES, SampleResult,
 )
 from ..dynamics.scaling import Scaling
-from ..interface.schemas.planner import load_planner_values
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
+from ..schemas.planner import load_planner_values
 
 # Tasks in flight per worker: enough to keep it busy, few enough that memory stays
 # bounded whatever the campaign's size.

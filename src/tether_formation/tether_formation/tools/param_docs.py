@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 
 from ..interface.param_schema import markdown_table
-from ..interface.schemas.executables import EXECUTABLE_SPECS
-from ..interface.schemas.shared import FORMATION_SPECS, LAW_SPECS
+from ..schemas.executables import EXECUTABLE_SPECS
+from ..schemas.shared import FORMATION_SPECS, LAW_SPECS
 
 BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 

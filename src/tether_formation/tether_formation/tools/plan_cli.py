@@ -16,12 +16,12 @@ import time
 
 from ..dynamics.model import FormationModel
 from ..interface.param_schema import ConfigurationError
-from ..interface.schemas.planner import load_planner_values
 from ..planning.plan_export import plan_record
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
 from ..records.json_file import write_json
 from ..report.figures import shape_snapshots, time_histories
+from ..schemas.planner import load_planner_values
 
 
 def main(argv: list[str] | None = None) -> int:

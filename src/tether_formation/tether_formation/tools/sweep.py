@@ -30,13 +30,13 @@ from typing import Sequence
 from ..control.law_settings import FEEDBACK_MODES
 from ..dynamics.geometry import lambda_3
 from ..dynamics.scaling import Scaling
-from ..interface.schemas.planner import load_planner_values
 from ..planning.plan_export import plan_record
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
 from ..records.json_file import read_json, write_json
 from ..report.figures import spin_rate_comparison
 from ..report.flight_data import load_flight
+from ..schemas.planner import load_planner_values
 
 
 # The flown modes: the libration-feedback modes, and lqr with replanning.

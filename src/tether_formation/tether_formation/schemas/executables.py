@@ -11,7 +11,7 @@ from .planner import PLANNER_NODE_SPECS
 from .recorder import RECORDER_SPECS
 from .simulator import SIMULATOR_SPECS
 from .tension_controller import CONTROLLER_SPECS
-from ..param_schema import ParamSpec
+from ..interface.param_schema import ParamSpec
 
 EXECUTABLE_SPECS: dict[str, tuple[ParamSpec, ...]] = {
     'simulator': SIMULATOR_SPECS,

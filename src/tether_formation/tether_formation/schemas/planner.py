@@ -12,15 +12,15 @@ import math
 from typing import Any, Sequence
 
 from .shared import FORMATION_SPECS, LAW_SPECS
-from ..param_files import (
+from ..interface.param_files import (
     is_shared_section, merged_sections, parameter_files, parameter_value, read_sections,
     section_node, unknown_name_reason,
 )
-from ..param_schema import ConfigurationError, defaults, ParamSpec
-from ...planning import maneuvers
-from ...planning.maneuvers import MANEUVERS
-from ...planning.problem import ManeuverProblem, NOMINAL_BOUNDARY
-from ...planning.settings import SearchSettings
+from ..interface.param_schema import ConfigurationError, defaults, ParamSpec
+from ..planning import maneuvers
+from ..planning.maneuvers import MANEUVERS
+from ..planning.problem import ManeuverProblem, NOMINAL_BOUNDARY
+from ..planning.settings import SearchSettings
 
 
 def _pair_increasing(value: Sequence[float]) -> str | None:

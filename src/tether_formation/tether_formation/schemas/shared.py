@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from ..param_schema import ParamSpec
-from ...control.law_settings import FEEDBACK_MODES, LqrWeights, REFERENCE_K1, REFERENCE_K2
-from ...planning.problem import PAPER_MASSES_KG
+from ..control.law_settings import FEEDBACK_MODES, LqrWeights, REFERENCE_K1, REFERENCE_K2
+from ..interface.param_schema import ParamSpec
+from ..planning.problem import PAPER_MASSES_KG
 
 
 def _positive_masses(value: Sequence[float]) -> str | None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .shared import FORMATION_SPECS
-from ..param_schema import ParamSpec
+from ..interface.param_schema import ParamSpec
 
 RECORDER_SPECS = FORMATION_SPECS + (
     ParamSpec('output_dir', 'results/run', 'Directory of summary.json', read_only=True),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..param_schema import ParamSpec
+from ..interface.param_schema import ParamSpec
 
 
 def message_type(name: str) -> Any:

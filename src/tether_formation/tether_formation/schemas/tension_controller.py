@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .shared import FORMATION_SPECS, LAW_SPECS, TIMELINE_SPEC
-from ..param_schema import ParamSpec
+from ..interface.param_schema import ParamSpec
 
 CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('tension_min', 0.0, 'Lower tension limit (a tether cannot push)', 'm w^2 L',

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .shared import FORMATION_SPECS, TIMELINE_SPEC
-from ..param_schema import ParamSpec
+from ..interface.param_schema import ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
 # What defines the world a run is flown in (its lag, its sensor, its start, its seed) is
