@@ -20,7 +20,9 @@ from typing import Any, Callable
 import numpy as np
 
 from .collocated import sample_plan
-from .planner import collocated, flight_law, PlanResult, Progress, SearchSettings, validate_result
+from .planner import (
+    collocated, flight_law, Planner, PlanResult, Progress, SearchSettings, validate_result,
+)
 from .problem import Boundary, ManeuverProblem
 from .transcription import HermiteSimpson
 from ..control.tracking import PlanTracker
@@ -181,6 +183,118 @@ def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> P
     return replace(result, sampled=sampled)
 
 
+class Solvers:
+    """The planner and the replanner of one set of settings each, rebuilt when they change.
+
+    A planner keeps worker processes and a replanner its NLPs: both are kept from one
+    plan to the next while the settings stay the same.
+    """
+
+    def __init__(self) -> None:
+        self._planner: Planner | None = None
+        self._replanner: Replanner | None = None
+
+    def planner(self, settings: SearchSettings) -> Planner:
+        """Return the planner of these settings (the previous one is closed)."""
+        if self._planner is None or self._planner.settings != settings:
+            self.close()
+            self._planner = Planner(settings)
+        return self._planner
+
+    def replanner(self, settings: SearchSettings) -> Replanner:
+        """Return the replanner of these settings."""
+        if self._replanner is None or self._replanner.settings != settings:
+            self._replanner = Replanner(settings)
+        return self._replanner
+
+    def close(self) -> None:
+        """Stop the planner's worker processes."""
+        if self._planner is not None:
+            self._planner.close()
+
+
+@dataclass(frozen=True)
+class ReplanOutcome:
+    """What a replan at a replan time gave.
+
+    Attributes
+    ----------
+    attempt : PlanResult
+        The replanner's answer (converged and validated, or a failure with its reason).
+    flown : PlanResult
+        What is flown from the replan time: the replan, or (when it failed) the
+        remainder of the plan in force, sampled from then.
+    """
+
+    attempt: PlanResult
+    flown: PlanResult
+
+
+class PlanInForce:
+    """The plan in force, what a failed replan keeps, and when the next replan is due.
+
+    The one policy of the planner node and of the offline flights with replanning: a
+    replan that converges is put in force from its replan time; one that fails keeps the
+    plan in force, whose remainder is flown (and sent) from that time as a replan would
+    be; either way the next replan is scheduled from the replan time to the end of the
+    plan that was in force.
+
+    Parameters
+    ----------
+    schedule : ReplanSchedule
+        Replan times, in the caller's time unit.
+    to_tau : callable, optional
+        Caller's time span to tau (default: the caller counts in tau).
+    to_time : callable, optional
+        The inverse of ``to_tau``.
+    tolerance : float
+        A replan is due from this much before its time on (the caller's unit).
+
+    Attributes
+    ----------
+    result : PlanResult or None
+        The solution in force (None before the first plan).
+    start : float
+        Time of its start.
+    next_replan : float or None
+        When it is replanned (None: never, or its replan has begun).
+    """
+
+    def __init__(self, schedule: ReplanSchedule,
+                 to_tau: Callable[[float], float] = float,
+                 to_time: Callable[[float], float] = float, tolerance: float = 0.0) -> None:
+        self.schedule, self.to_tau, self.to_time = schedule, to_tau, to_time
+        self.tolerance = tolerance
+        self.result: PlanResult | None = None
+        self.start = 0.0
+        self.next_replan: float | None = None
+
+    def _end(self) -> float:
+        return self.start + self.to_time(self.result.solution.tau_f)
+
+    def put(self, result: PlanResult, start: float) -> None:
+        """Put a new plan (converged) in force from ``start``."""
+        self.result, self.start = result, start
+        self.next_replan = self.schedule.next_replan(start, self._end())
+
+    def due(self, t: float) -> bool:
+        """Whether the plan in force is to be replanned from the state at ``t``."""
+        return self.next_replan is not None and t >= self.next_replan - self.tolerance
+
+    def replan(self, replanner: Replanner, x: np.ndarray, t: float,
+               progress: Progress | None = None) -> ReplanOutcome:
+        """Replan the plan in force from the state ``x`` at ``t`` and apply the outcome."""
+        elapsed = self.to_tau(t - self.start)
+        attempt = replanner.replan(self.result, elapsed, x, progress)
+        next_replan = self.schedule.next_replan(t, self._end())
+        if attempt.ok:
+            self.result, self.start, flown = attempt, t, attempt
+        else:
+            flown = remainder(self.result, elapsed, replanner.settings)
+        self.next_replan = next_replan
+        return ReplanOutcome(attempt, flown)
+
+
 @dataclass
 class ReplannedFlight:
     """An offline flight with replanning (nondimensional).
@@ -252,9 +366,8 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     step = replanner.settings.control_period
     tracker.reset()
     tracker.set_plan(0.0, first.sampled.profile, first.sampled.reference, step)
-    force, force_start = first, 0.0
-    end = first.solution.tau_f
-    due = schedule.next_replan(0.0, end)
+    force = PlanInForce(schedule, tolerance=1e-12)
+    force.put(first, 0.0)
     count = int(np.ceil(duration / step - 1e-9)) + 1
     times = np.arange(count) * step
     states = np.empty((8, count))
@@ -264,17 +377,13 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     x = (first.sampled.states[:, 0] if x0 is None else np.asarray(x0, dtype=float)).copy()
     for k, t in enumerate(times):
         seen = x if measure is None else measure(x)
-        if due is not None and t >= due - 1e-12:
-            new = replanner.replan(force, t - force_start, seen)
-            replans.append((float(t), new.status))
-            if new.ok:
-                force, force_start = new, float(t)
-                plans.append((float(t), new))
-                sampled = new.sampled
-            else:
-                sampled = remainder(force, t - force_start, replanner.settings).sampled
+        if force.due(t):
+            outcome = force.replan(replanner, seen, float(t))
+            replans.append((float(t), outcome.attempt.status))
+            if outcome.attempt.ok:
+                plans.append((float(t), outcome.attempt))
+            sampled = outcome.flown.sampled
             tracker.set_plan(float(t), sampled.profile, sampled.reference, step, blend)
-            due = schedule.next_replan(float(t), end)
         states[:, k] = x
         out = tracker.command(float(t), seen)
         commanded[:, k] = out.commanded
