@@ -45,7 +45,7 @@ def _state_of(node) -> object:
         return node.x.copy(), node.run_state, node.step_index, node.world is None
     if isinstance(node, TensionControllerNode):
         return (node.law.k1.copy(), node.law.k2.copy(), node.law.u_min, node.law.u_max,
-                node.profile)
+                node.core.book.lengths)
     if isinstance(node, PlannerNode):
         return node.last_good, dict(node.plans)
     if isinstance(node, FaultRelayNode):

@@ -11,6 +11,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -28,7 +30,10 @@ from tether_formation.planning.maneuvers import (
 from tether_formation.planning.planner import SearchSettings
 from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.records.json_file import read_json
-from tether_formation.ros.common import duration, seconds as stamp_seconds, stamp
+from tether_formation.ros.common import (
+    duration, LENGTHS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds as stamp_seconds, stamp,
+    STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
+)
 from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.params import ConfigurationError, markdown_table
 from tether_formation.ros.planner_config import PLANNER_SPECS, problem_and_settings
@@ -137,25 +142,67 @@ def test_undeclared_names_aimed_at_a_node_are_refused_and_shared_ones_are_not(tm
                       parameter_overrides=[Parameter('typo', value=1.0)])
 
 
-def test_controller_answers_a_state_with_eq22_in_newtons(controller):
-    sent = []
-    controller.cmd_pub.publish = lambda data: sent.append(
-        (_joint_state(data).header.stamp.sec, list(_joint_state(data).effort),
-         list(_joint_state(data).position)))
+class _Wire:
+    """A node of the test that talks to the node under test over DDS, in this process."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self.probe = rclpy.create_node('test_wire')
+        self.executor = SingleThreadedExecutor()
+        for n in (node, self.probe):
+            self.executor.add_node(n)
+        self.commands: list[JointState] = []
+        self.probe.create_subscription(JointState, TENSION_TOPIC, self.commands.append,
+                                       STREAM_QOS)
+        self.states = self.probe.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
+        self.lengths = self.probe.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
+        self.reference = self.probe.create_publisher(JointTrajectory, REFERENCE_TOPIC,
+                                                     PLAN_QOS)
+        self.wait(lambda: all(p.get_subscription_count() > 0
+                              for p in (self.states, self.lengths, self.reference))
+                  and self.probe.count_publishers(TENSION_TOPIC) > 0, 'the topics to match')
+
+    def wait(self, predicate, what: str, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < end, f'timed out waiting for {what}'
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.probe.destroy_node()
+
+
+@pytest.fixture
+def wire(controller):
+    link = _Wire(controller)
+    yield link
+    link.close()
+
+
+def test_controller_answers_a_state_with_eq22_in_newtons(wire):
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
     pos, vel = joint_arrays(x, model, scaling)
     msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(), velocity=vel.tolist())
     msg.header.stamp = stamp(42.0)
-    controller._on_state(msg)
-    assert len(sent) == 1 and sent[0][0] == 42
+    wire.states.publish(msg)
+    wire.wait(lambda: wire.commands, 'the command')
+    wire.spin_for(0.1)
+    assert len(wire.commands) == 1 and wire.commands[0].header.stamp.sec == 42
     # Holding the measured lengths: Eq. 22 reduces to u0, which zeroes the length
     # accelerations (solved here independently from the tension map).
     a_mat, b_vec = (np.asarray(v) for v in model.tension_map(x))
     u0 = np.linalg.solve(a_mat, -b_vec.ravel())
-    np.testing.assert_allclose(np.array(sent[0][1]) / scaling.tension_unit_n, u0, rtol=1e-10)
-    np.testing.assert_allclose(sent[0][2], 10000.0, rtol=1e-12)
+    np.testing.assert_allclose(np.array(wire.commands[0].effort) / scaling.tension_unit_n, u0,
+                               rtol=1e-10)
+    np.testing.assert_allclose(wire.commands[0].position, 10000.0, rtol=1e-12)
 
 
 @pytest.mark.parametrize('specs', [SIMULATOR_SPECS, CONTROLLER_SPECS, RECORDER_SPECS],
@@ -241,9 +288,8 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
     override = write_params(str(tmp_path / 'wait.yaml'),
                             {'tension_controller': {'wait_for_plan': True}})
     node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
+    wire = _Wire(node)
     try:
-        sent = []
-        node.cmd_pub.publish = lambda data: sent.append(_joint_state(data))
         model = FormationModel([1.0, 1.0, 1.0])
         scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
         x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
@@ -251,27 +297,34 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
         state = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
                            velocity=vel.tolist())
         state.header.stamp = stamp(0.0)
-        node._on_state(state)
-        assert not sent and node.phase == 'waiting for a plan'
+        wire.states.publish(state)
+        wire.wait(lambda: node.core.last_state_time == 0.0, 'the state')
+        wire.spin_for(0.2)
+        assert not wire.commands and node.core.phase == 'waiting for a plan'
         lengths = JointTrajectory(joint_names=['tether_1', 'tether_2', 'tether_3'])
         for t, lam in ((0.0, 10000.0), (100.0, 11000.0)):
             lengths.points.append(JointTrajectoryPoint(positions=[lam] * 3,
                                                        time_from_start=duration(t)))
-        node._on_trajectory(lengths)
-        node._on_state(state)  # the held state, sent again by a lockstep simulator
+        wire.lengths.publish(lengths)
+        wire.wait(lambda: node.core.book.lengths is not None, 'the commanded lengths')
+        wire.states.publish(state)  # the held state, sent again by a lockstep simulator
+        wire.spin_for(0.5)
         # With libration_feedback lqr, a plan is its commanded lengths and its reference.
-        assert not sent and node.phase == 'waiting for a plan'
+        assert not wire.commands and node.core.phase == 'waiting for a plan'
         reference = JointTrajectory(joint_names=list(JOINT_NAMES))
         for t in (0.0, 100.0):
             reference.points.append(JointTrajectoryPoint(
                 positions=pos.tolist(), velocities=vel.tolist(),
                 effort=[0.0, 0.0, 1.0, 1.0, 1.0], time_from_start=duration(t)))
-        node._on_reference(reference)
-        node._on_state(state)
-        assert len(sent) == 1 and node.plan_start == 0.0
-        assert node.tracker.schedule is not None and node.gain_time_s > 0.0
-        assert list(sent[0].position) == pytest.approx([10000.0] * 3)
+        wire.reference.publish(reference)
+        wire.wait(lambda: node.core.book.active is not None, 'the plan in force')
+        wire.states.publish(state)
+        wire.wait(lambda: wire.commands, 'the command')
+        assert len(wire.commands) == 1 and node.core.plan_start == 0.0
+        assert node.tracker.schedule is not None and node.core.gain_time_s > 0.0
+        assert list(wire.commands[0].position) == pytest.approx([10000.0] * 3)
     finally:
+        wire.close()
         node.destroy_node()
 
 
@@ -523,23 +576,25 @@ def test_the_simulator_reads_command_bytes_of_any_layout_and_refuses_garbage(tmp
         other.destroy_node()
 
 
-def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(controller):
-    sent = []
-    controller.cmd_pub.publish = sent.append
+def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(wire):
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     pos, vel = joint_arrays(state_from_boundary(SEVEN_BOUNDARY, 0.3), model, scaling)
-    controller._on_state_data(JointStateWire(JOINT_NAMES).encode(7, 0, pos, vel, np.zeros(5)))
+    wire.states.publish(JointStateWire(JOINT_NAMES).encode(7, 0, pos, vel, np.zeros(5)))
     order = [4, 0, 3, 1, 2]
     msg = JointState(name=[JOINT_NAMES[j] for j in order], position=pos[order].tolist(),
                      velocity=vel[order].tolist())
     msg.header.stamp = stamp(8.0)
-    controller._on_state_data(serialize_message(msg))
-    assert len(sent) == 2
-    assert np.array_equal(_joint_state(sent[0]).effort, _joint_state(sent[1]).effort)
-    rejected = controller.counts['rejected_states']
-    controller._on_state_data(b'\x00\x01\x00\x00' + b'\xff' * 40)
-    assert controller.counts['rejected_states'] == rejected + 1 and len(sent) == 2
+    wire.wait(lambda: len(wire.commands) == 1, 'the first command')
+    wire.states.publish(serialize_message(msg))
+    wire.wait(lambda: len(wire.commands) == 2, 'the second command')
+    assert np.array_equal(wire.commands[0].effort, wire.commands[1].effort)
+    counts = wire.node.core.counts
+    rejected = counts['rejected_states']
+    wire.states.publish(b'\x00\x01\x00\x00' + b'\xff' * 40)
+    wire.wait(lambda: counts['rejected_states'] == rejected + 1, 'the rejection')
+    wire.spin_for(0.1)
+    assert len(wire.commands) == 2
 
 
 def test_step_profile_accounts_for_the_in_process_step():

@@ -17,15 +17,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
+from .joint_state_receive import read_state, StateMessageError  # noqa: F401 (re-exported)
 from .params import ParamSpec
 from ..control.control_law import REFERENCE_K1, REFERENCE_K2
 from ..control.gain_schedule import LqrWeights
 from ..control.tracking import FEEDBACK_MODES
 from ..dynamics.model import FormationModel
 from ..dynamics.scaling import Scaling
-from ..dynamics.state import (
-    JOINT_NAMES, joint_order, JointNameError, state_from_joint_arrays, TETHER_NAMES,
-)
+from ..dynamics.state import joint_order, state_from_joint_arrays, TETHER_NAMES
 from ..interface.stamps import seconds
 from ..interface.topics import (  # noqa: F401 (the nodes import the topic names from here)
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC, REFERENCE_TOPIC,
@@ -170,63 +169,6 @@ def stamp_ns(msg_stamp: Time) -> int:
 
 _TETHER_LIST = list(TETHER_NAMES)
 _TETHER_ORDER = [0, 1, 2]
-_JOINT_LIST = list(JOINT_NAMES)
-
-
-class StateMessageError(ValueError):
-    """A JointState on formation/state was rejected; the message says why."""
-
-
-def check_joint_values(position: np.ndarray, velocity: np.ndarray) -> None:
-    """Check the five SI joint positions and velocities (order JOINT_NAMES) of a state.
-
-    Raises
-    ------
-    StateMessageError
-        For NaN/Inf or non-positive lengths.
-    """
-    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
-        raise StateMessageError('NaN or Inf in positions or velocities')
-    if not (position[2:5] > 0.0).all():
-        raise StateMessageError(f'non-positive tether length in {position[2:].tolist()}')
-
-
-def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
-    """SI joint positions and velocities (order JOINT_NAMES) of a formation/state message.
-
-    Raises
-    ------
-    StateMessageError
-        For missing or unknown names, mismatched sizes, NaN/Inf or non-positive lengths.
-    """
-    names = list(msg.name)
-    if names == _JOINT_LIST and len(msg.position) == 5 and len(msg.velocity) == 5:
-        # Fast path for the simulator's own layout; same checks as below.
-        pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(
-            msg.position, array.array) else np.asarray(msg.position, dtype=float)
-        vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(
-            msg.velocity, array.array) else np.asarray(msg.velocity, dtype=float)
-        check_joint_values(pos, vel)
-        return pos.copy(), vel.copy()
-    try:  # tether_3 is optional: an open formation has none
-        order = joint_order(names, JOINT_NAMES, JOINT_NAMES[:4], what='state')
-    except JointNameError as exc:
-        raise StateMessageError(str(exc)) from None
-    if len(msg.position) != len(names) or len(msg.velocity) != len(names):
-        raise StateMessageError(
-            f'{len(names)} names but {len(msg.position)} positions and '
-            f'{len(msg.velocity)} velocities')
-    pos = np.full(5, np.nan)
-    vel = np.full(5, np.nan)
-    used = [j for j, i in enumerate(order) if i is not None]
-    for j in used:
-        pos[j] = msg.position[order[j]]
-        vel[j] = msg.velocity[order[j]]
-    if not np.all(np.isfinite(pos[used])) or not np.all(np.isfinite(vel[used])):
-        raise StateMessageError('NaN or Inf in positions or velocities')
-    if np.any(pos[2:4] <= 0.0) or (np.isfinite(pos[4]) and pos[4] <= 0.0):
-        raise StateMessageError(f'non-positive tether length in {pos[2:].tolist()}')
-    return pos, vel
 
 
 def float_array(values: np.ndarray) -> array.array:
@@ -234,19 +176,6 @@ def float_array(values: np.ndarray) -> array.array:
     out = array.array('d')
     out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
     return out
-
-
-def measured_state(msg: JointState,
-                   scaling: Scaling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the model state and the SI joint arrays of a formation/state message.
-
-    Raises
-    ------
-    StateMessageError
-        As :func:`parse_state_message`.
-    """
-    position, velocity = parse_state_message(msg)
-    return state_from_joint_arrays(position, velocity, scaling), position, velocity
 
 
 def reference_start(msg: JointTrajectory,
@@ -257,7 +186,7 @@ def reference_start(msg: JointTrajectory,
     ------
     StateMessageError
         For an empty plan, times that do not increase, or a first point that is not a
-        valid formation state (the reasons of :func:`parse_state_message`).
+        valid formation state (the reasons of :func:`.joint_state_receive.read_state`).
     """
     if not msg.points:
         raise StateMessageError('reference has no points')
@@ -266,9 +195,9 @@ def reference_start(msg: JointTrajectory,
         raise StateMessageError(
             'reference time_from_start must start at 0 and increase strictly')
     first = msg.points[0]
-    state = JointState(name=list(msg.joint_names), position=list(first.positions),
-                       velocity=list(first.velocities))
-    x, _, _ = measured_state(state, scaling)
+    state = read_state(JointState(name=list(msg.joint_names), position=list(first.positions),
+                                  velocity=list(first.velocities)))
+    x = state_from_joint_arrays(state.position, state.velocity, scaling)
     return x, float(times[-1]), seconds(msg.header.stamp)
 
 

@@ -20,7 +20,6 @@ import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -31,12 +30,12 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    check_joint_values, CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS,
-    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, measured_state, PLAN_INFO_TOPIC, PLAN_QOS,
-    REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from, stamp_ns, STATE_TOPIC, StateMessageError,
-    STREAM_QOS, tension_names_order, TENSION_TOPIC, TRUE_STATE_TOPIC,
+    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, FORMATION_SPECS, LENGTHS_TOPIC, LEVELS,
+    MARKERS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, scaling_from,
+    STATE_TOPIC, STREAM_QOS, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
-from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
+from .joint_state_receive import CommandMessageError, read_command, read_state, StateMessageError
+from .joint_state_wire import JointStateWire
 from .node_main import exit_process, ManagedNode, run
 from .params import ConfigurationError, ParameterSet, ParamSpec
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
@@ -142,7 +141,8 @@ class RecorderNode(ManagedNode):
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
         # States and commands of the simulator's and the controller's layout are read from
-        # their bytes in place (see JointStateWire); anything else is deserialised.
+        # their bytes in place (see JointStateWire); anything else is read by read_state
+        # and read_command.
         self.state_wire = JointStateWire(JOINT_NAMES)
         self.command_wire = JointStateWire(TETHER_NAMES)
         handlers = {TENSION_TOPIC: self._on_command_data,
@@ -220,68 +220,27 @@ class RecorderNode(ManagedNode):
         self._on_state_data(data, self.truth)
 
     def _on_state_data(self, data: bytes, record: RunRecord | None = None) -> None:
-        record = self.record if record is None else record
-        fields = self.state_wire.decode(data)
-        if fields is None:
-            try:
-                msg = joint_state_from_cdr(data)
-            except CdrError as exc:
-                self.diagnostics.error(f'ignored state: {exc}', kind='state')
-                return
-            self._on_state(msg, record)
-            return
-        sec, nanosec, position, velocity, effort = fields
         try:
-            check_joint_values(position, velocity)
+            state = read_state(data, self.state_wire)
         except StateMessageError as exc:
             self.diagnostics.error(f'ignored state: {exc}', kind='state')
             return
         s = self.scaling
-        record.add_state(
-            sec * 1_000_000_000 + nanosec, state_from_joint_arrays(position, velocity, s),
-            s.to_lambda(position[2:5]), s.to_lambda_rate(velocity[2:5]),
-            s.to_u(effort[2:5]), time.monotonic())
-
-    def _on_state(self, msg: JointStateLike, record: RunRecord | None = None) -> None:
-        record = self.record if record is None else record
-        try:
-            x, position, velocity = measured_state(msg, self.scaling)
-        except StateMessageError as exc:
-            self.diagnostics.error(f'ignored state: {exc}', kind='state')
-            return
-        tensions = np.zeros(3)
-        if len(msg.effort) == len(msg.name):
-            effort = dict(zip(msg.name, msg.effort))
-            tensions = self.scaling.to_u(np.array([effort.get(n, 0.0) for n in TETHER_NAMES]))
-        record.add_state(
-            stamp_ns(msg.header.stamp), x, self.scaling.to_lambda(position[2:5]),
-            self.scaling.to_lambda_rate(velocity[2:5]), tensions, time.monotonic())
+        (self.record if record is None else record).add_state(
+            state.stamp_ns, state_from_joint_arrays(state.position, state.velocity, s),
+            s.to_lambda(state.position[2:5]), s.to_lambda_rate(state.velocity[2:5]),
+            s.to_u(state.effort), time.monotonic())
 
     def _on_command_data(self, data: bytes) -> None:
-        fields = self.command_wire.decode(data)
-        if fields is None:
-            try:
-                msg = joint_state_from_cdr(data)
-            except CdrError:
-                return  # the simulator reports bad commands; the summary skips them
-            self._on_command(msg)
-            return
-        sec, nanosec, position, _, _ = fields
-        lam_c = self.scaling.to_lambda(position)
-        self.record.add_command(sec * 1_000_000_000 + nanosec, lam_c)
-        self.truth.add_command(sec * 1_000_000_000 + nanosec, lam_c)
-
-    def _on_command(self, msg: JointStateLike) -> None:
         try:
-            order = tension_names_order(msg.name)
-        except ValueError:
+            command = read_command(data, self.command_wire)
+        except CommandMessageError:
+            return  # the simulator reports bad commands; the summary skips them
+        if command.position is None:
             return
-        if len(msg.position) != 3:
-            return
-        lam_c = np.empty(3)
-        lam_c[order] = self.scaling.to_lambda(np.asarray(msg.position, dtype=float))
-        self.record.add_command(stamp_ns(msg.header.stamp), lam_c)
-        self.truth.add_command(stamp_ns(msg.header.stamp), lam_c)
+        lam_c = self.scaling.to_lambda(command.position)
+        self.record.add_command(command.stamp_ns, lam_c)
+        self.truth.add_command(command.stamp_ns, lam_c)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         name = self.params.value('simulator_name')
