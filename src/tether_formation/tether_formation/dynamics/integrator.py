@@ -1,15 +1,23 @@
-"""Accurate propagation of the model with tensions held over a control period."""
+"""Accurate propagation of the model over a control period or a collocation interval.
+
+One Dormand-Prince 5(4) tableau and one adaptive step loop serve every integrator here:
+tensions held over the step (:class:`HeldTensionIntegrator` and its variants) or linear
+in time across it (:class:`RampedTensionIntegrator`).
+"""
 
 from __future__ import annotations
+
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
 
 from .compiled import CompiledFunction
-from .model import FormationModel, INPUT_SIZE, ORBIT_STATE_SIZE, OrbitModel, STATE_SIZE
+from .model import FormationModel, ORBIT_STATE_SIZE, OrbitModel, STATE_SIZE
 
-# Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45). The nodes c_i are not
-# needed: with the tensions held the dynamics do not depend on time.
+# Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45): stage coefficients, the
+# weights of the fifth- and fourth-order solutions, and the stage times as fractions of
+# the step (only a tension that varies over the step needs these).
 _A = (
     (),
     (1 / 5,),
@@ -21,42 +29,51 @@ _A = (
 )
 _B5 = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0.0)
 _B4 = (5179 / 57600, 0.0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100, 1 / 40)
+_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
 
 
-def dopri54_step(dynamics: ca.Function, observe: ca.Function, rel_tol: float, abs_tol: float,
-                 name: str = 'dopri54_step') -> CompiledFunction:
-    """Compile one Dormand-Prince 5(4) step of ``x' = f(x, u)`` (any size), ``u`` held.
+def dopri54_step(dynamics: ca.Function, observe: ca.Function | None, rel_tol: float,
+                 abs_tol: float, name: str = 'dopri54_step',
+                 ramped: bool = False) -> CompiledFunction:
+    """Compile one Dormand-Prince 5(4) step of ``x' = f(x, u)`` (any size).
 
     Parameters
     ----------
     dynamics : casadi.Function
         ``(x[n], u[m]) -> xdot[n]``, autonomous.
-    observe : casadi.Function
+    observe : casadi.Function or None
         ``x[n] -> (outputs...)``, evaluated at the end of the step (two outputs for the
-        loop of :class:`HeldTensionIntegrator`: the lengths and their rates).
+        loop of :class:`HeldTensionIntegrator`: the lengths and their rates); None: none.
     rel_tol, abs_tol : float
         Of the scaled error estimate.
     name : str
         Of the compiled function (and of its cached library).
+    ramped : bool
+        False: ``u`` is held over the step. True: ``u`` goes linearly from ``u0`` at the
+        start to ``u1`` at the end, and each stage sees it at its own time.
 
     Returns
     -------
     CompiledFunction
-        ``(x, u, h) -> (x after h, scaled error estimate, outputs...)``.
+        ``(x, u, h) -> (x after h, scaled error estimate, outputs...)``; ramped,
+        ``(x, u0, u1, h) -> ...``.
     """
-    n = dynamics.size1_in(0)
+    n, m = dynamics.size1_in(0), dynamics.size1_in(1)
     x = ca.SX.sym('x', n)
-    u = ca.SX.sym('u', dynamics.size1_in(1))
+    # Held: one input, u. Ramped: the tensions at the start and at the end of the step.
+    tensions = [ca.SX.sym('ua', m), ca.SX.sym('ub', m)] if ramped else [ca.SX.sym('u', m)]
     h = ca.SX.sym('h')
     k = []
     for i in range(7):
         xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0), ca.SX.zeros(n))
-        k.append(dynamics(xi, u))
+        u_i = tensions[0] + _C[i] * (tensions[1] - tensions[0]) if ramped else tensions[0]
+        k.append(dynamics(xi, u_i))
     x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(n))
     x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(n))
     scale = abs_tol + rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
     err = ca.mmax(ca.fabs(x5 - x4) / scale)
-    return CompiledFunction(ca.Function(name, [x, u, h], [x5, err, *observe(x5)]))
+    outputs = [] if observe is None else observe(x5)
+    return CompiledFunction(ca.Function(name, [x, *tensions, h], [x5, err, *outputs]))
 
 
 def checked_tolerances(rel_tol: float, abs_tol: float) -> tuple[float, float]:
@@ -67,16 +84,94 @@ def checked_tolerances(rel_tol: float, abs_tol: float) -> tuple[float, float]:
     return float(rel_tol), float(abs_tol)
 
 
-class HeldTensionIntegrator:
+class AdaptiveDopri54:
+    """The adaptive step loop of the Dormand-Prince 5(4) integrators.
+
+    A step is accepted when the scaled error ``max |e_i| / (abs_tol + rel_tol |x_i|)`` is
+    at most one; otherwise the span is split and the step size adapted as usual. The
+    step itself (a function compiled by :func:`dopri54_step`) is the subclass's.
+
+    Parameters
+    ----------
+    rel_tol, abs_tol : float
+        Local error tolerances.
+
+    Attributes
+    ----------
+    steps_taken, steps_rejected : int
+        Steps accepted and rejected since construction.
+    """
+
+    def __init__(self, rel_tol: float, abs_tol: float) -> None:
+        self.rel_tol, self.abs_tol = checked_tolerances(rel_tol, abs_tol)
+        self.steps_taken = 0
+        self.steps_rejected = 0
+
+    def _propagate(self, step: Callable[[np.ndarray, float, float], Sequence[np.ndarray]],
+                   x: np.ndarray, span: float,
+                   what: str) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """Propagate ``x`` over ``span`` in accepted steps.
+
+        Parameters
+        ----------
+        step : callable
+            ``(x, t, h) -> (x after h, scaled error estimate, outputs...)``: the step of
+            size ``h`` from ``t`` into the span.
+        x : numpy.ndarray
+            The state at the start.
+        span : float
+            Its length; nothing is done unless it is positive.
+        what : str
+            The span, for the message of too many steps.
+
+        Returns
+        -------
+        tuple
+            The state at the end, and the outputs of the last accepted step (None when
+            no step was taken).
+
+        Raises
+        ------
+        RuntimeError
+            If the step size collapses or the steps are too many.
+        """
+        t, h = 0.0, span
+        xc = np.asarray(x, dtype=float)
+        observed = None
+        for _ in range(100000):
+            if t >= span:
+                break
+            h = min(h, span - t)
+            x5, err, *outputs = step(xc, t, h)
+            e = float(err[0])
+            if not np.isfinite(e):
+                e = np.inf
+            if e <= 1.0:
+                xc = x5
+                observed = outputs
+                t += h
+                self.steps_taken += 1
+            else:
+                self.steps_rejected += 1
+            # Standard step-size update with safety factor and growth limits.
+            factor = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e ** -0.2))
+            h *= factor
+            if h < 1e-14 * max(span, 1.0):
+                raise RuntimeError(f'step size collapsed to {h:.3e} (error {e:.3e})')
+        else:
+            raise RuntimeError(f'too many integration steps in one {what}')
+        return xc, observed
+
+
+class HeldTensionIntegrator(AdaptiveDopri54):
     """Adaptive Dormand-Prince 5(4) propagation with tensions held (zero-order hold).
 
     One compiled function (generated C, see :mod:`.compiled`, built by
     :func:`dopri54_step`) evaluates a whole Runge-Kutta step, its embedded error estimate
     and the tether lengths of the result, so that a control period usually costs a single
-    call. The step is accepted when the scaled error ``max |e_i| / (abs_tol + rel_tol
-    |x_i|)`` is at most one; otherwise the period is split and the step size adapted as
-    usual. The loop works on a state of any size (``_rk`` decides: subclasses augment the
-    state) whose first eight components are the formation's.
+    call; the loop of :class:`AdaptiveDopri54` splits the period when the step is
+    rejected. The loop works on a state of any size (``_rk`` decides: subclasses augment
+    the state) whose first eight components are the formation's.
 
     Parameters
     ----------
@@ -93,10 +188,8 @@ class HeldTensionIntegrator:
 
     def _setup(self, model: FormationModel, rel_tol: float, abs_tol: float) -> None:
         # What every variant shares; each then compiles its own step as ``_rk``.
-        self.rel_tol, self.abs_tol = checked_tolerances(rel_tol, abs_tol)
+        super().__init__(rel_tol, abs_tol)
         self.model = model
-        self.steps_taken = 0
-        self.steps_rejected = 0
 
     def step_observed(self, x: np.ndarray, u: np.ndarray,
                       dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -112,36 +205,14 @@ class HeldTensionIntegrator:
         RuntimeError
             If the state becomes non-finite or the step size collapses.
         """
-        t, h = 0.0, dt
-        xc = np.asarray(x, dtype=float)
-        lam = dlam = None
-        for _ in range(100000):
-            if t >= dt:
-                break
-            h = min(h, dt - t)
-            x5, err, lam_h, dlam_h = self._rk(xc, u, h)
-            e = float(err[0])
-            if not np.isfinite(e):
-                e = np.inf
-            if e <= 1.0:
-                xc = x5
-                lam, dlam = lam_h, dlam_h
-                t += h
-                self.steps_taken += 1
-            else:
-                self.steps_rejected += 1
-            # Standard step-size update with safety factor and growth limits.
-            factor = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e ** -0.2))
-            h *= factor
-            if h < 1e-14 * max(dt, 1.0):
-                raise RuntimeError(f'step size collapsed to {h:.3e} (error {e:.3e})')
-        else:
-            raise RuntimeError('too many integration steps in one control period')
-        if lam is None:
+        xc, observed = self._propagate(lambda xs, _, h: self._rk(xs, u, h), x, dt,
+                                       'control period')
+        if observed is None:
             lam_np, dlam_np = self.model.length_state(xc[:STATE_SIZE])
             return xc, lam_np, dlam_np
         if not np.all(np.isfinite(xc)):
             raise RuntimeError('integration produced a non-finite state')
+        lam, dlam = observed
         return xc, lam, dlam
 
     def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -219,18 +290,14 @@ def world_integrator(model: FormationModel, eccentricity: float = 0.0,
     return OrbitIntegrator(OrbitModel(model, eccentricity), rel_tol, abs_tol, true_anomaly)
 
 
-# Stage times of the Dormand-Prince tableau, as fractions of the step.
-_C = (0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0)
-
-
-class RampedTensionIntegrator:
+class RampedTensionIntegrator(AdaptiveDopri54):
     """Adaptive Dormand-Prince 5(4) propagation with tensions linear in time.
 
-    This is how a collocated plan represents its tensions between two nodes
-    (:mod:`.collocated`); integrating them accurately from a node and comparing with the
-    next node measures the collocation error of that interval. Each Runge-Kutta stage sees
-    the tension at its own time. Step acceptance and size control are those of
-    :class:`HeldTensionIntegrator`.
+    This is how a collocated plan represents its tensions between two nodes;
+    integrating them accurately from a node and comparing with the next node measures
+    the collocation error of that interval. Each Runge-Kutta stage sees the tension at
+    its own time. Step acceptance and size control are those of
+    :class:`AdaptiveDopri54`.
 
     Parameters
     ----------
@@ -242,22 +309,9 @@ class RampedTensionIntegrator:
 
     def __init__(self, model: FormationModel, rel_tol: float = 1e-11,
                  abs_tol: float = 1e-13) -> None:
-        self.rel_tol, self.abs_tol = checked_tolerances(rel_tol, abs_tol)
-        x = ca.SX.sym('x', STATE_SIZE)
-        ua = ca.SX.sym('ua', INPUT_SIZE)
-        ub = ca.SX.sym('ub', INPUT_SIZE)
-        h = ca.SX.sym('h')
-        k = []
-        for i in range(7):
-            xi = x + h * sum((a * k[j] for j, a in enumerate(_A[i]) if a != 0.0),
-                             ca.SX.zeros(STATE_SIZE))
-            k.append(model.dynamics(xi, ua + _C[i] * (ub - ua)))
-        x5 = x + h * sum((b * ki for b, ki in zip(_B5, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
-        x4 = x + h * sum((b * ki for b, ki in zip(_B4, k) if b != 0.0), ca.SX.zeros(STATE_SIZE))
-        scale = self.abs_tol + self.rel_tol * ca.fmax(ca.fabs(x), ca.fabs(x5))
-        err = ca.mmax(ca.fabs(x5 - x4) / scale)
-        self._rk = CompiledFunction(
-            ca.Function('dopri54_ramp_step', [x, ua, ub, h], [x5, err]))
+        super().__init__(rel_tol, abs_tol)
+        self._rk = dopri54_step(model.dynamics, None, self.rel_tol, self.abs_tol,
+                                'dopri54_ramp_step', ramped=True)
 
     def step(self, x: np.ndarray, u0: np.ndarray, u1: np.ndarray, dt: float) -> np.ndarray:
         """Propagate ``x`` over ``dt`` with tensions going linearly from ``u0`` to ``u1``.
@@ -272,27 +326,12 @@ class RampedTensionIntegrator:
         """
         u0, u1 = np.asarray(u0, dtype=float), np.asarray(u1, dtype=float)
         sign, span = (1.0 if dt >= 0.0 else -1.0), abs(float(dt))
-        t, h = 0.0, span
-        xc = np.asarray(x, dtype=float)
-        for _ in range(100000):
-            if t >= span:
-                break
-            h = min(h, span - t)
+
+        def ramp_step(xs: np.ndarray, t: float, h: float) -> list[np.ndarray]:
             ua = u0 + (t / span) * (u1 - u0)
             ub = u0 + (min(t + h, span) / span) * (u1 - u0)
-            x5, err = self._rk(xc, ua, ub, sign * h)
-            e = float(err[0])
-            if not np.isfinite(e):
-                e = np.inf
-            if e <= 1.0:
-                xc = x5
-                t += h
-            factor = 5.0 if e == 0.0 else min(5.0, max(0.2, 0.9 * e ** -0.2))
-            h *= factor
-            if h < 1e-14 * max(span, 1.0):
-                raise RuntimeError(f'step size collapsed to {h:.3e} (error {e:.3e})')
-        else:
-            raise RuntimeError('too many integration steps in one interval')
+            return self._rk(xs, ua, ub, sign * h)
+        xc, _ = self._propagate(ramp_step, x, span, 'interval')
         if not np.all(np.isfinite(xc)):
             raise RuntimeError('integration produced a non-finite state')
         return np.array(xc, dtype=float).ravel()
