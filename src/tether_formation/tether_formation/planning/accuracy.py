@@ -110,11 +110,6 @@ class CollocationErrorEstimator:
                                 t.copy())
 
 
-def estimate_error(model: FormationModel, plan: CollocatedPlan) -> CollocationError:
-    """Collocation error of one plan (builds an estimator: keep one for many plans)."""
-    return CollocationErrorEstimator(model).estimate(plan)
-
-
 def refine_fractions(node_times: np.ndarray, errors: np.ndarray, tolerance: float,
                      max_intervals: int) -> np.ndarray | None:
     """Split the intervals whose error exceeds ``tolerance``; return the new fractions.

@@ -157,13 +157,6 @@ def mirror_tensions(tensions: np.ndarray) -> np.ndarray:
     return np.asarray(tensions, dtype=float)[TENSION_ORDER][:, ::-1]
 
 
-def mirror_trajectory(times: np.ndarray, states: np.ndarray, tensions: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mirror a trajectory sampled at ``times`` (from 0 to T): the times become T - t."""
-    t = np.asarray(times, dtype=float)
-    return (t[-1] - t)[::-1], mirror_states(states), mirror_tensions(tensions)
-
-
 def mirror_layout(layout: NlpLayout) -> NlpLayout:
     """Layout of the mirror problem's NLP: the grid reversed, start and end blocks swapped.
 

@@ -229,13 +229,6 @@ def parse_state_message(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     return pos, vel
 
 
-def float_array(values: np.ndarray) -> array.array:
-    """Return a float64 message field: an array.array skips rclpy's per-element checks."""
-    out = array.array('d')
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
-
-
 def measured_state(msg: JointState,
                    scaling: Scaling) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return the model state and the SI joint arrays of a formation/state message.
