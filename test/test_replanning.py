@@ -19,7 +19,7 @@ from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import collocated, Planner, SearchSettings
+from tether_formation.planning.planner import continuous_plan, Planner, SearchSettings
 from tether_formation.planning.replanning import (
     fly_with_replanning, remainder, Replanner, ReplanSchedule,
 )
@@ -89,7 +89,8 @@ def test_replan_from_the_plans_own_state_is_its_tail(deploy5):
     # Two collocations of one optimum on different grids: measured 6.1e-5 apart in cost
     # and 5.1e-4 in the state.
     assert new.solution.cost == pytest.approx(_tail_cost(deploy5, node), rel=5e-4)
-    tail = collocated(deploy5).evaluate(elapsed + new.solution.times)[0]
+    tail = continuous_plan(deploy5.problem, deploy5.solution).evaluate(
+        elapsed + new.solution.times)[0]
     assert np.max(np.abs(tail - new.solution.states)) < 2e-3
 
 

@@ -445,7 +445,7 @@ class Planner:
         sol = result.solution
         for round_ in range(s.max_refinements + 1):
             t0 = time.perf_counter()
-            error = estimator.estimate(collocated_solution(problem, sol))
+            error = estimator.estimate(continuous_plan(problem, sol))
             entry = {'n_intervals': sol.layout.n, 'cost': sol.cost,
                      'max_error': error.max, 'iterations': sol.iterations,
                      'solve_time_s': sol.solve_time_s,
@@ -505,8 +505,8 @@ def distinct_optima(converged: list[StartResult], rtol: float) -> list[dict[str,
     return out
 
 
-def collocated_solution(problem: ManeuverProblem, sol: Solution) -> CollocatedPlan:
-    """Return the continuous representation of a solve of ``problem``."""
+def continuous_plan(problem: ManeuverProblem, sol: Solution) -> CollocatedPlan:
+    """Return the collocation's continuous representation of a solve of ``problem``."""
     model = FormationModel.from_masses(problem.masses)
     return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
 
@@ -521,11 +521,6 @@ def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw
     """Eq. 22 as a plan is inverted and validated with (the planner's model, no limits)."""
     model = _model_of(tuple(float(m) for m in problem.masses))
     return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
-
-
-def collocated(result: PlanResult) -> CollocatedPlan:
-    """Return the continuous representation of a converged plan."""
-    return collocated_solution(result.problem, result.solution)
 
 
 def commanded_length_violation(sampled: SampledPlan, closed: bool) -> str | None:
@@ -555,7 +550,8 @@ def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
     """
     s = settings
     law = flight_law(result.problem, s)
-    result.sampled = sample_plan(collocated(result), law, s.control_period)
+    result.sampled = sample_plan(continuous_plan(result.problem, result.solution), law,
+                                 s.control_period)
     unflyable = commanded_length_violation(result.sampled, result.problem.closed)
     if unflyable:
         result.status, result.message = 'validation_failed', unflyable

@@ -20,7 +20,9 @@ from typing import Any, Callable
 import numpy as np
 
 from .collocated import sample_plan
-from .planner import collocated, flight_law, PlanResult, Progress, SearchSettings, validate_result
+from .planner import (
+    continuous_plan, flight_law, PlanResult, Progress, SearchSettings, validate_result,
+)
 from .problem import Boundary, ManeuverProblem
 from .transcription import HermiteSimpson
 from ..control.tracking import PlanTracker
@@ -132,7 +134,7 @@ class Replanner:
         if not remaining > 0.0:
             return PlanResult('invalid_problem', f'nothing remains of the plan at '
                               f'{elapsed:.6g} (tau_f {sol.tau_f:.6g})', base)
-        planned = collocated(current)
+        planned = continuous_plan(current.problem, current.solution)
         x0 = x.copy()
         # The angles as close as whole turns allow to the plan's, so that the warm start and
         # the reference stay continuous with the plan in force.
@@ -176,8 +178,9 @@ def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> P
     This is what a failed replan keeps in force, so that it can be sent stamped at the
     replan time like a replan.
     """
-    sampled = sample_plan(collocated(result), flight_law(result.problem, settings),
-                          settings.control_period, start=elapsed)
+    sampled = sample_plan(continuous_plan(result.problem, result.solution),
+                          flight_law(result.problem, settings), settings.control_period,
+                          start=elapsed)
     return replace(result, sampled=sampled)
 
 
