@@ -17,7 +17,9 @@ from tether_formation.control.control_law import TensionLaw
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.state import boundary_from_state
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import commanded_length_violation, Planner, SearchSettings
+from tether_formation.planning.planner import (
+    commanded_length_violation, Planner, PlanStatus, SearchSettings, with_validation,
+)
 from tether_formation.planning.problem import Boundary, ManeuverProblem
 
 
@@ -142,7 +144,10 @@ def test_malformed_problem_is_a_status(planner):
         'contradictory', start=Boundary.from_vector([-120.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0]),
         end=Boundary.from_vector([-100.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=1.2))
     result = planner.plan(bad)
-    assert result.status == 'invalid_problem'
+    assert result.status is PlanStatus.INVALID_PROBLEM
+    # plan.json holds the status as the plain string it always was.
+    assert type(result.summary()['status']) is str
+    assert result.summary()['status'] == 'invalid_problem'
     assert 'both fixed' in result.message
     impossible = dataclasses.replace(bad, end=Boundary.from_vector(
         [None, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0], lambda_3=2.5))
@@ -174,6 +179,21 @@ def test_infeasible_request_is_a_status_not_a_crash(planner):
     assert result.starts_tried == 4 * 2 and result.starts_converged == 0
     assert result.solution is None and result.profile is None
     assert result.summary()['status'] == 'infeasible'
+
+
+def test_a_result_is_a_value_that_validation_copies(planner, deploy):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        deploy.status = PlanStatus.FAILED
+    with pytest.raises(ValueError):
+        dataclasses.replace(deploy, status='validated')
+    bare = dataclasses.replace(deploy, sampled=None, validation=None, validation_eq22=None)
+    again = with_validation(bare, planner.settings, lambda _msg: None)
+    assert bare.sampled is None and bare.validation is None and bare.ok
+    # The same flights as the planner's own validation, to the bit.
+    assert again.status is PlanStatus.CONVERGED
+    np.testing.assert_array_equal(again.sampled.commanded, deploy.sampled.commanded)
+    assert again.validation.max_state_error == deploy.validation.max_state_error
+    assert again.validation_eq22.max_state_error == deploy.validation_eq22.max_state_error
 
 
 def test_unknown_maneuver_names_the_key():
@@ -257,17 +277,19 @@ def test_nlp_layout_places_every_bound_where_the_problem_puts_it(config):
 def test_a_candidate_that_fails_validation_gives_way_to_the_next(planner, monkeypatch):
     """The validation is real; a stand-in fails the first (cheapest) candidate's."""
     import tether_formation.planning.planner as planner_module
-    real = planner_module.validate_result
+    real = planner_module.with_validation
     calls = []
 
     def failing_first(result, settings, say, with_eq22=True, fail_all=False):
-        real(result, settings, say, with_eq22)
-        calls.append(result.solution.cost)
+        validated = real(result, settings, say, with_eq22)
+        calls.append(validated.solution.cost)
         if len(calls) == 1 or fail_all:
-            result.status, result.message = 'validation_failed', 'stand-in failure'
+            return dataclasses.replace(validated, status=PlanStatus.VALIDATION_FAILED,
+                                       message='stand-in failure')
+        return validated
 
     problem = build_problem({'maneuver': 'deploy', 'n_intervals': 40})
-    monkeypatch.setattr(planner_module, 'validate_result', failing_first)
+    monkeypatch.setattr(planner_module, 'with_validation', failing_first)
     result = planner.plan(problem)
     refined = sorted((c for c in result.candidates if c['status'] == 'converged'),
                      key=lambda c: c['cost'])
@@ -284,7 +306,7 @@ def test_a_candidate_that_fails_validation_gives_way_to_the_next(planner, monkey
     assert result.sampled is not None and result.validation.passed
     # When every candidate fails, the cheapest stands, with its reason.
     calls.clear()
-    monkeypatch.setattr(planner_module, 'validate_result',
+    monkeypatch.setattr(planner_module, 'with_validation',
                         lambda *a, **k: failing_first(*a, **k, fail_all=True))
     failed = planner.plan(problem)
     assert failed.status == 'validation_failed'

@@ -14,7 +14,8 @@ lengths and flown in simulation (:mod:`.validation`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+import enum
 import functools
 import math
 import time
@@ -113,17 +114,33 @@ class SearchSettings:
     optimum_rtol: float = 1e-6
 
 
-@dataclass
+class PlanStatus(enum.StrEnum):
+    """Outcome of a planning run; its value is the status plan.json and the tables show.
+
+    A solve's own status (:attr:`.transcription.Solution.status`) is one of the values
+    from ``converged`` to ``failed``.
+    """
+
+    CONVERGED = 'converged'                  # solved, refined and validated
+    INFEASIBLE = 'infeasible'                # IPOPT detected an infeasible problem
+    ITERATION_LIMIT = 'iteration_limit'
+    TIME_LIMIT = 'time_limit'
+    FAILED = 'failed'                        # any other end of IPOPT, or a worker's
+    VALIDATION_FAILED = 'validation_failed'  # solved, but its flight is not the plan
+    INVALID_PROBLEM = 'invalid_problem'      # refused before any solve
+
+
+@dataclass(frozen=True)
 class PlanResult:
     """Everything a planning run produced; failure is a status, never an exception.
 
-    ``status`` is 'converged' (validated), 'validation_failed', 'infeasible',
-    'iteration_limit', 'time_limit', 'failed' or 'invalid_problem'. ``coarse`` is the
+    ``status`` is a :class:`PlanStatus` (its value is accepted too). ``coarse`` is the
     search's solve the plan was refined from, ``candidates`` the optima solved again on
-    the starting grid, ``refinements`` one entry per grid of the mesh refinement.
+    the starting grid, ``refinements`` one entry per grid of the mesh refinement. A
+    result is a value: the stages of a plan (refinement, validation) return new ones.
     """
 
-    status: str
+    status: PlanStatus
     message: str
     problem: ManeuverProblem
     solution: Solution | None = None
@@ -145,10 +162,14 @@ class PlanResult:
     candidates: list[dict[str, Any]] = field(default_factory=list)
     coarse: Solution | None = None
 
+    def __post_init__(self) -> None:
+        # A solve's status is its string value; ValueError for anything else.
+        object.__setattr__(self, 'status', PlanStatus(self.status))
+
     @property
     def ok(self) -> bool:
         """Whether the plan converged and passed validation."""
-        return self.status == 'converged'
+        return self.status is PlanStatus.CONVERGED
 
     @property
     def profile(self) -> LengthProfile | None:
@@ -160,7 +181,8 @@ class PlanResult:
         sol = self.solution
         layout = None if sol is None else sol.layout
         out: dict[str, Any] = {
-            'maneuver': self.problem.name, 'status': self.status, 'message': self.message,
+            'maneuver': self.problem.name, 'status': self.status.value,
+            'message': self.message,
             'n_intervals': layout.n if layout is not None else self.problem.n_intervals,
             'starts': {'tried': self.starts_tried, 'converged': self.starts_converged,
                        'orientation_period_deg': self.orientation_period_deg,
@@ -326,7 +348,7 @@ class Planner:
         t_start = time.perf_counter()
         reasons = problem.problems()
         if reasons:
-            return PlanResult('invalid_problem', '; '.join(reasons), problem)
+            return PlanResult(PlanStatus.INVALID_PROBLEM, '; '.join(reasons), problem)
         s = self.settings
         if problem.start.theta_1_deg is not None:
             thetas = [math.radians(problem.start.theta_1_deg)]
@@ -350,7 +372,7 @@ class Planner:
         try:
             results: list[StartResult] = self._map(_solve_start, jobs)
         except WorkerFailure as exc:
-            return PlanResult('failed', f'search: {exc}', problem,
+            return PlanResult(PlanStatus.FAILED, f'search: {exc}', problem,
                               total_time_s=time.perf_counter() - t_start)
         if mirrored:
             # The mirror images of the mirror problem's solves solve this problem.
@@ -371,7 +393,7 @@ class Planner:
                   'optima': distinct_optima(converged, s.optimum_rtol)}
         if not converged:
             statuses = sorted({r.solution.status for r in results})
-            status = 'infeasible' if 'infeasible' in statuses else statuses[0]
+            status = PlanStatus.INFEASIBLE if 'infeasible' in statuses else statuses[0]
             return PlanResult(status, f'no start converged ({", ".join(statuses)})', problem,
                               total_time_s=time.perf_counter() - t_start, **common)
         # The coarse ranking can put the wrong basin first: the cheapest member of each of
@@ -384,8 +406,8 @@ class Planner:
             fines: list[Solution] = self._map(
                 _solve_fine, [(problem, s, r.solution) for r in few])
         except WorkerFailure as exc:
-            return PlanResult('failed', f'refinement of the best optima: {exc}', problem,
-                              total_time_s=time.perf_counter() - t_start, **common)
+            return PlanResult(PlanStatus.FAILED, f'refinement of the best optima: {exc}',
+                              problem, total_time_s=time.perf_counter() - t_start, **common)
         candidates = [{'coarse_cost': float(r.solution.cost), 'family': r.family,
                        'theta_1': r.theta_1, 'tau_f_guess': r.tau_f_guess,
                        'status': f.status, 'cost': float(f.cost), 'iterations': f.iterations,
@@ -404,11 +426,10 @@ class Planner:
             result = PlanResult(sol.status, sol.message, problem, sol,
                                 chosen_theta_1=best.theta_1, chosen_family=best.family,
                                 accuracy=s.accuracy if s.accuracy > 0.0 else None,
-                                candidates=candidates, coarse=best.solution, **common)
+                                coarse=best.solution, **common)
             if not sol.converged:
                 break
-            self._refine(result, say)
-            validate_result(result, self.settings, say)
+            result = with_validation(self._refine(result, say), self.settings, say)
             candidates[pick]['validated'] = result.ok
             if result.ok:
                 break
@@ -418,9 +439,10 @@ class Planner:
         if not result.ok and first is not None:
             result = first
             if len(order) > 1:
-                result.message += f' (and so did the other {len(order) - 1} candidates)'
-        result.total_time_s = time.perf_counter() - t_start
-        return result
+                result = replace(result, message=result.message + (
+                    f' (and so did the other {len(order) - 1} candidates)'))
+        # The candidates' entries are complete only now, with every validation's outcome.
+        return replace(result, candidates=candidates, total_time_s=time.perf_counter() - t_start)
 
     def _estimator(self, problem: ManeuverProblem) -> CollocationErrorEstimator:
         """Return the (kept) collocation error estimator of a problem's model."""
@@ -430,19 +452,21 @@ class Planner:
                 FormationModel.from_masses(problem.masses))
         return self._estimators[key]
 
-    def _refine(self, result: PlanResult, say: Progress) -> None:
+    def _refine(self, result: PlanResult, say: Progress) -> PlanResult:
         """Refine the grid of a converged plan until its collocation error meets the accuracy.
 
         Each round estimates the error per interval, splits the intervals above the
         accuracy (:func:`.accuracy.refine_fractions`) and solves on the new grid from the
-        previous solution and its multipliers. Sets ``result.solution``,
-        ``result.collocation_error`` and ``result.refinements`` (one entry per grid);
-        a round that fails to converge keeps the previous plan, with the reason in the
-        message.
+        previous solution and its multipliers. Returns ``result`` with the refined
+        ``solution``, its ``collocation_error`` and the ``refinements`` (one entry per
+        grid); a round that fails to converge keeps the previous plan, with the reason in
+        the message.
         """
         s, problem = self.settings, result.problem
         estimator = self._estimator(problem)
         sol = result.solution
+        refinements = list(result.refinements)
+        note = ''
         for round_ in range(s.max_refinements + 1):
             t0 = time.perf_counter()
             error = estimator.estimate(continuous_plan(problem, sol))
@@ -450,22 +474,21 @@ class Planner:
                      'max_error': error.max, 'iterations': sol.iterations,
                      'solve_time_s': sol.solve_time_s,
                      'estimate_time_s': time.perf_counter() - t0}
-            result.refinements.append(entry)
-            result.solution, result.collocation_error = sol, error
+            refinements.append(entry)
             say(f'collocation error estimate {error.max:.3e} on {sol.layout.n} intervals'
                 + (f' (accuracy {s.accuracy:g})' if s.accuracy > 0.0 else ''))
             if s.accuracy <= 0.0 or error.max <= s.accuracy:
-                return
+                break
             if round_ == s.max_refinements:
-                result.message += (f'; accuracy {s.accuracy:g} not met after '
-                                   f'{s.max_refinements} refinements ({error.max:.3e})')
-                return
+                note = (f'; accuracy {s.accuracy:g} not met after {s.max_refinements} '
+                        f'refinements ({error.max:.3e})')
+                break
             fractions = refine_fractions(error.node_times, error.per_interval, s.accuracy,
                                          s.max_intervals)
             if fractions is None:
-                result.message += (f'; accuracy {s.accuracy:g} not met within '
-                                   f'{s.max_intervals} intervals ({error.max:.3e})')
-                return
+                note = (f'; accuracy {s.accuracy:g} not met within {s.max_intervals} '
+                        f'intervals ({error.max:.3e})')
+                break
             nlp = HermiteSimpson(problem, None, s.max_iter, s.max_wall_time_s, mapped=True,
                                  fractions=fractions)
             guess, lam_g, lam_x = nlp.resample(sol.layout, sol.decision, sol.lam_g, sol.lam_x)
@@ -479,10 +502,12 @@ class Planner:
                 f'{new.iterations} iterations')
             if not new.converged:
                 entry['next'] = f'{nlp.n} intervals: {new.status} ({new.message})'
-                result.message += (f'; refinement to {nlp.n} intervals ended {new.status}, '
-                                   'the previous grid kept')
-                return
+                note = (f'; refinement to {nlp.n} intervals ended {new.status}, the previous '
+                        'grid kept')
+                break
             sol = new
+        return replace(result, solution=sol, collocation_error=error, refinements=refinements,
+                       message=result.message + note)
 
 
 def distinct_optima(converged: list[StartResult], rtol: float) -> list[dict[str, Any]]:
@@ -539,43 +564,46 @@ def commanded_length_violation(sampled: SampledPlan, closed: bool) -> str | None
             'positive lengths')
 
 
-def validate_result(result: PlanResult, settings: SearchSettings, say: Progress,
-                    with_eq22: bool = True) -> None:
+def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
+                    with_eq22: bool = True) -> PlanResult:
     """Sample a converged plan on the control grid and fly it with the configured law.
 
-    Sets ``result.sampled``, ``result.validation`` and (``with_eq22``, when the feedback
-    is not already Eq. 22 alone) ``result.validation_eq22``; a flight that departs or
-    breaks down turns the status into 'validation_failed', and so do commanded lengths
-    that are not all positive (no controller could fly them: it refuses the plan).
+    Returns ``result`` with ``sampled``, ``validation`` and (``with_eq22``, when the
+    feedback is not already Eq. 22 alone) ``validation_eq22``; a flight that departs or
+    breaks down makes its status :attr:`PlanStatus.VALIDATION_FAILED`, and so do
+    commanded lengths that are not all positive (no controller could fly them: it
+    refuses the plan).
     """
     s = settings
     law = flight_law(result.problem, s)
-    result.sampled = sample_plan(continuous_plan(result.problem, result.solution), law,
-                                 s.control_period)
-    unflyable = commanded_length_violation(result.sampled, result.problem.closed)
+    sampled = sample_plan(continuous_plan(result.problem, result.solution), law,
+                          s.control_period)
+    found: dict[str, Any] = {'sampled': sampled}
+    unflyable = commanded_length_violation(sampled, result.problem.closed)
     if unflyable:
-        result.status, result.message = 'validation_failed', unflyable
         say(unflyable)
-        return
+        return replace(result, status=PlanStatus.VALIDATION_FAILED, message=unflyable,
+                       **found)
     modes = [s.feedback] + (['none'] if s.feedback != 'none' and with_eq22 else [])
     for mode in modes:
         try:
-            v = validate(PlanTracker(law, mode, s.lqr_weights), result.sampled,
-                         s.control_period, s.validation_tolerance)
+            v = validate(PlanTracker(law, mode, s.lqr_weights), sampled, s.control_period,
+                         s.validation_tolerance)
         except (RuntimeError, SingularGeometryError) as exc:
             # The flight itself broke down (stiff divergence, folded triangle).
             say(f'validation flight ({mode}) failed: {exc}')
             if mode == s.feedback:
-                result.status = 'validation_failed'
-                result.message = f'validation flight failed: {exc}'
+                found.update(status=PlanStatus.VALIDATION_FAILED,
+                             message=f'validation flight failed: {exc}')
             continue
         say(f'validation ({mode}): flown vs planned max state error '
             f'{v.max_state_error:.3e} (tolerance {s.validation_tolerance:g})')
         if mode == 'none':
-            result.validation_eq22 = v
+            found['validation_eq22'] = v
         if mode == s.feedback:
-            result.validation = v
+            found['validation'] = v
             if not v.passed:
-                result.status = 'validation_failed'
-                result.message = (f'flown trajectory departs from the plan by '
-                                  f'{v.max_state_error:.3e} > {s.validation_tolerance:g}')
+                found.update(status=PlanStatus.VALIDATION_FAILED,
+                             message=(f'flown trajectory departs from the plan by '
+                                      f'{v.max_state_error:.3e} > {s.validation_tolerance:g}'))
+    return replace(result, **found)

@@ -21,7 +21,8 @@ import numpy as np
 
 from .collocated import sample_plan
 from .planner import (
-    continuous_plan, flight_law, PlanResult, Progress, SearchSettings, validate_result,
+    continuous_plan, flight_law, PlanResult, PlanStatus, Progress, SearchSettings,
+    with_validation,
 )
 from .problem import Boundary, ManeuverProblem
 from .transcription import HermiteSimpson
@@ -126,13 +127,13 @@ class Replanner:
         base = current.problem
         x = np.asarray(x, dtype=float)
         if sol is None or not current.ok:
-            return PlanResult('invalid_problem', 'no plan in force to replan', base)
+            return PlanResult(PlanStatus.INVALID_PROBLEM, 'no plan in force to replan', base)
         remaining = sol.tau_f - elapsed
         if x.shape != (8,) or not np.all(np.isfinite(x)):
-            return PlanResult('invalid_problem', f'measured state is not 8 finite values: '
-                              f'{x.tolist()}', base)
+            return PlanResult(PlanStatus.INVALID_PROBLEM,
+                              f'measured state is not 8 finite values: {x.tolist()}', base)
         if not remaining > 0.0:
-            return PlanResult('invalid_problem', f'nothing remains of the plan at '
+            return PlanResult(PlanStatus.INVALID_PROBLEM, f'nothing remains of the plan at '
                               f'{elapsed:.6g} (tau_f {sol.tau_f:.6g})', base)
         planned = continuous_plan(current.problem, current.solution)
         x0 = x.copy()
@@ -145,7 +146,7 @@ class Replanner:
                           final_time=remaining if fixed_time else None)
         reasons = problem.problems()
         if reasons:
-            return PlanResult('invalid_problem', '; '.join(reasons), problem)
+            return PlanResult(PlanStatus.INVALID_PROBLEM, '; '.join(reasons), problem)
         nlp, warm_solver, cold_solver = self.solvers(base)
         window = (elapsed / sol.tau_f, 1.0)
         guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
@@ -167,9 +168,8 @@ class Replanner:
                             start_costs=[new.cost] if new.converged else [],
                             chosen_theta_1=float(x0[0]))
         if new.converged:
-            validate_result(result, self.settings, say, with_eq22=False)
-        result.total_time_s = time.perf_counter() - t0
-        return result
+            result = with_validation(result, self.settings, say, with_eq22=False)
+        return replace(result, total_time_s=time.perf_counter() - t0)
 
 
 def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> PlanResult:
