@@ -464,7 +464,7 @@ class Planner:
         """
         s, problem = self.settings, result.problem
         estimator = self._estimator(problem)
-        sol = result.solution
+        sol, error = result.solution, result.collocation_error
         refinements = list(result.refinements)
         note = ''
         for round_ in range(s.max_refinements + 1):
