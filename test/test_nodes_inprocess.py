@@ -34,7 +34,7 @@ from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.planning.settings import problem_and_settings, SearchSettings
 from tether_formation.records.json_file import read_json
 from tether_formation.ros.common import (
-    duration, LENGTHS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds as stamp_seconds, stamp,
+    duration, LENGTHS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, stamp,
     STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
 )
 from tether_formation.ros.joint_state_wire import JointStateWire

@@ -20,7 +20,9 @@ from typing import Any, Callable
 import numpy as np
 
 from .collocated import sample_plan
-from .planner import collocated, flight_law, Planner, PlanResult, Progress, validate_result
+from .planner import (
+    continuous_plan, flight_law, Planner, PlanResult, PlanStatus, Progress, with_validation,
+)
 from .problem import Boundary, ManeuverProblem
 from .settings import SearchSettings
 from .transcription import HermiteSimpson
@@ -125,15 +127,15 @@ class Replanner:
         base = current.problem
         x = np.asarray(x, dtype=float)
         if sol is None or not current.ok:
-            return PlanResult('invalid_problem', 'no plan in force to replan', base)
+            return PlanResult(PlanStatus.INVALID_PROBLEM, 'no plan in force to replan', base)
         remaining = sol.tau_f - elapsed
         if x.shape != (8,) or not np.all(np.isfinite(x)):
-            return PlanResult('invalid_problem', f'measured state is not 8 finite values: '
-                              f'{x.tolist()}', base)
+            return PlanResult(PlanStatus.INVALID_PROBLEM,
+                              f'measured state is not 8 finite values: {x.tolist()}', base)
         if not remaining > 0.0:
-            return PlanResult('invalid_problem', f'nothing remains of the plan at '
+            return PlanResult(PlanStatus.INVALID_PROBLEM, f'nothing remains of the plan at '
                               f'{elapsed:.6g} (tau_f {sol.tau_f:.6g})', base)
-        planned = collocated(current)
+        planned = continuous_plan(current.problem, current.solution)
         x0 = x.copy()
         # The angles as close as whole turns allow to the plan's, so that the warm start and
         # the reference stay continuous with the plan in force.
@@ -144,7 +146,7 @@ class Replanner:
                           final_time=remaining if fixed_time else None)
         reasons = problem.problems()
         if reasons:
-            return PlanResult('invalid_problem', '; '.join(reasons), problem)
+            return PlanResult(PlanStatus.INVALID_PROBLEM, '; '.join(reasons), problem)
         nlp, warm_solver, cold_solver = self.solvers(base)
         window = (elapsed / sol.tau_f, 1.0)
         guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
@@ -166,9 +168,8 @@ class Replanner:
                             start_costs=[new.cost] if new.converged else [],
                             chosen_theta_1=float(x0[0]))
         if new.converged:
-            validate_result(result, self.settings, say, with_eq22=False)
-        result.total_time_s = time.perf_counter() - t0
-        return result
+            result = with_validation(result, self.settings, say, with_eq22=False)
+        return replace(result, total_time_s=time.perf_counter() - t0)
 
 
 def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> PlanResult:
@@ -177,8 +178,9 @@ def remainder(result: PlanResult, elapsed: float, settings: SearchSettings) -> P
     This is what a failed replan keeps in force, so that it can be sent stamped at the
     replan time like a replan.
     """
-    sampled = sample_plan(collocated(result), flight_law(result.problem, settings),
-                          settings.control_period, start=elapsed)
+    sampled = sample_plan(continuous_plan(result.problem, result.solution),
+                          flight_law(result.problem, settings), settings.control_period,
+                          start=elapsed)
     return replace(result, sampled=sampled)
 
 

@@ -89,11 +89,6 @@ _TETHER_LIST = list(TETHER_NAMES)
 _TETHER_ORDER = [0, 1, 2]
 
 
-def float_array(values: np.ndarray) -> array.array:
-    """Return a float64 message field: an array.array skips rclpy's per-element checks."""
-    out = array.array('d')
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
 
 
 def reference_start(msg: JointTrajectory,
