@@ -105,14 +105,3 @@ def test_joint_order_names_the_reason(names, kwargs, reason):
     with pytest.raises(JointNameError) as err:
         joint_order(names, ('tether_1', 'tether_2', 'tether_3'), what='state', **kwargs)
     assert reason in str(err.value)
-
-
-def test_tension_names_order_maps_each_value_to_its_tether():
-    from tether_formation.ros.common import tension_names_order
-    values = np.array([30.0, 10.0, 20.0])  # for tether_3, tether_1, tether_2
-    order = tension_names_order(['tether_3', 'tether_1', 'tether_2'])
-    tensions = np.empty(3)
-    tensions[order] = values
-    np.testing.assert_array_equal(tensions, [10.0, 20.0, 30.0])
-    with pytest.raises(ValueError, match='expected exactly the names'):
-        tension_names_order(['tether_1', 'tether_2'])

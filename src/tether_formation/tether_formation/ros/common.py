@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import array
 import math
 import os
 import time
@@ -19,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .joint_state_receive import read_state, StateMessageError  # noqa: F401 (re-exported)
 from ..dynamics.scaling import Scaling
-from ..dynamics.state import joint_order, state_from_joint_arrays, TETHER_NAMES
+from ..dynamics.state import state_from_joint_arrays
 from ..interface.stamps import seconds
 from ..interface.topics import (  # noqa: F401 (the nodes import the topic names from here)
     CLOCK_TOPIC, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC, REFERENCE_TOPIC,
@@ -85,12 +84,6 @@ def stamp_ns(msg_stamp: Time) -> int:
     return msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec
 
 
-_TETHER_LIST = list(TETHER_NAMES)
-_TETHER_ORDER = [0, 1, 2]
-
-
-
-
 def reference_start(msg: JointTrajectory,
                     scaling: Scaling) -> tuple[np.ndarray, float, float]:
     """Start state, duration (s) and start stamp (s, 0: now) of a formation/reference plan.
@@ -112,24 +105,6 @@ def reference_start(msg: JointTrajectory,
                                   velocity=list(first.velocities)))
     x = state_from_joint_arrays(state.position, state.velocity, scaling)
     return x, float(times[-1]), seconds(msg.header.stamp)
-
-
-def tension_names_order(names: Sequence[str]) -> list[int]:
-    """Return indices into TETHER_NAMES of a tension message's names (validated).
-
-    Raises
-    ------
-    JointNameError
-        (a ValueError) unless the names are the three tethers, each once.
-    """
-    names = list(names)
-    if names == _TETHER_LIST:
-        return _TETHER_ORDER
-    order = joint_order(names, TETHER_NAMES, what='command')
-    tethers = [0, 0, 0]  # the inverse permutation: the tether of each of the values
-    for tether, position in enumerate(order):
-        tethers[position] = tether
-    return tethers
 
 
 # How long a rejected input keeps an otherwise healthy node at WARN, s (wall).

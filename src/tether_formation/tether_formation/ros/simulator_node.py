@@ -35,11 +35,12 @@ from visualization_msgs.msg import MarkerArray
 
 from .common import (
     CLOCK_TOPIC, Diagnostics, MARKERS_TOPIC, PLAN_QOS, reference_start, REFERENCE_TOPIC,
-    RUN_STATUS_TOPIC, stamp, stamp_ns, STATE_TOPIC, StateMessageError, STREAM_QOS,
-    tension_names_order, TENSION_TOPIC, timeline_from, TRUE_STATE_TOPIC,
+    RUN_STATUS_TOPIC, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC,
+    timeline_from, TRUE_STATE_TOPIC,
 )
 from .formation_markers import FormationMarkers
-from .joint_state_wire import CdrError, joint_state_from_cdr, JointStateLike, JointStateWire
+from .joint_state_receive import CommandMessageError, read_command
+from .joint_state_wire import JointStateWire
 from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
 from ..dynamics.model import formation_from
@@ -177,33 +178,13 @@ class SimulatorNode(ManagedNode):
     # ------------------------------------------------------------------ commands
     def _on_command_data(self, data: bytes) -> None:
         """Take a command given as CDR bytes (the controller's own layout read in place)."""
-        fields = self.command_wire.decode(data)
-        if fields is None:
-            try:
-                self._on_command(joint_state_from_cdr(data))
-            except CdrError as exc:
-                self._reject_command(str(exc))
-            return
-        cmd_ns = fields[0] * _NS + fields[1]  # the stamp; the efforts are fields[4]
-        if self._arrived(cmd_ns):
-            self._take(cmd_ns, fields[4])
-
-    def _on_command(self, msg: JointStateLike) -> None:
-        """Take a command message (tether names in any order)."""
-        cmd_ns = stamp_ns(msg.header.stamp)
-        if not self._arrived(cmd_ns):
-            return
         try:
-            order = tension_names_order(msg.name)
-        except ValueError as exc:
+            cmd = read_command(data, self.command_wire)
+        except CommandMessageError as exc:
             self._reject_command(str(exc))
             return
-        if len(msg.effort) != 3:
-            self._reject_command(f'expected 3 efforts, got {len(msg.effort)}')
-            return
-        effort = np.empty(3)
-        effort[order] = msg.effort
-        self._take(cmd_ns, effort)
+        if self._arrived(cmd.stamp_ns):
+            self.run.command(cmd.stamp_ns, self.scaling.to_u(cmd.effort))
 
     def _arrived(self, cmd_ns: int) -> bool:
         """Whether the run takes commands now; after its end, an answer to the final state."""
@@ -214,13 +195,6 @@ class SimulatorNode(ManagedNode):
         if self.run.final_answered and self.exit_after is not None:
             self._on_watch()  # the final state was delivered
         return False
-
-    def _take(self, cmd_ns: int, effort: np.ndarray) -> None:
-        """Hand three efforts in tether order, N, to the run (NaN or Inf is refused)."""
-        if not np.isfinite(effort).all():
-            self._reject_command(f'NaN or Inf in efforts {effort.tolist()}')
-            return
-        self.run.command(cmd_ns, self.scaling.to_u(effort))
 
     def _reject_command(self, reason: str) -> None:
         self.run.rejected += 1
