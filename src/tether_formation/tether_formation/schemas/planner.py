@@ -106,8 +106,8 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               low=1, high=100000),
     ParamSpec('control_period_s', 1.0,
               'Control period the plan is sampled on (commanded lengths and reference) and '
-              "validated with: the simulator's control_period_s (state it once, under "
-              '/**)', 's', low=1e-3, high=600.0),
+              "validated with: the simulator's control_period_s (config/formation.yaml "
+              'states it once)', 's', low=1e-3, high=600.0),
     ParamSpec('validation.tolerance', SearchSettings.validation_tolerance,
               'Largest accepted state difference between flown and collocated plans',
               'nondimensional', low=1e-9, high=10.0),

@@ -46,7 +46,7 @@ _WEIGHT_DOCS = {
 _DEFAULT_WEIGHTS = LqrWeights()
 
 # The law a plan is flown with: the controller flies it, the planner inverts and validates
-# plans with it. Put them under /** so that both see the same values.
+# plans with it. config/formation.yaml states them once, under /**, for both.
 LAW_SPECS = (
     ParamSpec('k1', REFERENCE_K1,
               'Eq. 22 length gain (u per unit of Lambda - Lambda_c); the planner inverts and '
@@ -70,5 +70,5 @@ LAW_SPECS = (
 TIMELINE_SPEC = ParamSpec(
     'timeline_file', '',
     'Write the monotonic times at which each state and command arrived and left to this '
-    '.npz file at exit (tools/step_timeline splits each lockstep step with the files of '
+    '.npz file at exit (bench/step_timeline splits each lockstep step with the files of '
     'both nodes); empty: off', read_only=True)

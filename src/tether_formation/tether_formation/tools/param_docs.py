@@ -1,8 +1,8 @@
 """Print the parameter reference of every node as Markdown, from the nodes' own schemas.
 
-``python -m tether_formation.tools.param_docs`` prints what README.md holds between its
-``<!-- parameters -->`` markers; a test keeps the two identical. ``--write README.md``
-replaces the block in place.
+``python -m tether_formation.tools.param_docs`` prints what doc/parameters.md holds
+between its ``<!-- parameters -->`` markers; a test keeps the two identical.
+``--write doc/parameters.md`` replaces the block in place.
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ BEGIN, END = '<!-- parameters -->\n', '<!-- /parameters -->'
 def render() -> str:
     """Return the Markdown parameter reference."""
     shared = {s.name for s in FORMATION_SPECS + LAW_SPECS}
-    parts = ['Shared by the simulator, the controller, the planner and the recorder (put '
-             'them under `/**:` in a parameter file):', '',
+    parts = ['Shared by the simulator, the controller, the planner and the recorder '
+             '(config/formation.yaml states them, under `/**:`):', '',
              markdown_table(FORMATION_SPECS), '',
              'Shared by the tension controller, which flies plans with them, and the '
-             'planner, which makes and validates plans for them (put them under `/**:` too):',
+             'planner, which makes and validates plans for them (in config/formation.yaml '
+             'too):',
              '', markdown_table(LAW_SPECS)]
     for name, specs in EXECUTABLE_SPECS.items():
         own = [s for s in specs if s.name not in shared]
@@ -43,7 +44,8 @@ def write(path: str) -> None:
 
 if __name__ == '__main__':
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--write', metavar='README', help='update this file in place')
+    parser.add_argument('--write', metavar='MARKDOWN',
+                        help='update this file in place (doc/parameters.md)')
     options = parser.parse_args()
     if options.write:
         write(options.write)
