@@ -2,19 +2,24 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import resource
+import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
+from rcl_interfaces.msg import Log
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -34,8 +39,8 @@ from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.planning.settings import problem_and_settings, SearchSettings
 from tether_formation.records.json_file import read_json
 from tether_formation.ros.common import (
-    duration, LENGTHS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, stamp,
-    STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, duration, LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, PLAN_QOS,
+    REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
 )
 from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.recorder_node import RecorderNode
@@ -47,6 +52,7 @@ from tether_formation.schemas.simulator import SIMULATOR_SPECS
 from tether_formation.schemas.tension_controller import CONTROLLER_SPECS
 from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 
@@ -337,33 +343,6 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
         node.destroy_node()
 
 
-def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
-    override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
-        'output_dir': str(tmp_path / 'out')}})
-    node = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
-    try:
-        attempts = []
-
-        def full_disk(*args):
-            attempts.append(args)
-            raise OSError(28, 'No space left on device')
-
-        node.bag.write = full_disk
-        on_clock = node._recorder('/clock', ClockMsg, None)
-        on_clock(b'\x00\x01\x00\x00' + bytes(8))
-        on_clock(b'\x00\x01\x00\x00' + bytes(8))
-        assert len(attempts) == 1  # it stops trying, it does not stop recording
-        assert 'bag write failed on /clock' in node.diagnostics.last_error
-        assert 'No space left on device' in node.bag_error
-        node._publish_diagnostics()
-        assert node.diagnostics.level == 'ERROR'
-        summary = read_json(node.write_summary())
-        assert 'No space left on device' in summary['bag']['error']
-    finally:
-        node.on_shutdown()
-        node.destroy_node()
-
-
 def _peer(tmp_path, name: str = 'sim', **values) -> SimulatorPeer:
     override = write_params(str(tmp_path / f'{name}.yaml'), {'simulator': {
         'start_after_subscribers': 1, 'shutdown_at_end': False, 'lockstep_resend_s': 0.05,
@@ -430,43 +409,180 @@ def _diag(name: str, **values: str) -> DiagnosticArray:
         name=name, message='ok', values=[KeyValue(key=k, value=v) for k, v in values.items()])])
 
 
+class _RecorderLink:
+    """Another node of the test: it feeds an in-process recorder and reads what it says.
+
+    It stands for the other nodes of a run (their /diagnostics, the simulator's
+    run_status, states and /clock) and keeps the recorder's reports and log lines.
+    """
+
+    def __init__(self, tmp_path, **values) -> None:
+        self.out = tmp_path / 'out'
+        override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
+            'output_dir': str(self.out), 'start_after_command_publishers': 0, **values}})
+        self.node = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
+        self.probe = rclpy.create_node('recorder_link')
+        self.executor = SingleThreadedExecutor()
+        for n in (self.node, self.probe):
+            self.executor.add_node(n)
+        self.reports: list[DiagnosticStatus] = []
+        self.logs: list[Log] = []
+        self.probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                       self._on_diagnostics, 100)
+        self.probe.create_subscription(Log, '/rosout', self._on_log, 1000)
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.diagnostics = self.probe.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                       reliable)
+        self.run_status = self.probe.create_publisher(Float64MultiArray, RUN_STATUS_TOPIC,
+                                                      PLAN_QOS)
+        self.states = self.probe.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
+        self.clock = self.probe.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
+        self.markers = self.probe.create_publisher(MarkerArray, MARKERS_TOPIC, reliable)
+        self.wait(lambda: all(p.get_subscription_count() > 0 for p in (
+            self.diagnostics, self.run_status, self.states, self.clock, self.markers))
+            and self.reports, 'the topics to match')
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.reports += [s for s in msg.status
+                         if s.name == self.node.get_fully_qualified_name()]
+
+    def _on_log(self, msg: Log) -> None:
+        if msg.name == self.node.get_logger().name:
+            self.logs.append(msg)
+
+    def report(self) -> dict[str, str]:
+        """Return the values of the recorder's latest report."""
+        return {kv.key: kv.value for kv in self.reports[-1].values}
+
+    def log_lines(self, level: int) -> list[str]:
+        """Return the recorder's log lines of ``level`` so far."""
+        return [m.msg for m in self.logs if m.level == level]
+
+    def state(self, stamp_ns: int) -> None:
+        """Publish a formation/state stamped ``stamp_ns``."""
+        model = FormationModel([1.0, 1.0, 1.0])
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        pos, vel = joint_arrays(state_from_boundary(SEVEN_BOUNDARY, 0.0), model, scaling)
+        msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                         velocity=vel.tolist(), effort=[1.0, 1.0, 1.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.states.publish(msg)
+
+    def wait(self, predicate, what: str, timeout: float = 10.0) -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < end, f'timed out waiting for {what}'
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def summary(self) -> dict:
+        """Shut the recorder down as its executable would, and read its summary.json."""
+        self.node.on_shutdown()
+        return read_json(str(self.out / 'summary.json'))
+
+    def close(self) -> None:
+        self.node.on_shutdown()
+        self.executor.shutdown()
+        self.probe.destroy_node()
+        self.node.destroy_node()
+
+
 def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
-    override = write_params(str(tmp_path / 'rec.yaml'), {'recorder': {
-        'output_dir': str(tmp_path / 'out'), 'bag': {'enabled': False}}})
-    node = RecorderNode(cli_args=params_args(STATION_KEEPING, override))
+    link = _RecorderLink(tmp_path, bag={'enabled': False})
+    node = link.node
     try:
-        exits = []
-        node.request_exit = exits.append
-        node._on_diagnostics(_diag('/tension_controller', replan_timeouts='0'))
-        node._on_diagnostics(_diag('/simulator', run_state='running', steps='2'))
-        # Malformed: refused, changes nothing.
+        link.diagnostics.publish(_diag('/tension_controller', replan_timeouts='0'))
+        link.diagnostics.publish(_diag('/simulator', run_state='running', steps='2'))
+        link.wait(lambda: {'/tension_controller', '/simulator'} <= node.end.reports.keys(),
+                  'the reports')
+        # Malformed: refused with the reason, changes nothing.
         bad = _run_status_msg(RunStatus(RunState.FINISHED, EndReason.END_TIME, 0, 0))
         bad.data[0] = 17.0
-        node._on_run_status(bad)
-        assert 'run state code 17' in node.diagnostics.last_error
-        assert node.stop_deadline is None and node.run_state == 'unknown'
+        link.run_status.publish(bad)
+        link.wait(lambda: 'run state code 17' in link.report()['last_error'],
+                  'the refusal on /diagnostics')
+        assert any(line.startswith('rejected run_status:')
+                   for line in link.log_lines(Log.ERROR))
+        assert node.end.deadline_s is None and node.end.run_state == 'unknown'
         final_ns = 11_354_000_000_001
-        node._on_run_status(_run_status_msg(
+        link.run_status.publish(_run_status_msg(
             RunStatus(RunState.FINISHED, EndReason.END_TIME, final_ns, 11354)))
-        assert node.final_stamp_ns == final_ns
-        assert node.awaited_reports == {'/tension_controller', '/simulator'}
-        x = state_from_boundary(SEVEN_BOUNDARY, 0.0)
-        node.record.add_state(final_ns, x, np.ones(3), np.zeros(3), np.zeros(3), 0.0)
-        node._check_stop()
-        assert not exits  # the last reports are not in yet
-        node._on_diagnostics(_diag('/tension_controller', replan_timeouts='1'))
-        node._check_stop()
-        assert not exits
-        node._on_diagnostics(_diag('/simulator', run_state='finished', steps='11354'))
-        node._check_stop()
-        assert exits == [0]
-        summary = read_json(node.write_summary())
+        link.wait(lambda: node.end.final_stamp_ns == final_ns, 'the end')
+        assert node.end.awaited == {'/tension_controller', '/simulator'}
+        link.state(final_ns)
+        link.wait(lambda: node.record.last_stamp == final_ns, 'the final state')
+        link.spin_for(0.1)
+        assert node.exit_code is None  # the last reports are not in yet
+        link.diagnostics.publish(_diag('/tension_controller', replan_timeouts='1'))
+        link.wait(lambda: '/tension_controller' not in node.end.awaited, 'its last report')
+        link.spin_for(0.1)
+        assert node.exit_code is None
+        link.diagnostics.publish(_diag('/simulator', run_state='finished', steps='11354'))
+        link.wait(lambda: node.exit_code is not None, 'the exit')
+        assert node.exit_code == 0
+        assert not link.log_lines(Log.WARN)  # it stopped on the reports, not on the wait
+        summary = link.summary()
         assert summary['run_state'] == 'finished' and summary['end_reason'] == 'end_time'
         assert summary['steps'] == 11354
         assert summary['node_reports']['/tension_controller']['replan_timeouts'] == '1'
     finally:
-        node.on_shutdown()
-        node.destroy_node()
+        link.close()
+
+
+@contextlib.contextmanager
+def _disk_full_beyond(size: int):
+    """Fail every write of this process past ``size`` bytes of a file, root's too.
+
+    With SIGXFSZ ignored a write beyond the file size limit fails with EFBIG, as writes
+    to a full disk fail with ENOSPC.
+    """
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (size, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+        signal.signal(signal.SIGXFSZ, handler)
+
+
+def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
+    link = _RecorderLink(tmp_path)
+    node = link.node
+    try:
+        link.clock.publish(ClockMsg())
+        link.wait(lambda: node.bag.counts['/clock'] == 1, 'the first /clock in the bag')
+        # The bag file grows a chunk (1 MiB) at a time: the eleventh marker array of
+        # 100 kB closes the first one, and writing it fails.
+        big = MarkerArray(markers=[Marker(text='x' * 100_000)])
+        with _disk_full_beyond(256 * 1024):
+            for _ in range(11):
+                link.markers.publish(big)
+            link.wait(lambda: node.bag_error, 'the failed write')
+            link.markers.publish(big)
+            link.clock.publish(ClockMsg())
+            link.state(10**9)
+            link.wait(lambda: node.record.states == 1, 'the state')
+            link.wait(lambda: link.report()['error_count'] == '1'
+                      and link.reports[-1].level == LEVELS['ERROR'], 'the report')
+        report = link.reports[-1]
+        # It stops trying, it does not stop recording.
+        assert report.message.startswith(f'bag write failed on /{MARKERS_TOPIC}, '
+                                         'recording stopped: ')
+        assert 'File too large' in report.message
+        assert link.report()['last_error'] == report.message
+        assert link.log_lines(Log.ERROR) == [report.message]
+        summary = link.summary()
+        assert summary['bag']['error'] == report.message
+        assert summary['bag']['messages']['/clock'] == 1
+        assert summary['bag']['messages'][f'/{MARKERS_TOPIC}'] == 10
+        assert summary['states_recorded'] == 1
+    finally:
+        link.close()
 
 
 def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):

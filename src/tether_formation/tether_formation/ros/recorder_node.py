@@ -11,7 +11,7 @@ simulator's run), closes the bag and writes ``<output_dir>/summary.json``.
 The end of the run comes on formation/run_status (typed and latched, not parsed out of
 /diagnostics): the recorder then waits, for at most FINAL_STATE_WAIT_S, for the final
 state it names and for one more report of every node that reported lately, so that
-node_reports in the summary holds each node's counts at the end.
+node_reports in the summary holds each node's counts at the end (see RunEnd).
 """
 
 from __future__ import annotations
@@ -43,18 +43,13 @@ from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
 from ..interface.param_schema import ConfigurationError
 from ..records.bag_file import BagTopic, BagWriter
 from ..records.json_file import write_json
+from ..records.run_end import RunEnd
 from ..records.run_record import RunRecord
 from ..schemas.recorder import RECORDER_SPECS
-from ..world.run_protocol import EndReason, RunState, RunStatus
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE)
-# Longest wall wait after the end for the final state and the nodes' last reports, s.
-FINAL_STATE_WAIT_S = 3.0
-# A node that reported within this wall time before the end is waited for, s.
-REPORTING_NODE_S = 5.0
-
 _OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -106,20 +101,10 @@ class RecorderNode(ManagedNode):
         self.scaling = Scaling.from_parameters(p)
         self.record = RunRecord()
         self.truth = RunRecord()  # formation/true_state, when the simulator sends it
-        self.run_state = 'unknown'
-        self.end_reason = EndReason.NONE
-        self.steps: int | None = None
-        self.halt_reason = ''
-        self.sim_values: dict[str, str] = {}
-        self.final_stamp_ns: int | None = None
-        self.stop_deadline: float | None = None
-        # After the end: the nodes whose next report is still awaited.
-        self.awaited_reports: set[str] = set()
-        self.report_wall: dict[str, float] = {}
+        self.end = RunEnd(p['simulator_name'], self.get_fully_qualified_name())
         self.written = False
         self.bag: BagWriter | None = None
         self.bag_error = ''
-        self.reports: dict[str, dict[str, str]] = {}
         if p['bag.enabled']:
             self.bag = self._open_bag(p['bag.path'] or os.path.join(p['output_dir'], 'bag'))
         # States and commands of the simulator's and the controller's layout are read from
@@ -225,64 +210,35 @@ class RecorderNode(ManagedNode):
         self.truth.add_command(command.stamp_ns, lam_c)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        name = self.params.value('simulator_name')
         now = time.monotonic()
         for status in msg.status:
-            self.reports[status.name] = {
-                'level': _LEVEL_NAMES.get(_level(status.level), str(status.level)),
-                'message': status.message, **{kv.key: kv.value for kv in status.values}}
-            self.report_wall[status.name] = now
-            if status.name != name:
-                self.awaited_reports.discard(status.name)
-                continue
-            # For people: the reason in words (the end itself is on run_status).
-            self.sim_values = {kv.key: kv.value for kv in status.values}
-            self.halt_reason = self.sim_values.get('halt_reason', self.halt_reason)
-            if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
-                self.awaited_reports.discard(status.name)
+            self.end.on_report(status.name,
+                               _LEVEL_NAMES.get(_level(status.level), str(status.level)),
+                               status.message, {kv.key: kv.value for kv in status.values},
+                               now)
 
     def _on_run_status(self, msg: Float64MultiArray) -> None:
         try:
-            status = RunStatus.from_labelled_values([d.label for d in msg.layout.dim],
-                                                    list(msg.data))
+            self.end.on_run_status([d.label for d in msg.layout.dim], list(msg.data),
+                                   time.monotonic(),
+                                   self.params.value('stop_with_simulator'))
         except ValueError as exc:
             self.diagnostics.error(f'rejected run_status: {exc}', kind='run_status')
-            return
-        self.run_state, self.end_reason, self.steps = \
-            status.state.value, status.end_reason, status.steps
-        if (status.state.ended and self.stop_deadline is None
-                and self.params.value('stop_with_simulator')):
-            self.final_stamp_ns = status.stamp_ns
-            self.stop_deadline = time.monotonic() + FINAL_STATE_WAIT_S
-            self._await_last_reports()
-
-    def _await_last_reports(self) -> None:
-        # Counters change until the end (a replan timeout in the last second, say) but
-        # /diagnostics comes once a period: wait for one report after the end from each
-        # node that reports, and the simulator's final one.
-        now = time.monotonic()
-        me = self.get_fully_qualified_name()
-        self.awaited_reports = {n for n, wall in self.report_wall.items()
-                                if n != me and now - wall < REPORTING_NODE_S}
-        if self.sim_values.get('run_state') in (RunState.FINISHED, RunState.HALTED):
-            self.awaited_reports.discard(self.params.value('simulator_name'))
 
     def _check_stop(self) -> None:
         self._subscribe_to_states_when_ready()
         # Stop once the simulator's final state and the last reports are in, or after a
         # bounded wait for them.
-        if self.stop_deadline is None:
+        stop = self.end.stop(self.record, self.truth, time.monotonic())
+        if stop is None:
             return
-        have_final = all(r.last_stamp is not None and r.last_stamp >= self.final_stamp_ns
-                         for r in (self.record, self.truth) if r is self.record or r.states)
-        if (have_final and not self.awaited_reports) or time.monotonic() > self.stop_deadline:
-            if not have_final:
-                self.diagnostics.error("the simulator's final state never arrived")
-            elif self.awaited_reports:
-                self.get_logger().warning(
-                    'no report after the end from ' + ', '.join(sorted(self.awaited_reports))
-                    + ': their node_reports in summary.json may miss the last counts')
-            self.request_exit(0)
+        if stop.final_state_missing:
+            self.diagnostics.error("the simulator's final state never arrived")
+        elif stop.unreported:
+            self.get_logger().warning(
+                'no report after the end from ' + ', '.join(stop.unreported)
+                + ': their node_reports in summary.json may miss the last counts')
+        self.request_exit(0)
 
     def _publish_diagnostics(self) -> None:
         if self.bag_error:
@@ -306,18 +262,12 @@ class RecorderNode(ManagedNode):
             summary['errors_from'] = TRUE_STATE_TOPIC
         else:
             summary['errors_from'] = STATE_TOPIC
-        if self.steps is not None and self.end_reason != EndReason.NONE:
-            summary['steps'] = self.steps  # exact, from the run's end on run_status
-        elif 'steps' in self.sim_values:  # an interrupted run: the latest report's count
-            summary['steps'] = int(self.sim_values['steps'])
-        summary['run_state'] = self.run_state
-        summary['end_reason'] = self.end_reason.value
-        summary['halt_reason'] = self.halt_reason
+        summary.update(self.end.summary())
         if self.bag is not None:
             summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',
                               'messages': dict(self.bag.counts), 'error': self.bag_error}
         # The last word of every node, counters of rejected, lost and resent messages too.
-        summary['node_reports'] = dict(sorted(self.reports.items()))
+        summary['node_reports'] = dict(sorted(self.end.reports.items()))
         summary['units'] = {
             'lengths': 'L', 'length_rates': 'w L', 'spin_rates': 'rev/orbit (w)',
             'tensions': 'm w^2 L', 'reference_length_m': self.scaling.reference_length_m,
