@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from typing import Callable, Sequence
+from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -18,6 +18,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from spinning import Spinning
 from std_msgs.msg import Float64MultiArray
 from tether_formation.dynamics.state import TETHER_NAMES
 from tether_formation.interface.topics import (
@@ -39,7 +40,7 @@ def command(t_ns: int, tensions_n: float | Sequence[float],
     return msg
 
 
-class SimulatorPeer:
+class SimulatorPeer(Spinning):
     """Talks to ``simulator`` over DDS in this process.
 
     Parameters
@@ -86,20 +87,6 @@ class SimulatorPeer:
                 self.errors.append(msg.msg)
             elif msg.level == Log.INFO:
                 self.infos.append(msg.msg)
-
-    def spin_until(self, done: Callable[[], bool], timeout_s: float = 20.0) -> None:
-        """Spin both nodes until ``done()``; fail after ``timeout_s`` of wall time."""
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            if time.monotonic() > deadline:
-                raise TimeoutError('the simulator did not answer in time')
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def spin_for(self, seconds: float) -> None:
-        """Spin both nodes for ``seconds`` of wall time."""
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
 
     def last_stamp_ns(self) -> int:
         """Stamp of the latest state received, ns (-1: none yet)."""

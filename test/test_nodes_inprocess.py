@@ -24,6 +24,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from simulator_peer import command, SimulatorPeer
+from spinning import Spinning
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.control.control_law import TensionLaw
 from tether_formation.dynamics.model import FormationModel
@@ -153,7 +154,7 @@ def test_undeclared_names_aimed_at_a_node_are_refused_and_shared_ones_are_not(tm
                       parameter_overrides=[Parameter('typo', value=1.0)])
 
 
-class _Wire:
+class _Wire(Spinning):
     """A node of the test that talks to the node under test over DDS, in this process."""
 
     def __init__(self, node) -> None:
@@ -169,20 +170,9 @@ class _Wire:
         self.lengths = self.probe.create_publisher(JointTrajectory, LENGTHS_TOPIC, PLAN_QOS)
         self.reference = self.probe.create_publisher(JointTrajectory, REFERENCE_TOPIC,
                                                      PLAN_QOS)
-        self.wait(lambda: all(p.get_subscription_count() > 0
-                              for p in (self.states, self.lengths, self.reference))
-                  and self.probe.count_publishers(TENSION_TOPIC) > 0, 'the topics to match')
-
-    def wait(self, predicate, what: str, timeout: float = 10.0) -> None:
-        end = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < end, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
+        self.spin_until(lambda: all(p.get_subscription_count() > 0
+                                    for p in (self.states, self.lengths, self.reference))
+                        and self.probe.count_publishers(TENSION_TOPIC) > 0, 'the topics to match')
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -204,7 +194,7 @@ def test_controller_answers_a_state_with_eq22_in_newtons(wire):
     msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(), velocity=vel.tolist())
     msg.header.stamp = stamp(42.0)
     wire.states.publish(msg)
-    wire.wait(lambda: wire.commands, 'the command')
+    wire.spin_until(lambda: wire.commands, 'the command')
     wire.spin_for(0.1)
     assert len(wire.commands) == 1 and wire.commands[0].header.stamp.sec == 42
     # Holding the measured lengths: Eq. 22 reduces to u0, which zeroes the length
@@ -313,7 +303,7 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
                            velocity=vel.tolist())
         state.header.stamp = stamp(0.0)
         wire.states.publish(state)
-        wire.wait(lambda: node.core.last_state_time == 0.0, 'the state')
+        wire.spin_until(lambda: node.core.last_state_time == 0.0, 'the state')
         wire.spin_for(0.2)
         assert not wire.commands and node.core.phase == 'waiting for a plan'
         lengths = JointTrajectory(joint_names=['tether_1', 'tether_2', 'tether_3'])
@@ -321,7 +311,7 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
             lengths.points.append(JointTrajectoryPoint(positions=[lam] * 3,
                                                        time_from_start=duration(t)))
         wire.lengths.publish(lengths)
-        wire.wait(lambda: node.core.book.lengths is not None, 'the commanded lengths')
+        wire.spin_until(lambda: node.core.book.lengths is not None, 'the commanded lengths')
         wire.states.publish(state)  # the held state, sent again by a lockstep simulator
         wire.spin_for(0.5)
         # With libration_feedback lqr, a plan is its commanded lengths and its reference.
@@ -332,9 +322,9 @@ def test_controller_waiting_for_a_plan_answers_nothing(tmp_path):
                 positions=pos.tolist(), velocities=vel.tolist(),
                 effort=[0.0, 0.0, 1.0, 1.0, 1.0], time_from_start=duration(t)))
         wire.reference.publish(reference)
-        wire.wait(lambda: node.core.book.active is not None, 'the plan in force')
+        wire.spin_until(lambda: node.core.book.active is not None, 'the plan in force')
         wire.states.publish(state)
-        wire.wait(lambda: wire.commands, 'the command')
+        wire.spin_until(lambda: wire.commands, 'the command')
         assert len(wire.commands) == 1 and node.core.plan_start == 0.0
         assert node.tracker.schedule is not None and node.core.gain_time_s > 0.0
         assert list(wire.commands[0].position) == pytest.approx([10000.0] * 3)
@@ -409,7 +399,7 @@ def _diag(name: str, **values: str) -> DiagnosticArray:
         name=name, message='ok', values=[KeyValue(key=k, value=v) for k, v in values.items()])])
 
 
-class _RecorderLink:
+class _RecorderLink(Spinning):
     """Another node of the test: it feeds an in-process recorder and reads what it says.
 
     It stands for the other nodes of a run (their /diagnostics, the simulator's
@@ -438,7 +428,7 @@ class _RecorderLink:
         self.states = self.probe.create_publisher(JointState, STATE_TOPIC, STREAM_QOS)
         self.clock = self.probe.create_publisher(ClockMsg, CLOCK_TOPIC, STREAM_QOS)
         self.markers = self.probe.create_publisher(MarkerArray, MARKERS_TOPIC, reliable)
-        self.wait(lambda: all(p.get_subscription_count() > 0 for p in (
+        self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in (
             self.diagnostics, self.run_status, self.states, self.clock, self.markers))
             and self.reports, 'the topics to match')
 
@@ -468,17 +458,6 @@ class _RecorderLink:
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self.states.publish(msg)
 
-    def wait(self, predicate, what: str, timeout: float = 10.0) -> None:
-        end = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < end, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
-
     def summary(self) -> dict:
         """Shut the recorder down as its executable would, and read its summary.json."""
         self.node.on_shutdown()
@@ -497,32 +476,32 @@ def test_recorder_ends_on_run_status_once_it_has_the_last_reports(tmp_path):
     try:
         link.diagnostics.publish(_diag('/tension_controller', replan_timeouts='0'))
         link.diagnostics.publish(_diag('/simulator', run_state='running', steps='2'))
-        link.wait(lambda: {'/tension_controller', '/simulator'} <= node.end.reports.keys(),
-                  'the reports')
+        link.spin_until(lambda: {'/tension_controller', '/simulator'} <= node.end.reports.keys(),
+                        'the reports')
         # Malformed: refused with the reason, changes nothing.
         bad = _run_status_msg(RunStatus(RunState.FINISHED, EndReason.END_TIME, 0, 0))
         bad.data[0] = 17.0
         link.run_status.publish(bad)
-        link.wait(lambda: 'run state code 17' in link.report()['last_error'],
-                  'the refusal on /diagnostics')
+        link.spin_until(lambda: 'run state code 17' in link.report()['last_error'],
+                        'the refusal on /diagnostics')
         assert any(line.startswith('rejected run_status:')
                    for line in link.log_lines(Log.ERROR))
         assert node.end.deadline_s is None and node.end.run_state == 'unknown'
         final_ns = 11_354_000_000_001
         link.run_status.publish(_run_status_msg(
             RunStatus(RunState.FINISHED, EndReason.END_TIME, final_ns, 11354)))
-        link.wait(lambda: node.end.final_stamp_ns == final_ns, 'the end')
+        link.spin_until(lambda: node.end.final_stamp_ns == final_ns, 'the end')
         assert node.end.awaited == {'/tension_controller', '/simulator'}
         link.state(final_ns)
-        link.wait(lambda: node.record.last_stamp == final_ns, 'the final state')
+        link.spin_until(lambda: node.record.last_stamp == final_ns, 'the final state')
         link.spin_for(0.1)
         assert node.exit_code is None  # the last reports are not in yet
         link.diagnostics.publish(_diag('/tension_controller', replan_timeouts='1'))
-        link.wait(lambda: '/tension_controller' not in node.end.awaited, 'its last report')
+        link.spin_until(lambda: '/tension_controller' not in node.end.awaited, 'its last report')
         link.spin_for(0.1)
         assert node.exit_code is None
         link.diagnostics.publish(_diag('/simulator', run_state='finished', steps='11354'))
-        link.wait(lambda: node.exit_code is not None, 'the exit')
+        link.spin_until(lambda: node.exit_code is not None, 'the exit')
         assert node.exit_code == 0
         assert not link.log_lines(Log.WARN)  # it stopped on the reports, not on the wait
         summary = link.summary()
@@ -555,20 +534,20 @@ def test_recorder_survives_a_bag_it_cannot_write(tmp_path):
     node = link.node
     try:
         link.clock.publish(ClockMsg())
-        link.wait(lambda: node.bag.counts['/clock'] == 1, 'the first /clock in the bag')
+        link.spin_until(lambda: node.bag.counts['/clock'] == 1, 'the first /clock in the bag')
         # The bag file grows a chunk (1 MiB) at a time: the eleventh marker array of
         # 100 kB closes the first one, and writing it fails.
         big = MarkerArray(markers=[Marker(text='x' * 100_000)])
         with _disk_full_beyond(256 * 1024):
             for _ in range(11):
                 link.markers.publish(big)
-            link.wait(lambda: node.bag_error, 'the failed write')
+            link.spin_until(lambda: node.bag_error, 'the failed write')
             link.markers.publish(big)
             link.clock.publish(ClockMsg())
             link.state(10**9)
-            link.wait(lambda: node.record.states == 1, 'the state')
-            link.wait(lambda: link.report()['error_count'] == '1'
-                      and link.reports[-1].level == LEVELS['ERROR'], 'the report')
+            link.spin_until(lambda: node.record.states == 1, 'the state')
+            link.spin_until(lambda: link.report()['error_count'] == '1'
+                            and link.reports[-1].level == LEVELS['ERROR'], 'the report')
         report = link.reports[-1]
         # It stops trying, it does not stop recording.
         assert report.message.startswith(f'bag write failed on /{MARKERS_TOPIC}, '
@@ -657,14 +636,14 @@ def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(wire
     msg = JointState(name=[JOINT_NAMES[j] for j in order], position=pos[order].tolist(),
                      velocity=vel[order].tolist())
     msg.header.stamp = stamp(8.0)
-    wire.wait(lambda: len(wire.commands) == 1, 'the first command')
+    wire.spin_until(lambda: len(wire.commands) == 1, 'the first command')
     wire.states.publish(serialize_message(msg))
-    wire.wait(lambda: len(wire.commands) == 2, 'the second command')
+    wire.spin_until(lambda: len(wire.commands) == 2, 'the second command')
     assert np.array_equal(wire.commands[0].effort, wire.commands[1].effort)
     counts = wire.node.core.counts
     rejected = counts['rejected_states']
     wire.states.publish(b'\x00\x01\x00\x00' + b'\xff' * 40)
-    wire.wait(lambda: counts['rejected_states'] == rejected + 1, 'the rejection')
+    wire.spin_until(lambda: counts['rejected_states'] == rejected + 1, 'the rejection')
     wire.spin_for(0.1)
     assert len(wire.commands) == 2
 

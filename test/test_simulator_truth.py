@@ -155,7 +155,7 @@ def test_a_simulator_with_other_masses_flies_the_offline_loop_with_those_masses(
     ctl = TensionControllerNode(cli_args=params_args(STATION_KEEPING))
     peer.executor.add_node(ctl)
     try:
-        peer.spin_until(lambda: peer.last_stamp_ns() >= steps * 1_000_000_000, 60.0)
+        peer.spin_until(lambda: peer.last_stamp_ns() >= steps * 1_000_000_000, timeout_s=60.0)
         final = peer.states[-1]
     finally:
         peer.executor.remove_node(ctl)
