@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+from kepler import kepler_true_anomaly
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -83,17 +84,6 @@ def test_a_circular_world_is_the_models_integrator_bit_for_bit(formation, held):
     assert isinstance(world_integrator(formation, 0.1), OrbitIntegrator)
 
 
-def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
-    """Return the true anomaly after ``tau`` (1 / mean motion), by Kepler's equation."""
-    e0 = 2.0 * math.atan(math.sqrt((1.0 - e) / (1.0 + e)) * math.tan(nu0 / 2.0))
-    mean = e0 - e * math.sin(e0) + tau
-    ecc = mean
-    for _ in range(50):
-        ecc -= (ecc - e * math.sin(ecc) - mean) / (1.0 - e * math.cos(ecc))
-    return 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(ecc / 2.0),
-                            math.sqrt(1.0 - e) * math.cos(ecc / 2.0))
-
-
 def _wrapped(angle):
     return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -105,7 +95,7 @@ def test_the_true_anomaly_follows_keplers_equation(formation, held, e, nu0_deg):
     for k in range(1, 8):
         dt = 0.9 * k / 7.0
         x, tau = world.step(x, held, dt), tau + dt
-        expected = _kepler_true_anomaly(e, math.radians(nu0_deg), tau)
+        expected = kepler_true_anomaly(e, math.radians(nu0_deg), tau)
         assert abs(_wrapped(world.true_anomaly - expected)) < 1e-9
     # The state is carried on: a failing step leaves the true anomaly where it was.
     before = world.true_anomaly

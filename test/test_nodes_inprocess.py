@@ -11,6 +11,7 @@ import signal
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from kepler import kepler_true_anomaly
 import numpy as np
 from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
 import pytest
@@ -658,16 +659,6 @@ def test_step_profile_accounts_for_the_in_process_step():
     assert sum(times[k] for k in STAGES) <= times['in_process_total']
 
 
-def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
-    """Return the true anomaly after ``tau`` (1 / mean motion), by Kepler's equation."""
-    ecc = 2.0 * math.atan(math.sqrt((1.0 - e) / (1.0 + e)) * math.tan(nu0 / 2.0))
-    mean = ecc - e * math.sin(ecc) + tau
-    for _ in range(50):
-        ecc -= (ecc - e * math.sin(ecc) - mean) / (1.0 - e * math.cos(ecc))
-    return 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(ecc / 2.0),
-                            math.sqrt(1.0 - e) * math.cos(ecc / 2.0))
-
-
 def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_path):
     """The anomaly integrated with the state is Kepler's at the published time (to 1e-5 deg).
 
@@ -709,7 +700,7 @@ def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_p
             peer.destroy()
         assert values['steps'] == '120', values['halt_reason']
         tau = scaling.to_tau(float(values['sim_time_s']) - 100.0)
-        expected = math.degrees(_kepler_true_anomaly(e, math.radians(150.0), tau)) % 360.0
+        expected = math.degrees(kepler_true_anomaly(e, math.radians(150.0), tau)) % 360.0
         assert abs(float(values['true_anomaly_deg']) - expected) < 1e-5
     # The eccentric world is another world: the same law flies it elsewhere.
     assert np.max(np.abs(runs[0.0] - runs[0.2])) > 1e-3

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import fields
 import math
 
+from kepler import kepler_true_anomaly
 import numpy as np
 import pytest
 from tether_formation.control.control_law import TensionLaw
@@ -234,16 +235,6 @@ def test_a_run_waits_for_its_listeners_before_its_first_state():
 
 
 # ---------------------------------------------------------------------- the world
-def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
-    """Return the true anomaly after ``tau`` (1 / mean motion), by Kepler's equation."""
-    ecc = 2.0 * math.atan(math.sqrt((1.0 - e) / (1.0 + e)) * math.tan(nu0 / 2.0))
-    mean = ecc - e * math.sin(ecc) + tau
-    for _ in range(50):
-        ecc -= (ecc - e * math.sin(ecc) - mean) / (1.0 - e * math.cos(ecc))
-    return 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(ecc / 2.0),
-                            math.sqrt(1.0 - e) * math.cos(ecc / 2.0))
-
-
 def test_an_actuation_change_on_an_eccentric_orbit_keeps_flying_that_orbit():
     """A run-time tension scale on e = 0.2 keeps the true anomaly on Kepler's equation.
 
@@ -272,9 +263,9 @@ def test_an_actuation_change_on_an_eccentric_orbit_keeps_flying_that_orbit():
     assert run.step_index == 120, run.halt_reason
     np.testing.assert_allclose(run.x, x, rtol=0.0, atol=1e-9)
     tau = SCALING.to_tau(1200.0)
-    assert abs(run.true_anomaly - _kepler_true_anomaly(e, nu0, tau)) < 1e-7
+    assert abs(run.true_anomaly - kepler_true_anomaly(e, nu0, tau)) < 1e-7
     assert run.report()['true_anomaly_deg'] == pytest.approx(
-        math.degrees(_kepler_true_anomaly(e, nu0, tau)) % 360.0, abs=1e-5)
+        math.degrees(kepler_true_anomaly(e, nu0, tau)) % 360.0, abs=1e-5)
 
 
 def test_an_actuation_change_on_the_model_flies_the_scaled_tensions_from_the_next_step():
