@@ -1,6 +1,11 @@
 #!/usr/bin/env bash
-# All tests: core (no ROS), nodes in-process, integration with separate processes, lint.
-#   scripts/test.sh [pytest arguments]     e.g. scripts/test.sh -k station_keeping
+# The tests. With no argument every tier, as CI runs them: core (no ROS), ros (nodes
+# in-process), integration (executables, scripts and DDS between processes), lint.
+#   scripts/test.sh [--fast] [pytest arguments]
+#   scripts/test.sh --fast                 core, ros and lint: -m 'not integration'
+#   scripts/test.sh -k station_keeping     every tier, the tests matching station_keeping
+#   scripts/test.sh --fast -k planner      the fast tiers' tests matching planner
+# The markers are described in pytest.ini; a -m of your own replaces the one of --fast.
 # Sets up first if needed. Each run uses its own ROS_DOMAIN_ID range and localhost
 # discovery, so it does not see other ROS 2 systems. --help prints this text; pytest's own
 # options: .venv/bin/python -m pytest --help.
@@ -13,4 +18,12 @@ tf_activate
 # Domain ids above 101 can collide with ephemeral ports on Linux: stay in 20..99.
 export TF_TEST_DOMAIN_BASE=${TF_TEST_DOMAIN_BASE:-$(( (RANDOM % 8) * 10 + 20 ))}
 cd "$TF_ROOT"
-exec python -m pytest "$@"
+args=()
+for arg in "$@"; do
+    if [ "$arg" = --fast ]; then
+        args=(-m 'not integration' "${args[@]}")
+    else
+        args+=("$arg")
+    fi
+done
+exec python -m pytest "${args[@]}"

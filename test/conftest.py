@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import faulthandler
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -24,6 +27,33 @@ def pytest_runtest_protocol(item, nextitem):
         yield
     finally:
         faulthandler.cancel_dump_traceback_later()
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# What only a test of the integration tier may start (pytest.ini describes the tiers).
+_PROGRAM_DIRS = tuple(os.path.join(ROOT, d) + os.sep for d in ('scripts', 'install'))
+_SEPARATE_TIERS = ('integration', 'flake8', 'linter')
+
+
+@pytest.fixture(autouse=True)
+def _tier_starts_no_programs(request, monkeypatch):
+    """Refuse, outside the integration tier, to start a script, an executable or Python.
+
+    A compiler or a worker pool the library runs itself is left alone.
+    """
+    if any(request.node.get_closest_marker(m) for m in _SEPARATE_TIERS):
+        yield
+        return
+    start = subprocess.Popen.__init__
+
+    def refusing(self, args, *rest, **kwargs):
+        program = os.path.abspath(str(args if isinstance(args, (str, bytes, os.PathLike))
+                                      else args[0]))
+        if program.startswith(_PROGRAM_DIRS) or program == os.path.abspath(sys.executable):
+            raise RuntimeError(f'{request.node.nodeid} starts {program}: mark it integration')
+        start(self, args, *rest, **kwargs)
+    monkeypatch.setattr(subprocess.Popen, '__init__', refusing)
+    yield
 
 
 MASS_CASES = {

@@ -31,6 +31,7 @@ STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 RECONFIGURE = os.path.join(CONFIG_DIR, 'reconfigure.yaml')
 NAN, INF = math.nan, math.inf
+pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope='module', autouse=True)
@@ -287,6 +288,7 @@ SCRIPTS = sorted(n for n in os.listdir(os.path.join(ROOT, 'scripts'))
                  if n.endswith('.sh') and not n.startswith('_'))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize('name', SCRIPTS)
 def test_help_is_the_scripts_header_and_does_nothing_else(name):
     """--help prints the header comment, without the comment marks or any shell code."""
@@ -300,6 +302,7 @@ def test_help_is_the_scripts_header_and_does_nothing_else(name):
     assert not any(line.startswith('#') for line in run.stdout.splitlines())
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize('argv, reason', SCRIPT_CASES,
                          ids=[' '.join(os.path.basename(a) for a in c[0]) for c in SCRIPT_CASES])
 def test_bad_script_argument_exits_2_naming_it(tmp_path, argv, reason):
@@ -310,6 +313,7 @@ def test_bad_script_argument_exits_2_naming_it(tmp_path, argv, reason):
     assert reason in run.stderr, run.stderr[-1500:]
 
 
+@pytest.mark.integration
 def test_security_enabled_without_dds_support_is_refused_clearly(tmp_path):
     """SROS2 asked for where the DDS cannot do it: exit 2 and say why, no traceback."""
     keystore = tmp_path / 'keystore'
@@ -328,6 +332,7 @@ def test_security_enabled_without_dds_support_is_refused_clearly(tmp_path):
     assert 'Traceback' not in run.stderr
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize('executable', ['simulator', 'tension_controller', 'planner',
                                         'recorder', 'fault_relay'])
 def test_executable_help_prints_its_usage_and_parameters_and_starts_nothing(executable):

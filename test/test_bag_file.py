@@ -58,6 +58,7 @@ os.kill(os.getpid(), signal.SIGKILL)  # as the OOM killer would: no close, no su
 """
 
 
+@pytest.mark.integration
 def test_a_bag_whose_writer_was_killed_is_recovered(tmp_path):
     bag = str(tmp_path / 'bag')
     run = subprocess.run([sys.executable, '-c', _KILLED_WRITER, bag], capture_output=True)

@@ -211,6 +211,7 @@ def test_an_eccentric_orbit_is_a_fixed_parameter_of_the_campaigns_world(case):
     assert eccentric['max_deviation_from_plan'] > 5.0 * circular['max_deviation_from_plan']
 
 
+@pytest.mark.integration
 def test_an_interrupted_campaign_sums_up_what_it_flew(tmp_path):
     """Ctrl-C mid-campaign: exit 130, and the rows and summary of the flights done."""
     out = tmp_path / 'interrupted'

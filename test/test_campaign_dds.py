@@ -7,11 +7,13 @@ import os
 import subprocess
 
 from process_helpers import next_domain
+import pytest
 from tether_formation.dynamics.model import STATE_NAMES
 from tether_formation.tools.campaign_dds import AGREEMENT, compare, final_state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
+pytestmark = pytest.mark.integration
 
 
 def test_offline_and_dds_flights_of_a_dispersed_sample_agree(tmp_path):

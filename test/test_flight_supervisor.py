@@ -65,6 +65,7 @@ def test_overrides_go_to_every_node_that_declares_them_and_only_there(tmp_path):
     assert written['simulator']['start_after_status_subscribers'] == 2
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(os.geteuid() != 0, reason='network namespaces need root')
 def test_a_watch_that_cannot_reach_the_simulator_is_not_waited_for(tmp_path):
     name = f'tf_watch_{os.getpid()}'
@@ -197,6 +198,7 @@ def _child(tmp_path, name: str, delay: float, obey: bool) -> NodeProcess:
     return process
 
 
+@pytest.mark.integration
 def test_stop_interrupts_every_node_first_then_kills_the_one_that_ignores_it(tmp_path):
     first = _child(tmp_path, 'first', 0.5, True)
     stubborn = _child(tmp_path, 'stubborn', 0.0, False)
@@ -330,6 +332,7 @@ def _assert_all_stopped(out: str) -> None:
     assert not [pid for pid in pids if _running(pid)]
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
 def test_nodes_stop_when_the_supervisor_is_killed(stand_ins, tmp_path):
     """SIGKILL leaves the supervisor no chance to stop its nodes: they stop on their own."""
@@ -355,6 +358,7 @@ def test_nodes_stop_when_the_supervisor_is_killed(stand_ins, tmp_path):
     assert not any(_running(pid) for pid in pids)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize('case, argv, status, says', [
     ('plan_fails', [DEPLOY], 1,
      'no validated plan, nothing to fly: plan deploy not published: infeasible'),
@@ -376,6 +380,7 @@ def test_each_failure_has_its_exit_status_and_stops_every_node(
     assert {'simulator', 'tension_controller', 'recorder'} <= set(record['nodes'])
 
 
+@pytest.mark.integration
 def test_interrupted_flight_exits_130_and_stops_every_node(stand_ins, tmp_path):
     run, out = _fly(stand_ins, tmp_path, 'hangs', STATION_KEEPING, interrupt_after=0.3)
     assert run.returncode == 130, run.stderr[-2000:]
@@ -383,6 +388,7 @@ def test_interrupted_flight_exits_130_and_stops_every_node(stand_ins, tmp_path):
     _assert_all_stopped(out)
 
 
+@pytest.mark.integration
 def test_completed_flight_starts_nodes_as_ros2_run_does_and_sums_up(stand_ins, tmp_path):
     run, out = _fly(stand_ins, tmp_path, 'ends', STATION_KEEPING, '--relay',
                     '--namespace', 'sat_a')
@@ -412,6 +418,7 @@ def test_completed_flight_starts_nodes_as_ros2_run_does_and_sums_up(stand_ins, t
     _assert_all_stopped(out)
 
 
+@pytest.mark.integration
 def test_respawn_restarts_the_controller_and_the_flight_goes_on(stand_ins, tmp_path):
     run, out = _fly(stand_ins, tmp_path, 'respawn', STATION_KEEPING, '--respawn')
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
@@ -420,6 +427,7 @@ def test_respawn_restarts_the_controller_and_the_flight_goes_on(stand_ins, tmp_p
     _assert_all_stopped(out)
 
 
+@pytest.mark.integration
 def test_flight_without_the_recorder_needs_no_summary(stand_ins, tmp_path):
     run, out = _fly(stand_ins, tmp_path, 'ends', STATION_KEEPING, '--no-record')
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]

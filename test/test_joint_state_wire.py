@@ -15,6 +15,7 @@ from tether_formation.ros.joint_state_wire import (
 )
 
 RNG = np.random.default_rng(11)
+pytestmark = pytest.mark.ros
 
 
 def _message(names, values, t=1234.5678) -> JointState:

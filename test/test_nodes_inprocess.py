@@ -39,6 +39,7 @@ from tether_formation.world.run_protocol import EndReason, RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+pytestmark = pytest.mark.ros
 
 
 def _joint_state(data: bytes) -> JointState:

@@ -107,6 +107,7 @@ def test_joint_order_names_the_reason(names, kwargs, reason):
     assert reason in str(err.value)
 
 
+@pytest.mark.ros
 def test_tension_names_order_maps_each_value_to_its_tether():
     from tether_formation.ros.common import tension_names_order
     values = np.array([30.0, 10.0, 20.0])  # for tether_3, tether_1, tether_2

@@ -31,6 +31,7 @@ from tether_formation.ros.tension_controller_node import TensionControllerNode
 from tether_formation.world.simulated_world import INITIAL_STREAM, truth_rng
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+pytestmark = pytest.mark.ros
 W = math.sqrt(398600.4418e9 / 6878.137e3 ** 3)  # rad/s at 500 km
 L = 10000.0
 TENSION_UNIT_N = 300.0 * W ** 2 * L  # m w^2 L of three 100 kg satellites
