@@ -6,6 +6,7 @@ import dataclasses
 import math
 import os
 import time
+from types import SimpleNamespace
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -543,14 +544,21 @@ def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(cont
     assert controller.counts['rejected_states'] == rejected + 1 and len(sent) == 2
 
 
-def test_step_profile_accounts_for_the_in_process_step():
-    # tools/step_profile drives the real callbacks: the stages it times are parts of the
-    # step (no times are asserted, only that the parts add up to no more than the whole).
-    from bench.step_profile import profile, STAGES
-    result = profile(STATION_KEEPING, steps=50, warmup=10)
+def test_step_profile_accounts_for_the_in_process_step(monkeypatch):
+    """The stages bench/step_profile times are the step: they add up to 90 % of it or more.
+
+    What they leave out is the profiling loop's own bookkeeping (about 2 %). Timed in this
+    thread's CPU time, which stands still while the machine runs something else, the
+    shares do not depend on the load.
+    """
+    from bench import step_profile
+    monkeypatch.setattr(step_profile, 'time', SimpleNamespace(perf_counter_ns=time.thread_time_ns))
+    result = step_profile.profile(STATION_KEEPING, steps=50, warmup=10)
     times = result['per_step_us']
-    assert set(STAGES) <= set(times) and all(times[k] >= 0.0 for k in STAGES)
-    assert sum(times[k] for k in STAGES) <= times['in_process_total']
+    assert set(times) == {*step_profile.STAGES, 'in_process_total'}
+    assert all(times[k] > 0.0 for k in step_profile.STAGES), times
+    staged = sum(times[k] for k in step_profile.STAGES)
+    assert 0.9 * times['in_process_total'] <= staged <= times['in_process_total'], times
 
 
 def _kepler_true_anomaly(e: float, nu0: float, tau: float) -> float:
