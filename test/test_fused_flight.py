@@ -11,26 +11,23 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from plan_cache import cached_plan
 import pytest
 from tether_formation.control.control_law import SingularGeometryError, TensionLaw
 from tether_formation.control.tracking import fly, PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import flight_law, Planner, SearchSettings
+from tether_formation.planning.planner import flight_law, SearchSettings
 
 SETTINGS = SearchSettings(starts=3, mirror=False)
 
 
 @pytest.fixture(scope='module')
 def plans():
-    planner = Planner(SETTINGS)
-    try:
-        out = {name: planner.plan(build_problem({'maneuver': 'deploy', 'n_intervals': 40,
-                                                 'closed': closed}))
-               for name, closed in (('deploy', True), ('deploy_open', False))}
-    finally:
-        planner.close()
+    out = {name: cached_plan(build_problem({'maneuver': 'deploy', 'n_intervals': 40,
+                                            'closed': closed}), SETTINGS)
+           for name, closed in (('deploy', True), ('deploy_open', False))}
     assert all(p.ok for p in out.values()), {n: p.message for n, p in out.items()}
     return out
 
@@ -137,10 +134,7 @@ def test_vectorised_lookups_are_the_scalar_ones(plans):
                            sampled.profile.times[1:-1]])
     values, rates = sampled.profile.sample_many(taus)
     refs, gains = tracker.schedule.at_many(taus)
-    for k, tau in enumerate(taus):
-        value, rate = sampled.profile.sample(float(tau))
-        np.testing.assert_array_equal(values[k], value)
-        np.testing.assert_array_equal(rates[k], rate)
-        ref, gain = tracker.schedule.at(float(tau), flat=True)
-        np.testing.assert_array_equal(refs[k], ref)
-        np.testing.assert_array_equal(gains[k], gain)
+    scalar = [(*sampled.profile.sample(float(tau)), *tracker.schedule.at(float(tau), flat=True))
+              for tau in taus]
+    for many, one in zip((values, rates, refs, gains), zip(*scalar)):
+        np.testing.assert_array_equal(many, np.array(one))

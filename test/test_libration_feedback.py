@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from plan_cache import cached_plan
 import pytest
 
 from tether_formation.control.control_law import TensionLaw
@@ -25,7 +26,7 @@ from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.collocated import CollocatedPlan, sample_plan, sample_times
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import Planner, SearchSettings
+from tether_formation.planning.planner import SearchSettings
 
 # One second at 500 km, in tau: the suite's control period.
 PERIOD = 1.1068e-3
@@ -34,13 +35,12 @@ MISMATCH = (105.0, 100.0, 95.0)
 
 @pytest.fixture(scope='module')
 def deploy5():
-    """Deployment at 5 rev/orbit in one orbit, the reference gains and weights."""
-    planner = Planner(SearchSettings(starts=2, control_period=PERIOD))
-    try:
-        result = planner.plan(build_problem({'maneuver': 'deploy', 'spin_rate': 5.0,
-                                             'n_intervals': 80}))
-    finally:
-        planner.close()
+    """Deployment at 5 rev/orbit in one orbit, the reference gains and weights.
+
+    The plan of test_replanning (shared): the nodes' search on the flights' 100 intervals.
+    """
+    result = cached_plan(build_problem({'maneuver': 'deploy', 'spin_rate': 5.0}),
+                         SearchSettings(control_period=PERIOD))
     assert result.ok, result.message
     return result
 
@@ -206,8 +206,8 @@ def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
         lengths = np.array([model.length_state(s)[0] for s in states[:, last].T])
         offsets[mode] = lengths.mean(axis=0) - 1.0
         if mode == 'none':
-            expected = np.mean([(TensionLaw(truth).equilibrium(s)
-                                 - TensionLaw(model).equilibrium(s)) / 100.0
+            true_law, model_law = TensionLaw(truth), TensionLaw(model)
+            expected = np.mean([(true_law.equilibrium(s) - model_law.equilibrium(s)) / 100.0
                                 for s in states[:, last].T], axis=0)
     np.testing.assert_allclose(offsets['none'], expected, rtol=0.05, atol=1e-5)
     assert np.max(np.abs(offsets['lqr'])) < 0.1 * np.max(np.abs(expected)), offsets

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from plan_cache import cached_plan
 import pytest
 
 from tether_formation.control.control_law import TensionLaw
@@ -19,7 +20,7 @@ from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import collocated, Planner, SearchSettings
+from tether_formation.planning.planner import collocated, SearchSettings
 from tether_formation.planning.replanning import (
     fly_with_replanning, remainder, Replanner, ReplanSchedule,
 )
@@ -31,11 +32,7 @@ SETTINGS = SearchSettings(control_period=PERIOD)  # the six starts of the nodes
 
 
 def _plan(config: dict):
-    planner = Planner(SETTINGS)
-    try:
-        result = planner.plan(build_problem(config))
-    finally:
-        planner.close()
+    result = cached_plan(build_problem(config), SETTINGS)
     assert result.ok, result.message
     return result
 
