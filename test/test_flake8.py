@@ -17,7 +17,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
-    paths = [os.path.join(ROOT, p) for p in ('src', 'test')]
+    paths = [os.path.join(ROOT, p) for p in ('src', 'test', 'bench')]
     run = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *paths],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, 'code style errors:\n' + run.stdout[-5000:] + run.stderr[-2000:]
