@@ -293,30 +293,37 @@ def test_lockstep_through_lossy_links_is_the_undisturbed_flight(deployment, tmp_
     assert summary['max_deviation_from_plan'] == undisturbed['max_deviation_from_plan']
 
 
-def test_free_running_through_a_lossy_link_degrades_gracefully(tmp_path):
-    """Free-running at 500x: a lost command means the previous one is held one step."""
+def test_free_running_through_a_lossy_link_ends_and_reports_the_loss(tmp_path):
+    """Free-running at 500x through 10 % loss each way: the run ends and says what happened.
+
+    How such a flight goes is the machine's: a round trip through two relays that takes
+    longer than the 2 ms between steps leaves the previous command held, and under load a
+    run of them longer than command_timeout_s pauses the run or flies it on stale commands
+    until a limit halts it. So only what holds at any load is checked here: the run ends,
+    finished or halted, with the exit status and the report that end calls for, and the
+    summary counts the loss. What held commands cost the flight is checked in simulated
+    time, where the loss is the seed's alone (test_held_commands.py).
+    """
     out = str(tmp_path)
     run = _fly(out, '--relay', 'simulator:mode:=free_running',
                'simulator:real_time_factor:=500.0', 'state_relay:loss:=0.1',
                'command_relay:loss:=0.1', 'state_relay:seed:=21', 'command_relay:seed:=22')
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    output = run.stdout[-3000:] + run.stderr[-3000:]
     summary = read_json(os.path.join(out, 'summary.json'))
-    sim = summary['node_reports']['/simulator']
-    # About 19 % of the round trips lose a message, and a round trip through two relays
-    # often takes longer than the 2 ms between steps: the held command is then late.
-    assert int(sim['late_command_steps']) > 0.1 * summary['steps'], sim
-    # A run of lost commands longer than command_timeout_s (10 steps here) pauses the
-    # run, and the next answer resumes it: every pause ended (a paused run never finishes).
-    assert summary['run_state'] == 'finished'
-    _assert_end_conditions(summary['boundary_error']['at_plan_end'])
-    # Free-running through loss is not repeatable: 5e-4 to 1.2e-3 in two runs.
-    assert summary['boundary_error']['max_at_plan_end'] < 5e-3
-    # A command one second late barely matters next to the law's 10-minute time scale,
-    # but a gap longer than command_timeout_s flies ten steps on a stale command: the
-    # libration feedback then corrects hard against the tension floor of the early
-    # deployment (0.024 in theta_1' at 0.28 orbits in this run, recovered by 0.4; Eq. 22
-    # alone stayed within 1.3e-3). The flight recovers: bounded, and on target at the end.
-    assert summary['max_deviation_from_plan']['max'] < 0.05
+    # The supervisor's status is the simulator's: 0 for a run that ended as planned, 1 for
+    # one a limit halted, which the summary and the terminal then name.
+    assert (summary['run_state'], run.returncode) in {('finished', 0), ('halted', 1)}, output
+    if summary['run_state'] == 'halted':
+        assert summary['halt_reason'] and f"[run] halted: {summary['halt_reason']}" \
+            in run.stdout, output
+    assert 'Traceback' not in run.stdout + run.stderr
+    assert os.path.getsize(os.path.join(out, 'report.md')) > 0
+    # The loss is counted where it happened: by each relay, out of what it received, and
+    # by the simulator as the steps flown on a held command.
+    for relay in ('/state_relay', '/command_relay'):
+        dropped = _counter(summary, relay, 'dropped')
+        assert 0 < dropped < _counter(summary, relay, 'received'), relay
+    assert int(summary['node_reports']['/simulator']['late_command_steps']) > 0
 
 
 def _set_parameter(probe, client, name: str, value: float) -> None:
