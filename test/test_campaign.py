@@ -99,6 +99,7 @@ def test_tasks_cover_every_sample_of_every_mode_once_sample_by_sample():
     assert firsts == sorted(firsts)
 
 
+@pytest.mark.integration
 def test_the_rows_do_not_depend_on_the_workers_nor_on_a_worker_lost_midway(case):
     from dask.distributed import Client, LocalCluster
     samples, modes = 2 * SAMPLES_PER_TASK, ('none', 'lqr')  # four tasks
@@ -121,6 +122,7 @@ def test_the_rows_do_not_depend_on_the_workers_nor_on_a_worker_lost_midway(case)
     assert disturbed == alone
 
 
+@pytest.mark.integration
 def test_campaign_writes_rows_summary_figures_and_report(case, tmp_path):
     out = str(tmp_path / 'campaign')
     summary = run_campaign(case, 3, ('none', 'lqr'), out, workers=1,
