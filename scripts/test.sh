@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The tests. With no argument every tier, as CI runs them: core (no ROS), ros (nodes
-# in-process), integration (executables, scripts and DDS between processes), lint.
+# in-process), integration (processes of their own: the executables, the scripts, Dask;
+# DDS between processes), lint.
 #   scripts/test.sh [--fast] [pytest arguments]
 #   scripts/test.sh --fast                 core, ros and lint: -m 'not integration'
 #   scripts/test.sh -k station_keeping     every tier, the tests matching station_keeping
