@@ -34,6 +34,7 @@ from tether_formation.ros.simulator_node import SimulatorNode
 from tether_formation.ros.tension_controller_node import TensionControllerNode
 
 STATION_KEEPING = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
+pytestmark = pytest.mark.ros
 L = 10000.0
 SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, L)
 
