@@ -48,7 +48,8 @@ MODULE_KEYS = {
     'ament_flake8': 'ament_flake8',
 }
 # Modules of the repository that are not installed: the test helpers and bench/.
-LOCAL_MODULES = {'conftest', 'process_helpers', 'bench'}
+LOCAL_MODULES = {'bench'} | {os.path.splitext(name)[0] for name in os.listdir(
+    os.path.dirname(os.path.abspath(__file__))) if name.endswith('.py')}
 
 
 def _imports(directory: str) -> dict[str, str]:

@@ -31,6 +31,7 @@ def _loaded(module: str, names: tuple[str, ...]) -> list[str]:
     'tether_formation.schemas.planner',
     'tether_formation.planning.settings',
 ])
+@pytest.mark.integration  # a fresh Python child, to see what importing loads
 def test_the_schemas_and_the_supervisors_checks_load_neither_ros_nor_casadi(module):
     assert _loaded(module, ('rclpy', 'casadi')) == []
 
@@ -39,6 +40,7 @@ def test_the_schemas_and_the_supervisors_checks_load_neither_ros_nor_casadi(modu
     'tether_formation.tools.campaign_cli', 'tether_formation.tools.plan_cli',
     'tether_formation.tools.sweep',
 ])
+@pytest.mark.integration  # a fresh Python child, to see what importing loads
 def test_the_offline_tools_load_no_ros(module):
     assert _loaded(module, ('rclpy',)) == []
 

@@ -104,6 +104,7 @@ def test_the_planner_reports_a_dead_search_worker_as_a_failed_plan(monkeypatch):
     assert 'search' in result.message and 'died' in result.message
 
 
+@pytest.mark.integration  # a Python child that ends with os._exit, as the nodes do
 def test_a_closed_pool_leaves_no_semaphores_to_an_executable_that_ends_with_os_exit(tmp_path):
     # The nodes end with os._exit (no interpreter teardown); the resource tracker, which
     # outlives the process and writes to its stderr, must find nothing left to clean up.
