@@ -10,7 +10,7 @@
 #    between the two closed loops of each repetition;
 # 2b. where a step's time goes, measured in the unrecorded closed loops: the simulator and
 #    the controller mark each state's and command's arrival and departure
-#    (timeline_file; bench/step_timeline splits every step into the two deliveries, the
+#    (timeline_file; bench/step_split splits every step into the two deliveries, the
 #    two callbacks and the two publish calls), with the integrator and the law timed
 #    in-process (bench/step_profile) inside their callbacks.
 # 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
@@ -91,7 +91,7 @@ section_loop() {
         closed_loop "closed_loop_$rep" --no-record \
             "simulator:timeline_file:=$out/timeline_simulator_$rep.npz" \
             "tension_controller:timeline_file:=$out/timeline_controller_$rep.npz"
-        python -m bench.step_timeline "$out/timeline_simulator_$rep.npz" \
+        python -m bench.step_split "$out/timeline_simulator_$rep.npz" \
             "$out/timeline_controller_$rep.npz" > "$out/step_timeline_$rep.json"
         closed_loop "closed_loop_recorded_$rep"
         python -m bench.step_profile "$TF_ROOT/config/station_keeping.yaml" \

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from bench import step_timeline as tool
+from bench import step_split as tool
 import numpy as np
 import pytest
 from tether_formation.records import step_timeline

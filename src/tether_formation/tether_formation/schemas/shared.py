@@ -70,5 +70,5 @@ LAW_SPECS = (
 TIMELINE_SPEC = ParamSpec(
     'timeline_file', '',
     'Write the monotonic times at which each state and command arrived and left to this '
-    '.npz file at exit (bench/step_timeline splits each lockstep step with the files of '
+    '.npz file at exit (bench/step_split splits each lockstep step with the files of '
     'both nodes); empty: off', read_only=True)

@@ -1,6 +1,6 @@
 """Split a lockstep run's steps by where their wall time went, from the nodes' timelines.
 
-``python -m bench.step_timeline SIMULATOR.npz CONTROLLER.npz`` reads the
+``python -m bench.step_split SIMULATOR.npz CONTROLLER.npz`` reads the
 files the simulator and the controller wrote with ``timeline_file`` set, and prints as
 JSON the mean and median of each part of a step (see
 :data:`tether_formation.records.step_timeline.PARTS`) in microseconds and its share of the
