@@ -345,3 +345,20 @@ def test_executable_help_prints_its_usage_and_parameters_and_starts_nothing(exec
     specs = EXECUTABLE_SPECS[executable]
     assert all(f'  {spec.name} (default ' in run.stdout for spec in specs)
     assert '[INFO]' not in run.stdout + run.stderr  # no node came up
+
+
+@pytest.mark.integration
+def test_executable_help_into_a_reader_that_stops_early_ends_quietly():
+    # As `simulator --help | head -2`: the reader closes the pipe before the text ends.
+    exe = os.path.join(ROOT, 'install', 'tether_formation', 'lib', 'tether_formation',
+                       'simulator')
+    read, write = os.pipe()
+    os.close(read)  # a reader that has already stopped
+    try:
+        run = subprocess.run([exe, '--help'], stdout=write, stderr=subprocess.PIPE,
+                             text=True, timeout=60, stdin=subprocess.DEVNULL,
+                             env=dict(os.environ, ROS_DOMAIN_ID='0'))
+    finally:
+        os.close(write)
+    assert run.returncode == 0, run.stderr[-1500:]
+    assert 'Traceback' not in run.stderr and 'BrokenPipeError' not in run.stderr

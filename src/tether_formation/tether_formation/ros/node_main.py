@@ -90,7 +90,10 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
     """
     text = help_text(factory, sys.argv if args is None else args)
     if text is not None:
-        print(text)
+        try:
+            print(text, flush=True)
+        except BrokenPipeError:  # ``--help | head``: the reader has seen enough
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     set_command_line(args)
     try:
