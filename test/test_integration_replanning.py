@@ -44,9 +44,8 @@ def _reports(out: str, node: str) -> dict[str, str]:
     """Return the key/values of the last /diagnostics status of ``node`` in summary.json.
 
     These are the counts at the end of the run: the recorder waits for one report after
-    the end from every node. (It used to stop at the final state, before the controller's
-    next report, so a replan timeout in the last second of a flight was in neither
-    node_reports nor the bag.)
+    the end from every node, so that a replan timeout in the last second of a flight is
+    counted too.
     """
     return read_json(os.path.join(out, 'summary.json'))['node_reports'][node]
 

@@ -1,6 +1,6 @@
 """One simulated run, ROS-free: the world it flies, its state, its protocol and its end.
 
-:class:`SimulationRun` owns what the simulator node used to keep in its callbacks: the
+:class:`SimulationRun` owns everything a simulated run is, apart from its messages: the
 world (the model itself, the fast path, or its truth model :class:`.SimulatedWorld`, on
 a circular or an eccentric orbit, built in one place from :class:`RunSettings`), the true
 and the published (measured) state, the applied tensions, the physical limits, the rules
