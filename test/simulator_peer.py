@@ -25,7 +25,7 @@ from tether_formation.interface.topics import (
     REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
 from tether_formation.ros.common import PLAN_QOS, stamp_ns, STREAM_QOS
-from tether_formation.world.run_protocol import RunStatus
+from tether_formation.world.run_protocol import RunState, RunStatus
 from trajectory_msgs.msg import JointTrajectory
 
 _COUNT = itertools.count()
@@ -87,6 +87,10 @@ class SimulatorPeer(Spinning):
                 self.errors.append(msg.msg)
             elif msg.level == Log.INFO:
                 self.infos.append(msg.msg)
+
+    def run_state(self) -> RunState | None:
+        """State of the latest run status received (None: none yet)."""
+        return self.statuses[-1].state if self.statuses else None
 
     def last_stamp_ns(self) -> int:
         """Stamp of the latest state received, ns (-1: none yet)."""

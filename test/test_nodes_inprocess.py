@@ -266,17 +266,18 @@ def test_simulator_starts_from_the_plan_and_ends_after_the_settle_time(tmp_path)
     peer = _peer(tmp_path, initial={'source': 'plan'}, stop_after_plan=True,
                  settle_orbits=0.25, diagnostics_period_s=0.05)
     try:
+        peer.spin_until(lambda: peer.run_state() == RunState.WAITING_FOR_PLAN, 'the run status')
         peer.spin_for(0.3)
-        assert peer.statuses[-1].state == RunState.WAITING_FOR_PLAN and not peer.states
+        assert peer.run_state() == RunState.WAITING_FOR_PLAN and not peer.states
         x0 = state_from_boundary([-110.0, 2.5, 2.0, 0.1, 0.12, 0.01, 0.0], 1.2)
         x1 = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.2)
         # A malformed plan is refused and changes nothing.
         peer.plans.publish(_reference([(1.0, x0), (0.5, x1)]))
         peer.spin_until(lambda: peer.reports and peer.reports[-1]['rejected_commands'] == '1')
-        assert peer.statuses[-1].state == RunState.WAITING_FOR_PLAN and not peer.states
+        assert peer.run_state() == RunState.WAITING_FOR_PLAN and not peer.states
         peer.plans.publish(_reference([(0.0, x0), (100.0, x1)]))
         first = peer.first_state()
-        peer.spin_until(lambda: peer.statuses[-1].state == RunState.WAITING)
+        peer.spin_until(lambda: peer.run_state() == RunState.WAITING)
         scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
         x_first = state_from_joint_arrays(first.position, first.velocity, scaling)
         np.testing.assert_allclose(x_first, x0, rtol=1e-12, atol=1e-15)
@@ -372,7 +373,7 @@ def test_simulator_publishes_each_change_of_its_run_on_run_status(tmp_path):
                  start_after_status_subscribers=1)
     try:
         peer.fly(3)
-        peer.spin_until(lambda: peer.statuses[-1].state == RunState.FINISHED)
+        peer.spin_until(lambda: peer.run_state() == RunState.FINISHED)
         end_ns = 2_000_003_500_000_000
         assert peer.statuses[-2:] == [
             RunStatus(RunState.RUNNING, EndReason.NONE, end_ns - 3 * 10**9, 0),
@@ -383,7 +384,7 @@ def test_simulator_publishes_each_change_of_its_run_on_run_status(tmp_path):
     try:
         peer.first_state()
         peer.commands.publish(command(0, -1.0))
-        peer.spin_until(lambda: peer.statuses[-1].state == RunState.HALTED)
+        peer.spin_until(lambda: peer.run_state() == RunState.HALTED)
         status = peer.statuses[-1]
         assert (status.end_reason, status.stamp_ns) == (EndReason.TENSION_VIOLATION, 0)
     finally:

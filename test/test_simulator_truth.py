@@ -197,7 +197,8 @@ def test_the_recorder_summarises_the_truth_and_keeps_the_measured_state_aside(tm
         peer.executor.add_node(recorder)
         peer.fly(4)
         peer.spin_until(lambda: len(peer.true_states) >= 5)
-        peer.spin_for(0.2)  # the recorder has them too
+        peer.spin_until(lambda: recorder.truth.states == 5 and recorder.record.states == 5,
+                        'the recorder to have them too')
         final_true = peer.true_states[-1]
         summary = read_json(recorder.write_summary())
     finally:
