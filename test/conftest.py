@@ -29,6 +29,23 @@ def pytest_runtest_protocol(item, nextitem):
         faulthandler.cancel_dump_traceback_later()
 
 
+# pytest-xdist (scripts/test.sh) hands whole modules to the workers, each to the next one
+# free, in the order collected: the longest go first, so that no worker is left alone at
+# the end with one of them.
+LONGEST_FIRST = ('test_integration_maneuver_faults', 'test_integration_replanning',
+                 'test_integration_maneuver', 'test_campaign', 'test_integration_flight',
+                 'test_campaign_dds', 'test_integration_faults', 'test_plan_symmetry_accuracy',
+                 'test_planner_core', 'test_opti_baseline')
+
+
+def pytest_collection_modifyitems(items):
+    """Collect the longest modules first (a stable sort: the rest as they come)."""
+    def rank(item) -> int:
+        name = item.module.__name__ if item.module is not None else ''
+        return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+    items.sort(key=rank)
+
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # What only a test of the integration tier may start (pytest.ini describes the tiers).
 _PROGRAM_DIRS = tuple(os.path.join(ROOT, d) + os.sep for d in ('scripts', 'install'))
@@ -54,6 +71,20 @@ def _tier_starts_no_programs(request, monkeypatch):
         start(self, args, *rest, **kwargs)
     monkeypatch.setattr(subprocess.Popen, '__init__', refusing)
     yield
+
+
+@pytest.fixture(scope='session')
+def deployment(tmp_path_factory) -> tuple[str, dict]:
+    """Fly the undisturbed deployment once per test process (deployment_flight.py).
+
+    Returns its run directory and its summary.
+    """
+    from deployment_flight import fly_deployment  # imports rclpy: only where flown
+    from tether_formation.records.json_file import read_json
+    out = str(tmp_path_factory.mktemp('deploy'))
+    run = fly_deployment(out)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return out, read_json(os.path.join(out, 'summary.json'))
 
 
 MASS_CASES = {

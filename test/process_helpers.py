@@ -1,7 +1,8 @@
 """Helpers of the integration tests: node processes and an rclpy probe, bounded waits.
 
-Each test gets its own ROS domain (``TF_TEST_DOMAIN_BASE`` + a counter) and localhost
-discovery, so tests neither see each other nor anything else on the machine.
+Each test gets its own ROS domain and localhost discovery, so tests neither see each other
+nor anything else on the machine: each test process (one per pytest-xdist worker) has ten
+domain ids of its own from ``TF_TEST_DOMAIN_BASE`` on, and its tests take them in turn.
 """
 
 from __future__ import annotations
@@ -27,10 +28,15 @@ CONFIG_DIR = os.path.join(ROOT, 'config')
 _domains = itertools.count()
 
 
+def domain_base() -> int:
+    """Return the first of this test process's ten ROS domain ids."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')  # gw0, gw1, ... under xdist
+    return int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + 10 * int(worker[2:])
+
+
 def next_domain() -> int:
     """Return a fresh ROS domain id for one test."""
-    base = int(os.environ.get('TF_TEST_DOMAIN_BASE', '20'))
-    return base + next(_domains) % 10
+    return domain_base() + next(_domains) % 10
 
 
 def isolated_env() -> dict[str, str]:
@@ -53,7 +59,7 @@ def run_node_pid(node: str, out: str) -> int:
 @contextlib.contextmanager
 def in_process_ros(offset: int) -> Iterator[None]:
     """Initialise rclpy for in-process node tests, in a domain of their own."""
-    rclpy.init(domain_id=int(os.environ.get('TF_TEST_DOMAIN_BASE', '20')) + offset)
+    rclpy.init(domain_id=domain_base() + offset)
     try:
         yield
     finally:

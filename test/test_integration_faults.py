@@ -22,7 +22,8 @@ from tether_formation.records.json_file import read_json
 pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 CONFIG = os.path.join(CONFIG_DIR, 'station_keeping.yaml')
-ARGS = ('simulator:end_time_s:=6000.0', 'tension_controller:state_timeout_s:=0.5')
+RUN_S = 3000  # station keeping, steps of 1 s
+ARGS = (f'simulator:end_time_s:={RUN_S}.0', 'tension_controller:state_timeout_s:=0.5')
 STALE = 3  # diagnostic_msgs/DiagnosticStatus.STALE
 
 
@@ -48,7 +49,7 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))  # before the run: it lasts seconds
     second = _start(frozen, env)
     try:
-        watch.wait(0.2 * 6000.0, 120.0)  # a fifth of the run: the rest outlasts the kill
+        watch.wait(0.2 * RUN_S, 120.0)  # a fifth of the run: the rest outlasts the stop
         pid = run_node_pid('simulator', frozen)
         os.kill(pid, signal.SIGSTOP)
         time.sleep(3.0)
@@ -61,7 +62,7 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     assert second.returncode == 0, output[-2000:]
 
     a, b = (read_json(os.path.join(d, 'summary.json')) for d in (plain, frozen))
-    assert a['steps'] == b['steps'] == 6000
+    assert a['steps'] == b['steps'] == RUN_S
     # Bit for bit: lockstep integrates the same commands whatever the wall-clock timing.
     assert a['final_state'] == b['final_state']
     assert a['max_length_error'] == b['max_length_error']

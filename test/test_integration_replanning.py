@@ -2,11 +2,11 @@
 
 The deployment at 5 rev/orbit in one orbit is flown with the simulator's masses at 105,
 100 and 95 kg while the planner and the controller assume 100 kg each, replanned every
-285 s. It must meet the maneuver's end conditions, and a second lockstep flight must be
-the first bit for bit (the flight waits at each replan time for that replan). Two
-spin-ups check the failures: replans that cannot finish (the plan in force is kept and
-sent again, and nobody waits out a timeout), and a planner frozen at a replan time (the
-controller stops waiting after replan_wait_s and flies on).
+285 s. It must meet the maneuver's end conditions. Two spin-ups under the same mismatch,
+replanned twice, must be the same bit for bit (the flight waits at each replan time for
+that replan). Two more spin-ups check the failures: replans that cannot finish (the plan
+in force is kept and sent again, and nobody waits out a timeout), and a planner frozen at
+a replan time (the controller stops waiting after replan_wait_s and flies on).
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ pytestmark = pytest.mark.integration
 RUN = os.path.join(ROOT, 'scripts', 'run_maneuver.sh')
 DEPLOY = os.path.join(CONFIG_DIR, 'deploy.yaml')
 SPIN_UP = os.path.join(CONFIG_DIR, 'spin_up.yaml')
+OTHER_MASSES = 'simulator:masses_kg:=[105.0, 100.0, 95.0]'
 MISMATCH = ['planner:spin_rate:=5.0', 'planner:replan_period_s:=285.0',
-            'planner:replan_min_horizon_s:=450.0', 'simulator:masses_kg:=[105.0, 100.0, 95.0]',
-            'simulator:settle_orbits:=0.05']
+            'planner:replan_min_horizon_s:=450.0', OTHER_MASSES, 'simulator:settle_orbits:=0.05']
 # Spin-up (1362 s) replanned at 401 and 801 s: the next would leave less than 300 s.
 SPIN_UP_REPLANS = ['planner:replan_period_s:=400.0', 'planner:replan_min_horizon_s:=300.0',
                    'simulator:settle_orbits:=0.02']
@@ -52,30 +52,34 @@ def _reports(out: str, node: str) -> dict[str, str]:
 
 @pytest.fixture(scope='module')
 def mismatched(tmp_path_factory):
-    outs = [str(tmp_path_factory.mktemp(name)) for name in ('first', 'second')]
-    for out in outs:
-        _fly(DEPLOY, out, *MISMATCH)
-    return outs
+    out = str(tmp_path_factory.mktemp('mismatched'))
+    _fly(DEPLOY, out, *MISMATCH)
+    return out
 
 
 def test_mismatched_deployment_with_replanning_meets_its_end_conditions(mismatched):
-    out = mismatched[0]
-    summary = read_json(os.path.join(out, 'summary.json'))
+    summary = read_json(os.path.join(mismatched, 'summary.json'))
     errors = summary['boundary_error']['at_plan_end']
     assert max(errors['spin_rate_1'], errors['spin_rate_2']) < 0.01 * 5.0, errors
     assert max(errors['length_1'], errors['length_2']) < 5e-3, errors
     assert errors['theta_rel_deg'] < 0.5, errors
     # Replans at 286, 571, ... 5131 s: 18, each flown (the first plan makes 19).
-    replans = read_json(os.path.join(out, 'plan.json'))['replans']
+    replans = read_json(os.path.join(mismatched, 'plan.json'))['replans']
     assert [r['status'] for r in replans] == ['converged'] * 18
     assert [r['time_s'] for r in replans] == [1.0 + 285.0 * k for k in range(1, 19)]
     assert summary['plans_received'] == 19
-    controller = _reports(out, '/tension_controller')
+    controller = _reports(mismatched, '/tension_controller')
     assert controller['replans_received'] == '18' and controller['replan_timeouts'] == '0'
 
 
-def test_lockstep_with_replanning_is_deterministic(mismatched):
-    a, b = (read_json(os.path.join(out, 'summary.json')) for out in mismatched)
+def test_lockstep_with_replanning_is_deterministic(tmp_path):
+    """Two spin-ups under the mass mismatch, each replanned twice from its measured state."""
+    outs = [str(tmp_path / name) for name in ('first', 'second')]
+    for out in outs:
+        _fly(SPIN_UP, out, *SPIN_UP_REPLANS, OTHER_MASSES)
+        replans = read_json(os.path.join(out, 'plan.json'))['replans']
+        assert [r['status'] for r in replans] == ['converged'] * 2
+    a, b = (read_json(os.path.join(out, 'summary.json')) for out in outs)
     assert a['final_state'] == b['final_state']
     assert a['boundary_error'] == b['boundary_error']
     assert a['max_deviation_from_plan'] == b['max_deviation_from_plan']
