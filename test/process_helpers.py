@@ -45,6 +45,21 @@ def isolated_env() -> dict[str, str]:
                 ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
 
+UDP_ONLY_PROFILE = os.path.join(CONFIG_DIR, 'dds', 'fastdds_udp_only.xml')
+
+
+def udp_only(env: dict[str, str]) -> dict[str, str]:
+    """Return ``env`` with Fast DDS on UDP alone, without its shared-memory transport.
+
+    For runs that freeze a node with SIGSTOP: a shared-memory port whose process does not
+    answer Fast DDS's health check in time is destroyed and made anew, and a frozen writer
+    can come back to a port no reader listens on any more. Over UDP a freeze delays
+    messages and loses none.
+    """
+    return dict(env, FASTRTPS_DEFAULT_PROFILES_FILE=UDP_ONLY_PROFILE,
+                FASTDDS_DEFAULT_PROFILES_FILE=UDP_ONLY_PROFILE)
+
+
 def run_node_pid(node: str, out: str) -> int:
     """Pid of ``node`` in the run_maneuver.sh run writing to ``out``.
 

@@ -1,7 +1,8 @@
 """Integration: a lockstep run is deterministic, also when the simulator is stopped a while.
 
 Two station-keeping runs of the same file, the second with the simulator frozen by
-SIGSTOP for a few seconds of wall time, must end in exactly the same state. While the
+SIGSTOP for a few seconds of wall time (over UDP alone: see process_helpers.udp_only), must
+end in exactly the same state. While the
 simulator is frozen the controller's watchdog reports STALE on /diagnostics (read back
 from the run's bag), and no command answers anything but a published state.
 """
@@ -14,7 +15,9 @@ import signal
 import subprocess
 import time
 
-from process_helpers import CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch
+from process_helpers import (
+    CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch, udp_only,
+)
 import pytest
 from tether_formation.records.bag_file import read_bag
 from tether_formation.records.json_file import read_json
@@ -45,7 +48,8 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
         percents = [int(p) for p in re.findall(r'\((\d+) %\)', f.read())]
     assert percents == list(range(10, 101, 10)), percents
 
-    env = isolated_env()
+    # Over UDP (udp_only): the freeze is the simulator's, not the shared-memory transport's.
+    env = udp_only(isolated_env())
     watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))  # before the run: it lasts seconds
     second = _start(frozen, env)
     try:

@@ -19,7 +19,7 @@ from deployment_flight import (
 )
 from process_helpers import (
     ClockWatch, DiagnosticsWatch, isolated_env, last_reports, Probe, run_node_pid,
-    wait_for_sim_time,
+    udp_only, wait_for_sim_time,
 )
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -157,7 +157,7 @@ def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_
     formation still flies however long its search takes on this machine.
     """
     out = str(tmp_path)
-    env = isolated_env()
+    env = udp_only(isolated_env())  # a freeze over shared memory can lose a link
     _, undisturbed = deployment
     # The listeners join before the run starts: matched only once it flies, they could
     # miss the window below.

@@ -15,7 +15,9 @@ import os
 import signal
 import subprocess
 
-from process_helpers import CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid
+from process_helpers import (
+    CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid, udp_only,
+)
 import pytest
 from std_msgs.msg import Float64MultiArray
 from tether_formation.records.json_file import read_json
@@ -105,7 +107,7 @@ def test_replans_that_fail_keep_the_plan_in_force(tmp_path):
 def test_a_replan_that_never_comes_is_waited_out(tmp_path):
     """The planner frozen after its first plan: the flight goes on after replan_wait_s."""
     out = str(tmp_path)
-    env = isolated_env()
+    env = udp_only(isolated_env())  # a freeze over shared memory can lose a link
     # The listeners join before the run starts: matched only once the plan is out, they
     # would hear of it when the flight, and the replan, may already be past.
     probe = Probe(int(env['ROS_DOMAIN_ID']))

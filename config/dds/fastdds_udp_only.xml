@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile for nodes on separate hosts: UDPv4 only, no shared-memory transport.
+  Fast DDS profile for nodes on separate hosts, or for runs in which a node may be frozen
+  (SIGSTOP, a debugger; see doc/world.md): UDPv4 only, no shared-memory transport.
   Use it with FASTRTPS_DEFAULT_PROFILES_FILE (and FASTDDS_DEFAULT_PROFILES_FILE) set to
   this file's path; scripts/two_hosts.sh does. Discovery is configured by the ROS 2
   variables ROS_AUTOMATIC_DISCOVERY_RANGE and ROS_STATIC_PEERS, not here.
