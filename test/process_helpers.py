@@ -60,6 +60,16 @@ def udp_only(env: dict[str, str]) -> dict[str, str]:
                 FASTDDS_DEFAULT_PROFILES_FILE=UDP_ONLY_PROFILE)
 
 
+@contextlib.contextmanager
+def stopped(pid: int) -> Iterator[None]:
+    """Freeze process ``pid`` (SIGSTOP) for the block; it goes on (SIGCONT) however it ends."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 def run_node_pid(node: str, out: str) -> int:
     """Pid of ``node`` in the run_maneuver.sh run writing to ``out``.
 
@@ -210,12 +220,19 @@ class SimTimeWatch:
     """Follows the /clock of the run in ``domain``; a context manager.
 
     Create it before the run starts: a run of a few seconds can be over before a listener
-    that starts with it is matched (and /clock keeps no history).
+    that starts with it is matched (and /clock keeps no history). It also subscribes to
+    formation/run_status, so a run can be told to wait for it: one more than the
+    supervisor's count of status subscribers (its watch and the recorder), with
+    ``simulator:start_after_status_subscribers:=3``.
     """
 
     def __init__(self, domain: int) -> None:
+        from std_msgs.msg import Float64MultiArray
+        from tether_formation.ros.common import PLAN_QOS, RUN_STATUS_TOPIC
         self.probe = Probe(domain, 'test_clock_probe')
         self.clock = ClockWatch(self.probe)
+        self.probe.node.create_subscription(Float64MultiArray, RUN_STATUS_TOPIC,
+                                            lambda msg: None, PLAN_QOS)
 
     def wait(self, seconds: float, timeout: float) -> None:
         """Wait until the run has simulated ``seconds``."""

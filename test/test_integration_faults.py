@@ -16,7 +16,7 @@ import subprocess
 import time
 
 from process_helpers import (
-    CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch, udp_only,
+    CONFIG_DIR, isolated_env, ROOT, run_node_pid, SimTimeWatch, stopped, udp_only,
 )
 import pytest
 from tether_formation.records.bag_file import read_bag
@@ -51,13 +51,13 @@ def test_lockstep_runs_are_deterministic_through_a_frozen_simulator(tmp_path):
     # Over UDP (udp_only): the freeze is the simulator's, not the shared-memory transport's.
     env = udp_only(isolated_env())
     watch = SimTimeWatch(int(env['ROS_DOMAIN_ID']))  # before the run: it lasts seconds
-    second = _start(frozen, env)
+    # The run waits for the watch: over UDP alone a watch can be matched later than the
+    # run takes to pass the point to stop it at.
+    second = _start(frozen, env, (*ARGS, 'simulator:start_after_status_subscribers:=3'))
     try:
         watch.wait(0.2 * RUN_S, 120.0)  # a fifth of the run: the rest outlasts the stop
-        pid = run_node_pid('simulator', frozen)
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(3.0)
-        os.kill(pid, signal.SIGCONT)
+        with stopped(run_node_pid('simulator', frozen)):
+            time.sleep(3.0)
         output, _ = second.communicate(timeout=300)
     finally:
         watch.close()

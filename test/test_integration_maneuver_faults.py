@@ -19,7 +19,7 @@ from deployment_flight import (
 )
 from process_helpers import (
     ClockWatch, DiagnosticsWatch, isolated_env, last_reports, Probe, run_node_pid,
-    udp_only, wait_for_sim_time,
+    stopped, udp_only, wait_for_sim_time,
 )
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -170,31 +170,26 @@ def test_planner_timing_out_mid_flight_leaves_the_plan_in_force(deployment, tmp_
     proc = subprocess.Popen([RUN, DEPLOY, '--out', out, 'simulator:settle_orbits:=0.5'],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
-    simulator = None
     try:
         # Past where the undisturbed flight ended: the plan has been flown.
         probe.wait_for(lambda: clock.seconds > undisturbed['steps'], 120.0,
                        'the station keeping after the maneuver')
-        simulator = run_node_pid('simulator', out)
-        os.kill(simulator, signal.SIGSTOP)
-        _set_parameter(probe, set_client, 'search.max_wall_time_s', 0.1)
-        _trigger(probe, trigger)
-        probe.wait_for(lambda: diag.values('/planner').get('failed') == '1', 120.0,
-                       'the timed-out plan to be reported')
-        planner = diag.values('/planner')
-        assert planner['published'] == '1'
-        assert 'time_limit' in planner['last_error'], planner['last_error']
-        assert 'the last good plan stays in force' in planner['last_error']
-        _set_parameter(probe, set_client, 'search.max_wall_time_s', 300.0)
-        _trigger(probe, trigger)
-        probe.wait_for(lambda: diag.values('/planner').get('published') == '2', 120.0,
-                       'the second plan')
-        os.kill(simulator, signal.SIGCONT)
+        with stopped(run_node_pid('simulator', out)):
+            _set_parameter(probe, set_client, 'search.max_wall_time_s', 0.1)
+            _trigger(probe, trigger)
+            probe.wait_for(lambda: diag.values('/planner').get('failed') == '1', 120.0,
+                           'the timed-out plan to be reported')
+            planner = diag.values('/planner')
+            assert planner['published'] == '1'
+            assert 'time_limit' in planner['last_error'], planner['last_error']
+            assert 'the last good plan stays in force' in planner['last_error']
+            _set_parameter(probe, set_client, 'search.max_wall_time_s', 300.0)
+            _trigger(probe, trigger)
+            probe.wait_for(lambda: diag.values('/planner').get('published') == '2', 120.0,
+                           'the second plan')
         output, _ = proc.communicate(timeout=300.0)
     finally:
         probe.close()
-        if simulator is not None and proc.poll() is None:
-            os.kill(simulator, signal.SIGCONT)
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, output[-3000:]

@@ -12,11 +12,10 @@ a replan time (the controller stops waiting after replan_wait_s and flies on).
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 
 from process_helpers import (
-    CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid, udp_only,
+    CONFIG_DIR, DiagnosticsWatch, isolated_env, Probe, ROOT, run_node_pid, stopped, udp_only,
 )
 import pytest
 from std_msgs.msg import Float64MultiArray
@@ -121,19 +120,14 @@ def test_a_replan_that_never_comes_is_waited_out(tmp_path):
          'planner:replan_min_horizon_s:=300.0', 'simulator:settle_orbits:=0.02',
          'tension_controller:replan_wait_s:=1.0', 'control_period_s:=0.5'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    planner = None
     try:
         probe.wait_for(lambda: bool(infos), 240.0, 'the first plan')
-        planner = run_node_pid('planner', out)
-        os.kill(planner, signal.SIGSTOP)
-        probe.wait_for(lambda: diag.values('/tension_controller').get('replan_timeouts')
-                       == '1', 120.0, 'the controller to stop waiting')
-        os.kill(planner, signal.SIGCONT)
+        with stopped(run_node_pid('planner', out)):
+            probe.wait_for(lambda: diag.values('/tension_controller').get('replan_timeouts')
+                           == '1', 120.0, 'the controller to stop waiting')
         output, _ = proc.communicate(timeout=400.0)
     finally:
         probe.close()
-        if planner is not None and proc.poll() is None:
-            os.kill(planner, signal.SIGCONT)
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, output[-3000:]
