@@ -9,8 +9,8 @@
 # The markers are described in pytest.ini; a -m of your own replaces the one of --fast.
 # Sets up first if needed. Each run uses its own ROS_DOMAIN_ID range and localhost
 # discovery, so it does not see other ROS 2 systems. The tests run on parallel workers,
-# one more than the cores (TF_TEST_WORKERS=1: in one process, one after the other). --help prints this text;
-# pytest's own options: .venv/bin/python -m pytest --help.
+# one more than the cores (TF_TEST_WORKERS=1: in one process, one after the other).
+# --help prints this text; pytest's own options: .venv/bin/python -m pytest --help.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
