@@ -4,6 +4,12 @@
 
 ``u0`` is the exact tension vector that makes every length acceleration vanish at the
 current state (a linear solve on the model's tension map, never a printed formula).
+
+With an estimate of the world (:meth:`TensionLaw.set_world`: mass fractions, and per
+tether the scale ``g`` and bias ``b`` of the applied tension ``g u + b``) the law is the
+same in the tensions the world applies: ``u0`` comes from the estimated fractions, and
+the command is ``(u0 + k1 (Lambda - Lambda_c) + k2 Lambda' - b) / g``, so that the loop
+has the gains it was designed with.
 """
 
 from __future__ import annotations
@@ -16,7 +22,10 @@ import numpy as np
 
 from .law_settings import REFERENCE_K1, REFERENCE_K2
 from ..dynamics.compiled import CompiledFunction
-from ..dynamics.model import FormationModel, STATE_SIZE
+from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE
+
+# The world of :meth:`TensionLaw.set_world`: three mass fractions, three gains, three biases.
+WORLD_SIZE = 9
 
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
 SINGULAR_DETERMINANT = 1e-9
@@ -94,39 +103,76 @@ class TensionLaw:
         self.set_limits(u_min, u_max)
         self._law = self._build_law()
         self._inverse: ca.Function | None = None
+        self.world: np.ndarray | None = None
+        self._world_law: CompiledFunction | None = None
+        self._world_equilibrium: ca.Function | None = None
+
+    def set_world(self, world: np.ndarray | None) -> None:
+        """Fly with an estimate of the world (fractions, gains, biases), or None: the model."""
+        if world is None:
+            self.world = None
+            return
+        w = np.asarray(world, dtype=float)
+        if w.shape != (WORLD_SIZE,) or not np.all(np.isfinite(w)) or np.any(w[:6] <= 0.0):
+            raise ValueError(f'world: expected {WORLD_SIZE} finite values (fractions and '
+                             f'gains > 0), got {w.tolist()}')
+        self.world = w
+
+    def equilibrium_in(self, x: ca.SX, mu: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """``u0`` (applied) and the determinant at ``x`` for the mass fractions ``mu``."""
+        a, b = parametric_tension_map()(x, mu)
+        if self.closed:
+            return ca.solve(a, -b), ca.det(a)
+        a_open = a[0:2, 0:2]
+        return ca.vertcat(ca.solve(a_open, -b[0:2]), 0.0), ca.det(a_open)
 
     def symbolic(self, x: ca.SX, lam_c: ca.SX, k1: ca.SX, k2: ca.SX,
-                 correction: ca.SX | None = None) -> tuple[ca.SX, ...]:
+                 correction: ca.SX | None = None,
+                 world: ca.SX | None = None) -> tuple[ca.SX, ...]:
         """Eq. 22 as CasADi expressions: the one definition every evaluation uses.
+
+        Parameters
+        ----------
+        world : casadi.SX, optional
+            The estimated world (:meth:`set_world`'s nine values); None: the model.
 
         Returns
         -------
         tuple of casadi.SX
-            The unclipped tensions (plus ``correction``, if given), ``u0``, the
-            determinant of the tension system, the lengths and their rates.
+            The unclipped tensions to command (plus ``correction``, if given), ``u0``
+            (applied), the determinant of the tension system, the lengths and their rates.
         """
-        u0, det = self._equilibrium(x)
+        if world is None:
+            u0, det = self._equilibrium(x)
+        else:
+            u0, det = self.equilibrium_in(x, world[0:3])
         lam, dlam = self.model.lengths(x)
         raw = u0 + k1 * (lam - lam_c) + k2 * dlam
         if correction is not None:
             raw = raw + correction
+        if world is not None:
+            raw = (raw - world[6:9]) / world[3:6]
         if not self.closed:
             raw = ca.vertcat(raw[0:2], 0.0)
         return raw, u0, det, lam, dlam
 
-    def _build_law(self) -> CompiledFunction:
-        """One CasADi function for the whole law: a single call per control step."""
+    def _build_law(self, with_world: bool = False) -> CompiledFunction:
+        """One CasADi function for the whole law: a single call per control step.
+
+        ``with_world``: the estimated world is a last input.
+        """
         x = ca.SX.sym('x', STATE_SIZE)
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
         lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
-        raw, u0, det, lam, dlam = self.symbolic(x, lam_c, k1, k2)
+        world = ca.SX.sym('world', WORLD_SIZE) if with_world else None
+        raw, u0, det, lam, dlam = self.symbolic(x, lam_c, k1, k2, world=world)
         clipped = ca.fmin(ca.fmax(raw, lo), hi)
         if not self.closed:
             clipped = ca.vertcat(clipped[0:2], 0.0)
-        return CompiledFunction(ca.Function(
-            'eq22_closed' if self.closed else 'eq22_open', [x, lam_c, k1, k2, lo, hi],
-            [clipped, raw, u0, det, lam, dlam]))
+        name = ('eq22_closed' if self.closed else 'eq22_open') + ('_world' if with_world else '')
+        inputs = [x, lam_c, k1, k2, lo, hi] + ([world] if with_world else [])
+        return CompiledFunction(ca.Function(name, inputs, [clipped, raw, u0, det, lam, dlam]))
 
     def set_gains(self, k1: float | Sequence[float], k2: float | Sequence[float]) -> None:
         """Replace both gains (validated: finite and >= 0)."""
@@ -170,6 +216,19 @@ class TensionLaw:
         check_geometry(float(np.min(np.abs(np.asarray(det)))))
         return np.asarray(u0)
 
+    def applied_equilibria(self, xs: np.ndarray, world: np.ndarray | None) -> np.ndarray:
+        """:meth:`equilibria` in the world ``world`` (applied tensions), or the model's."""
+        if world is None:
+            return self.equilibria(xs)
+        if self._world_equilibrium is None:
+            x, mu = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('mu', 3)
+            self._world_equilibrium = ca.Function('world_equilibrium', [x, mu],
+                                                  list(self.equilibrium_in(x, mu)))
+        count = xs.shape[1]
+        u0, det = self._world_equilibrium.map(count)(xs, np.asarray(world[0:3]))
+        check_geometry(float(np.min(np.abs(np.asarray(det)))))
+        return np.asarray(u0)
+
     def evaluate(self, x: np.ndarray, lambda_c: np.ndarray) -> LawOutput:
         """Tensions for state ``x`` and commanded lengths ``lambda_c`` (3 values).
 
@@ -179,7 +238,12 @@ class TensionLaw:
             If the triangle is (nearly) degenerate, so that ``u0`` is undefined.
         """
         upper = self.u_max if np.isfinite(self.u_max) else 1e300
-        out = self._law(x, lambda_c, self.k1, self.k2, self.u_min, upper)
+        if self.world is None:
+            out = self._law(x, lambda_c, self.k1, self.k2, self.u_min, upper)
+        else:
+            if self._world_law is None:
+                self._world_law = self._build_law(with_world=True)
+            out = self._world_law(x, lambda_c, self.k1, self.k2, self.u_min, upper, self.world)
         check_geometry(float(out[3][0]))
         clipped, raw = out[0], out[1]
         saturated = (raw < self.u_min) | (raw > self.u_max)

@@ -397,7 +397,9 @@ class TensionController:
         try:
             if self._holding(t):
                 lam_c, dlam_c, phase = self.hold.copy(), np.zeros(3), 'holding'
+                self.tracker.observe(self.scaling.to_tau(t), x)
                 out = self.law.evaluate(x, lam_c)
+                self.tracker.sent(out.tensions)
                 tensions, saturated, correction = out.tensions, out.saturated, np.zeros(3)
             else:
                 cmd = self.tracker.command(self.scaling.to_tau(t), x)

@@ -35,11 +35,11 @@ import time
 import casadi as ca
 import numpy as np
 
-from .control_law import TensionLaw
+from .control_law import TensionLaw, WORLD_SIZE
 from .law_settings import LqrWeights
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.matrix_exp import expm_stack
-from ..dynamics.model import STATE_SIZE
+from ..dynamics.model import parametric_dynamics, STATE_SIZE
 
 AUGMENTED_SIZE = STATE_SIZE + 3
 # Convergence of the periodic hold gains: largest change over a period, relative.
@@ -53,20 +53,31 @@ class Linearisation:
 
     ``evaluate(x, u, k1, k2)`` returns, at K reference points, ``A = f_x`` (K, 8, 8),
     ``B = f_u`` (K, 8, 3), ``G`` = d(Eq. 22)/dx (K, 3, 8) and the Jacobians of the
-    lengths and of their rates (K, 3, 8) each.
+    lengths and of their rates (K, 3, 8) each. With ``with_world`` the model is that of
+    an estimated world (:meth:`.TensionLaw.set_world`), the last input of ``evaluate``;
+    ``u``, ``B`` and ``G`` are then in the tensions the world applies, in which the
+    correction acts too.
     """
 
-    def __init__(self, law: TensionLaw) -> None:
+    def __init__(self, law: TensionLaw, with_world: bool = False) -> None:
         model = law.model
         x, u = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
-        raw, _, _, lam, dlam = law.symbolic(x, ca.SX.zeros(3), k1, k2)
-        f = model.dynamics(x, u)
+        if with_world:
+            world = ca.SX.sym('world', WORLD_SIZE)
+            raw, _, _, lam, dlam = law.symbolic(x, ca.SX.zeros(3), k1, k2, world=world)
+            raw = raw * world[3:6] + world[6:9]  # applied
+            f = parametric_dynamics()(x, u, world[0:3])
+            inputs = [x, u, k1, k2, world]
+        else:
+            raw, _, _, lam, dlam = law.symbolic(x, ca.SX.zeros(3), k1, k2)
+            f = model.dynamics(x, u)
+            inputs = [x, u, k1, k2]
         f_u = ca.jacobian(f, u)
         if not law.closed:
             f_u = ca.horzcat(f_u[:, 0:2], ca.SX.zeros(STATE_SIZE, 1))
         self.function = ca.Function(
-            'linearisation', [x, u, k1, k2],
+            'linearisation_world' if with_world else 'linearisation', inputs,
             [ca.jacobian(f, x), f_u, ca.jacobian(raw, x), ca.jacobian(lam, x),
              ca.jacobian(dlam, x)])
         self.closed = law.closed
@@ -74,8 +85,8 @@ class Linearisation:
         self._block: CompiledFunction | None = None  # compiled at the first evaluation
 
     def evaluate(self, x: np.ndarray, u: np.ndarray, k1: np.ndarray,
-                 k2: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Evaluate at the columns of ``x`` (8, K) and ``u`` (3, K)."""
+                 k2: np.ndarray, world: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """Evaluate at the columns of ``x`` (8, K) and ``u`` (3, K) (and in ``world``)."""
         if self._block is None:
             self._block = CompiledFunction(self.function.map(_LINEARISATION_BLOCK))
         count, block = x.shape[1], _LINEARISATION_BLOCK
@@ -88,8 +99,10 @@ class Linearisation:
         xs[:, count:], us[:, count:] = x[:, -1:], u[:, -1:]
         # Every mapped input has a column per point, the gains too.
         k1, k2 = (np.tile(np.asarray(k, dtype=float), block) for k in (k1, k2))
+        extra = () if world is None else (np.tile(np.asarray(world, dtype=float), block),)
         parts = [self._block(xs[:, j * block:(j + 1) * block].ravel(order='F'),
-                             us[:, j * block:(j + 1) * block].ravel(order='F'), k1, k2)
+                             us[:, j * block:(j + 1) * block].ravel(order='F'), k1, k2,
+                             *extra)
                  for j in range(blocks)]
         out = []
         for i, (rows, cols) in enumerate(self._shapes):
@@ -104,11 +117,11 @@ _LINEARISATION_BLOCK = 64
 _LINEARISATIONS: dict[tuple, Linearisation] = {}
 
 
-def linearisation_of(law: TensionLaw) -> Linearisation:
-    """Return the (kept) linearisation of a law's model and openness."""
-    key = (tuple(np.asarray(law.model.mu).tolist()), law.closed)
+def linearisation_of(law: TensionLaw, with_world: bool = False) -> Linearisation:
+    """Return the (kept) linearisation of a law's model and openness (or in any world)."""
+    key = ((None if with_world else tuple(np.asarray(law.model.mu).tolist())), law.closed)
     if key not in _LINEARISATIONS:
-        _LINEARISATIONS[key] = Linearisation(law)
+        _LINEARISATIONS[key] = Linearisation(law, with_world)
     return _LINEARISATIONS[key]
 
 
@@ -340,7 +353,7 @@ def hold_state(final: np.ndarray) -> np.ndarray:
 
 def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray,
                           tensions: np.ndarray, weights: LqrWeights,
-                          hold_step: float) -> GainSchedule:
+                          hold_step: float, world: np.ndarray | None = None) -> GainSchedule:
     """Gains of the libration feedback along a sampled plan and in the hold after it.
 
     Parameters
@@ -353,9 +366,12 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
         The LQR weights.
     hold_step : float
         Control period in the hold after the plan (tau).
+    world : numpy.ndarray, optional
+        An estimated world (:meth:`.TensionLaw.set_world`) to design the gains in; None:
+        the model's.
     """
     t0 = time.perf_counter()
-    lin = linearisation_of(law)
+    lin = linearisation_of(law, world is not None)
     k1, k2 = law.k1, law.k2
 
     # Hold: the final state advancing at its spin rate, with the equilibrium tensions.
@@ -369,8 +385,8 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     offsets = np.arange(count) * hold_step
     xs = np.repeat(x_hold[:, None], count, axis=1)
     xs[0:2] += x_hold[4:6, None] * offsets[None, :]
-    us = law.equilibria(xs)
-    a, b, g, c_len, c_rate = lin.evaluate(xs, us, k1, k2)
+    us = law.applied_equilibria(xs, world)
+    a, b, g, c_len, c_rate = lin.evaluate(xs, us, k1, k2, world)
     q, r = _weights(weights, law.closed, c_len, c_rate)
     steps = np.full(count, hold_step)
     phi, gamma = _discretise(a, b, g, c_len, steps)
@@ -387,7 +403,7 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
         hold_gains = gains
 
     # The plan, backwards from the hold's Riccati matrix.
-    a, b, g, c_len, c_rate = lin.evaluate(states, tensions, k1, k2)
+    a, b, g, c_len, c_rate = lin.evaluate(states, tensions, k1, k2, world)
     q, r = _weights(weights, law.closed, c_len, c_rate)
     steps = np.diff(times)
     phi, gamma = _discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
@@ -421,13 +437,16 @@ def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
         Control period in the hold (tau).
     """
     arrays = (reference.times, reference.states, reference.tensions)
+    world = law.world
     key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
-           law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step))
+           law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step),
+           None if world is None else world.tobytes())
     entry = _CACHE.get(key)
     if entry is not None and all(a is b for a, b in zip(entry[0], arrays)):
         _CACHE.move_to_end(key)
         return entry[1]
-    schedule = compute_gain_schedule(law, *arrays, weights, hold_step)
+    schedule = compute_gain_schedule(law, *arrays, weights, hold_step,
+                                     None if world is None else world.copy())
     _CACHE[key] = (arrays, schedule)
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)

@@ -4,6 +4,11 @@ One object serves the planner's validation flight and the controller node, so th
 plan is validated with exactly the law it is flown with. It is stepped once per control
 period with the time and the measured state (``command``); it keeps the integral of the
 length errors across plans, frozen while a tension saturates (no wind-up).
+
+With a world estimator (:class:`~..estimation.world_estimator.WorldEstimator`) every
+measured state and every command go to it first, and the law flies in the world it
+estimates: Eq. 22's ``u0`` and scaling at every step, the feedback gains of each plan
+as it is set.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .control_law import check_geometry, TensionLaw
+from .control_law import check_geometry, TensionLaw, WORLD_SIZE
 from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
 from .law_settings import FEEDBACK_MODES, LqrWeights
@@ -103,11 +108,14 @@ class PlanTracker:
         'none' (Eq. 22 alone, as in the paper) or 'lqr'.
     weights : LqrWeights
         Weights of the libration feedback.
+    estimator : WorldEstimator, optional
+        Estimates the world from the states and commands; None: the law flies the model.
     """
 
     def __init__(self, law: TensionLaw, feedback: str = 'lqr',
-                 weights: LqrWeights = LqrWeights()) -> None:
+                 weights: LqrWeights = LqrWeights(), estimator=None) -> None:
         self.law = law
+        self.estimator = estimator
         self.set_feedback(feedback, weights)
         self.profile: LengthProfile | None = None
         self.schedule: GainSchedule | None = None
@@ -119,6 +127,7 @@ class PlanTracker:
         self._last_tau: float | None = None
         self._pending: np.ndarray | None = None
         self._step = self._build_step()
+        self._world_step: CompiledFunction | None = None
 
     def set_feedback(self, feedback: str, weights: LqrWeights) -> None:
         """Choose the mode and weights (gains follow at the next :meth:`set_plan`)."""
@@ -127,8 +136,11 @@ class PlanTracker:
                              f'{list(FEEDBACK_MODES)}')
         self.feedback, self.weights = feedback, weights
 
-    def _build_step(self) -> CompiledFunction:
-        """Eq. 22 plus the correction from a gain and an error, as one compiled call."""
+    def _build_step(self, with_world: bool = False) -> CompiledFunction:
+        """Eq. 22 plus the correction from a gain and an error, as one compiled call.
+
+        ``with_world``: in an estimated world, its last input.
+        """
         x, x_ref = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('x_ref', STATE_SIZE)
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
@@ -139,15 +151,30 @@ class PlanTracker:
         # Angles may differ by whole turns between the plan and the flight.
         err[0:2] = ca.atan2(ca.sin(err[0:2]), ca.cos(err[0:2]))
         correction = -ca.mtimes(gain, ca.vertcat(err, z))
-        raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction)
+        world = ca.SX.sym('world', WORLD_SIZE) if with_world else None
+        raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction, world)
         clipped = ca.fmin(ca.fmax(raw, lo), hi)
         if not self.law.closed:
             clipped = ca.vertcat(clipped[0:2], 0.0)
         length_error = lam - self.law.model.lengths(x_ref)[0]
+        name = ('eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open') + (
+            '_world' if with_world else '')
+        inputs = [x, lam_c, k1, k2, lo, hi, x_ref, gain, z] + ([world] if with_world else [])
         return CompiledFunction(ca.Function(
-            'eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open',
-            [x, lam_c, k1, k2, lo, hi, x_ref, gain, z],
-            [clipped, raw, correction, det, length_error]))
+            name, inputs, [clipped, raw, correction, det, length_error]))
+
+    # ------------------------------------------------------------------ the world
+    def observe(self, tau: float, x: np.ndarray) -> None:
+        """Give the estimator (if any) the state measured at ``tau``; the law follows it."""
+        if self.estimator is None:
+            return
+        self.estimator.observe(tau, x)
+        self.law.set_world(self.estimator.estimate().world)
+
+    def sent(self, tensions: np.ndarray) -> None:
+        """Give the estimator (if any) the tensions commanded at the last state."""
+        if self.estimator is not None:
+            self.estimator.sent(tensions)
 
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
@@ -254,6 +281,7 @@ class PlanTracker:
         SingularGeometryError
             If the triangle is (nearly) degenerate.
         """
+        self.observe(tau, x)
         plan_tau = tau - self.start
         lam_c, dlam_c, phase = self.commanded(plan_tau)
         law = self.law
@@ -264,9 +292,17 @@ class PlanTracker:
         else:
             x_ref, gain = self._reference(plan_tau)
             self._accumulate(tau)
-        clipped, raw, correction, det, length_error = self._step(
-            x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)
+        if law.world is None:
+            clipped, raw, correction, det, length_error = self._step(
+                x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)
+        else:
+            if self._world_step is None:
+                self._world_step = self._build_step(with_world=True)
+            clipped, raw, correction, det, length_error = self._world_step(
+                x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral,
+                law.world)
         check_geometry(float(det[0]))
+        self.sent(clipped)
         saturated = (raw < law.u_min) | (raw > law.u_max)
         if not law.closed:
             saturated[2] = False

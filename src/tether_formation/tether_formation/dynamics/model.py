@@ -115,8 +115,9 @@ def _relative_motion(mu: Sequence[float], x: ca.SX, u: ca.SX, frame: _Frame) -> 
 
     Parameters
     ----------
-    mu : sequence of float
-        The mass fractions.
+    mu : sequence of float or casadi.SX
+        The mass fractions: numbers (folded into the expressions as constants) or
+        symbols (a model whose masses are parameters, as an estimator needs).
     x, u : casadi.SX
         The eight-component state and the tensions.
     frame : _Frame
@@ -128,7 +129,7 @@ def _relative_motion(mu: Sequence[float], x: ca.SX, u: ca.SX, frame: _Frame) -> 
         ``xdot`` (8), the three length accelerations, the positions and velocities of the
         masses relative to the centre of mass, ``Lambda_3`` and its rate.
     """
-    mu1, mu2, mu3 = (float(v) for v in mu)
+    mu1, mu2, mu3 = ((mu[j] if isinstance(mu, ca.SX) else float(mu[j])) for j in range(3))
     th1, th2, lam1, lam2 = x[0], x[1], x[2], x[3]
     dth1, dth2, dlam1, dlam2 = x[4], x[5], x[6], x[7]
 
@@ -350,6 +351,42 @@ class OrbitModel:
     def xdot(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Evaluate the derivative of the nine-component state numerically."""
         return np.asarray(self.dynamics(x, u)).ravel()
+
+
+def parametric_dynamics() -> ca.Function:
+    """Return ``(x[8], u[3], mu[3]) -> dx/dtau``, the mass fractions an input.
+
+    The circular model, built as :class:`FormationModel` builds its own.
+    """
+    global _PARAMETRIC
+    if _PARAMETRIC is None:
+        x, u = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', INPUT_SIZE)
+        mu = ca.SX.sym('mu', 3)
+        f = _relative_motion(mu, x, u, CIRCULAR_FRAME)
+        _PARAMETRIC = ca.Function('parametric_dynamics', [x, u, mu], [f.xdot],
+                                  ['x', 'u', 'mu'], ['xdot'])
+    return _PARAMETRIC
+
+
+def parametric_tension_map() -> ca.Function:
+    """Return ``(x[8], mu[3]) -> (A[3x3], b[3])``, the mass fractions an input.
+
+    The length accelerations are ``A u + b``, as in :attr:`FormationModel.tension_map`.
+    """
+    global _PARAMETRIC_MAP
+    if _PARAMETRIC_MAP is None:
+        x, u = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', INPUT_SIZE)
+        mu = ca.SX.sym('mu', 3)
+        lacc = _relative_motion(mu, x, u, CIRCULAR_FRAME).length_accelerations
+        _PARAMETRIC_MAP = ca.Function(
+            'parametric_tension_map', [x, mu],
+            [ca.jacobian(lacc, u), ca.substitute(lacc, u, ca.SX.zeros(3))],
+            ['x', 'mu'], ['A', 'b'])
+    return _PARAMETRIC_MAP
+
+
+_PARAMETRIC: ca.Function | None = None
+_PARAMETRIC_MAP: ca.Function | None = None
 
 
 def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:

@@ -1,0 +1,1 @@
+"""On-line estimation of what the model assumes and the world may not hold."""
