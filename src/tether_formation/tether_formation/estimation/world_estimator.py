@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+from typing import Any, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -37,6 +38,7 @@ import numpy as np
 from .kalman import AugmentedStateFilter, FilterNoise, LinearisedMap
 from ..dynamics.model import FormationModel, parametric_dynamics, STATE_SIZE
 from ..dynamics.scaling import Scaling
+from ..world.truth_model import MeasurementNoise
 
 PARAMETER_NAMES = ('mu_1', 'mu_2', 'gain_1', 'gain_2', 'gain_3', 'bias_1', 'bias_2', 'bias_3')
 PARAMETER_SIZE = len(PARAMETER_NAMES)
@@ -75,7 +77,8 @@ class EstimatorSettings:
         Deviations of the eight measured state components.
     scale_walk : float
         Random walk of the scales and of the biases (as a fraction of ``bias_sigma``) per
-        square root of tau, so that the estimate follows an actuator that changes.
+        square root of tau (one orbit is 2 pi), so that the estimate follows an actuator
+        that changes.
     state_floor : float
         Process noise of the state per square root of tau, for what the model does not
         hold (an eccentric orbit, a lag).
@@ -100,6 +103,17 @@ class EstimatorSettings:
             raise ValueError(f'estimator measurement_sigmas: expected {STATE_SIZE} finite '
                              f'values >= 0, got {list(self.measurement_sigmas)}')
         object.__setattr__(self, 'measurement_sigmas', sigmas)
+
+
+def estimator_settings(values: Mapping[str, Any], scaling: Scaling) -> EstimatorSettings:
+    """Return the settings given by the ``estimator.*`` parameter values (SI)."""
+    noise = MeasurementNoise.from_values(values, 'estimator.noise')
+    return EstimatorSettings(
+        mass_sigma=values['estimator.mass_sigma'], scale_sigma=values['estimator.scale_sigma'],
+        bias_sigma=float(scaling.to_u(values['estimator.bias_sigma_n'])),
+        tension_noise=values['estimator.tension_noise'],
+        measurement_sigmas=tuple(noise.sigmas(scaling)),
+        scale_walk=values['estimator.scale_walk_per_orbit'] / math.sqrt(2.0 * math.pi))
 
 
 @dataclass(frozen=True)
@@ -150,6 +164,24 @@ class WorldEstimate:
             out[f'tension_bias_{j + 1}_n_std'] = float(scaling.to_newtons(self.bias_std[j]))
         out['updates'] = float(self.updates)
         return out
+
+
+def masses_from_labelled(labels: Sequence[str], values: Sequence[float]) -> np.ndarray:
+    """Return the three estimated masses (kg) of a labelled estimate (its message).
+
+    Raises
+    ------
+    ValueError
+        If a mass is missing, not finite or not positive.
+    """
+    named = dict(zip(labels, values))
+    try:
+        masses = np.array([float(named[f'mass_{j}_kg']) for j in (1, 2, 3)])
+    except KeyError as exc:
+        raise ValueError(f'world estimate without {exc.args[0]}') from None
+    if not np.all(np.isfinite(masses)) or np.any(masses <= 0.0):
+        raise ValueError(f'world estimate masses must be finite and > 0, got {masses.tolist()}')
+    return masses
 
 
 def _period_map() -> ca.Function:

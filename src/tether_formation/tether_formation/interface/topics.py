@@ -16,6 +16,8 @@ LENGTHS_TOPIC = 'formation/commanded_lengths'
 REFERENCE_TOPIC = 'formation/reference'
 PLAN_INFO_TOPIC = 'formation/plan_info'
 RUN_STATUS_TOPIC = 'formation/run_status'
+# What the controller's estimator makes of the world: masses, tension scales and biases.
+ESTIMATE_TOPIC = 'formation/world_estimate'
 MARKERS_TOPIC = 'formation/satellites'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'

@@ -11,6 +11,12 @@ trajectory the controller holds the lengths it first measured (or, with
 commanded lengths when no reference came with it). What each plan was made for arrives on
 formation/plan_info; a difference from this controller's law is reported.
 
+With ``estimator.enabled`` the controller estimates the world as it flies (the mass
+fractions, each tether's tension scale and bias:
+:mod:`tether_formation.estimation.world_estimator`), flies the law in the estimated world
+and publishes the estimate with its deviations on formation/world_estimate, a labelled
+std_msgs/Float64MultiArray, every ``estimator.publish_period_s`` of simulated time.
+
 A plan whose plan_info names a replan time (``next_replan_s``) is replanned by the planner
 from the first state stamped at or after it. The controller does not answer such a state
 until the replan (stamped at or after that time, with its plan_info) has arrived, for at
@@ -28,12 +34,12 @@ import time
 
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from .common import (
-    Diagnostics, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds,
-    STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from,
+    Diagnostics, ESTIMATE_TOPIC, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
+    seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from,
 )
 from .joint_state_receive import read_state
 from .joint_state_wire import JointStateLike, JointStateWire
@@ -45,6 +51,7 @@ from ..control.law_settings import weights_from
 from ..control.tracking import PlanTracker
 from ..dynamics.model import formation_from
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
+from ..estimation.world_estimator import estimator_settings, WorldEstimator
 from ..records.step_timeline import CONTROLLER_EVENTS
 from ..schemas.tension_controller import CONTROLLER_SPECS
 
@@ -74,7 +81,16 @@ class TensionControllerNode(ManagedNode):
         self.model, self.scaling = formation_from(p)
         self.law = TensionLaw(self.model, p['k1'], p['k2'], p['tension_min'],
                               p['tension_max'], closed=p['closed_formation'])
-        self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p))
+        self.estimator = (WorldEstimator(self.model, estimator_settings(p, self.scaling),
+                                         closed=p['closed_formation'])
+                          if p['estimator.enabled'] else None)
+        self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p),
+                                   estimator=self.estimator)
+        self.estimate_pub = None
+        self.estimate_sent_s: float | None = None  # sim time of the last estimate sent
+        if self.estimator is not None:
+            self.estimate_pub = self.create_publisher(Float64MultiArray, ESTIMATE_TOPIC,
+                                                      PLAN_QOS)
         if p['libration_feedback'] == 'lqr':
             # The gains need scipy: import it now, while the planner plans, rather than
             # between the plan's arrival and the first command.
@@ -141,6 +157,20 @@ class TensionControllerNode(ManagedNode):
         if self.core.last_state_time == t:  # taken, if not answered (yet)
             self.last_state_wall = time.monotonic()
         self._send(command)
+        if self.estimate_pub is not None:
+            self._publish_estimate(t)
+
+    def _publish_estimate(self, t: float, force: bool = False) -> None:
+        """Publish the world estimate once per ``estimator.publish_period_s`` (or now)."""
+        last = self.estimate_sent_s
+        if not force and last is not None and \
+                t - last < self.params.value('estimator.publish_period_s'):
+            return
+        self.estimate_sent_s = t
+        values = {'time_s': t, **self.estimator.estimate().labelled(self.scaling)}
+        msg = Float64MultiArray(data=list(values.values()))
+        msg.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1) for k in values]
+        self.estimate_pub.publish(msg)
 
     def _send(self, command: Command | None, again: bool = False) -> None:
         """Publish a command; ``again``: it answers a state held for a replan."""
@@ -197,6 +227,10 @@ class TensionControllerNode(ManagedNode):
         else:
             self.diagnostics.update_status('OK', core.phase)
         self.diagnostics.values.update(core.status_values())
+        if self.estimator is not None:
+            self.diagnostics.values.update(
+                {f'estimate.{k}': v
+                 for k, v in self.estimator.estimate().labelled(self.scaling).items()})
         self.diagnostics.publish()
 
     def _on_params(self, changed: dict) -> None:
@@ -208,7 +242,9 @@ class TensionControllerNode(ManagedNode):
         self.get_logger().info(f'parameters changed: {changed}')
 
     def on_shutdown(self) -> None:
-        """Write the step timeline, when one is kept."""
+        """Send the last estimate; write the step timeline, when one is kept."""
+        if self.estimate_pub is not None and self.core.last_state_time is not None:
+            self._publish_estimate(self.core.last_state_time, force=True)
         if self.timeline is not None:
             self.timeline.save(self.params.value('timeline_file'))
 

@@ -14,6 +14,14 @@ from ..interface.param_schema import ParamSpec
 from ..planning.problem import PAPER_MASSES_KG
 
 
+# The components of a state's noise: name, what it applies to, unit, upper bound.
+SIGMA_UNITS = (('angle_deg', 'theta_1 and theta_2', 'deg', 10.0),
+               ('rate_deg_s', "theta_1' and theta_2'", 'deg/s', 10.0),
+               ('length_m', 'Lambda_1 and Lambda_2 (tether 3 follows from the geometry)',
+                'm', 1e6),
+               ('length_rate_m_s', "Lambda_1' and Lambda_2'", 'm/s', 1e3))
+
+
 def _positive_masses(value: Sequence[float]) -> str | None:
     return None if all(v > 0.0 for v in value) else 'every mass must be > 0'
 

@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-from .shared import FORMATION_SPECS, TIMELINE_SPEC
+from .shared import FORMATION_SPECS, SIGMA_UNITS, TIMELINE_SPEC
 from ..interface.param_schema import ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
 # What defines the world a run is flown in (its lag, its sensor, its start, its seed) is
 # read-only, so that a run is repeated by its parameters; the actuation errors may change
 # at run time, as an actuator fault would, from the next step on.
-_SIGMA_UNITS = (('angle_deg', 'theta_1 and theta_2', 'deg', 10.0),
-                ('rate_deg_s', "theta_1' and theta_2'", 'deg/s', 10.0),
-                ('length_m', 'Lambda_1 and Lambda_2 (tether 3 follows from the geometry)',
-                 'm', 1e6),
-                ('length_rate_m_s', "Lambda_1' and Lambda_2'", 'm/s', 1e3))
 TRUTH_SPECS = (
     ParamSpec('truth.seed', 0,
               'Seed of every draw of the truth model (start, tension noise, measurement '
@@ -42,13 +37,13 @@ TRUTH_SPECS = (
               'per state; a resent state repeats its draw). The truth goes out on '
               'formation/true_state. Read-only: a run keeps its sensor', unit,
               read_only=True, low=0.0, high=high)
-    for name, what, unit, high in _SIGMA_UNITS
+    for name, what, unit, high in SIGMA_UNITS
 ) + tuple(
     ParamSpec(f'truth.initial_sigma.{name}', 0.0,
               f'Dispersion of the start state in {what} around the configured or planned '
               'start (1 sigma), drawn once when the run starts', unit,
               read_only=True, low=0.0, high=high)
-    for name, what, unit, high in _SIGMA_UNITS
+    for name, what, unit, high in SIGMA_UNITS
 )
 
 SIMULATOR_SPECS = FORMATION_SPECS + (

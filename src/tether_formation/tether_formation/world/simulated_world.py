@@ -13,7 +13,6 @@ run, and turning one part on does not change the draws of another.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -65,11 +64,7 @@ class TruthSettings:
     def from_parameters(cls, values: Mapping[str, Any]) -> 'TruthSettings':
         """Build from the simulator's ``truth.*`` parameter values (SI, angles in deg)."""
         def sigmas(group: str) -> MeasurementNoise:
-            return MeasurementNoise(
-                angle_rad=math.radians(values[f'truth.{group}.angle_deg']),
-                rate_rad_s=math.radians(values[f'truth.{group}.rate_deg_s']),
-                length_m=values[f'truth.{group}.length_m'],
-                length_rate_m_s=values[f'truth.{group}.length_rate_m_s'])
+            return MeasurementNoise.from_values(values, f'truth.{group}')
         return cls(tension_scale=tuple(values['truth.tension_scale']),
                    tension_bias_n=tuple(values['truth.tension_bias_n']),
                    tension_noise=values['truth.tension_noise'],

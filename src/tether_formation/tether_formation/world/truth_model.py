@@ -19,7 +19,8 @@ other masses than the plan's) with the actuation errors. Every draw comes from a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+import math
+from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -106,6 +107,18 @@ class MeasurementNoise:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{name}: expected a finite deviation >= 0, got {value}')
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any], group: str) -> 'MeasurementNoise':
+        """Build from the parameter values ``<group>.<component>`` (angles in degrees).
+
+        The components are ``angle_deg``, ``rate_deg_s``, ``length_m`` and
+        ``length_rate_m_s``.
+        """
+        return cls(angle_rad=math.radians(values[f'{group}.angle_deg']),
+                   rate_rad_s=math.radians(values[f'{group}.rate_deg_s']),
+                   length_m=values[f'{group}.length_m'],
+                   length_rate_m_s=values[f'{group}.length_rate_m_s'])
 
     @property
     def is_exact(self) -> bool:
