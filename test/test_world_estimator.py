@@ -1,0 +1,198 @@
+"""The world estimator against independent references.
+
+- The filter on a linear system with a known parameter is the batch Gaussian posterior of
+  all its measurements at once (a second derivation of the same estimate).
+- Eq. 22 in the estimated world, when the estimate is the truth, makes the true world's
+  length accelerations vanish at the commanded lengths (the true model's own tension map).
+- The gains designed in an estimated world are those of a model with its masses: the
+  correction acts in applied tensions, so a scale and a bias do not change them.
+- In a flight of the deployment against masses [105, 100, 95] kg, or a 2 % tension scale,
+  with the world's 1 % tension noise, the estimate meets its targets in a tenth of an
+  orbit (the world's own values are the reference), and measurement noise does not make
+  it diverge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+from plan_cache import cached_plan
+import pytest
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.gain_schedule import compute_gain_schedule
+from tether_formation.control.tracking import PlanTracker
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
+from tether_formation.estimation.kalman import AugmentedStateFilter, FilterNoise, LinearisedMap
+from tether_formation.estimation.world_estimator import (
+    EstimatorSettings, masses_from_labelled, WorldEstimator,
+)
+from tether_formation.planning.maneuvers import build_problem
+from tether_formation.planning.planner import flight_law
+from tether_formation.planning.settings import SearchSettings
+from tether_formation.world.truth_model import ActuationErrors, MeasurementNoise, TruthWorld
+
+SETTINGS = SearchSettings(starts=3, mirror=False)
+PROBLEM = build_problem({'maneuver': 'deploy', 'n_intervals': 40, 'closed': True})
+SCALING = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+# The noise levels the estimator is shown to withstand: a star tracker's 0.01 deg, a
+# gyro's 1e-4 deg/s, lengths to 0.1 m and their rates to 1 mm/s.
+SENSOR = MeasurementNoise(angle_rad=math.radians(0.01), rate_rad_s=math.radians(1e-4),
+                          length_m=0.1, length_rate_m_s=1e-3)
+
+
+def _linear_map() -> LinearisedMap:
+    x, u = ca.SX.sym('x', 1), ca.SX.sym('u', 1)
+    p, h = ca.SX.sym('p', 1), ca.SX.sym('h')
+    return LinearisedMap(ca.Function('ramp', [x, u, p, h], [x + h * p * u]))
+
+
+def test_filter_on_a_linear_system_is_the_batch_posterior():
+    """x_k = x_(k-1) + h theta u_(k-1) + w_k, y_k = x_k + v_k: recursive equals batch."""
+    rng = np.random.default_rng(7)
+    h, r, q, steps = 0.1, 0.05, 0.02, 40
+    theta_true, theta0, sigma0 = 1.3, 0.5, 2.0
+    u = rng.uniform(-1.0, 2.0, steps)
+    x = [0.2]
+    for k in range(steps):
+        x.append(x[-1] + h * theta_true * u[k] + math.sqrt(q * h) * rng.standard_normal())
+    y = np.array(x) + r * rng.standard_normal(steps + 1)
+
+    filt = AugmentedStateFilter(_linear_map(), FilterNoise(
+        measurement=[r], input_fraction=0.0, input_floor=0.0, state_rate=[math.sqrt(q)],
+        parameter_rate=[0.0]))
+    filt.start(y[:1], np.array([theta0]), [sigma0])
+    for k in range(steps):
+        filt.predict(u[k:k + 1], h)
+        filt.update(y[k + 1:k + 2])
+
+    # Batch: unknowns [x0, theta, w_1..w_N] with their prior; y_k = M xi + v_k.
+    n = steps + 2
+    mean = np.zeros(n)
+    mean[0], mean[1] = y[0], theta0
+    cov = np.diag([r * r, sigma0 ** 2] + [q * h] * steps)
+    m = np.zeros((steps, n))
+    for k in range(1, steps + 1):
+        m[k - 1, 0] = 1.0
+        m[k - 1, 1] = h * u[:k].sum()
+        m[k - 1, 2:2 + k] = 1.0
+    s = m @ cov @ m.T + r * r * np.eye(steps)
+    gain = cov @ m.T @ np.linalg.inv(s)
+    post_mean = mean + gain @ (y[1:] - m @ mean)
+    post_cov = cov - gain @ m @ cov
+    assert filt.parameters[0] == pytest.approx(post_mean[1], rel=1e-9)
+    assert filt.parameter_covariance[0, 0] == pytest.approx(post_cov[1, 1], rel=1e-7)
+
+
+def test_the_law_in_the_true_world_makes_its_length_accelerations_vanish():
+    nominal = FormationModel.from_masses([100.0, 100.0, 100.0])
+    true = FormationModel.from_masses([105.0, 100.0, 95.0])
+    gain, bias = np.array([1.02, 0.97, 1.05]), np.array([0.01, -0.02, 0.005])
+    law = TensionLaw(nominal, 100.0, 10.0)
+    law.set_world(np.concatenate([true.mu, gain, bias]))
+    # Spinning rigidly (every length rate zero), at the commanded lengths: u = u0.
+    x = np.array([0.4, -1.7, 0.6, 0.7, 2.0, 2.0, 0.0, 0.0])
+    lam, dlam = true.length_state(x)
+    assert np.max(np.abs(dlam)) < 1e-15
+    out = law.evaluate(x, lam)
+    applied = gain * out.tensions + bias
+    acc = np.asarray(true.length_accelerations(x, applied)).ravel()
+    assert np.max(np.abs(acc)) < 1e-12 * np.max(np.abs(applied))
+    # The model's own law would not: the masses and the scales differ.
+    plain = TensionLaw(nominal, 100.0, 10.0).evaluate(x, lam).tensions
+    assert np.max(np.abs(true.length_accelerations(x, gain * plain + bias))) > 1e-3
+
+
+@pytest.fixture(scope='module')
+def plan():
+    result = cached_plan(PROBLEM, SETTINGS)
+    assert result.ok, result.message
+    return result
+
+
+def test_gains_in_an_estimated_world_are_those_of_its_masses(plan):
+    ref = plan.sampled.reference
+    nominal = flight_law(plan.problem, SETTINGS)
+    true = FormationModel.from_masses([105.0, 100.0, 95.0])
+    world = np.concatenate([true.mu, [1.02, 0.97, 1.05], [0.01, -0.02, 0.005]])
+    estimated = compute_gain_schedule(nominal, ref.times, ref.states, ref.tensions,
+                                      SETTINGS.lqr_weights, SETTINGS.control_period, world)
+    own = TensionLaw(true, nominal.k1, nominal.k2)
+    direct = compute_gain_schedule(own, ref.times, ref.states, ref.tensions,
+                                   SETTINGS.lqr_weights, SETTINGS.control_period)
+    scale = np.max(np.abs(direct.gains))
+    assert np.max(np.abs(estimated.gains - direct.gains)) < 1e-8 * scale
+    assert np.max(np.abs(estimated.hold_gains - direct.hold_gains)) < 1e-8 * scale
+    nominal_gains = compute_gain_schedule(nominal, ref.times, ref.states, ref.tensions,
+                                          SETTINGS.lqr_weights, SETTINGS.control_period)
+    assert np.max(np.abs(nominal_gains.gains - direct.gains)) > 1e-4 * scale
+
+
+def _fly(plan, masses, scale, sensor: MeasurementNoise, seed: int, orbits: float):
+    """Fly the plan with the estimator in a world of its own; returns the estimator."""
+    world = TruthWorld(HeldTensionIntegrator(FormationModel.from_masses(masses)),
+                       ActuationErrors(scale=scale, noise=0.01), np.random.default_rng(seed))
+    law = flight_law(plan.problem, SETTINGS)
+    estimator = WorldEstimator(law.model, EstimatorSettings(
+        measurement_sigmas=tuple(sensor.sigmas(SCALING))))
+    tracker = PlanTracker(law, 'lqr', SETTINGS.lqr_weights, estimator=estimator)
+    period = SETTINGS.control_period
+    tracker.set_plan(0.0, plan.sampled.profile, plan.sampled.reference, period)
+    rng = np.random.default_rng(seed + 1)
+    x = plan.sampled.states[:, 0].copy()
+    for k in range(int(round(orbits * 2.0 * math.pi / period))):
+        y = sensor.measure(x, SCALING, rng)
+        x = world.step(x, tracker.command(k * period, y).tensions, period)
+    return estimator
+
+
+def test_masses_within_half_a_kilogram_in_a_tenth_of_an_orbit(plan):
+    masses = np.array([105.0, 100.0, 95.0])
+    labelled = _fly(plan, masses, [0.0] * 3, MeasurementNoise(), 1, 0.1).estimate().labelled(
+        SCALING)
+    estimated = masses_from_labelled(list(labelled), list(labelled.values()))
+    assert np.max(np.abs(estimated - masses)) < 0.5, estimated
+
+
+def test_a_two_percent_tension_scale_within_three_tenths_of_a_percent(plan):
+    est = _fly(plan, [100.0] * 3, [0.02] * 3, MeasurementNoise(), 2, 0.1).estimate()
+    assert np.max(np.abs(est.gain - 1.02)) < 0.003, est.gain
+
+
+def test_measurement_noise_does_not_make_it_diverge(plan):
+    """With the sensor's noise the estimate converges, and its errors fit its deviations."""
+    masses = np.array([105.0, 100.0, 95.0])
+    scale = np.array([0.02, -0.01, 0.015])
+    est = _fly(plan, masses, scale, SENSOR, 3, 0.5).estimate()
+    mass_error = est.mu * SCALING.total_mass - masses
+    assert np.max(np.abs(mass_error)) < 0.5, mass_error
+    assert np.all(np.abs(mass_error) < 4.0 * est.mu_std * SCALING.total_mass + 1e-3)
+    assert np.max(np.abs(est.gain - 1.0 - scale)) < 0.003, est.gain
+    assert np.all(np.abs(est.gain - 1.0 - scale) < 4.0 * est.gain_std)
+
+
+def test_a_resent_state_adds_nothing():
+    model = FormationModel.from_masses([100.0, 100.0, 100.0])
+    est = WorldEstimator(model)
+    x = np.array([0.0, -2.0, 0.5, 0.5, 2.0, 2.0, 0.0, 0.0])
+    est.observe(0.0, x)
+    est.sent(np.array([0.5, 0.5, 0.5]))
+    est.observe(1e-3, x)
+    once = est.filter.mean.copy(), est.filter.covariance.copy()
+    est.observe(1e-3, x)
+    assert np.array_equal(est.filter.mean, once[0])
+    assert np.array_equal(est.filter.covariance, once[1])
+    assert est.estimate().updates == 1
+
+
+@pytest.mark.parametrize('labels, values, reason', [
+    (['mass_1_kg', 'mass_2_kg'], [1.0, 2.0], 'without mass_3_kg'),
+    (['mass_1_kg', 'mass_2_kg', 'mass_3_kg'], [1.0, math.nan, 2.0], 'finite'),
+    (['mass_1_kg', 'mass_2_kg', 'mass_3_kg'], [1.0, -1.0, 2.0], '> 0'),
+])
+def test_a_bad_labelled_estimate_is_refused(labels, values, reason):
+    with pytest.raises(ValueError, match=reason):
+        masses_from_labelled(labels, values)
