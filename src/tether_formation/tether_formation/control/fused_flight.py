@@ -37,7 +37,8 @@ _FUSED: dict[tuple, CompiledFunction] = {}
 def can_fuse(tracker, integrator) -> bool:
     """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks."""
     return (type(integrator) is HeldTensionIntegrator and tracker.profile is not None
-            and tracker.blend is None and tracker.estimator is None)
+            and tracker.blend is None and tracker.estimator is None
+            and tracker.guard is None)
 
 
 def _fused_block(tracker, integrator) -> CompiledFunction:

@@ -22,6 +22,7 @@ import numpy as np
 from .control_law import check_geometry, TensionLaw, WORLD_SIZE
 from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
+from .halt_guard import HaltGuard
 from .law_settings import FEEDBACK_MODES, LqrWeights
 from .trajectory import LengthProfile, Reference
 from ..dynamics.compiled import CompiledFunction
@@ -47,6 +48,8 @@ class TrackingOutput:
         Tethers whose tension hit a limit.
     phase : str
         'following' the plan or 'station keeping' after it.
+    guarded : bool
+        Whether the halt guard replaced the command.
     """
 
     tensions: np.ndarray
@@ -55,6 +58,7 @@ class TrackingOutput:
     commanded_rates: np.ndarray
     saturated: np.ndarray
     phase: str
+    guarded: bool = False
 
 
 @dataclass(frozen=True)
@@ -110,12 +114,17 @@ class PlanTracker:
         Weights of the libration feedback.
     estimator : WorldEstimator, optional
         Estimates the world from the states and commands; None: the law flies the model.
+    guard : HaltGuard, optional
+        Checks each command a few periods ahead against the halt conditions; None: none.
     """
 
     def __init__(self, law: TensionLaw, feedback: str = 'lqr',
-                 weights: LqrWeights = LqrWeights(), estimator=None) -> None:
+                 weights: LqrWeights = LqrWeights(), estimator=None,
+                 guard: HaltGuard | None = None) -> None:
         self.law = law
         self.estimator = estimator
+        self.guard = guard
+        self.period: float | None = None  # the control period (tau), from the plan
         self.set_feedback(feedback, weights)
         self.profile: LengthProfile | None = None
         self.schedule: GainSchedule | None = None
@@ -227,6 +236,7 @@ class PlanTracker:
                 ref_offset[0:2] = wrap_angle(ref_offset[0:2])
             transfer = Transfer(float(blend), offset, rate_offset, ref_offset)
         # The integral carries over: a model error does not change with the plan.
+        self.period = hold_step
         self.start, self.profile, self.schedule, self.hold_lengths, self.blend = \
             start, profile, schedule, hold, transfer
         return schedule.compute_time_s if schedule is not None else 0.0
@@ -302,16 +312,33 @@ class PlanTracker:
                 x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral,
                 law.world)
         check_geometry(float(det[0]))
-        self.sent(clipped)
         saturated = (raw < law.u_min) | (raw > law.u_max)
         if not law.closed:
             saturated[2] = False
         any_saturated = bool(saturated.any())
         if any_saturated:
             self.saturated_steps += 1
+        guarded = False
+        if self.guard is not None:
+            clipped, guarded = self._guarded(x, clipped, raw, correction, lam_c, dlam_c)
+        self.sent(clipped)
         if schedule is not None:
-            self._hold_error(length_error, any_saturated)
-        return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase)
+            # A replaced command is not the law's: its error is not integrated either.
+            self._hold_error(length_error, any_saturated or guarded)
+        return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase, guarded)
+
+    def _guarded(self, x: np.ndarray, clipped: np.ndarray, raw: np.ndarray,
+                 correction: np.ndarray, lam_c: np.ndarray,
+                 dlam_c: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Return the halt guard's choice for a command (Eq. 22 alone its first fallback)."""
+        law = self.law
+        scale = 1.0 if law.world is None else law.world[3:6]
+        plain = np.clip(raw - correction / scale, law.u_min, law.u_max)
+        if not law.closed:
+            plain[2] = 0.0
+        rates = np.where(np.isfinite(dlam_c), dlam_c, 0.0)
+        lengths = np.where(np.isfinite(lam_c), lam_c, law.model.length_state(x)[0])
+        return self.guard.choose(x, clipped, plain, lengths, rates, self.period)
 
     def _accumulate(self, tau: float) -> None:
         """Add the last period's length error, over its length, before it is used.

@@ -1,0 +1,212 @@
+"""A guard against halts: a command is checked against the limits a few periods ahead.
+
+Before a command goes out, the guard predicts with the model (in the estimated world when
+there is one) what it leads to: the command held over the next control period, then Eq.
+22 alone on the commanded lengths for the rest of a short horizon. If a predicted state
+comes within the simulator's halt conditions (a tether at the shortest length, the
+triangle within the fold margin; both with a safety factor), the guard tries other
+commands within the tension limits: Eq. 22 without the libration correction, then that
+with tethers slackened to their lower limit (every subset, the nearest to the command
+first), then the equilibrium tensions. It sends the first that keeps the prediction
+clear and counts the intervention; when none does, the command goes out unchanged and
+the miss is counted.
+
+Near the limits the motion is fast (a short tether spins up as it is reeled in), so the
+prediction uses the adaptive Dormand-Prince integrator on the model's own dynamics, with
+the estimated masses, scales and biases as inputs. It runs only while the formation is
+in a watch zone around the limits (a tether within ``watch`` times its guarded length, or
+the relative angle within ``watch`` times its guarded margin of folding, now or at the
+end of the horizon at their present rates), so a flight far from them pays a few
+comparisons per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+
+import casadi as ca
+import numpy as np
+
+from .control_law import SingularGeometryError, TensionLaw, WORLD_SIZE
+from ..dynamics.geometry import relative_angle
+from ..dynamics.integrator import AdaptiveDopri54, dopri54_step
+from ..dynamics.model import parametric_dynamics, STATE_SIZE
+from ..dynamics.safety import PhysicalLimits
+
+
+@dataclass(frozen=True)
+class GuardSettings:
+    """What the guard keeps clear and how far ahead it looks.
+
+    Attributes
+    ----------
+    limits : PhysicalLimits
+        The halt conditions (the simulator's).
+    horizon_steps : int
+        Control periods predicted (the first with the command, the rest with Eq. 22).
+    margin : float
+        Safety factor on the limits: a tether is kept above ``margin * min_length`` and
+        the relative angle ``margin * fold_margin`` away from folding.
+    watch : float
+        The prediction runs while the formation is within this factor of the guarded
+        limits.
+    """
+
+    limits: PhysicalLimits = field(default_factory=PhysicalLimits)
+    horizon_steps: int = 20
+    margin: float = 2.0
+    watch: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 1000):
+            raise ValueError(f'guard horizon_steps: expected 1..1000, got {self.horizon_steps}')
+        for name in ('margin', 'watch'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 1.0):
+                raise ValueError(f'guard {name}: expected a finite factor >= 1, got {value}')
+
+
+class _WorldIntegrator(AdaptiveDopri54):
+    """Adaptive propagation in an estimated world: the input is ``[command; world]``."""
+
+    def __init__(self, model, rel_tol: float = 1e-8, abs_tol: float = 1e-10) -> None:
+        super().__init__(rel_tol, abs_tol)
+        x, v = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('v', 3 + WORLD_SIZE)
+        world = v[3:]
+        applied = ca.fmax(world[3:6] * v[:3] + world[6:9], 0.0)
+        dynamics = ca.Function('guard_dynamics', [x, v],
+                               [parametric_dynamics()(x, applied, world[0:3])])
+        self._rk = dopri54_step(dynamics, model.lengths, self.rel_tol, self.abs_tol,
+                                name='guard_dopri54_step')
+
+    def step_observed(self, x: np.ndarray, v: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return the state after ``dt`` and its three lengths."""
+        xc, observed = self._propagate(lambda xs, _, h: self._rk(xs, v, h), x, dt,
+                                       'guard prediction')
+        return xc, observed[0]
+
+
+class HaltGuard:
+    """Checks commands a few periods ahead and replaces those that lead to a halt.
+
+    Parameters
+    ----------
+    law : TensionLaw
+        Eq. 22 as flown (its model, gains, limits and estimated world).
+    settings : GuardSettings
+        The limits and the horizon.
+    """
+
+    def __init__(self, law: TensionLaw, settings: GuardSettings = GuardSettings()) -> None:
+        self.law, self.settings = law, settings
+        self._integrator = _WorldIntegrator(law.model)
+        self.counts = {'guard_checks': 0, 'guard_interventions': 0, 'guard_misses': 0}
+        self.last_reason = ''
+        limits = settings.limits
+        self._floor = settings.margin * limits.min_length
+        self._fold = settings.margin * limits.fold_margin_rad
+
+    def _world(self) -> np.ndarray:
+        law = self.law
+        if law.world is not None:
+            return law.world
+        return np.concatenate([np.asarray(law.model.mu, dtype=float), np.ones(3), np.zeros(3)])
+
+    def watching(self, x: np.ndarray, period: float) -> bool:
+        """Whether ``x`` lies in the watch zone around the guarded limits.
+
+        A length or the relative angle is extrapolated over the horizon at its present
+        rate: a tether reeled in fast is watched before it is short.
+        """
+        s = self.settings
+        ahead = s.horizon_steps * period
+        lam, dlam = self.law.model.length_state(x)
+        count = 3 if s.limits.closed else 2
+        if np.min(lam[:count] + np.minimum(dlam[:count], 0.0) * ahead) < s.watch * self._floor:
+            return True
+        if not s.limits.closed:
+            return False
+        zone = s.watch * self._fold
+        rel = relative_angle(x)
+        moved = rel + (x[4] - x[5]) * ahead
+        return max(rel, moved) > -zone or min(rel, moved) < -math.pi + zone
+
+    def violation(self, x: np.ndarray, u: np.ndarray, lam_c: np.ndarray,
+                  dlam_c: np.ndarray, period: float) -> str:
+        """Why ``u`` at ``x`` leads into the guarded limits within the horizon, or ''."""
+        law, s = self.law, self.settings
+        world = self._world()
+        count = 3 if s.limits.closed else 2
+        xk, command = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+        for k in range(s.horizon_steps):
+            try:
+                if k > 0:
+                    command = law.evaluate(xk, lam_c + k * period * dlam_c).tensions
+                xk, lam = self._integrator.step_observed(
+                    xk, np.concatenate([command, world]), period)
+            except (RuntimeError, SingularGeometryError) as exc:
+                return f'the prediction fails {k + 1} periods ahead ({exc})'
+            shortest = float(np.min(lam[:count]))
+            if not shortest > self._floor:
+                j = int(np.argmin(lam[:count]))
+                return (f'tether_{j + 1} predicted at {shortest:.4g} L {k + 1} periods '
+                        f'ahead (kept above {self._floor:.4g} L)')
+            if s.limits.closed:
+                rel = relative_angle(xk)
+                if not (-math.pi + self._fold < rel < -self._fold):
+                    return (f'the triangle predicted within {math.degrees(self._fold):.3g} '
+                            f'deg of folding {k + 1} periods ahead')
+        return ''
+
+    def choose(self, x: np.ndarray, u: np.ndarray, plain: np.ndarray, lam_c: np.ndarray,
+               dlam_c: np.ndarray, period: float) -> tuple[np.ndarray, bool]:
+        """Return the command to send for ``u`` and whether it was replaced.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The measured state.
+        u : numpy.ndarray
+            The command as computed.
+        plain : numpy.ndarray
+            Eq. 22 without the libration correction at ``x`` (within the limits).
+        lam_c, dlam_c : numpy.ndarray
+            The commanded lengths and rates now (held at their rate over the horizon).
+        period : float
+            The control period (tau).
+        """
+        if not self.watching(x, period):
+            return u, False
+        self.counts['guard_checks'] += 1
+        reason = self.violation(x, u, lam_c, dlam_c, period)
+        if not reason:
+            return u, False
+        law = self.law
+        count = 3 if law.closed else 2
+        # Eq. 22 alone, then with tethers slackened to the lower limit: every subset,
+        # the nearest to the command first.
+        slackened = []
+        for mask in range(1, 2 ** count):
+            lowered = plain.copy()
+            for k in range(count):
+                if mask >> k & 1:
+                    lowered[k] = law.u_min
+            slackened.append(lowered)
+        slackened.sort(key=lambda c: float(np.sum((c - u) ** 2)))
+        candidates = [plain] + slackened
+        world = self._world()
+        try:
+            u0 = law.applied_equilibria(x[:, None], law.world)[:, 0]
+            candidates.append(np.clip((u0 - world[6:9]) / world[3:6], law.u_min, law.u_max))
+        except SingularGeometryError:  # a degenerate triangle has no equilibrium
+            pass
+        for candidate in candidates:
+            if not self.violation(x, candidate, lam_c, dlam_c, period):
+                self.counts['guard_interventions'] += 1
+                self.last_reason = reason
+                return candidate, True
+        self.counts['guard_misses'] += 1
+        self.last_reason = reason + '; no command within the limits avoids it'
+        return u, False

@@ -1,0 +1,92 @@
+"""The halt guard on cases built to cross a bound, checked by flying them.
+
+A short tether reeled in fast is given a command that pulls it in harder: held for one
+period and followed by Eq. 22, it takes the tether below the simulator's shortest length.
+The guard must see it and send Eq. 22 instead; flying both in the world's own integrator
+(not the guard's) shows the halt it avoided and that its choice keeps clear.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.halt_guard import GuardSettings, HaltGuard
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
+from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.safety import PhysicalLimits, state_violations
+
+MODEL = FormationModel.from_masses([100.0, 100.0, 100.0])
+PERIOD = 0.0011067834463349407  # one second at 500 km
+# Tether 1 at 0.02 L, reeled in at 0.2 L per unit of time, the formation spinning at
+# 8 rev/orbit with its relative angle well away from folding.
+REELING_IN = np.array([-2.0, 0.0, 0.02, 0.1, 8.0, 8.0, -0.2, 0.0])
+HARD_PULL = np.array([50.0, 1.0, 1.0])
+
+
+def _law() -> TensionLaw:
+    return TensionLaw(MODEL, 100.0, 10.0, 0.0, 50.0)
+
+
+def _fly(law: TensionLaw, x: np.ndarray, first: np.ndarray, periods: int) -> float:
+    """Shortest length over ``periods``: ``first`` held once, then Eq. 22 on held lengths."""
+    world = HeldTensionIntegrator(MODEL)
+    lam_c = MODEL.length_state(x)[0]
+    shortest = float(np.min(lam_c))
+    u = first
+    for k in range(periods):
+        if k:
+            u = law.evaluate(x, lam_c).tensions
+        x = world.step(x, u, PERIOD)
+        shortest = min(shortest, float(np.min(MODEL.length_state(x)[0])))
+        if state_violations(MODEL, x, PhysicalLimits()):
+            break
+    return shortest
+
+
+def test_a_pull_that_reels_a_tether_in_past_the_limit_is_replaced():
+    law = _law()
+    guard = HaltGuard(law, GuardSettings(horizon_steps=60, margin=1.5))
+    lam = MODEL.length_state(REELING_IN)[0]
+    plain = law.evaluate(REELING_IN, lam).tensions
+    sent, replaced = guard.choose(REELING_IN, HARD_PULL, plain, lam, np.zeros(3), PERIOD)
+    assert replaced and np.array_equal(sent, plain)
+    assert guard.counts == {'guard_checks': 1, 'guard_interventions': 1, 'guard_misses': 0}
+    assert 'tether_1 predicted' in guard.last_reason
+    # The world's own integrator: the pull would have halted the run, Eq. 22 does not.
+    limit = PhysicalLimits().min_length
+    assert _fly(law, REELING_IN, HARD_PULL, 120) <= limit
+    assert _fly(law, REELING_IN, sent, 120) > 1.5 * limit
+
+
+def test_far_from_the_limits_nothing_is_predicted():
+    law = _law()
+    guard = HaltGuard(law)
+    x = np.array([-2.0, 0.0, 0.5, 0.5, 2.0, 2.0, 0.0, 0.0])
+    lam = MODEL.length_state(x)[0]
+    assert not guard.watching(x, PERIOD)
+    sent, replaced = guard.choose(x, HARD_PULL, law.evaluate(x, lam).tensions, lam,
+                                  np.zeros(3), PERIOD)
+    assert not replaced and sent is HARD_PULL
+    assert guard.counts['guard_checks'] == 0
+
+
+def test_when_no_command_avoids_the_limit_the_command_goes_out_and_the_miss_is_counted():
+    law = _law()
+    guard = HaltGuard(law, GuardSettings(horizon_steps=60, margin=1.5))
+    # Already below the guarded length and still reeling in: nothing keeps it above.
+    x = REELING_IN.copy()
+    x[2], x[6] = 0.0014, -0.5
+    lam = MODEL.length_state(x)[0]
+    sent, replaced = guard.choose(x, HARD_PULL, law.evaluate(x, lam).tensions, lam,
+                                  np.zeros(3), PERIOD)
+    assert not replaced and sent is HARD_PULL
+    assert guard.counts['guard_misses'] == 1
+    assert 'no command within the limits avoids it' in guard.last_reason
+
+
+@pytest.mark.parametrize('field, value', [('horizon_steps', 0), ('margin', 0.5),
+                                          ('watch', float('nan'))])
+def test_bad_settings_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        GuardSettings(**{field: value})
