@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+from typing import Any, Mapping
 
 import casadi as ca
 import numpy as np
@@ -65,6 +66,12 @@ class GuardSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 1.0):
                 raise ValueError(f'guard {name}: expected a finite factor >= 1, got {value}')
+
+
+def guard_settings(values: Mapping[str, Any]) -> GuardSettings:
+    """Return the settings given by the ``guard.*`` and ``limits.*`` parameter values."""
+    return GuardSettings(PhysicalLimits.from_values(values), values['guard.horizon_periods'],
+                         values['guard.margin'], values['guard.watch'])
 
 
 class _WorldIntegrator(AdaptiveDopri54):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -31,6 +32,12 @@ class PhysicalLimits:
     min_length: float = 1e-3
     fold_margin_rad: float = math.radians(0.5)
     closed: bool = True
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> 'PhysicalLimits':
+        """Build from the parameter values ``limits.*`` and ``closed_formation``."""
+        return cls(values['limits.min_length'], math.radians(values['limits.fold_margin_deg']),
+                   values['closed_formation'])
 
 
 def state_violations(model: FormationModel, x: np.ndarray, limits: PhysicalLimits,

@@ -16,6 +16,9 @@ fractions, each tether's tension scale and bias:
 :mod:`tether_formation.estimation.world_estimator`), flies the law in the estimated world
 and publishes the estimate with its deviations on formation/world_estimate, a labelled
 std_msgs/Float64MultiArray, every ``estimator.publish_period_s`` of simulated time.
+With ``guard.enabled`` each command is checked a horizon ahead against the halt
+conditions (:mod:`tether_formation.control.halt_guard`); the interventions are counted
+on /diagnostics.
 
 A plan whose plan_info names a replan time (``next_replan_s``) is replanned by the planner
 from the first state stamped at or after it. The controller does not answer such a state
@@ -47,6 +50,7 @@ from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
 from ..control.control_law import TensionLaw
 from ..control.controller import Command, ControllerOptions, TensionController
+from ..control.halt_guard import guard_settings, HaltGuard
 from ..control.law_settings import weights_from
 from ..control.tracking import PlanTracker
 from ..dynamics.model import formation_from
@@ -84,8 +88,9 @@ class TensionControllerNode(ManagedNode):
         self.estimator = (WorldEstimator(self.model, estimator_settings(p, self.scaling),
                                          closed=p['closed_formation'])
                           if p['estimator.enabled'] else None)
+        self.guard = HaltGuard(self.law, guard_settings(p)) if p['guard.enabled'] else None
         self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p),
-                                   estimator=self.estimator)
+                                   estimator=self.estimator, guard=self.guard)
         self.estimate_pub = None
         self.estimate_sent_s: float | None = None  # sim time of the last estimate sent
         if self.estimator is not None:
@@ -231,6 +236,9 @@ class TensionControllerNode(ManagedNode):
             self.diagnostics.values.update(
                 {f'estimate.{k}': v
                  for k, v in self.estimator.estimate().labelled(self.scaling).items()})
+        if self.guard is not None:
+            self.diagnostics.values.update(self.guard.counts)
+            self.diagnostics.values['guard_last_reason'] = self.guard.last_reason
         self.diagnostics.publish()
 
     def _on_params(self, changed: dict) -> None:

@@ -22,6 +22,17 @@ SIGMA_UNITS = (('angle_deg', 'theta_1 and theta_2', 'deg', 10.0),
                ('length_rate_m_s', "Lambda_1' and Lambda_2'", 'm/s', 1e3))
 
 
+# Where a run halts: the simulator stops there, the controller's halt guard keeps clear.
+LIMIT_SPECS = (
+    ParamSpec('limits.min_length', 1e-3,
+              'Shortest admissible tether length; shorter stops the run', 'L',
+              read_only=True, low=1e-6, high=1.0),
+    ParamSpec('limits.fold_margin_deg', 0.5,
+              'Stop when theta_1 - theta_2 is this close to 0 or -180 deg', 'deg',
+              read_only=True, low=0.0, high=30.0),
+)
+
+
 def _positive_masses(value: Sequence[float]) -> str | None:
     return None if all(v > 0.0 for v in value) else 'every mass must be > 0'
 

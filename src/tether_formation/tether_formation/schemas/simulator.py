@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .shared import FORMATION_SPECS, SIGMA_UNITS, TIMELINE_SPEC
+from .shared import FORMATION_SPECS, LIMIT_SPECS, SIGMA_UNITS, TIMELINE_SPEC
 from ..interface.param_schema import ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
@@ -97,12 +97,7 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('orbit.start_true_anomaly_deg', 0.0,
               'True anomaly of the centre of mass at the first state (0: perigee)', 'deg',
               read_only=True, low=-360.0, high=360.0),
-    ParamSpec('limits.min_length', 1e-3,
-              'Shortest admissible tether length; shorter stops the run', 'L',
-              read_only=True, low=1e-6, high=1.0),
-    ParamSpec('limits.fold_margin_deg', 0.5,
-              'Stop when theta_1 - theta_2 is this close to 0 or -180 deg', 'deg',
-              read_only=True, low=0.0, high=30.0),
+    *LIMIT_SPECS,
     ParamSpec('marker_period_s', 0.1,
               'Wall time between formation/satellites messages (viewers need no more)', 's',
               low=0.01, high=60.0),

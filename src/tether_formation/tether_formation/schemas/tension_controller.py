@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .estimator import ESTIMATOR_SPECS
+from .guard import GUARD_SPECS
 from .shared import FORMATION_SPECS, LAW_SPECS, TIMELINE_SPEC
 from ..interface.param_schema import ParamSpec
 
@@ -34,4 +35,4 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
     TIMELINE_SPEC,
-) + ESTIMATOR_SPECS
+) + ESTIMATOR_SPECS + GUARD_SPECS

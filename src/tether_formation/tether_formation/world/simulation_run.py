@@ -86,9 +86,7 @@ class RunSettings:
             eccentricity=values['orbit.eccentricity'],
             start_true_anomaly=math.radians(values['orbit.start_true_anomaly_deg']),
             rel_tol=values['integrator.rel_tol'], abs_tol=values['integrator.abs_tol'],
-            limits=PhysicalLimits(values['limits.min_length'],
-                                  math.radians(values['limits.fold_margin_deg']),
-                                  values['closed_formation']),
+            limits=PhysicalLimits.from_values(values),
             truth=TruthSettings.from_parameters(values))
 
 
