@@ -38,7 +38,7 @@ def can_fuse(tracker, integrator) -> bool:
     """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks."""
     return (type(integrator) is HeldTensionIntegrator and tracker.profile is not None
             and tracker.blend is None and tracker.estimator is None
-            and tracker.guard is None)
+            and tracker.guard is None and tracker.actuator.direct)
 
 
 def _fused_block(tracker, integrator) -> CompiledFunction:

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from .control_law import TensionLaw, WORLD_SIZE
-from .law_settings import LqrWeights
+from .law_settings import ActuatorModel, LqrWeights
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.matrix_exp import expm_stack
 from ..dynamics.model import parametric_dynamics, STATE_SIZE
@@ -168,13 +168,97 @@ def _discretise(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
     return phi, gamma
 
 
+def design_size(actuator: ActuatorModel) -> int:
+    """Size of the state the feedback is designed on for ``actuator``.
+
+    ``[dx (8); applied tensions (3, with a lag); previous command (3, with a delay);
+    integrals of the length errors (3)]``.
+    """
+    return (STATE_SIZE + 3 * actuator.lagged + 3 * actuator.delay_periods + 3)
+
+
+def _discretise_actuated(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
+                         steps: np.ndarray,
+                         actuator: ActuatorModel) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_discretise` with the actuator between the command and the formation.
+
+    A lag makes the applied tensions state, ``a' = (c - a) / tau``, integrated with the
+    formation over the period (the command held); a tether without lag takes its
+    command at once. A one-period delay applies each command over the period after the
+    next: the command waits one period as state.
+    """
+    count = a.shape[0]
+    lag = np.asarray(actuator.lag)
+    lagged = lag > 0.0
+    rate = np.where(lagged, 1.0 / np.where(lagged, lag, 1.0), 0.0)
+    ns = STATE_SIZE + (3 if actuator.lagged else 0)
+    block = np.zeros((count, ns + 3, ns + 3))
+    block[:, :STATE_SIZE, :STATE_SIZE] = a
+    if actuator.lagged:
+        block[:, :STATE_SIZE, STATE_SIZE:ns] = b * lagged
+        block[:, STATE_SIZE:ns, STATE_SIZE:ns] = -np.diag(rate)
+        block[:, STATE_SIZE:ns, ns:] = np.diag(rate)
+    block[:, :STATE_SIZE, ns:] = b * ~lagged
+    blocks = expm_stack(block * steps[:, None, None])
+    free, held = blocks[:, :ns, :ns], blocks[:, :ns, ns:]
+    n = design_size(actuator)
+    z = slice(n - 3, n)
+    feedback = np.zeros((count, 3, ns))
+    feedback[:, :, :STATE_SIZE] = g
+    phi = np.zeros((count, n, n))
+    gamma = np.zeros((count, n, 3))
+    if actuator.delay_periods:
+        waiting = slice(ns, ns + 3)
+        phi[:, :ns, :ns] = free
+        phi[:, :ns, waiting] = held
+        phi[:, waiting, :ns] = feedback
+        gamma[:, waiting, :] = np.eye(3)
+    else:
+        phi[:, :ns, :ns] = free + held @ feedback
+        gamma[:, :ns, :] = held
+    phi[:, z, :STATE_SIZE] = c_len * steps[:, None, None]
+    phi[:, z, z] = np.eye(3)
+    return phi, gamma
+
+
+def _actuated_weights(q: np.ndarray, n: int, weights: LqrWeights,
+                      actuator: ActuatorModel) -> np.ndarray:
+    """Place the weights of :func:`_weights` on the actuated design's state (K, n, n).
+
+    The applied tensions behind a lag get ``weights.applied_tension``: without it the
+    feedback asks the lagging tensions for changes they cannot make in time, tethers at
+    their lower limit go slack and the loop winds up.
+    """
+    out = np.zeros((q.shape[0], n, n))
+    out[:, :STATE_SIZE, :STATE_SIZE] = q[:, :STATE_SIZE, :STATE_SIZE]
+    out[:, n - 3:, n - 3:] = q[:, STATE_SIZE:, STATE_SIZE:]
+    if actuator.lagged:
+        lagged = (np.asarray(actuator.lag) > 0.0).astype(float)
+        out[:, STATE_SIZE:STATE_SIZE + 3, STATE_SIZE:STATE_SIZE + 3] = np.diag(
+            weights.applied_tension * lagged)
+    return out
+
+
+def _feedforward(times: np.ndarray, tensions: np.ndarray,
+                 actuator: ActuatorModel) -> tuple[np.ndarray, np.ndarray]:
+    """Return the command that realises the reference tensions, and its excess over them.
+
+    Both are (3, K): the applied tension leads by the delay, and a lag is undone by its
+    rate, ``c = u + tau u'`` (both at the time the command acts).
+    """
+    u = np.asarray(tensions, dtype=float)
+    ahead = np.minimum(np.arange(u.shape[1]) + actuator.delay_periods, u.shape[1] - 1)
+    rates = np.gradient(u, times, axis=1) if u.shape[1] > 1 else np.zeros_like(u)
+    command = u[:, ahead] + np.asarray(actuator.lag)[:, None] * rates[:, ahead]
+    return command, command - u
+
+
 # Steps of the backward recursion per compiled call (it runs 1e4 to 1e5 steps per plan).
 _BLOCK = 64
 
 
-def _riccati_block() -> CompiledFunction:
-    """``_BLOCK`` steps of the backward recursion, in generated C."""
-    n = AUGMENTED_SIZE
+def _riccati_block(n: int = AUGMENTED_SIZE) -> CompiledFunction:
+    """``_BLOCK`` steps of the backward recursion for ``n`` states, in generated C."""
     p, f = ca.SX.sym('p', n, n), ca.SX.sym('phi', n, n)
     g, q = ca.SX.sym('gamma', n, 3), ca.SX.sym('q', n, n)
     r = ca.SX.sym('r', 3, 3)
@@ -182,10 +266,11 @@ def _riccati_block() -> CompiledFunction:
     gain = ca.solve(r + ca.mtimes(g.T, pg), ca.mtimes(pg.T, f))
     p_new = q + ca.mtimes(f.T, ca.mtimes(p, f) - ca.mtimes(pg, gain))
     one = ca.Function('riccati_step', [p, f, g, q, r], [0.5 * (p_new + p_new.T), gain])
-    return CompiledFunction(one.mapaccum('riccati_block', _BLOCK))
+    name = 'riccati_block' if n == AUGMENTED_SIZE else f'riccati_block_{n}'
+    return CompiledFunction(one.mapaccum(name, _BLOCK))
 
 
-_RICCATI_BLOCK: CompiledFunction | None = None
+_RICCATI_BLOCKS: dict[int, CompiledFunction] = {}
 
 
 @dataclass(frozen=True)
@@ -222,15 +307,14 @@ def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.nda
 
 
 def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Backward recursion over K steps; returns the gains (K, 3, 11) and P at the start.
+    """Backward recursion over K steps; returns the gains (K, 3, n) and P at the start.
 
     Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
     """
-    global _RICCATI_BLOCK
-    if _RICCATI_BLOCK is None:
-        _RICCATI_BLOCK = _riccati_block()
-    block = _RICCATI_BLOCK
-    n, count = AUGMENTED_SIZE, inputs.count
+    n, count = p_end.shape[0], inputs.count
+    if n not in _RICCATI_BLOCKS:
+        _RICCATI_BLOCKS[n] = _riccati_block(n)
+    block = _RICCATI_BLOCKS[n]
     blocks = inputs.phi.shape[0]
     padded = blocks * _BLOCK
     p = np.asarray(p_end, dtype=float).ravel(order='F')
@@ -266,6 +350,13 @@ class GainSchedule:
         Hold gains (M, 3, 11) over one period, from the end of the plan on.
     compute_time_s : float
         Wall time of the computation.
+    actuator : ActuatorModel
+        What the gains were designed for; with a lag or a delay the gains are (K, 3, n)
+        on :func:`design_size`'s state.
+    commands : numpy.ndarray or None
+        With a lag or a delay: the command that realises the reference tensions (3, K).
+    hold_tensions : numpy.ndarray or None
+        With a lag or a delay: the tensions of the hold (M, 3), phased as its gains.
     """
 
     times: np.ndarray
@@ -276,6 +367,31 @@ class GainSchedule:
     hold_period: float
     hold_gains: np.ndarray
     compute_time_s: float
+    actuator: ActuatorModel = ActuatorModel()
+    commands: np.ndarray | None = None
+    hold_tensions: np.ndarray | None = None
+
+    def actuator_reference(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference applied tension and command at plan time ``tau``.
+
+        Over the plan they are interpolated on its grid; in the hold the tension is the
+        hold's (phased as its gains) and the command the same.
+        """
+        if tau >= self.duration:
+            table = self.hold_tensions
+            if self.hold_period <= 0.0:
+                u = table[0]
+            else:
+                phase = ((tau - self.duration) % self.hold_period) / self.hold_period
+                u = table[min(int(phase * len(table)), len(table) - 1)]
+            return u.copy(), u.copy()
+        tau = max(tau, 0.0)
+        times = self._flat_tables[0]
+        k = bisect.bisect_right(times, tau) - 1
+        s = (tau - times[k]) / (times[k + 1] - times[k])
+        u = self.tensions[:, k] + s * (self.tensions[:, k + 1] - self.tensions[:, k])
+        c = self.commands[:, k] + s * (self.commands[:, k + 1] - self.commands[:, k])
+        return u, c
 
     @property
     def duration(self) -> float:
@@ -353,7 +469,8 @@ def hold_state(final: np.ndarray) -> np.ndarray:
 
 def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray,
                           tensions: np.ndarray, weights: LqrWeights,
-                          hold_step: float, world: np.ndarray | None = None) -> GainSchedule:
+                          hold_step: float, world: np.ndarray | None = None,
+                          actuator: ActuatorModel = ActuatorModel()) -> GainSchedule:
     """Gains of the libration feedback along a sampled plan and in the hold after it.
 
     Parameters
@@ -369,8 +486,20 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     world : numpy.ndarray, optional
         An estimated world (:meth:`.TensionLaw.set_world`) to design the gains in; None:
         the model's.
+    actuator : ActuatorModel
+        The lag and delay between a command and the formation that the gains allow for.
     """
     t0 = time.perf_counter()
+    n = design_size(actuator)
+
+    def discretise(a, b, g, c_len, steps):
+        if actuator.direct:
+            return _discretise(a, b, g, c_len, steps)
+        return _discretise_actuated(a, b, g, c_len, steps, actuator)
+
+    def weighted(q):
+        return q if actuator.direct else _actuated_weights(q, n, weights, actuator)
+
     lin = linearisation_of(law, world is not None)
     k1, k2 = law.k1, law.k2
 
@@ -388,8 +517,9 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     us = law.applied_equilibria(xs, world)
     a, b, g, c_len, c_rate = lin.evaluate(xs, us, k1, k2, world)
     q, r = _weights(weights, law.closed, c_len, c_rate)
+    q = weighted(q)
     steps = np.full(count, hold_step)
-    phi, gamma = _discretise(a, b, g, c_len, steps)
+    phi, gamma = discretise(a, b, g, c_len, steps)
     p = q[0] * hold_step
     hold_gains = None
     period_inputs = _riccati_inputs(phi, gamma, q, r, steps)  # the same every period
@@ -405,13 +535,19 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     # The plan, backwards from the hold's Riccati matrix.
     a, b, g, c_len, c_rate = lin.evaluate(states, tensions, k1, k2, world)
     q, r = _weights(weights, law.closed, c_len, c_rate)
+    q = weighted(q)
     steps = np.diff(times)
-    phi, gamma = _discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
+    phi, gamma = discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
     gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps), p)
     gains = np.concatenate([gains, hold_gains[:1]])
-    return GainSchedule(np.asarray(times, dtype=float), np.asarray(states),
-                        np.asarray(tensions), gains, x_hold, period, hold_gains,
-                        time.perf_counter() - t0)
+    times = np.asarray(times, dtype=float)
+    if actuator.direct:
+        return GainSchedule(times, np.asarray(states), np.asarray(tensions), gains, x_hold,
+                            period, hold_gains, time.perf_counter() - t0)
+    commands, _ = _feedforward(times, tensions, actuator)
+    return GainSchedule(times, np.asarray(states), np.asarray(tensions), gains, x_hold,
+                        period, hold_gains, time.perf_counter() - t0, actuator, commands,
+                        np.ascontiguousarray(us.T))
 
 
 # Schedules of the last few references flown: a plan is validated and then flown (and a
@@ -421,7 +557,8 @@ _CACHE: OrderedDict[tuple, tuple[tuple[np.ndarray, ...], GainSchedule]] = Ordere
 
 
 def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
-                         hold_step: float) -> GainSchedule:
+                         hold_step: float,
+                         actuator: ActuatorModel = ActuatorModel()) -> GainSchedule:
     """Return :func:`compute_gain_schedule` of a reference, computed once per law.
 
     Parameters
@@ -435,18 +572,20 @@ def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
         The LQR weights.
     hold_step : float
         Control period in the hold (tau).
+    actuator : ActuatorModel
+        The lag and delay the gains allow for.
     """
     arrays = (reference.times, reference.states, reference.tensions)
     world = law.world
     key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
            law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step),
-           None if world is None else world.tobytes())
+           None if world is None else world.tobytes(), actuator)
     entry = _CACHE.get(key)
     if entry is not None and all(a is b for a, b in zip(entry[0], arrays)):
         _CACHE.move_to_end(key)
         return entry[1]
     schedule = compute_gain_schedule(law, *arrays, weights, hold_step,
-                                     None if world is None else world.copy())
+                                     None if world is None else world.copy(), actuator)
     _CACHE[key] = (arrays, schedule)
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)

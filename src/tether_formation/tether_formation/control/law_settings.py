@@ -38,6 +38,9 @@ class LqrWeights:
         On each integrated length error (per (L tau)^2).
     tension : float
         On each tension correction (per (m w^2 L)^2).
+    applied_tension : float
+        On each applied tension's error behind a declared lag (per (m w^2 L)^2); unused
+        without a lag.
     """
 
     relative_angle: float = 10.0
@@ -47,6 +50,7 @@ class LqrWeights:
     length_rate: float = 1.0
     length_integral: float = 100.0
     tension: float = 0.1
+    applied_tension: float = 1000.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -55,6 +59,43 @@ class LqrWeights:
                 raise ValueError(f'lqr weight {f.name} must be finite and >= 0, got {value}')
         if self.tension <= 0.0:
             raise ValueError(f'lqr weight tension must be > 0, got {self.tension}')
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    """What lies between a command and the tension it becomes, as the feedback is designed.
+
+    Attributes
+    ----------
+    lag : tuple of float
+        First-order lag time constant of each tether's applied tension behind its
+        command (nondimensional time; 0: none).
+    delay_periods : int
+        Whole control periods between the state a command answers and the period it is
+        applied over (0: the next period, as in lockstep).
+    """
+
+    lag: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    delay_periods: int = 0
+
+    def __post_init__(self) -> None:
+        lag = tuple(float(v) for v in self.lag)
+        if len(lag) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in lag):
+            raise ValueError(f'tension lag: expected 3 finite time constants >= 0, got '
+                             f'{list(self.lag)}')
+        object.__setattr__(self, 'lag', lag)
+        if self.delay_periods not in (0, 1):
+            raise ValueError(f'command delay: expected 0 or 1 periods, got {self.delay_periods}')
+
+    @property
+    def direct(self) -> bool:
+        """Whether a command acts at once, over the period after its state."""
+        return not any(self.lag) and self.delay_periods == 0
+
+    @property
+    def lagged(self) -> bool:
+        """Whether any tether's tension lags."""
+        return any(self.lag)
 
 
 def weights_from(values: Mapping[str, Any]) -> LqrWeights:

@@ -23,7 +23,7 @@ from .control_law import check_geometry, TensionLaw, WORLD_SIZE
 from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
 from .halt_guard import HaltGuard
-from .law_settings import FEEDBACK_MODES, LqrWeights
+from .law_settings import ActuatorModel, FEEDBACK_MODES, LqrWeights
 from .trajectory import LengthProfile, Reference
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.model import STATE_SIZE
@@ -116,14 +116,25 @@ class PlanTracker:
         Estimates the world from the states and commands; None: the law flies the model.
     guard : HaltGuard, optional
         Checks each command a few periods ahead against the halt conditions; None: none.
+    actuator : ActuatorModel
+        The lag and delay between a command and the formation that the feedback is
+        designed for; the tracker keeps the state they add (the applied tensions as its
+        commands make them, the command waiting to act) from its own commands.
     """
 
     def __init__(self, law: TensionLaw, feedback: str = 'lqr',
                  weights: LqrWeights = LqrWeights(), estimator=None,
-                 guard: HaltGuard | None = None) -> None:
+                 guard: HaltGuard | None = None,
+                 actuator: ActuatorModel = ActuatorModel()) -> None:
         self.law = law
         self.estimator = estimator
         self.guard = guard
+        self.actuator = actuator
+        # The actuator's state: the applied tensions as modelled, the last two commands
+        # (applied units) with their times, and the reference command of the last.
+        self._applied: np.ndarray | None = None
+        self._commands: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._actuator_tau: float | None = None
         self.period: float | None = None  # the control period (tau), from the plan
         self.set_feedback(feedback, weights)
         self.profile: LengthProfile | None = None
@@ -136,7 +147,7 @@ class PlanTracker:
         self._last_tau: float | None = None
         self._pending: np.ndarray | None = None
         self._step = self._build_step()
-        self._world_step: CompiledFunction | None = None
+        self._steps: dict[tuple[bool, int], CompiledFunction] = {}
 
     def set_feedback(self, feedback: str, weights: LqrWeights) -> None:
         """Choose the mode and weights (gains follow at the next :meth:`set_plan`)."""
@@ -145,21 +156,28 @@ class PlanTracker:
                              f'{list(FEEDBACK_MODES)}')
         self.feedback, self.weights = feedback, weights
 
-    def _build_step(self, with_world: bool = False) -> CompiledFunction:
+    def _build_step(self, with_world: bool = False, extra: int = 0) -> CompiledFunction:
         """Eq. 22 plus the correction from a gain and an error, as one compiled call.
 
-        ``with_world``: in an estimated world, its last input.
+        ``with_world``: in an estimated world, its last input. ``extra``: the size of the
+        actuator's state in the gain (then its error and a feedforward follow ``z``).
         """
         x, x_ref = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('x_ref', STATE_SIZE)
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
-        gain = ca.SX.sym('gain', 3, AUGMENTED_SIZE)
+        gain = ca.SX.sym('gain', 3, AUGMENTED_SIZE + extra)
         z = ca.SX.sym('z', 3)
         lo, hi = ca.SX.sym('u_min'), ca.SX.sym('u_max')
         err = x - x_ref
         # Angles may differ by whole turns between the plan and the flight.
         err[0:2] = ca.atan2(ca.sin(err[0:2]), ca.cos(err[0:2]))
-        correction = -ca.mtimes(gain, ca.vertcat(err, z))
+        actuated = []
+        if extra:
+            act, ff = ca.SX.sym('actuator_error', extra), ca.SX.sym('feedforward', 3)
+            correction = ff - ca.mtimes(gain, ca.vertcat(err, act, z))
+            actuated = [act, ff]
+        else:
+            correction = -ca.mtimes(gain, ca.vertcat(err, z))
         world = ca.SX.sym('world', WORLD_SIZE) if with_world else None
         raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction, world)
         clipped = ca.fmin(ca.fmax(raw, lo), hi)
@@ -167,8 +185,9 @@ class PlanTracker:
             clipped = ca.vertcat(clipped[0:2], 0.0)
         length_error = lam - self.law.model.lengths(x_ref)[0]
         name = ('eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open') + (
-            '_world' if with_world else '')
-        inputs = [x, lam_c, k1, k2, lo, hi, x_ref, gain, z] + ([world] if with_world else [])
+            '_world' if with_world else '') + (f'_actuated_{extra}' if extra else '')
+        inputs = [x, lam_c, k1, k2, lo, hi, x_ref, gain, z] + actuated + (
+            [world] if with_world else [])
         return CompiledFunction(ca.Function(
             name, inputs, [clipped, raw, correction, det, length_error]))
 
@@ -218,7 +237,8 @@ class PlanTracker:
         hold = None
         if reference is not None:
             if self.feedback == 'lqr':
-                schedule = cached_gain_schedule(self.law, reference, self.weights, hold_step)
+                schedule = cached_gain_schedule(self.law, reference, self.weights, hold_step,
+                                                self.actuator)
             hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
         transfer = None
         if blend > 0.0 and self.profile is not None:
@@ -302,15 +322,22 @@ class PlanTracker:
         else:
             x_ref, gain = self._reference(plan_tau)
             self._accumulate(tau)
-        if law.world is None:
-            clipped, raw, correction, det, length_error = self._step(
-                x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral)
+        args = [x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral]
+        extra = 0
+        if schedule is not None and not schedule.actuator.direct:
+            errors, feedforward, reference_command = self._actuator_errors(tau, plan_tau)
+            args += [errors, feedforward]
+            extra = errors.size
+        if law.world is None and not extra:
+            step = self._step
         else:
-            if self._world_step is None:
-                self._world_step = self._build_step(with_world=True)
-            clipped, raw, correction, det, length_error = self._world_step(
-                x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral,
-                law.world)
+            key = (law.world is not None, extra)
+            if key not in self._steps:
+                self._steps[key] = self._build_step(*key)
+            step = self._steps[key]
+            if law.world is not None:
+                args.append(law.world)
+        clipped, raw, correction, det, length_error = step(*args)
         check_geometry(float(det[0]))
         saturated = (raw < law.u_min) | (raw > law.u_max)
         if not law.closed:
@@ -322,10 +349,55 @@ class PlanTracker:
         if self.guard is not None:
             clipped, guarded = self._guarded(x, clipped, raw, correction, lam_c, dlam_c)
         self.sent(clipped)
+        if extra:
+            self._record_command(tau, clipped, reference_command)
         if schedule is not None:
             # A replaced command is not the law's: its error is not integrated either.
             self._hold_error(length_error, any_saturated or guarded)
         return TrackingOutput(clipped, correction, lam_c, dlam_c, saturated, phase, guarded)
+
+    # ------------------------------------------------------------------ the actuator
+    def _applied_units(self, command: np.ndarray) -> np.ndarray:
+        world = self.law.world
+        return command if world is None else world[3:6] * command + world[6:9]
+
+    def _advance_actuator(self, tau: float) -> None:
+        """Carry the modelled applied tensions to ``tau`` (once per new time)."""
+        last = self._actuator_tau
+        if last is not None and tau <= last:
+            return
+        self._actuator_tau = tau
+        if last is None or not self._commands or self._applied is None:
+            return
+        delay = self.actuator.delay_periods
+        # The command that acted over the period just ended.
+        acting = self._commands[-1 - delay] if len(self._commands) > delay else self._commands[0]
+        lag = np.asarray(self.actuator.lag)
+        decay = np.where(lag > 0.0, np.exp(-(tau - last) / np.where(lag > 0.0, lag, 1.0)), 0.0)
+        self._applied = decay * self._applied + (1.0 - decay) * acting[1]
+
+    def _actuator_errors(self, tau: float,
+                         plan_tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the actuator's state errors, the feedforward and the reference command."""
+        self._advance_actuator(tau)
+        tension, command = self.schedule.actuator_reference(plan_tau)
+        parts = []
+        if self.actuator.lagged:
+            parts.append(np.zeros(3) if self._applied is None else self._applied - tension)
+        if self.actuator.delay_periods:
+            last = next((c for c in reversed(self._commands) if c[0] < tau), None)
+            parts.append(np.zeros(3) if last is None else last[1] - last[2])
+        return np.concatenate(parts), command - tension, command
+
+    def _record_command(self, tau: float, command: np.ndarray, reference: np.ndarray) -> None:
+        """Keep a command sent (applied units) with its reference; a resend replaces it."""
+        entry = (tau, self._applied_units(command), reference)
+        if self._commands and self._commands[-1][0] == tau:
+            self._commands[-1] = entry
+        else:
+            self._commands = self._commands[-1:] + [entry]
+        if self._applied is None:  # the lag starts at rest at the first command
+            self._applied = entry[1].copy()
 
     def _guarded(self, x: np.ndarray, clipped: np.ndarray, raw: np.ndarray,
                  correction: np.ndarray, lam_c: np.ndarray,

@@ -51,7 +51,7 @@ from .params import ParameterSet
 from ..control.control_law import TensionLaw
 from ..control.controller import Command, ControllerOptions, TensionController
 from ..control.halt_guard import guard_settings, HaltGuard
-from ..control.law_settings import weights_from
+from ..control.law_settings import ActuatorModel, weights_from
 from ..control.tracking import PlanTracker
 from ..dynamics.model import formation_from
 from ..dynamics.state import JOINT_NAMES, state_from_joint_arrays, TETHER_NAMES
@@ -89,8 +89,11 @@ class TensionControllerNode(ManagedNode):
                                          closed=p['closed_formation'])
                           if p['estimator.enabled'] else None)
         self.guard = HaltGuard(self.law, guard_settings(p)) if p['guard.enabled'] else None
+        actuator = ActuatorModel(tuple(float(self.scaling.to_tau(v)) for v in p['tension_lag_s']),
+                                 p['command_delay_periods'])
         self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p),
-                                   estimator=self.estimator, guard=self.guard)
+                                   estimator=self.estimator, guard=self.guard,
+                                   actuator=actuator)
         self.estimate_pub = None
         self.estimate_sent_s: float | None = None  # sim time of the last estimate sent
         if self.estimator is not None:

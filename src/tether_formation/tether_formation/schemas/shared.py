@@ -61,6 +61,8 @@ _WEIGHT_DOCS = {
     'length_integral': ('LQR weight on each integrated length error (integral action: no '
                         'steady length offset under a model error)', '1/(L tau)^2'),
     'tension': ('LQR weight on each tension correction', '1/(m w^2 L)^2'),
+    'applied_tension': ('LQR weight on each applied tension error behind a declared '
+                        'tension lag (tension_lag_s; unused without one)', '1/(m w^2 L)^2'),
 }
 _DEFAULT_WEIGHTS = LqrWeights()
 

@@ -32,6 +32,15 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
               'commanded lengths, their rates and the reference fade out at a switch of '
               'plans, so the command stays continuous (0: switch at once)', 's',
               low=0.0, high=1e6),
+    ParamSpec('tension_lag_s', [0.0, 0.0, 0.0],
+              'First-order lag of each applied tension behind its command that the '
+              "libration feedback is designed for (declared: the simulator's "
+              "truth.tension_lag_s is the world's); 0: none", 's', read_only=True,
+              low=0.0, high=1e5, size=3),
+    ParamSpec('command_delay_periods', 0,
+              'Control periods between the state a command answers and the period it acts '
+              'over that the libration feedback is designed for (0: the next period, as in '
+              'lockstep; 1: a period later)', 'periods', read_only=True, low=0, high=1),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
     TIMELINE_SPEC,
