@@ -30,7 +30,8 @@ import yaml
 pytestmark = pytest.mark.integration
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
           '/formation/reference', '/formation/plan_info', '/formation/run_status',
-          '/formation/satellites', '/clock', '/diagnostics', '/formation/true_state'}
+          '/formation/satellites', '/clock', '/diagnostics', '/formation/true_state',
+          '/formation/world_estimate'}
 
 
 def test_configured_start_orientation_is_the_one_the_planner_chooses(deployment):
@@ -123,6 +124,8 @@ def test_bag_reads_back_with_every_topic(deployment):
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
     # The world is the model: nothing on the truth topic (its channel is there, empty).
     assert counts['/formation/true_state'] == 0
+    # Nor an estimate: the controller's estimator is off.
+    assert counts['/formation/world_estimate'] == 0 and 'estimate' not in summary
     assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
     # The MCAP project's reader (what Foxglove uses) sees a ros2 profile with CDR messages.
     [mcap_file] = [f for f in os.listdir(bag) if f.endswith('.mcap')]

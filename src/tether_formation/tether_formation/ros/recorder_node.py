@@ -12,6 +12,9 @@ The end of the run comes on formation/run_status (typed and latched, not parsed 
 /diagnostics): the recorder then waits, for at most FINAL_STATE_WAIT_S, for the final
 state it names and for one more report of every node that reported lately, so that
 node_reports in the summary holds each node's counts at the end (see RunEnd).
+
+The controller's world estimate (formation/world_estimate, when its estimator is on) is
+recorded too; the last one received goes into the summary as ``estimate``, by label.
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC,
-    PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, STREAM_QOS,
-    TENSION_TOPIC, TRUE_STATE_TOPIC,
+    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC, LENGTHS_TOPIC, LEVELS,
+    MARKERS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC,
+    STREAM_QOS, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
 from .joint_state_receive import CommandMessageError, read_command, read_state, StateMessageError
 from .joint_state_wire import JointStateWire
@@ -45,6 +48,7 @@ from ..records.bag_file import BagTopic, BagWriter
 from ..records.json_file import write_json
 from ..records.run_end import RunEnd
 from ..records.run_record import RunRecord
+from ..records.world_estimate import labelled_estimate
 from ..schemas.recorder import RECORDER_SPECS
 
 # Deep queue: the recorder must not drop states when it falls briefly behind.
@@ -53,6 +57,11 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 _OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+# The estimate is latched by its publisher (depth 1): transient_local gets the latest
+# after a late match, the deeper queue keeps those that come faster than they are taken.
+_ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # topic, message class, subscription QoS, offered QoS stored in the bag
 _RECORDED = (
     (STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
@@ -62,6 +71,7 @@ _RECORDED = (
     (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (PLAN_INFO_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
     (RUN_STATUS_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
+    (ESTIMATE_TOPIC, Float64MultiArray, _ESTIMATE_QOS, PLAN_QOS),
     (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
     (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
     (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),
@@ -103,6 +113,7 @@ class RecorderNode(ManagedNode):
         self.truth = RunRecord()  # formation/true_state, when the simulator sends it
         self.end = RunEnd(p['simulator_name'], self.get_fully_qualified_name())
         self.written = False
+        self.estimate: dict[str, float] | None = None  # the last formation/world_estimate
         self.bag: BagWriter | None = None
         self.bag_error = ''
         if p['bag.enabled']:
@@ -115,7 +126,8 @@ class RecorderNode(ManagedNode):
         handlers = {TENSION_TOPIC: self._on_command_data,
                     TRUE_STATE_TOPIC: self._on_true_state_data,
                     DIAGNOSTICS_TOPIC: self._typed(DiagnosticArray, self._on_diagnostics),
-                    RUN_STATUS_TOPIC: self._typed(Float64MultiArray, self._on_run_status)}
+                    RUN_STATUS_TOPIC: self._typed(Float64MultiArray, self._on_run_status),
+                    ESTIMATE_TOPIC: self._typed(Float64MultiArray, self._on_estimate)}
         # Raw subscriptions: the bag gets the CDR bytes as they arrived; only what the
         # summary needs is deserialised. formation/state may have to wait (see below).
         self._state_subscribed = False
@@ -225,6 +237,13 @@ class RecorderNode(ManagedNode):
         except ValueError as exc:
             self.diagnostics.error(f'rejected run_status: {exc}', kind='run_status')
 
+    def _on_estimate(self, msg: Float64MultiArray) -> None:
+        try:
+            self.estimate = labelled_estimate([d.label for d in msg.layout.dim],
+                                              list(msg.data))
+        except ValueError as exc:
+            self.diagnostics.error(f'rejected world_estimate: {exc}', kind='world_estimate')
+
     def _check_stop(self) -> None:
         self._subscribe_to_states_when_ready()
         # Stop once the simulator's final state and the last reports are in, or after a
@@ -263,6 +282,8 @@ class RecorderNode(ManagedNode):
         else:
             summary['errors_from'] = STATE_TOPIC
         summary.update(self.end.summary())
+        if self.estimate is not None:
+            summary['estimate'] = dict(self.estimate)
         if self.bag is not None:
             summary['bag'] = {'path': os.path.abspath(self.bag.path), 'storage': 'mcap',
                               'messages': dict(self.bag.counts), 'error': self.bag_error}
