@@ -14,11 +14,18 @@ import time
 import numpy as np
 import pytest
 from tether_formation.campaign.dispersion import DispersionSpec, draw_sample
-from tether_formation.campaign.flights import CampaignCase, end_errors, fly_sample
-from tether_formation.tools.campaign_cli import (
-    campaign_jobs, flown_samples, make_case, RowWriter, run_campaign, SAMPLES_PER_TASK,
-    split_overrides,
+from tether_formation.campaign.flights import (
+    CampaignCase, end_errors, ESTIMATE_COLUMNS, fly_sample, MASS_ERRORS,
+    mass_estimate_errors,
 )
+from tether_formation.estimation.world_estimator import EstimatorSettings
+from tether_formation.report.campaign_figures import campaign_report
+from tether_formation.tools.campaign_cli import (
+    campaign_jobs, campaign_options, CampaignOptions, flown_samples, make_case, RowWriter,
+    run_campaign, SAMPLES_PER_TASK, split_overrides, summarise,
+)
+from tether_formation.tools.campaign_dds import compare, node_overrides
+from tether_formation.world.truth_model import MeasurementNoise
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
@@ -258,3 +265,147 @@ def test_rows_in_another_key_order_land_in_their_columns(tmp_path):
     assert [r['length_error'] for r in table][:2] == [1e-3, 2e-3]
     assert [r['status'] for r in read] == ['ok', 'ok', 'halted']
     assert list(read[0]) == ['sample', 'status', 'length_error'] and writer.rows == 3
+
+
+# The estimator's campaign: masses, scales and noise dispersed, the law told the noise.
+ESTIMATED = ['estimator:=true', 'mass_sigma:=0.02', 'tension_scale_sigma:=0.02',
+             'tension_noise:=0.01', 'angle_noise_deg:=0.005', 'length_noise_m:=0.5']
+
+
+@pytest.fixture(scope='module')
+def estimated_case() -> CampaignCase:
+    return make_case(DEPLOY, QUICK + ESTIMATED, seed=5, progress=lambda _: None)
+
+
+@pytest.fixture(scope='module')
+def estimated_rows(estimated_case) -> dict[tuple[str, int], dict]:
+    return {(mode, i): fly_sample(estimated_case, i, mode).row
+            for mode in ('none', 'lqr') for i in (0, 1)}
+
+
+def test_the_estimator_option_is_routed_apart_and_follows_the_campaigns_noise(
+        case, estimated_case):
+    assert campaign_options(ESTIMATED) == CampaignOptions(estimator=True)
+    assert campaign_options(['estimator:=False']) == CampaignOptions(estimator=False)
+    assert campaign_options(['mass_sigma:=0.02']) == CampaignOptions()
+    with pytest.raises(ValueError, match="estimator: 'yes' is not true or false"):
+        campaign_options(['estimator:=yes'])
+    spec, planner = split_overrides(ESTIMATED + ['spin_rate:=5.0'])
+    assert planner == ['spin_rate:=5.0'] and spec == estimated_case.spec
+    settings = estimated_case.estimator
+    # The noise the world has, in the nominal units the law flies in.
+    noise = MeasurementNoise(math.radians(0.005), 0.0, 0.5, 0.0)
+    assert settings.tension_noise == 0.01
+    np.testing.assert_array_equal(settings.measurement_sigmas,
+                                  noise.sigmas(estimated_case.scaling))
+    assert settings.measurement_sigmas[2] == 0.5 / 10000.0  # m over the reference length
+    assert settings.mass_sigma == EstimatorSettings().mass_sigma
+    assert case.estimator is None  # made without the option
+
+
+def test_a_sample_flown_with_the_estimator_holds_estimates_of_its_drawn_world(
+        estimated_case, estimated_rows):
+    case = estimated_case
+    nominal_total = case.scaling.total_mass
+    for i in (0, 1):
+        row = estimated_rows[('lqr', i)]
+        assert row['status'] == 'met', row
+        draw = draw_sample(case.spec, case.plan.problem.masses, case.seed, i)
+        drawn = np.array(draw.masses_kg)
+        estimated = np.array([row[f'est_mass_{k}_kg'] for k in (1, 2, 3)])
+        assert np.all(np.abs(drawn - 100.0) > 0.3)  # far enough from the model's masses
+        # The motion fixes the mass fractions; the estimator keeps the configured total
+        # and reads the drawn one as a common tension scale.
+        assert estimated.sum() == pytest.approx(nominal_total, rel=1e-12)
+        at_drawn_total = estimated * drawn.sum() / nominal_total
+        assert np.max(np.abs(at_drawn_total - drawn)) < 0.5, (at_drawn_total, drawn)
+        scales = np.array([row[f'est_tension_scale_{k}'] for k in (1, 2, 3)])
+        expected = (1.0 + np.array(draw.tension_scale)) * nominal_total / drawn.sum() - 1.0
+        np.testing.assert_allclose(scales, expected, atol=0.01)
+        assert all(math.isfinite(row[c]) and row[c] >= 0.0 for c in ESTIMATE_COLUMNS
+                   if c.endswith('_std'))
+        # The row's draw is the draw.
+        assert [row[f'mass_{k}_kg'] for k in (1, 2, 3)] == drawn.tolist()
+        np.testing.assert_allclose(mass_estimate_errors(row)['mass_error_at_drawn_total_kg'],
+                                   np.abs(at_drawn_total - drawn), rtol=1e-12)
+
+
+def _comparable(row: dict) -> dict:
+    # NaN is not equal to itself: compare it as None; the wall time always differs.
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v)
+            for k, v in row.items() if k != 'wall_time_s'}
+
+
+def test_without_the_estimator_a_row_is_the_row_it_was(case, estimated_case, estimated_rows):
+    """The paper's law stays itself in an estimator campaign; campaigns without it too."""
+    plain = replace(estimated_case, estimator=None)
+    for i in (0, 1):
+        before = fly_sample(plain, i, 'none').row
+        assert not any(k.startswith('est_') for k in before)
+        with_option = estimated_rows[('none', i)]
+        assert set(with_option) == set(before) | set(ESTIMATE_COLUMNS)
+        assert all(math.isnan(with_option[c]) for c in ESTIMATE_COLUMNS)
+        assert _comparable({k: with_option[k] for k in before}) == _comparable(before)
+        # The feedback mode flies another law with the estimator, in the same world.
+        lqr = fly_sample(plain, i, 'lqr').row
+        estimated = estimated_rows[('lqr', i)]
+        assert {k: lqr[k] for k in lqr if k.startswith(('mass_', 'tension_', 'initial_'))} \
+            == {k: estimated[k] for k in lqr if k.startswith(('mass_', 'tension_', 'initial_'))}
+        assert estimated['end_theta_1'] != lqr['end_theta_1']
+
+
+def test_an_estimator_campaigns_rows_fit_one_table_and_its_summary_has_the_mass_errors(
+        estimated_case, estimated_rows, tmp_path):
+    import pyarrow.parquet as pq
+    writer = RowWriter(str(tmp_path))
+    rows = [estimated_rows[(mode, i)] for i in (0, 1) for mode in ('none', 'lqr')]
+    for row in rows:
+        writer.write(row)
+    writer.close()
+    table = pq.read_table(writer.parquet_path).to_pylist()
+    assert [math.isnan(r['est_mass_1_kg']) for r in table] == [True, False, True, False]
+    errors = {m: {k: [float(r[k]) for r in rows if r['mode'] == m]
+                  for k in ('spin_rate_error', 'length_error', 'angle_error_deg')}
+              for m in ('none', 'lqr')}
+    statuses = {m: {'met': sum(r['mode'] == m for r in rows)} for m in ('none', 'lqr')}
+    # The errors by hand, from the draws.
+    lqr = [r for r in rows if r['mode'] == 'lqr']
+    by_hand = np.concatenate([
+        np.abs(np.array([r[f'est_mass_{k}_kg'] for k in (1, 2, 3)])
+               - draw_sample(estimated_case.spec, estimated_case.plan.problem.masses, 5,
+                             r['sample']).masses_kg) for r in lqr])
+    estimates = {m: {k: [] for k in MASS_ERRORS} for m in ('none', 'lqr')}
+    for r in rows:
+        for k, v in mass_estimate_errors(r).items():
+            estimates[r['mode']][k] += v
+    summary = summarise(estimated_case, errors, statuses, 1.0, estimates)
+    assert 'estimate_errors' not in summary['modes']['none']
+    entry = summary['modes']['lqr']['estimate_errors']
+    assert entry['mass_error_kg']['p50'] == pytest.approx(float(np.median(by_hand)), rel=1e-12)
+    assert entry['mass_error_at_drawn_total_kg']['p50'] < 0.5 < entry['mass_error_kg']['p50']
+    assert summary['estimator']['tension_noise'] == 0.01
+    assert '| lqr | ' in campaign_report(summary).split('## World estimates')[1]
+    plain = summarise(replace(estimated_case, estimator=None), errors, statuses, 1.0)
+    assert 'estimator' not in plain and 'estimate_errors' not in plain['modes']['lqr']
+
+
+def test_the_nodes_fly_a_feedback_mode_with_the_campaigns_estimator(
+        estimated_case, estimated_rows):
+    args = node_overrides(estimated_case, 0, 'lqr', 285.0, 450.0, 60.0)
+    controller = dict(a.split(':', 1)[1].split(':=') for a in args
+                      if a.startswith('tension_controller:'))
+    assert controller['estimator.enabled'] == 'true'
+    assert float(controller['estimator.tension_noise']) == 0.01
+    assert float(controller['estimator.noise.length_m']) == 0.5
+    assert float(controller['estimator.noise.angle_deg']) == 0.005
+    assert float(controller['estimator.publish_period_s']) == 0.0
+    assert not any('estimator' in a for a in
+                   node_overrides(estimated_case, 0, 'none', 285.0, 450.0, 60.0))
+    assert not any('estimator' in a for a in
+                   node_overrides(replace(estimated_case, estimator=None), 0, 'lqr',
+                                  285.0, 450.0, 60.0))
+    offline = estimated_rows[('lqr', 0)]
+    dds = {**offline, 'exit_status': 0, 'est_mass_2_kg': offline['est_mass_2_kg'] + 0.25}
+    assert compare(offline, dds)['max_mass_estimate_difference_kg'] == pytest.approx(0.25)
+    assert 'max_mass_estimate_difference_kg' not in compare(
+        estimated_rows[('none', 0)], {**estimated_rows[('none', 0)], 'exit_status': 0})

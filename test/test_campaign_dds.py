@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -50,3 +51,33 @@ def test_offline_and_dds_flights_of_a_dispersed_sample_agree(tmp_path):
                'spin_rate_error': 0.0, 'length_error': 0.0, 'angle_error_deg': 0.0,
                **{f'end_{n}': v for n, v in zip(STATE_NAMES, final_state(dds_none))}}
     assert not compare(offline_lqr, crossed)['agrees']
+
+
+def test_a_sample_flown_with_the_estimator_estimates_the_same_world_over_dds(tmp_path):
+    """The controller's estimator over DDS: the recorder's last estimate is the offline one."""
+    out = tmp_path / 'estimated'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
+    run = subprocess.run(
+        [os.path.join(ROOT, 'scripts', 'campaign.sh'), DEPLOY, '--samples', '1', '--dds', '1',
+         '--modes', 'lqr', '--workers', '1', '--out', str(out), 'estimator:=true',
+         'mass_sigma:=0.02', 'tension_scale_sigma:=0.02', 'tension_noise:=0.01',
+         'angle_noise_deg:=0.005', 'length_noise_m:=0.5'],
+        env=env, capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    summary = json.loads((out / 'summary.json').read_text())
+    [flight] = summary['dds']['flights']
+    assert flight['agrees'] and flight['max_state_difference'] <= AGREEMENT, flight
+    assert flight['max_mass_estimate_difference_kg'] < 1e-6, flight
+    recorded = json.loads((out / 'dds' / 'lqr_0' / 'summary.json').read_text())
+    estimate = recorded['estimate']
+    # Every state's estimate went out; the recorder kept the last, that of the last state.
+    assert recorded['bag']['messages']['/formation/world_estimate'] >= recorded['steps']
+    assert estimate['updates'] >= recorded['steps'] - 1
+    with open(out / 'rows.csv', encoding='utf-8') as f:
+        [row] = list(csv.DictReader(f))
+    assert row['status'] == 'met', row
+    drawn = [float(row[f'mass_{k}_kg']) for k in (1, 2, 3)]
+    # The estimated fractions of the drawn masses (the total is taken as configured).
+    total = sum(estimate[f'mass_{k}_kg'] for k in (1, 2, 3))
+    for k, mass in enumerate(drawn, 1):
+        assert abs(estimate[f'mass_{k}_kg'] * sum(drawn) / total - mass) < 0.5

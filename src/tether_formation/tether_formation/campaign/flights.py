@@ -5,6 +5,11 @@ Each sample flies the campaign's plan in a world of its own (drawn by
 truth model of :mod:`.truth_model` and the simulator's integrator (on the spec's orbit,
 circular unless it says otherwise), one command per control period, without DDS. The
 result is one flat row.
+
+A campaign may fly its feedback modes with the controller's world estimator
+(:class:`~..estimation.world_estimator.WorldEstimator`), told the campaign's own tension
+and measurement noise; ``none`` stays Eq. 22 alone on the model. Every row of such a
+campaign then holds the final estimate (``est_*``; NaN for ``none``).
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -22,15 +27,26 @@ from ..control.tracking import PlanTracker
 from ..dynamics.model import FormationModel, STATE_NAMES
 from ..dynamics.safety import PhysicalLimits, state_violations
 from ..dynamics.scaling import Scaling
+from ..estimation.world_estimator import estimator_settings, EstimatorSettings, WorldEstimator
+from ..interface.param_schema import defaults
 from ..planning.planner import flight_law, PlanResult
 from ..planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from ..planning.settings import SearchSettings
 from ..planning.validation import state_deviation
+from ..schemas.estimator import ESTIMATOR_SPECS
 from ..world.simulated_world import SimulatedWorld, TruthSettings
 
 MODES = ('none', 'lqr', 'lqr_replan')
 # The modes that replan from the measured state (seconds per sample, not a fraction).
 REPLANNING_MODES = ('lqr_replan',)
+# The modes that may fly with the world estimator; 'none' stays the paper's law.
+ESTIMATING_MODES = ('lqr', 'lqr_replan')
+# The final estimate in a row: the estimator's labels (SI) behind 'est_'.
+ESTIMATE_COLUMNS = tuple(
+    f'est_{name.format(k)}{std}' for std in ('', '_std')
+    for name in ('mass_{}_kg', 'tension_scale_{}', 'tension_bias_{}_n') for k in (1, 2, 3))
+# The errors of the estimated masses (see mass_estimate_errors).
+MASS_ERRORS = ('mass_error_kg', 'mass_error_at_drawn_total_kg')
 
 
 @dataclass(frozen=True)
@@ -72,6 +88,8 @@ class CampaignCase:
         Replanning of the ``lqr_replan`` mode (tau), as the nodes do it.
     tolerances : EndTolerances
         The success criterion.
+    estimator : EstimatorSettings or None
+        The world estimator the modes of ``ESTIMATING_MODES`` fly with (None: none).
     """
 
     plan: PlanResult
@@ -83,6 +101,56 @@ class CampaignCase:
     replan_min_horizon: float
     blend: float
     tolerances: EndTolerances = field(default_factory=EndTolerances)
+    estimator: EstimatorSettings | None = None
+
+
+def estimator_parameters(spec: DispersionSpec) -> dict[str, Any]:
+    """Return the ``estimator.*`` parameters a campaign's controller flies with (SI).
+
+    The defaults, with the tension and measurement noise of the campaign's world.
+    """
+    values = defaults(ESTIMATOR_SPECS)
+    values.update({
+        'estimator.enabled': True, 'estimator.tension_noise': spec.tension_noise,
+        'estimator.noise.angle_deg': spec.angle_noise_deg,
+        'estimator.noise.rate_deg_s': spec.rate_noise_deg_s,
+        'estimator.noise.length_m': spec.length_noise_m,
+        'estimator.noise.length_rate_m_s': spec.length_rate_noise_m_s})
+    return values
+
+
+def campaign_estimator(spec: DispersionSpec, scaling: Scaling) -> EstimatorSettings:
+    """Return the estimator settings of a campaign (see :func:`estimator_parameters`).
+
+    ``scaling`` is the nominal formation's, in whose units the law flies.
+    """
+    return estimator_settings(estimator_parameters(spec), scaling)
+
+
+def estimate_columns(estimator: WorldEstimator | None, scaling: Scaling) -> dict[str, float]:
+    """Return the estimator's estimate now as row columns (all NaN without one)."""
+    if estimator is None:
+        return dict.fromkeys(ESTIMATE_COLUMNS, math.nan)
+    labelled = estimator.estimate().labelled(scaling)
+    return {column: labelled[column[len('est_'):]] for column in ESTIMATE_COLUMNS}
+
+
+def mass_estimate_errors(row: Mapping[str, Any]) -> dict[str, list[float]]:
+    """Return the errors of a row's estimated masses against its drawn ones, kg (absolute).
+
+    ``mass_error_kg``: as estimated. The motion fixes the mass fractions only (the
+    estimator takes the total mass as configured and reads a total off as a common
+    tension scale), so ``mass_error_at_drawn_total_kg`` gives the estimated fractions'
+    errors as masses of the drawn total. Empty lists for a row without estimates.
+    """
+    drawn = np.array([row[f'mass_{k}_kg'] for k in (1, 2, 3)], dtype=float)
+    estimated = np.array([row.get(f'est_mass_{k}_kg', math.nan) for k in (1, 2, 3)],
+                         dtype=float)
+    if not np.all(np.isfinite(estimated)):
+        return {k: [] for k in MASS_ERRORS}
+    at_total = estimated * drawn.sum() / estimated.sum()
+    return dict(zip(MASS_ERRORS, (np.abs(estimated - drawn).tolist(),
+                                  np.abs(at_total - drawn).tolist())))
 
 
 _REPLANNERS: dict[SearchSettings, Replanner] = {}
@@ -197,7 +265,9 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     """Fly sample ``index`` of ``case`` with the law of ``mode``.
 
     A flight that breaks down (a folded triangle, a diverging integration) is a row
-    with status ``failed`` and the reason, not an exception.
+    with status ``failed`` and the reason, not an exception. With the case's estimator
+    the row ends with :data:`ESTIMATE_COLUMNS`: the estimate at the end of the flight
+    (at the halt for a failed one).
     """
     if mode not in MODES:
         raise ValueError(f'mode {mode!r} is not one of {", ".join(MODES)}')
@@ -218,8 +288,12 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     def check(x: np.ndarray) -> list[str]:
         # Checked right after each step: the lengths the step observed are those of x.
         return state_violations(world_model, x, limits, world.lengths)
-    tracker = PlanTracker(flight_law(plan.problem, settings),
-                          'none' if mode == 'none' else 'lqr', settings.lqr_weights)
+    law = flight_law(plan.problem, settings)
+    estimator = None
+    if case.estimator is not None and mode in ESTIMATING_MODES:
+        estimator = WorldEstimator(law.model, case.estimator, closed=plan.problem.closed)
+    tracker = PlanTracker(law, 'none' if mode == 'none' else 'lqr', settings.lqr_weights,
+                          estimator=estimator)
     schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
@@ -236,6 +310,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
                    saturated_steps=tracker.saturated_steps, replans=0, replans_failed=0,
                    **end_state_columns(np.full(len(STATE_NAMES), math.nan)),
                    wall_time_s=time.perf_counter() - t0)
+        if case.estimator is not None:
+            row.update(estimate_columns(estimator, scaling))
         return SampleResult(row)
     errors = end_errors(case, flight.states[:, -1])
     tol = case.tolerances
@@ -252,6 +328,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
         saturated_steps=int(tracker.saturated_steps), replans=len(flight.replans),
         replans_failed=sum(1 for _, status in flight.replans if status != 'converged'),
         **end_state_columns(flight.states[:, -1]), wall_time_s=time.perf_counter() - t0)
+    if case.estimator is not None:
+        row.update(estimate_columns(estimator, scaling))
     spins = None
     if history_points > 0:
         grid = np.linspace(0.0, flight.times[-1], history_points)

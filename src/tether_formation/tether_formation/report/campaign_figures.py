@@ -106,6 +106,20 @@ def campaign_report(summary: dict[str, Any]) -> str:
         rate = entry['success_rate']
         lines.append(f"| {mode} | {entry['samples']} | {_fmt(rate, '.1%')} | "
                      + ' | '.join(cells) + f' | {statuses} |')
+    estimated = {m: e['estimate_errors'] for m, e in summary['modes'].items()
+                 if 'estimate_errors' in e}
+    if estimated:
+        lines += ['', '## World estimates', '',
+                  "The feedback modes flew with the controller's world estimator, told the "
+                  "campaign's noise. Its masses against the drawn ones, kg: as estimated "
+                  '(on the configured total mass, which the motion does not reveal) and as '
+                  'fractions of the drawn total.', '',
+                  '| mode | mass error p50 / p95 / p99 | at the drawn total p50 / p95 / p99 |',
+                  '|---|---|---|']
+        for mode, entry in estimated.items():
+            cells = [' / '.join(_fmt(entry[key][k]) for k in ('p50', 'p95', 'p99'))
+                     for key in ('mass_error_kg', 'mass_error_at_drawn_total_kg')]
+            lines.append(f'| {mode} | ' + ' | '.join(cells) + ' |')
     dds = summary.get('dds')
     if dds:
         lines += ['', f"## Offline flights against the nodes over DDS ({dds['samples_per_mode']} "

@@ -8,7 +8,10 @@ The plan is made once (as the planner node makes it) and shared with every worke
 sample is one flight of :func:`tether_formation.campaign.flights.fly_sample` in a world
 drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the names of
 :class:`~tether_formation.campaign.dispersion.DispersionSpec`, which also holds the orbit of
-every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``); other
+every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``).
+``estimator:=true`` flies the feedback modes with the controller's world estimator, told
+the campaign's tension and measurement noise (``none`` stays Eq. 22 on the model); the
+rows then hold the final estimates and the summary the error of the estimated masses. Other
 ``name:=value`` are planner parameters. Dask runs the flights: a LocalCluster with one
 single-threaded worker process per core unless ``--scheduler`` names an existing one.
 Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
@@ -35,7 +38,8 @@ import numpy as np
 
 from ..campaign.dispersion import DispersionSpec
 from ..campaign.flights import (
-    CampaignCase, EndTolerances, fly_sample, MODES, REPLANNING_MODES, SampleResult,
+    campaign_estimator, CampaignCase, EndTolerances, ESTIMATING_MODES, fly_sample,
+    MASS_ERRORS, mass_estimate_errors, MODES, REPLANNING_MODES, SampleResult,
 )
 from ..dynamics.scaling import Scaling
 from ..planning.planner import Planner
@@ -106,8 +110,45 @@ class RowWriter:
         self._csv_file.close()
 
 
+@dataclass(frozen=True)
+class CampaignOptions:
+    """What a campaign's ``name:=value`` choose besides the dispersions and the plan.
+
+    Attributes
+    ----------
+    estimator : bool
+        Fly the modes of ``ESTIMATING_MODES`` with the world estimator.
+    """
+
+    estimator: bool = False
+
+
+_OPTION_NAMES = {f.name for f in fields(CampaignOptions)}
+_BOOLEANS = {'true': True, 'false': False}
+
+
+def campaign_options(overrides: Sequence[str]) -> CampaignOptions:
+    """Return the campaign's own options among ``name:=value`` overrides.
+
+    Raises
+    ------
+    ValueError
+        For an option whose value is not true or false.
+    """
+    values: dict[str, bool] = {}
+    for rule in overrides:
+        name, sep, text = rule.partition(':=')
+        if sep and name in _OPTION_NAMES:
+            if text.strip().lower() not in _BOOLEANS:
+                raise ValueError(f'{name}: {text!r} is not true or false')
+            values[name] = _BOOLEANS[text.strip().lower()]
+    return CampaignOptions(**values)
+
+
 def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]]:
     """Return the dispersion spec of ``name:=value`` overrides and the planner's others.
+
+    The campaign's own options (:func:`campaign_options`) are neither.
 
     Raises
     ------
@@ -121,6 +162,8 @@ def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]
         name, sep, text = rule.partition(':=')
         if not sep or not name:
             raise ValueError(f'override {rule!r} is not name:=value')
+        if name in _OPTION_NAMES:
+            continue
         if name in names:
             try:
                 dispersion[name] = float(text)
@@ -147,6 +190,7 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         If no validated plan was found.
     """
     spec, planner_overrides = split_overrides(overrides)
+    options = campaign_options(overrides)
     values = load_planner_values(config, planner_overrides)
     problem, settings = problem_and_settings(values)
     scaling = Scaling.from_parameters(values)
@@ -158,8 +202,9 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
     if not plan.ok:
         raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
     period, horizon, blend = (float(scaling.to_tau(v)) for v in replanning_s)
+    estimator = campaign_estimator(spec, scaling) if options.estimator else None
     return CampaignCase(plan, settings, scaling, spec, int(seed), period, horizon, blend,
-                        EndTolerances())
+                        EndTolerances(), estimator)
 
 
 def _client(scheduler: str | None, workers: int | None):
@@ -232,21 +277,32 @@ def _percentiles(values: list[float]) -> dict[str, float | None]:
 
 
 def summarise(case: CampaignCase, errors: dict[str, dict[str, list[float]]],
-              statuses: dict[str, dict[str, int]], elapsed_s: float) -> dict[str, Any]:
-    """Return the campaign summary: per mode the success rate and the error percentiles."""
+              statuses: dict[str, dict[str, int]], elapsed_s: float,
+              estimates: dict[str, dict[str, list[float]]] | None = None) -> dict[str, Any]:
+    """Return the campaign summary: per mode the success rate and the error percentiles.
+
+    With the estimator, each mode that flew it also gets the percentiles of its mass
+    estimates' errors (``estimates``: per mode, :func:`mass_estimate_errors` pooled).
+    """
     modes = {}
     for mode, counts in statuses.items():
         total = sum(counts.values())
         modes[mode] = {'samples': total, 'statuses': counts,
                        'success_rate': counts.get('met', 0) / total if total else None,
                        'end_errors': {k: _percentiles(errors[mode][k]) for k in _ERRORS}}
-    return {'maneuver': case.plan.problem.name, 'seed': case.seed,
-            'dispersion': case.spec.as_dict(), 'tolerances': asdict(case.tolerances),
-            'tolerance_units': {'spin_rate_fraction': 'of the target spin rate',
-                                'length': 'L', 'angle_deg': 'deg (theta_1 - theta_2)'},
-            'evaluated_at': "the plan's end, on the true state", 'plan_cost':
-            case.plan.solution.cost, 'plan_tau_f': case.plan.solution.tau_f,
-            'modes': modes, 'wall_time_s': elapsed_s}
+        if case.estimator is not None and mode in ESTIMATING_MODES and estimates:
+            modes[mode]['estimate_errors'] = {
+                k: _percentiles(v) for k, v in estimates[mode].items()}
+    out = {'maneuver': case.plan.problem.name, 'seed': case.seed,
+           'dispersion': case.spec.as_dict(), 'tolerances': asdict(case.tolerances),
+           'tolerance_units': {'spin_rate_fraction': 'of the target spin rate',
+                               'length': 'L', 'angle_deg': 'deg (theta_1 - theta_2)'},
+           'evaluated_at': "the plan's end, on the true state", 'plan_cost':
+           case.plan.solution.cost, 'plan_tau_f': case.plan.solution.tau_f,
+           'modes': modes, 'wall_time_s': elapsed_s}
+    if case.estimator is not None:
+        out['estimator'] = asdict(case.estimator)
+    return out
 
 
 @dataclass(frozen=True)
@@ -277,6 +333,7 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
     client, cluster = _client(scheduler, workers)
     writer = RowWriter(out)
     errors = {m: {k: [] for k in _ERRORS} for m in modes}
+    estimates = {m: {k: [] for k in MASS_ERRORS} for m in modes}
     statuses: dict[str, dict[str, int]] = {m: {} for m in modes}
     histories: dict[str, list[np.ndarray]] = {m: [] for m in modes}
     checked = min(dds.samples, samples) if dds is not None else 0
@@ -294,6 +351,9 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
             statuses[mode][row['status']] = statuses[mode].get(row['status'], 0) + 1
             for key in _ERRORS:
                 errors[mode][key].append(float(row[key]))
+            if case.estimator is not None:
+                for key, values in mass_estimate_errors(row).items():
+                    estimates[mode][key] += values
             if result.spins is not None:
                 histories[mode].append(result.spins)
             if row['sample'] < checked:
@@ -314,7 +374,7 @@ def run_campaign(case: CampaignCase, samples: int, modes: Sequence[str], out: st
         client.close()
         if cluster is not None:
             cluster.close()
-    summary = summarise(case, errors, statuses, time.monotonic() - t0)
+    summary = summarise(case, errors, statuses, time.monotonic() - t0, estimates)
     summary['complete'] = not interrupted
     if checked and not interrupted:
         from .campaign_dds import dds_check
@@ -362,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'campaign: --dds must lie in [0, --samples], got {args.dds}', file=sys.stderr)
         return 2
     try:  # refuse bad arguments before planning
+        campaign_options(args.overrides)
         load_planner_values(args.config, split_overrides(args.overrides)[1])
     except ValueError as exc:  # ConfigurationError is a ValueError too
         print(f'campaign: {exc}', file=sys.stderr)

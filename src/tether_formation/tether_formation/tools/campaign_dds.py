@@ -10,6 +10,10 @@ final state recorded over DDS is then compared with the offline one of the same 
 Both flights draw the same noise (the simulator's truth streams, seeded by the sample's
 truth seed) and fly the same law on the same control grid, so they agree to the
 integration and unit-conversion round-off, far below the end-condition tolerances.
+
+In a campaign with the estimator the controller of a feedback mode runs it with the
+campaign's ``estimator.*`` parameters and publishes every estimate; the recorder's last
+one (summary.json ``estimate``) is compared with the offline flight's final estimate.
 """
 
 from __future__ import annotations
@@ -24,7 +28,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..campaign.dispersion import draw_sample
-from ..campaign.flights import CampaignCase, end_errors, simulator_settings
+from ..campaign.flights import (
+    CampaignCase, end_errors, ESTIMATE_COLUMNS, ESTIMATING_MODES, estimator_parameters,
+    simulator_settings,
+)
 from ..dynamics.model import STATE_NAMES
 
 # Offline and DDS flights of one sample agree when their final true states differ by at
@@ -36,6 +43,12 @@ _ERRORS = ('spin_rate_error', 'length_error', 'angle_error_deg')
 
 def _vector(values: Sequence[float]) -> str:
     return '[' + ','.join(repr(float(v)) for v in values) + ']'
+
+
+def _scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return repr(float(value))
 
 
 def node_overrides(case: CampaignCase, index: int, mode: str,
@@ -88,6 +101,11 @@ def node_overrides(case: CampaignCase, index: int, mode: str,
             f'planner:replan_period_s:={replan_period_s if replanning else 0.0!r}',
             f'planner:replan_min_horizon_s:={float(replan_min_horizon_s)!r}',
             f'tension_controller:replan_blend_s:={float(blend_s)!r}']
+    if case.estimator is not None and mode in ESTIMATING_MODES:
+        # Every estimate goes out, so that the recorder's last is that of the last state.
+        estimator = {**estimator_parameters(case.spec), 'estimator.publish_period_s': 0.0}
+        out += [f'tension_controller:{name}:={_scalar(value)}'
+                for name, value in estimator.items()]
     return out
 
 
@@ -124,6 +142,9 @@ def fly_through_nodes(case: CampaignCase, config: str, planner_overrides: Sequen
     x_end = final_state(summary)
     row.update(end_errors(case, x_end))
     row.update({f'end_{name}': float(v) for name, v in zip(STATE_NAMES, x_end)})
+    estimate = summary.get('estimate', {})
+    row.update({column: estimate[column[len('est_'):]] for column in ESTIMATE_COLUMNS
+                if column[len('est_'):] in estimate})
     row['errors_from'] = summary.get('errors_from', 'formation/state')
     row['sim_time_s'] = summary.get('sim_time_s')
     return row
@@ -138,10 +159,17 @@ def compare(offline: dict[str, Any], dds: dict[str, Any]) -> dict[str, Any]:
     x_dds = np.array([dds[f'end_{n}'] for n in STATE_NAMES])
     x_dds[0:2] = x_off[0:2] + np.angle(np.exp(1j * (x_dds[0:2] - x_off[0:2])))
     difference = float(np.max(np.abs(x_dds - x_off)))
-    return {'sample': dds['sample'], 'mode': dds['mode'],
-            'max_state_difference': difference, 'agrees': bool(difference <= AGREEMENT),
-            **{f'{k}_offline': offline[k] for k in _ERRORS},
-            **{f'{k}_dds': dds[k] for k in _ERRORS}}
+    out = {'sample': dds['sample'], 'mode': dds['mode'],
+           'max_state_difference': difference, 'agrees': bool(difference <= AGREEMENT),
+           **{f'{k}_offline': offline[k] for k in _ERRORS},
+           **{f'{k}_dds': dds[k] for k in _ERRORS}}
+    masses = [f'est_mass_{k}_kg' for k in (1, 2, 3)]
+    if all(math.isfinite(offline.get(m, math.nan)) for m in masses):
+        # The estimates, for people: the final states decide the agreement.
+        out['max_mass_estimate_difference_kg'] = (
+            max(abs(dds[m] - offline[m]) for m in masses) if all(m in dds for m in masses)
+            else None)
+    return out
 
 
 def dds_check(case: CampaignCase, config: str, planner_overrides: Sequence[str],
