@@ -385,8 +385,26 @@ def parametric_tension_map() -> ca.Function:
     return _PARAMETRIC_MAP
 
 
+def parametric_motion() -> ca.Function:
+    """Return ``(x[8], u[3], mu[3]) -> (dx/dtau, [Lambda_j''], Lambda_3)``, ``mu`` an input.
+
+    What a collocation NLP needs of the model at a point, for an NLP whose masses are
+    parameters.
+    """
+    global _PARAMETRIC_MOTION
+    if _PARAMETRIC_MOTION is None:
+        x, u = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', INPUT_SIZE)
+        mu = ca.SX.sym('mu', 3)
+        f = _relative_motion(mu, x, u, CIRCULAR_FRAME)
+        _PARAMETRIC_MOTION = ca.Function(
+            'parametric_motion', [x, u, mu], [f.xdot, f.length_accelerations, f.lam3],
+            ['x', 'u', 'mu'], ['xdot', 'ddLambda', 'Lambda_3'])
+    return _PARAMETRIC_MOTION
+
+
 _PARAMETRIC: ca.Function | None = None
 _PARAMETRIC_MAP: ca.Function | None = None
+_PARAMETRIC_MOTION: ca.Function | None = None
 
 
 def formation_from(values: Mapping[str, Any]) -> tuple[FormationModel, Scaling]:

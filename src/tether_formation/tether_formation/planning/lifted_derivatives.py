@@ -44,14 +44,18 @@ class PointGroup:
     Attributes
     ----------
     function : casadi.Function
-        SX function of one input, the point's variables ``z`` (nz,), to its outputs
-        ``phi`` (nphi,).
+        SX function of the point's variables ``z`` (nz,) to its outputs ``phi`` (nphi,);
+        with ``parameters``, of ``z`` and those NLP parameters (the same at every point,
+        and not differentiated: they are not variables).
     indices : numpy.ndarray
         Integer array (nz, points): where each point's ``z`` lies in the decision vector.
+    parameters : numpy.ndarray or None
+        Where the function's second input lies in the NLP parameter vector.
     """
 
     function: ca.Function
     indices: np.ndarray
+    parameters: np.ndarray | None = None
 
     @property
     def points(self) -> int:
@@ -166,10 +170,14 @@ _POINT_DERIVATIVES: dict[tuple[str, bool], tuple] = {}
 
 
 def _point_derivatives(phi_fn: ca.Function) -> tuple:
-    """Return a point function and its derivatives, in the order of _GroupDerivatives."""
+    """Return a point function and its derivatives, in the order of _GroupDerivatives.
+
+    A second input of ``phi_fn`` (parameters) is the last input of each derivative.
+    """
     z = ca.SX.sym('z', phi_fn.size1_in(0))
     k = ca.SX.sym('k', phi_fn.size1_out(0))
-    phi = phi_fn(z)
+    q = [ca.SX.sym('q', phi_fn.size1_in(1))] if phi_fn.n_in() > 1 else []
+    phi = phi_fn(z, *q)
     jac = ca.jacobian(phi, z)
     weighted = ca.dot(k, phi)
     hess = ca.triu(ca.hessian(weighted, z)[0])
@@ -178,9 +186,11 @@ def _point_derivatives(phi_fn: ca.Function) -> tuple:
     # Compiled to C (when a compiler is there): evaluated at every point of every
     # iteration, they are most of an iteration's work on CasADi's virtual machine.
     return (external(phi_fn),
-            external(ca.Function('point_jac', [z], [ca.vertcat(*jac.nonzeros())])), jr, jc,
-            external(ca.Function('point_hess', [z, k], [ca.vertcat(*hess.nonzeros())])), hr, hc,
-            external(ca.Function('point_grad', [z, k], [ca.gradient(weighted, z)])))
+            external(ca.Function('point_jac', [z, *q], [ca.vertcat(*jac.nonzeros())])),
+            jr, jc,
+            external(ca.Function('point_hess', [z, k, *q], [ca.vertcat(*hess.nonzeros())])),
+            hr, hc,
+            external(ca.Function('point_grad', [z, k, *q], [ca.gradient(weighted, z)])))
 
 
 class LiftedDerivatives:
@@ -344,7 +354,12 @@ class LiftedDerivatives:
                          for b, c in ((self.B0, self.b0), (self.B1, self.b1))]
 
     # ------------------------------------------------------------------ functions
-    def _symbols(self) -> tuple[ca.MX, ca.MX, ca.MX, list[ca.MX]]:
+    def _symbols(self) -> tuple[ca.MX, ca.MX, ca.MX, list[tuple[ca.MX, ...]]]:
+        """Return the decision vector, the parameters, the time scale, each group's inputs.
+
+        A group's inputs are its points' variables (one column per point) and, when it
+        has parameters, those (one column: the same at every point).
+        """
         w = ca.MX.sym('w', self.n_w)
         p = ca.MX.sym('p', self.n_p)
         if self.scale == 'decision':
@@ -353,19 +368,22 @@ class LiftedDerivatives:
             s = p[0]
         else:
             s = ca.MX(float(self.scale))
-        z = [ca.reshape(w[g.indices.ravel(order='F').tolist()], g.indices.shape[0],
-                        g.points) for g in self.groups]
+        z = []
+        for g in self.groups:
+            zg = ca.reshape(w[g.indices.ravel(order='F').tolist()], g.indices.shape[0],
+                            g.points)
+            z.append((zg,) if g.parameters is None else (zg, p[g.parameters.tolist()]))
         return w, p, s, z
 
-    def _outputs(self, z: list[ca.MX]) -> ca.MX:
+    def _outputs(self, z: list[tuple[ca.MX, ...]]) -> ca.MX:
         """Return the point outputs ``phi`` of every group, point after point."""
-        return ca.vertcat(*[ca.vec(part.outputs.map(part.group.points)(zg))
+        return ca.vertcat(*[ca.vec(part.outputs.map(part.group.points)(*zg))
                             for part, zg in zip(self._parts, z)])
 
     def jacobian_function(self) -> ca.Function:
         """Return ``(w, p) -> (g, dg/dw)`` (the ``jac_g`` option of ``nlpsol``)."""
         w, p, s, z = self._symbols()
-        d = ca.vertcat(*[ca.vec(part.jac.map(part.group.points)(zg))
+        d = ca.vertcat(*[ca.vec(part.jac.map(part.group.points)(*zg))
                          for part, zg in zip(self._parts, z)])
         phi = self._outputs(z)
         v = w[:self.n_v]
@@ -379,8 +397,8 @@ class LiftedDerivatives:
         return ca.Function('lifted_jac_g', [w, p], [g, ca.MX(self._jac_pattern.sparsity, nz)],
                            ['x', 'p'], ['g', 'jac_g_x'])
 
-    def _by_group(self, z: list[ca.MX], k: ca.MX
-                  ) -> list[tuple[_GroupDerivatives, ca.MX, ca.MX]]:
+    def _by_group(self, z: list[tuple[ca.MX, ...]], k: ca.MX
+                  ) -> list[tuple[_GroupDerivatives, tuple[ca.MX, ...], ca.MX]]:
         """Cut weights of every point output into (outputs, points) blocks per group."""
         out, offset = [], 0
         for part, zg in zip(self._parts, z):
@@ -390,9 +408,9 @@ class LiftedDerivatives:
             offset += g.size
         return out
 
-    def _point_gradients(self, z: list[ca.MX], k: ca.MX) -> ca.MX:
+    def _point_gradients(self, z: list[tuple[ca.MX, ...]], k: ca.MX) -> ca.MX:
         """Return the gradients of ``k_p' phi_p`` of every point, point after point."""
-        return ca.vertcat(*[ca.vec(part.grad.map(part.group.points)(zg, kg))
+        return ca.vertcat(*[ca.vec(part.grad.map(part.group.points)(zg[0], kg, *zg[1:]))
                             for part, zg, kg in self._by_group(z, k)])
 
     def gradient_function(self) -> ca.Function:
@@ -420,7 +438,7 @@ class LiftedDerivatives:
         duals = ca.vertcat(lam_g, sigma)
         k0, k1 = (ca.mtimes(m, duals) for m in self._weights)
         k = k0 + s * k1
-        hess = [ca.vec(part.hess.map(part.group.points)(zg, kg))
+        hess = [ca.vec(part.hess.map(part.group.points)(zg[0], kg, *zg[1:]))
                 for part, zg, kg in self._by_group(z, k)]
         nz = ca.mtimes(self._hess_scatter, ca.vertcat(*hess))
         if self.scale == 'decision':

@@ -8,6 +8,12 @@ its solvers are built once per problem structure and reused. Each replan is warm
 with the remainder of the plan in force, primal and dual: by the principle of optimality
 the tail of an optimum is the optimum of the tail, so a flight on its plan replans in a
 few iterations.
+
+A replan may be given the masses to plan with (a flight's estimate of them, instead of
+the problem's): the replan is then the problem with those masses, validated with them,
+and its tensions are those the estimated world is to apply. The masses are then inputs
+of the NLP too, so that a new estimate at every replan costs no new NLP and no new code
+to compile (the masses of the other NLPs are constants of their compiled derivatives).
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -23,7 +29,7 @@ from .collocated import sample_plan
 from .planner import (
     continuous_plan, flight_law, Planner, PlanResult, PlanStatus, Progress, with_validation,
 )
-from .problem import Boundary, ManeuverProblem
+from .problem import Boundary, ManeuverProblem, PAPER_MASSES_KG
 from .settings import SearchSettings
 from .transcription import HermiteSimpson
 from ..control.tracking import PlanTracker
@@ -55,14 +61,23 @@ class ReplanSchedule:
         return when if end - when >= max(self.min_horizon, 0.0) else None
 
 
-def structure_of(problem: ManeuverProblem) -> ManeuverProblem:
+def structure_of(problem: ManeuverProblem, masses_input: bool = False) -> ManeuverProblem:
     """Return the problem with what a replan changes taken out: the key of its NLP.
 
-    The start conditions and a fixed final time are inputs of the replanning form; the
-    name is only a label.
+    The start conditions and a fixed final time are inputs of the replanning form, and
+    so are the masses with ``masses_input``; the name is only a label.
     """
     fixed = problem.final_time is not None
-    return replace(problem, name='', start=Boundary(), final_time=1.0 if fixed else None)
+    key = replace(problem, name='', start=Boundary(), final_time=1.0 if fixed else None)
+    return replace(key, masses=PAPER_MASSES_KG) if masses_input else key
+
+
+def mass_reasons(masses: Sequence[float]) -> list[str]:
+    """Reasons three masses cannot be planned with (empty when they can)."""
+    values = list(masses)
+    if len(values) != 3 or not all(math.isfinite(m) and m > 0.0 for m in values):
+        return [f'masses must be three finite values > 0, got {values}']
+    return []
 
 
 def start_boundary(x: np.ndarray) -> Boundary:
@@ -82,26 +97,31 @@ class Replanner:
 
     def __init__(self, settings: SearchSettings) -> None:
         self.settings = settings
-        self._nlps: dict[ManeuverProblem, tuple[HermiteSimpson, Any, Any]] = {}
+        self._nlps: dict[tuple[ManeuverProblem, bool], tuple[HermiteSimpson, Any, Any]] = {}
         self.builds = 0
 
-    def solvers(self, problem: ManeuverProblem) -> tuple[HermiteSimpson, Any, Any]:
-        """Return the replanning NLP of a problem with its warm and cold IPOPT (built once)."""
-        key = structure_of(problem)
+    def solvers(self, problem: ManeuverProblem,
+                masses_input: bool = False) -> tuple[HermiteSimpson, Any, Any]:
+        """Return the replanning NLP of a problem with its warm and cold IPOPT (built once).
+
+        ``masses_input``: the NLP that takes the masses as inputs (one for any masses).
+        """
+        key = (structure_of(problem, masses_input), masses_input)
         if key not in self._nlps:
             s = self.settings
-            nlp = HermiteSimpson(key, problem.n_intervals, s.max_iter, s.max_wall_time_s,
-                                 mapped=True, from_state=True)
+            nlp = HermiteSimpson(key[0], problem.n_intervals, s.max_iter, s.max_wall_time_s,
+                                 mapped=True, from_state=True, masses_input=masses_input)
             self._nlps[key] = (nlp, nlp.solver(warm=True), nlp.solver())
             self.builds += 1
         return self._nlps[key]
 
-    def prepare(self, problem: ManeuverProblem) -> None:
+    def prepare(self, problem: ManeuverProblem, masses_input: bool = False) -> None:
         """Build the replanning NLP of a problem ahead of its first replan."""
-        self.solvers(problem)
+        self.solvers(problem, masses_input)
 
     def replan(self, current: PlanResult, elapsed: float, x: np.ndarray,
-               progress: Progress | None = None) -> PlanResult:
+               progress: Progress | None = None,
+               masses: Sequence[float] | None = None) -> PlanResult:
         """Replan the remainder of ``current`` from the state ``x`` at plan time ``elapsed``.
 
         Parameters
@@ -114,12 +134,14 @@ class Replanner:
             Measured state then (nondimensional).
         progress : callable, optional
             Receives progress lines.
+        masses : sequence of 3 floats, optional
+            Plan with these masses (the unit of the problem's) instead of the problem's.
 
         Returns
         -------
         PlanResult
             Converged and validated (starting at ``x``, times from the replan), or a
-            failure status with the reason; never raises for a bad state.
+            failure status with the reason; never raises for a bad state or bad masses.
         """
         say = progress or (lambda _msg: None)
         t0 = time.perf_counter()
@@ -144,14 +166,21 @@ class Replanner:
         fixed_time = base.final_time is not None
         problem = replace(base, start=start_boundary(x0),
                           final_time=remaining if fixed_time else None)
+        if masses is not None:
+            reasons = mass_reasons(masses)
+            if reasons:
+                return PlanResult(PlanStatus.INVALID_PROBLEM, '; '.join(reasons), problem)
+            problem = replace(problem, masses=tuple(float(m) for m in masses))
         reasons = problem.problems()
         if reasons:
             return PlanResult(PlanStatus.INVALID_PROBLEM, '; '.join(reasons), problem)
-        nlp, warm_solver, cold_solver = self.solvers(base)
+        nlp, warm_solver, cold_solver = self.solvers(base, masses is not None)
         window = (elapsed / sol.tau_f, 1.0)
         guess, lam_g, lam_x = nlp.move((sol.times, sol.states, sol.tensions), sol.lam_g,
                                        sol.lam_x, sol.layout, window)
         inputs = {'start_state': x0, 'final_time': remaining if fixed_time else None}
+        if masses is not None:
+            inputs['masses'] = problem.masses
         new = None
         if lam_g is not None:
             new = nlp.solve(guess, solver=warm_solver, lam_g0=lam_g, lam_x0=lam_x, **inputs)
@@ -160,8 +189,10 @@ class Replanner:
                 say(f'replan: primal-dual warm start ended {new.status}; retrying from the '
                     'primal guess')
             new = nlp.solve(guess, solver=cold_solver, **inputs)
-        say(f'replan at {elapsed:.6g} of {sol.tau_f:.6g}: {new.status} ({new.message}), '
-            f'cost to go {new.cost:.6g}, {new.iterations} iterations, '
+        with_masses = ('' if masses is None else ' with masses '
+                       + ', '.join(f'{m:.6g}' for m in problem.masses))
+        say(f'replan at {elapsed:.6g} of {sol.tau_f:.6g}{with_masses}: {new.status} '
+            f'({new.message}), cost to go {new.cost:.6g}, {new.iterations} iterations, '
             f'{new.solve_time_s:.2f} s')
         result = PlanResult(new.status, new.message, problem, new, starts_tried=1,
                             starts_converged=int(new.converged),
@@ -283,10 +314,14 @@ class PlanInForce:
         return self.next_replan is not None and t >= self.next_replan - self.tolerance
 
     def replan(self, replanner: Replanner, x: np.ndarray, t: float,
-               progress: Progress | None = None) -> ReplanOutcome:
-        """Replan the plan in force from the state ``x`` at ``t`` and apply the outcome."""
+               progress: Progress | None = None,
+               masses: Sequence[float] | None = None) -> ReplanOutcome:
+        """Replan the plan in force from the state ``x`` at ``t`` and apply the outcome.
+
+        ``masses``: plan with these instead of the problem's (:meth:`Replanner.replan`).
+        """
         elapsed = self.to_tau(t - self.start)
-        attempt = replanner.replan(self.result, elapsed, x, progress)
+        attempt = replanner.replan(self.result, elapsed, x, progress, masses)
         next_replan = self.schedule.next_replan(t, self._end())
         if attempt.ok:
             self.result, self.start, flown = attempt, t, attempt
@@ -320,13 +355,27 @@ class ReplannedFlight:
     tensions: np.ndarray | None = None
 
 
+def estimated_masses(tracker: PlanTracker, total: float) -> np.ndarray | None:
+    """Return the masses the tracker's estimator estimates now, or None without one.
+
+    The fractions are those the law flies with (the estimate kept where the law is
+    defined), times the total mass as configured: the motion does not tell the total.
+    """
+    if tracker.estimator is None:
+        return None
+    return tracker.estimator.estimate().world[0:3] * float(total)
+
+
 def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTensionIntegrator,
                         replanner: Replanner, schedule: ReplanSchedule, duration: float,
                         blend: float = 0.0, x0: np.ndarray | None = None,
                         measure: Callable[[np.ndarray], np.ndarray] | None = None,
-                        check: Callable[[np.ndarray], list[str]] | None = None
-                        ) -> ReplannedFlight:
+                        check: Callable[[np.ndarray], list[str]] | None = None,
+                        replan_with_estimate: bool = True) -> ReplannedFlight:
     """Fly a plan in ``world`` with ``tracker``, replanning as the nodes do over DDS.
+
+    With an estimator in the tracker each replan plans with the masses estimated then
+    (``replan_with_estimate``; False: the problem's, as without one).
 
     Parameters
     ----------
@@ -352,11 +401,14 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     check : callable, optional
         ``x -> reasons``: the physical limits of the true state, checked at every step
         as the simulator checks them (default: none).
+    replan_with_estimate : bool
+        Whether the replans take the estimator's masses (when there is one).
 
     Returns
     -------
     ReplannedFlight
-        The true states; ``tensions`` holds the commanded tensions (3, K).
+        The true states; ``tensions`` holds the commanded tensions (3, K); each plan's
+        problem has the masses it was planned with.
 
     Raises
     ------
@@ -376,10 +428,13 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     tensions = np.empty((3, count))
     replans, plans = [], [(0.0, first)]
     x = (first.sampled.states[:, 0] if x0 is None else np.asarray(x0, dtype=float)).copy()
+    total = float(sum(first.problem.masses))
     for k, t in enumerate(times):
         seen = x if measure is None else measure(x)
         if force.due(t):
-            outcome = force.replan(replanner, seen, float(t))
+            # The estimate of the states so far: the one the law flies with now.
+            masses = estimated_masses(tracker, total) if replan_with_estimate else None
+            outcome = force.replan(replanner, seen, float(t), masses=masses)
             replans.append((float(t), outcome.attempt.status))
             if outcome.attempt.ok:
                 plans.append((float(t), outcome.attempt))

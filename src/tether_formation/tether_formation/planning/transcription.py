@@ -24,7 +24,7 @@ import numpy as np
 
 from .lifted_derivatives import LiftedDerivatives, PointGroup
 from .problem import ManeuverProblem
-from ..dynamics.model import FormationModel, STATE_SIZE
+from ..dynamics.model import FormationModel, mass_fractions, parametric_motion, STATE_SIZE
 
 _CONVERGED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
 # IPOPT calls the progress callback every this many iterations.
@@ -244,13 +244,18 @@ class HermiteSimpson:
         The replanning form: the whole start state and a fixed final time are inputs of
         each :meth:`solve` (bounds and an NLP parameter), so one NLP and one solver
         serve every replan; the problem's start conditions are not used.
+    masses_input : bool
+        The masses are inputs of each :meth:`solve` too (NLP parameters, after a fixed
+        final time): one NLP and its compiled derivatives then serve any masses, where
+        masses folded into the expressions as constants make a new NLP, and new code to
+        compile, for each. The problem's masses are not used.
     """
 
     def __init__(self, problem: ManeuverProblem, n_intervals: int | None = None,
                  max_iter: int = 3000, max_wall_time_s: float = 600.0,
                  mapped: bool = False, from_state: bool = False,
                  fractions: Sequence[float] | None = None,
-                 derivatives: str = 'lifted') -> None:
+                 derivatives: str = 'lifted', masses_input: bool = False) -> None:
         if derivatives not in ('lifted', 'automatic'):
             raise ValueError(f"derivatives: expected 'lifted' or 'automatic', got "
                              f'{derivatives!r}')
@@ -258,6 +263,7 @@ class HermiteSimpson:
         self.derivatives = derivatives
         self.mapped = bool(mapped)
         self.from_state = bool(from_state)
+        self.masses_input = bool(masses_input)
         if fractions is not None:
             frac = np.asarray(fractions, dtype=float)
             if frac.ndim != 1 or frac.size < 1 or not np.all(frac > 0.0):
@@ -280,20 +286,26 @@ class HermiteSimpson:
         u = sym.sym('U', 3, n + 1)
         free_time = p.final_time is None
         # The replanning form takes a fixed final time as a parameter.
-        param = sym.sym('T') if self.from_state and not free_time else sym(0, 1)
+        self._time_input = self.from_state and not free_time
+        param = sym.sym('T') if self._time_input else sym(0, 1)
+        # The mass fractions follow it when they are inputs; every point takes them.
+        mu = sym.sym('mu', 3) if self.masses_input else None
+        masses = [] if mu is None else [mu]
+        if mu is not None:
+            param = ca.vertcat(param, mu)
         if free_time:
             tf = sym.sym('tf')
             self._scale: str | float = 'decision'
         elif self.from_state:
-            tf, self._scale = param, 'parameter'
+            tf, self._scale = param if mu is None else param[0], 'parameter'
         else:
             tf, self._scale = sym(p.final_time), float(p.final_time)
-        node_phi, mid_phi = point_outputs(self.model, p)
+        node_phi, mid_phi = point_outputs(self.model, p, self.masses_input)
         # Node k has (x_k, u_k), midpoint k (xm_k, u_k, u_k+1): the tension is linear
         # over an interval, its midpoint value the mean of the two ends.
         z_nodes, z_mids = ca.vertcat(x, u), ca.vertcat(xm, u[:, :-1], u[:, 1:])
-        phi = ca.vertcat(ca.vec(node_phi.map(n + 1)(z_nodes)),
-                         ca.vec(mid_phi.map(n)(z_mids)))
+        phi = ca.vertcat(ca.vec(node_phi.map(n + 1)(z_nodes, *masses)),
+                         ca.vec(mid_phi.map(n)(z_mids, *masses)))
         lifted, blocks, bounds_g = self._lifted(node_phi.size1_out(0))
         v = ca.vertcat(ca.vec(x), ca.vec(xm), ca.vec(u))
         g, cost = lifted(v, tf, phi)
@@ -404,8 +416,11 @@ class HermiteSimpson:
         # Where each node's and midpoint's variables lie: the layout split of the indices.
         nodes, mids, tens, _ = (a.astype(np.intp) for a in lay.split(np.arange(lay.size)))
         node_phi, mid_phi = self._points
-        groups = [PointGroup(node_phi, np.vstack([nodes, tens])),
-                  PointGroup(mid_phi, np.vstack([mids, tens[:, :-1], tens[:, 1:]]))]
+        # The mass fractions are the last three NLP parameters.
+        mu = (np.arange(self._p.numel() - 3, self._p.numel()) if self.masses_input
+              else None)
+        groups = [PointGroup(node_phi, np.vstack([nodes, tens]), mu),
+                  PointGroup(mid_phi, np.vstack([mids, tens[:, :-1], tens[:, 1:]]), mu)]
         return LiftedDerivatives(self._lifted_fn, groups, lay.size, self._scale,
                                  self._p.numel())
 
@@ -480,16 +495,26 @@ class HermiteSimpson:
         """
         if self.layout.free_time:
             return self.layout.unpack(w)
-        fixed = self._param(final_time)[0] if self.from_state else self.problem.final_time
+        fixed = self._time(final_time)[0] if self.from_state else self.problem.final_time
         return self.layout.unpack(w, fixed)
 
-    def _param(self, final_time: float | None) -> list[float]:
-        """Return the NLP parameter: the fixed final time of the replanning form, or none."""
-        if self._p.numel() == 0:
+    def _time(self, final_time: float | None) -> list[float]:
+        """Return the fixed final time of the replanning form as a parameter, or none."""
+        if not self._time_input:
             return []
         if final_time is None or not final_time > 0.0:
             raise ValueError(f'the replanning form needs a final time > 0, got {final_time}')
         return [float(final_time)]
+
+    def _param(self, final_time: float | None,
+               masses: Sequence[float] | None = None) -> list[float]:
+        """Return the NLP parameters: a fixed final time, then the mass fractions, or none."""
+        out = self._time(final_time)
+        if self.masses_input:
+            if masses is None:
+                raise ValueError('this NLP takes the masses as inputs: none were given')
+            out += mass_fractions(masses).tolist()
+        return out
 
     def bounds(self, start_state: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -507,16 +532,18 @@ class HermiteSimpson:
               progress: Callable[[int, float, float], None] | None = None,
               solver=None, lam_g0: np.ndarray | None = None,
               lam_x0: np.ndarray | None = None, start_state: np.ndarray | None = None,
-              final_time: float | None = None) -> Solution:
+              final_time: float | None = None,
+              masses: Sequence[float] | None = None) -> Solution:
         """Solve from the decision vector ``guess``; failure is a status, not an error.
 
         ``lam_g0``, ``lam_x0``: multipliers for a solver built with ``warm=True``.
-        ``start_state``, ``final_time``: the inputs of the replanning form.
+        ``start_state``, ``final_time``: the inputs of the replanning form; ``masses``
+        those of ``masses_input`` (any unit: their fractions are taken).
         """
         solver = solver or self.solver(progress)
         t0 = time.perf_counter()
         lbx, ubx = self.bounds(start_state)
-        param = self._param(final_time)
+        param = self._param(final_time, masses)
         args = {'x0': guess, 'lbx': lbx, 'ubx': ubx, 'lbg': self.lbg, 'ubg': self.ubg,
                 'p': param}
         if lam_g0 is not None and lam_x0 is not None:
@@ -543,7 +570,8 @@ class HermiteSimpson:
         return Solution(
             status=status, message=message, cost=cost, tau_f=tf,
             iterations=int(stats.get('iter_count', 0)), solve_time_s=elapsed,
-            constraint_violation=self.violation(w, start_state, final_time), times=times,
+            constraint_violation=self.violation(w, start_state, final_time, masses),
+            times=times,
             states=states, tensions=tensions, decision=w, lam_g=lam_g, lam_x=lam_x,
             layout=self.layout)
 
@@ -639,44 +667,56 @@ class HermiteSimpson:
         lx = self.layout.pack(lx_nodes, lx_mid, lx_u, lx_rest[0] if lx_rest.size else 0.0)
         return w_new, lg, lx
 
-    def cost(self, w: np.ndarray, final_time: float | None = None) -> float:
+    def cost(self, w: np.ndarray, final_time: float | None = None,
+             masses: Sequence[float] | None = None) -> float:
         """Objective at the decision vector ``w``."""
-        return float(self._f(w, self._param(final_time)))
+        return float(self._f(w, self._param(final_time, masses)))
 
     def violation(self, w: np.ndarray, start_state: np.ndarray | None = None,
-                  final_time: float | None = None) -> float:
+                  final_time: float | None = None,
+                  masses: Sequence[float] | None = None) -> float:
         """Largest violation of constraints and bounds at ``w``."""
-        g = np.asarray(self._g(w, self._param(final_time))).ravel()
+        g = np.asarray(self._g(w, self._param(final_time, masses))).ravel()
         lbx, ubx = self.bounds(start_state)
         viol_g = np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)
         viol_x = np.maximum(lbx - w, 0.0) + np.maximum(w - ubx, 0.0)
         return float(max(viol_g.max(initial=0.0), viol_x.max(initial=0.0)))
 
 
-def point_outputs(model: FormationModel, problem: ManeuverProblem
-                  ) -> tuple[ca.Function, ca.Function]:
+def point_outputs(model: FormationModel, problem: ManeuverProblem,
+                  masses_input: bool = False) -> tuple[ca.Function, ca.Function]:
     """Return what the collocation NLP needs of the model at a node and at a midpoint.
 
     SX functions of the point's variables: ``(x, u)`` at a node, ``(x, u_left, u_right)``
     at a midpoint (whose tension is the mean of its interval's ends), to the state
     derivative, the third tether's length and, for an acceleration cost, the integrand
     ``w1 |spin accelerations|^2 + w2 |length accelerations|^2``. Everything nonlinear in
-    the NLP passes through them (:mod:`.lifted_derivatives`).
+    the NLP passes through them (:mod:`.lifted_derivatives`). With ``masses_input`` the
+    mass fractions are their second input and ``model`` is not used.
     """
     x = ca.SX.sym('x', STATE_SIZE)
     u = ca.SX.sym('u', 3)
-    xdot = model.dynamics(x, u)
-    rows = [xdot, model.lengths(x)[0][2]]
+    if masses_input:
+        mu = ca.SX.sym('mu', 3)
+        xdot, lacc, lam3 = parametric_motion()(x, u, mu)
+        extra, suffix = [mu], '_of_masses'
+    else:
+        xdot, lam3 = model.dynamics(x, u), model.lengths(x)[0][2]
+        lacc = None
+        extra, suffix = [], ''
+    rows = [xdot, lam3]
     if problem.cost != 'min_time':
         w1, w2 = problem.weights
-        rows.append(w1 * ca.sumsqr(xdot[4:6])
-                    + w2 * ca.sumsqr(model.length_accelerations(x, u)))
-    outputs = ca.Function('outputs', [x, u], [ca.vertcat(*rows)])
+        lacc = model.length_accelerations(x, u) if lacc is None else lacc
+        rows.append(w1 * ca.sumsqr(xdot[4:6]) + w2 * ca.sumsqr(lacc))
+    outputs = ca.Function('outputs', [x, u, *extra], [ca.vertcat(*rows)])
     z = ca.SX.sym('z', STATE_SIZE + 3)
-    node = ca.Function('node_outputs', [z], [outputs(z[:STATE_SIZE], z[STATE_SIZE:])])
+    node = ca.Function('node_outputs' + suffix, [z, *extra],
+                       [outputs(z[:STATE_SIZE], z[STATE_SIZE:], *extra)])
     zm = ca.SX.sym('zm', STATE_SIZE + 6)
-    mid = ca.Function('mid_outputs', [zm], [outputs(
-        zm[:STATE_SIZE], 0.5 * (zm[STATE_SIZE:STATE_SIZE + 3] + zm[STATE_SIZE + 3:]))])
+    mid = ca.Function('mid_outputs' + suffix, [zm, *extra], [outputs(
+        zm[:STATE_SIZE], 0.5 * (zm[STATE_SIZE:STATE_SIZE + 3] + zm[STATE_SIZE + 3:]),
+        *extra)])
     return node, mid
 
 
