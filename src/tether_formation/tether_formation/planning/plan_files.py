@@ -25,9 +25,13 @@ def plan_figures(result: PlanResult) -> dict[str, Any]:
 
 
 def replan_entry(t_s: float, result: PlanResult) -> dict[str, Any]:
-    """Return plan.json's entry of the replan at ``t_s`` (s) that gave ``result``."""
+    """Return plan.json's entry of the replan at ``t_s`` (s) that gave ``result``.
+
+    ``masses_kg`` are those it planned with (the estimated ones when it took an estimate).
+    """
     entry: dict[str, Any] = {'time_s': t_s, 'status': result.status,
-                             'message': result.message, 'total_time_s': result.total_time_s}
+                             'message': result.message, 'total_time_s': result.total_time_s,
+                             'masses_kg': [float(m) for m in result.problem.masses]}
     if result.solution is not None:
         entry.update({'cost_to_go': result.solution.cost,
                       'iterations': result.solution.iterations,

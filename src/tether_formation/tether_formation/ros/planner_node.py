@@ -14,11 +14,17 @@ with that state's time. A replan that fails publishes the remainder of the plan 
 stamped the same way, so a controller waiting at the replan time always gets an answer.
 The next replan time travels in formation/plan_info; no replan is scheduled that would
 leave less than ``replan_min_horizon_s`` of the plan.
+
+With ``replan_with_estimate`` each replan plans with the masses of the latest
+formation/world_estimate (the controller's estimator), once one has arrived: the plan's
+tensions are then those the estimated world is to apply, as the controller's law flies in
+that world. A malformed estimate is reported and the last good one kept.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import threading
 import time
 from typing import Callable
@@ -26,22 +32,60 @@ from typing import Callable
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .common import (
-    Diagnostics, read_state, seconds, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    Diagnostics, ESTIMATE_TOPIC, PLAN_QOS, read_state, seconds, stamp, STATE_TOPIC,
+    StateMessageError, STREAM_QOS,
 )
 from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
 from .plan_messages import PlanPublisher
 from ..dynamics.scaling import Scaling
 from ..dynamics.state import state_from_joint_arrays
+from ..estimation.world_estimator import masses_from_labelled
 from ..planning.plan_export import plan_contract, plan_in_si, plan_record
 from ..planning.plan_files import plan_figures, PlanFiles, replan_entry
 from ..planning.planner import PlanResult
 from ..planning.replanning import PlanInForce, Replanner, ReplanSchedule, Solvers, start_boundary
 from ..planning.settings import problem_and_settings
 from ..schemas.planner import PLANNER_NODE_SPECS
+
+
+@dataclasses.dataclass(frozen=True)
+class MassEstimate:
+    """The masses of one formation/world_estimate message.
+
+    Attributes
+    ----------
+    time_s : float
+        Simulated time of the estimate.
+    masses_kg : numpy.ndarray
+        The three estimated masses.
+    """
+
+    time_s: float
+    masses_kg: np.ndarray
+
+
+def read_estimate(msg: Float64MultiArray) -> MassEstimate:
+    """Return the time and masses of a world estimate message.
+
+    Raises
+    ------
+    ValueError
+        If the labels do not match the values, or the time or a mass is missing or not
+        a finite value (a mass also not > 0).
+    """
+    labels = [d.label for d in msg.layout.dim]
+    values = list(msg.data)
+    if len(labels) != len(values):
+        raise ValueError(f'{len(labels)} labels for {len(values)} values')
+    named = dict(zip(labels, values))
+    if 'time_s' not in named or not math.isfinite(named['time_s']):
+        raise ValueError(f'world estimate without a finite time_s ({named.get("time_s")})')
+    return MassEstimate(float(named['time_s']), masses_from_labelled(labels, values))
 
 
 def _problem_reason(values: dict) -> str | None:
@@ -65,6 +109,7 @@ class PlannerNode(ManagedNode):
         self.scaling = Scaling.from_parameters(self.params.values())
         self.plan_pub = PlanPublisher(self)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
+        self.create_subscription(Float64MultiArray, ESTIMATE_TOPIC, self._on_estimate, PLAN_QOS)
         self.create_service(Trigger, '~/plan', self._on_trigger)
         self.diagnostics = Diagnostics(self)
         self.params.report = self.diagnostics.error
@@ -75,6 +120,10 @@ class PlannerNode(ManagedNode):
         self.last_good: PlanResult | None = None
         self.plans = {'requested': 0, 'published': 0, 'failed': 0, 'replans': 0,
                       'replans_failed': 0}
+        self.estimate: MassEstimate | None = None  # the latest good one
+        self.estimate_counts = {'estimates': 0, 'estimates_rejected': 0}
+        # The masses of the last replan and where they came from (estimate or configured).
+        self.replan_masses: tuple[list[float], str] | None = None
         self.in_force: PlanInForce | None = None
         self.files = PlanFiles(self.diagnostics.error)
         self.solvers = Solvers()
@@ -101,6 +150,22 @@ class PlannerNode(ManagedNode):
         if self._plan_on_first_state:
             self._plan_on_first_state = False
             self.start_planning('start-up, from the first measured state')
+
+    def _on_estimate(self, msg: Float64MultiArray) -> None:
+        try:
+            estimate = read_estimate(msg)
+        except ValueError as exc:
+            self.estimate_counts['estimates_rejected'] += 1
+            kept = ('the replans keep the estimate of '
+                    f'{self.estimate.time_s:.3f} s' if self.estimate is not None
+                    else 'the replans keep the configured masses')
+            self.diagnostics.error(f'ignored world estimate: {exc}; {kept}', kind='estimate')
+            return
+        # The motion does not tell the total mass: the estimator takes it as configured,
+        # and so does the planner (the same total unless the nodes' masses differ).
+        masses = estimate.masses_kg / estimate.masses_kg.sum() * self.scaling.total_mass
+        self.estimate = MassEstimate(estimate.time_s, masses)
+        self.estimate_counts['estimates'] += 1
 
     def _on_trigger(self, _request, response):
         response.success, response.message = self.start_planning('request')
@@ -137,7 +202,10 @@ class PlannerNode(ManagedNode):
                 return  # due again at the next state (a waiting controller resends it)
             force.next_replan = None  # once per replan time, whatever happens
             values = self.params.values()
-            self._in_background(lambda: self._replan(force, x, stamp_msg, values), 'replanning')
+            # The estimate known when the state of the replan time arrived.
+            estimate = self.estimate if values['replan_with_estimate'] else None
+            self._in_background(lambda: self._replan(force, x, stamp_msg, values, estimate),
+                                'replanning')
 
     def _in_background(self, work: Callable[[], None], what: str) -> None:
         """Run ``work`` in a thread; the caller holds the lock and found the node idle."""
@@ -182,7 +250,10 @@ class PlannerNode(ManagedNode):
                  f'{result.solution.cost:.6g}, validation error '
                  f'{result.validation.max_state_error:.3e}')
         if values['replan_period_s'] > 0.0:
-            self._replanner_for(values).prepare(problem)
+            replanner = self._replanner_for(values)
+            replanner.prepare(problem)
+            if values['replan_with_estimate']:
+                replanner.prepare(problem, masses_input=True)
         # Counters last: whoever sees them change may start the next plan at once.
         self._busy = False
         self.plans['published'] += 1
@@ -206,12 +277,30 @@ class PlannerNode(ManagedNode):
         return self.solvers.replanner(dataclasses.replace(
             settings, max_wall_time_s=values['replan_max_wall_time_s']))
 
-    def _replan(self, force: PlanInForce, x: np.ndarray, stamp_msg, values: dict) -> None:
-        """Replan ``force`` from the state ``x`` stamped ``stamp_msg`` and send the outcome."""
+    def _replan(self, force: PlanInForce, x: np.ndarray, stamp_msg, values: dict,
+                estimate: MassEstimate | None = None) -> None:
+        """Replan ``force`` from the state ``x`` stamped ``stamp_msg`` and send the outcome.
+
+        ``estimate``: plan with its masses instead of the configured ones.
+        """
         t = seconds(stamp_msg)
         name = force.result.problem.name
+        log = self.get_logger()
+        if estimate is None:
+            shown = list(self.scaling.masses_kg)
+            # Back to the configured masses after a replan that took an estimate.
+            same = list(force.result.problem.masses) == shown
+            masses, source = (None if same else shown), 'configured'
+            log.info(f'[{name}] replanning at {t:.3f} s with the configured masses '
+                     f'{_kg(shown)} kg')
+        else:
+            masses, source = estimate.masses_kg, 'estimate'
+            shown = masses.tolist()
+            log.info(f'[{name}] replanning at {t:.3f} s with the estimated masses '
+                     f'{_kg(shown)} kg (world estimate of {estimate.time_s:.3f} s)')
+        self.replan_masses = (shown, source)
         outcome = force.replan(self._replanner_for(values), x, t,
-                               lambda message: self.get_logger().info(f'[{name}] {message}'))
+                               lambda message: log.info(f'[{name}] {message}'), masses)
         # A failure sends the plan in force again from now, so the controller stops waiting.
         self._publish(outcome.flown, stamp_msg, values, force)
         result = outcome.attempt
@@ -228,8 +317,13 @@ class PlannerNode(ManagedNode):
     def _publish_diagnostics(self) -> None:
         self.diagnostics.update_status('OK', 'planning' if self._busy else 'idle')
         force = self.in_force
-        values = {'progress': self._progress, **self.plans,
+        values = {'progress': self._progress, **self.plans, **self.estimate_counts,
                   'next_replan_s': (force.next_replan if force else None) or 0.0}
+        if self.estimate is not None:
+            values['estimate_masses_kg'] = self.estimate.masses_kg.tolist()
+            values['estimate_time_s'] = self.estimate.time_s
+        if self.replan_masses is not None:
+            values['replan_masses_kg'], values['replan_masses_from'] = self.replan_masses
         if self.last_good is not None:
             values.update(plan_figures(self.last_good))
         self.diagnostics.values.update(values)
@@ -238,6 +332,10 @@ class PlannerNode(ManagedNode):
     def on_shutdown(self) -> None:
         """Stop the solver processes."""
         self.solvers.close()
+
+
+def _kg(masses: list[float]) -> str:
+    return ', '.join(f'{m:.6g}' for m in masses)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -138,6 +138,10 @@ PLANNER_NODE_SPECS = PLANNER_SPECS + (
     ParamSpec('replan_min_horizon_s', 600.0,
               'No replan is scheduled that would leave less of the plan than this; the '
               'last plan is then flown to its end', 's', low=0.0, high=1e9),
+    ParamSpec('replan_with_estimate', True,
+              'Replan with the masses of the latest formation/world_estimate (the '
+              "controller's estimator) once one has arrived, so that the replan's tensions "
+              'are those the estimated world applies; false: with the configured masses'),
     ParamSpec('replan_max_wall_time_s', 10.0,
               'IPOPT wall-time limit of a replan (a waiting flight waits this long at most '
               'before the remainder of the plan in force is sent instead)', 's',
