@@ -25,6 +25,7 @@ from tether_formation.planning.replanning import (
     fly_with_replanning, PlanInForce, Replanner, ReplanSchedule,
 )
 from tether_formation.planning.settings import SearchSettings
+from tether_formation.planning.validation import validate
 
 # The deployment of test_held_commands (the plan is shared): 0.1 L to L at 2 rev/orbit.
 SETTINGS = SearchSettings(starts=3, mirror=False)
@@ -102,6 +103,14 @@ def test_the_replans_plan_with_the_estimated_masses(flights):
         np.testing.assert_allclose(replan.problem.masses, WORLD_MASSES, atol=0.5)
         assert replan.validation.passed
     assert replanner.builds == 1  # the NLP of any masses, once
+    # The validation flew the replan in its own model: flown again there, the same flight.
+    replan = flight.plans[-1][1]
+    law = flight_law(replan.problem, SETTINGS)
+    np.testing.assert_allclose(law.model.mu, mass_fractions(replan.problem.masses),
+                               rtol=1e-15)
+    again = validate(PlanTracker(law, 'lqr', SETTINGS.lqr_weights), replan.sampled,
+                     SETTINGS.control_period, SETTINGS.validation_tolerance)
+    np.testing.assert_array_equal(again.states, replan.validation.states)
     nominal, _ = flights[False]
     for _, replan in nominal.plans[1:]:
         assert replan.problem.masses == PROBLEM.masses
