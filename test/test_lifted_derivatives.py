@@ -2,10 +2,10 @@
 
 Every NLP form the planner and the replanner build (free and fixed final time, the
 acceleration cost, the open formation, a refined grid, the replanning form with its final
-time a parameter, a boundary on the third length) is differentiated twice: by
-:mod:`tether_formation.planning.lifted_derivatives` and by CasADi's automatic
-differentiation of the whole graph. The two must agree to rounding at a random point
-with random multipliers; a form outside the lifted one must be refused.
+time a parameter, and with its masses parameters too, a boundary on the third length) is
+differentiated twice: by :mod:`tether_formation.planning.lifted_derivatives` and
+by CasADi's automatic differentiation of the whole graph. The two must agree to rounding
+at a random point with random multipliers; a form outside the lifted one must be refused.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ CASES = {
     'refined_grid': ({'maneuver': 'spin_up', 'n_intervals': 9},
                      {'fractions': [1.0, 2.0, 0.5, 0.5, 3.0, 1.0, 1.0, 0.25, 0.75]}),
     'replanning': ({'maneuver': 'deploy', 'n_intervals': 10}, {'from_state': True}),
+    'replanning_masses': ({'maneuver': 'deploy', 'n_intervals': 10},
+                          {'from_state': True, 'masses_input': True}),
+    'free_time_masses': ({'maneuver': 'spin_up', 'n_intervals': 10, 'closed': False},
+                         {'from_state': True, 'masses_input': True}),
     'sx_graph': ({'maneuver': 'deploy', 'n_intervals': 8}, {'mapped': False}),
 }
 
@@ -39,7 +43,8 @@ def _point(nlp: HermiteSimpson, seed: int) -> tuple[np.ndarray, list, np.ndarray
     rng = np.random.default_rng(seed)
     w = linear_guess(nlp, 0.4, 1.5) if not nlp.from_state else np.ones(nlp.layout.size)
     w = w + 0.05 * rng.standard_normal(w.size)
-    param = nlp._param(7.0 if nlp.from_state else None)
+    param = nlp._param(7.0 if nlp.from_state else None,
+                       (104.0, 101.0, 95.0) if nlp.masses_input else None)
     return w, param, rng.standard_normal(nlp.lbg.size)
 
 
