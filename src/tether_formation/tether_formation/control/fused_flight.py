@@ -38,7 +38,8 @@ def can_fuse(tracker, integrator) -> bool:
     """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks."""
     return (type(integrator) is HeldTensionIntegrator and tracker.profile is not None
             and tracker.blend is None and tracker.estimator is None
-            and tracker.guard is None and tracker.actuator.direct)
+            and tracker.guard is None and tracker.actuator.direct
+            and tracker.law.world is None)
 
 
 def _fused_block(tracker, integrator) -> CompiledFunction:
