@@ -23,6 +23,8 @@ import numpy as np
 
 from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, SampleDraw
 from ..control.control_law import SingularGeometryError
+from ..control.halt_guard import GuardSettings, HaltGuard
+from ..control.law_settings import ActuatorModel
 from ..control.tracking import PlanTracker
 from ..dynamics.model import FormationModel, STATE_NAMES
 from ..dynamics.safety import PhysicalLimits, state_violations
@@ -90,6 +92,10 @@ class CampaignCase:
         The success criterion.
     estimator : EstimatorSettings or None
         The world estimator the modes of ``ESTIMATING_MODES`` fly with (None: none).
+    guard : GuardSettings or None
+        The halt guard the feedback modes fly with (None: none).
+    declare_lag : bool
+        The feedback modes' gains allow for the campaign's nominal tension lag.
     """
 
     plan: PlanResult
@@ -102,6 +108,14 @@ class CampaignCase:
     blend: float
     tolerances: EndTolerances = field(default_factory=EndTolerances)
     estimator: EstimatorSettings | None = None
+    guard: GuardSettings | None = None
+    declare_lag: bool = False
+
+    def actuator(self) -> ActuatorModel:
+        """Return what the feedback modes' gains allow for between command and tension."""
+        if not self.declare_lag:
+            return ActuatorModel()
+        return ActuatorModel((float(self.scaling.to_tau(self.spec.tension_lag_s)),) * 3)
 
 
 def estimator_parameters(spec: DispersionSpec) -> dict[str, Any]:
@@ -125,6 +139,14 @@ def campaign_estimator(spec: DispersionSpec, scaling: Scaling) -> EstimatorSetti
     ``scaling`` is the nominal formation's, in whose units the law flies.
     """
     return estimator_settings(estimator_parameters(spec), scaling)
+
+
+def guard_columns(guard: HaltGuard | None) -> dict[str, int]:
+    """Return a row's halt-guard counts (zeros for a mode flown without the guard)."""
+    counts = dict.fromkeys(('guard_checks', 'guard_interventions', 'guard_misses'), 0)
+    if guard is not None:
+        counts.update(guard.counts)
+    return counts
 
 
 def estimate_columns(estimator: WorldEstimator | None, scaling: Scaling) -> dict[str, float]:
@@ -292,8 +314,11 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     estimator = None
     if case.estimator is not None and mode in ESTIMATING_MODES:
         estimator = WorldEstimator(law.model, case.estimator, closed=plan.problem.closed)
-    tracker = PlanTracker(law, 'none' if mode == 'none' else 'lqr', settings.lqr_weights,
-                          estimator=estimator)
+    feedback = mode != 'none'
+    guard = HaltGuard(law, case.guard) if case.guard is not None and feedback else None
+    tracker = PlanTracker(law, 'lqr' if feedback else 'none', settings.lqr_weights,
+                          estimator=estimator, guard=guard,
+                          actuator=case.actuator() if feedback else ActuatorModel())
     schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,
@@ -312,6 +337,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
                    wall_time_s=time.perf_counter() - t0)
         if case.estimator is not None:
             row.update(estimate_columns(estimator, scaling))
+        if case.guard is not None:
+            row.update(guard_columns(guard))
         return SampleResult(row)
     errors = end_errors(case, flight.states[:, -1])
     tol = case.tolerances
@@ -330,6 +357,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
         **end_state_columns(flight.states[:, -1]), wall_time_s=time.perf_counter() - t0)
     if case.estimator is not None:
         row.update(estimate_columns(estimator, scaling))
+    if case.guard is not None:
+        row.update(guard_columns(guard))
     spins = None
     if history_points > 0:
         grid = np.linspace(0.0, flight.times[-1], history_points)

@@ -55,8 +55,8 @@ class GuardSettings:
     """
 
     limits: PhysicalLimits = field(default_factory=PhysicalLimits)
-    horizon_steps: int = 20
-    margin: float = 2.0
+    horizon_steps: int = 60
+    margin: float = 1.5
     watch: float = 10.0
 
     def __post_init__(self) -> None:

@@ -11,7 +11,9 @@ drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the na
 every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``).
 ``estimator:=true`` flies the feedback modes with the controller's world estimator, told
 the campaign's tension and measurement noise (``none`` stays Eq. 22 on the model); the
-rows then hold the final estimates and the summary the error of the estimated masses. Other
+rows then hold the final estimates and the summary the error of the estimated masses.
+``guard:=true`` flies the feedback modes with the halt guard (its counts in the rows), and
+``declare_lag:=true`` designs their gains for the nominal ``tension_lag_s``. Other
 ``name:=value`` are planner parameters. Dask runs the flights: a LocalCluster with one
 single-threaded worker process per core unless ``--scheduler`` names an existing one.
 Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
@@ -41,6 +43,8 @@ from ..campaign.flights import (
     campaign_estimator, CampaignCase, EndTolerances, ESTIMATING_MODES, fly_sample,
     MASS_ERRORS, mass_estimate_errors, MODES, REPLANNING_MODES, SampleResult,
 )
+from ..control.halt_guard import GuardSettings
+from ..dynamics.safety import PhysicalLimits
 from ..dynamics.scaling import Scaling
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
@@ -118,9 +122,16 @@ class CampaignOptions:
     ----------
     estimator : bool
         Fly the modes of ``ESTIMATING_MODES`` with the world estimator.
+    guard : bool
+        Fly the feedback modes with the halt guard (the simulator's limits, the guard's
+        default horizon and margins).
+    declare_lag : bool
+        Design the feedback modes' gains for the nominal ``tension_lag_s``.
     """
 
     estimator: bool = False
+    guard: bool = False
+    declare_lag: bool = False
 
 
 _OPTION_NAMES = {f.name for f in fields(CampaignOptions)}
@@ -203,8 +214,9 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
     period, horizon, blend = (float(scaling.to_tau(v)) for v in replanning_s)
     estimator = campaign_estimator(spec, scaling) if options.estimator else None
+    guard = GuardSettings(PhysicalLimits(closed=problem.closed)) if options.guard else None
     return CampaignCase(plan, settings, scaling, spec, int(seed), period, horizon, blend,
-                        EndTolerances(), estimator)
+                        EndTolerances(), estimator, guard, options.declare_lag)
 
 
 def _client(scheduler: str | None, workers: int | None):
