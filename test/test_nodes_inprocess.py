@@ -29,6 +29,7 @@ from simulator_peer import command, SimulatorPeer
 from spinning import Spinning
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.control.control_law import TensionLaw
+from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import (
@@ -42,8 +43,9 @@ from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.planning.settings import problem_and_settings, SearchSettings
 from tether_formation.records.json_file import read_json
 from tether_formation.ros.common import (
-    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, duration, LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, PLAN_QOS,
-    REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, duration, ESTIMATE_TOPIC, LENGTHS_TOPIC, LEVELS,
+    MARKERS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC,
+    STREAM_QOS, TENSION_TOPIC,
 )
 from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.recorder_node import RecorderNode
@@ -714,3 +716,41 @@ def test_an_eccentric_world_keeps_its_true_anomaly_with_the_simulated_time(tmp_p
         assert abs(float(values['true_anomaly_deg']) - expected) < 1e-5
     # The eccentric world is another world: the same law flies it elsewhere.
     assert np.max(np.abs(runs[0.0] - runs[0.2])) > 1e-3
+
+
+def test_controller_with_the_estimator_publishes_what_it_makes_of_the_world(tmp_path):
+    """States flown in a world of 105, 100 and 95 kg: the estimate moves towards it."""
+    override = write_params(str(tmp_path / 'estimate.yaml'), {'tension_controller': {
+        'estimator.enabled': True, 'estimator.publish_period_s': 0.0}})
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
+    wire = _Wire(node)
+    estimates: list[Float64MultiArray] = []
+    wire.probe.create_subscription(Float64MultiArray, ESTIMATE_TOPIC, estimates.append,
+                                   PLAN_QOS)
+    try:
+        model = FormationModel([1.0, 1.0, 1.0])
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        world = HeldTensionIntegrator(FormationModel.from_masses([105.0, 100.0, 95.0]))
+        x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
+        for k in range(30):
+            pos, vel = joint_arrays(x, model, scaling)
+            msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                             velocity=vel.tolist())
+            msg.header.stamp = stamp(1.0 + k)
+            wire.states.publish(msg)
+            wire.spin_until(lambda: len(wire.commands) == k + 1, 'the command')
+            u = np.array(wire.commands[-1].effort) / scaling.tension_unit_n
+            x = world.step(x, u, float(scaling.to_tau(1.0)))
+        wire.spin_until(lambda: len(estimates) == 30, 'the estimates')
+        last = dict(zip((d.label for d in estimates[-1].layout.dim), estimates[-1].data))
+        assert last['time_s'] == 30.0 and last['updates'] == 29.0
+        masses = np.array([last[f'mass_{j}_kg'] for j in (1, 2, 3)])
+        first = dict(zip((d.label for d in estimates[0].layout.dim), estimates[0].data))
+        assert first['mass_1_kg'] == 100.0 and first['updates'] == 0.0
+        # Thirty seconds of a holding formation: far from converged, but on its way.
+        assert np.all(np.abs(masses - [105.0, 100.0, 95.0]) < 2.5), masses
+        assert masses.sum() == pytest.approx(300.0, rel=1e-12)
+        assert last['mass_1_kg_std'] < first['mass_1_kg_std']
+    finally:
+        wire.close()
+        node.destroy_node()
