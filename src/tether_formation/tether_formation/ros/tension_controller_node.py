@@ -239,6 +239,7 @@ class TensionControllerNode(ManagedNode):
             self.diagnostics.values.update(
                 {f'estimate.{k}': v
                  for k, v in self.estimator.estimate().labelled(self.scaling).items()})
+            self.diagnostics.values['estimator_restarts'] = self.estimator.restarts
         if self.guard is not None:
             self.diagnostics.values.update(self.guard.counts)
             self.diagnostics.values['guard_last_reason'] = self.guard.last_reason
