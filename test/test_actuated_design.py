@@ -7,6 +7,8 @@
 - On the deployment at 2 rev/orbit behind an 80 s lag, twice what Eq. 22 alone tolerates,
   the gains designed for the lag meet the end conditions, where Eq. 22 alone misses them
   and gains designed without the lag halt the run.
+- Behind a declared lag the world estimator, given the tensions that acted, finds masses
+  of 105, 100 and 95 kg in a tenth of an orbit.
 """
 
 from __future__ import annotations
@@ -19,13 +21,14 @@ import pytest
 from tether_formation.control import gain_schedule
 from tether_formation.control.law_settings import ActuatorModel
 from tether_formation.control.tracking import PlanTracker
-from tether_formation.dynamics.model import STATE_SIZE
+from tether_formation.dynamics.model import FormationModel, STATE_SIZE
 from tether_formation.dynamics.safety import PhysicalLimits, state_violations
 from tether_formation.dynamics.scaling import Scaling
+from tether_formation.estimation.world_estimator import WorldEstimator
 from tether_formation.planning.maneuvers import build_problem
 from tether_formation.planning.planner import flight_law
 from tether_formation.planning.settings import SearchSettings
-from tether_formation.world.tension_lag import held_tension_stepper
+from tether_formation.world.tension_lag import held_tension_stepper, LaggedTensionIntegrator
 
 SETTINGS = SearchSettings(starts=3, mirror=False)
 PROBLEM = build_problem({'maneuver': 'deploy', 'n_intervals': 40, 'closed': True})
@@ -98,7 +101,7 @@ def test_the_modelled_applied_tensions_are_the_lagged_worlds(plan):
     assert not halted
     # The tracker's model has not yet taken in the last command; the world has.
     tracker._advance_actuator(600 * SETTINGS.control_period)
-    np.testing.assert_allclose(tracker._applied, world.tension, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tracker._lagged, world.tension, rtol=1e-9, atol=1e-12)
 
 
 def _met(plan, x: np.ndarray) -> bool:
@@ -110,8 +113,11 @@ def _met(plan, x: np.ndarray) -> bool:
 
 
 def test_gains_for_an_80_s_lag_meet_the_end_conditions(plan):
-    """Measured: Eq. 22 alone misses the spin rate by 3.6 %, the plain LQR halts at 0.07
-    orbit (tether 1 reeled in), the lag's gains end within 4e-4 L and 0.03 %."""
+    """Eq. 22 alone misses, the plain LQR halts, the lag's gains meet the end conditions.
+
+    Measured: Eq. 22 alone misses the spin rate by 3.6 %, the plain LQR halts at 0.07
+    orbit (tether 1 reeled in), the lag's gains end within 4e-4 L and 0.03 %.
+    """
     lag = float(SCALING.to_tau(80.0))
     *_, x_lag, halted_lag = _fly(plan, 'lqr', ActuatorModel((lag,) * 3), 80.0)
     assert not halted_lag and _met(plan, x_lag)
@@ -127,3 +133,22 @@ def test_gains_for_an_80_s_lag_meet_the_end_conditions(plan):
 def test_a_bad_actuator_is_refused(lag, delay, reason):
     with pytest.raises(ValueError, match=reason):
         ActuatorModel(lag, delay)
+
+
+def test_behind_a_declared_lag_the_estimator_is_given_the_tensions_that_acted(plan):
+    """The estimator takes each period's mean lagged command: masses found behind 80 s."""
+    lag = float(SCALING.to_tau(80.0))
+    law = flight_law(plan.problem, SETTINGS)
+    estimator = WorldEstimator(law.model)
+    tracker = PlanTracker(law, 'lqr', SETTINGS.lqr_weights, estimator=estimator,
+                          actuator=ActuatorModel((lag,) * 3))
+    period = SETTINGS.control_period
+    tracker.set_plan(0.0, plan.sampled.profile, plan.sampled.reference, period)
+    masses = np.array([105.0, 100.0, 95.0])
+    world = LaggedTensionIntegrator(FormationModel.from_masses(masses), lag)
+    x = plan.sampled.states[:, 0].copy()
+    for k in range(int(round(0.1 * 2.0 * math.pi / period))):
+        x = world.step(x, tracker.command(k * period, x).tensions, period)
+    est = estimator.estimate()
+    assert np.max(np.abs(est.mu * SCALING.total_mass - masses)) < 0.5, est.mu
+    assert np.max(np.abs(est.gain - 1.0)) < 0.003, est.gain

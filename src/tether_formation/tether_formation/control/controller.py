@@ -397,9 +397,10 @@ class TensionController:
         try:
             if self._holding(t):
                 lam_c, dlam_c, phase = self.hold.copy(), np.zeros(3), 'holding'
-                self.tracker.observe(self.scaling.to_tau(t), x)
+                tau = self.scaling.to_tau(t)
+                self.tracker.observe(tau, x)
                 out = self.law.evaluate(x, lam_c)
-                self.tracker.sent(out.tensions)
+                self.tracker.sent(tau, out.tensions)
                 tensions, saturated, correction = out.tensions, out.saturated, np.zeros(3)
             else:
                 cmd = self.tracker.command(self.scaling.to_tau(t), x)

@@ -130,9 +130,9 @@ class PlanTracker:
         self.estimator = estimator
         self.guard = guard
         self.actuator = actuator
-        # The actuator's state: the applied tensions as modelled, the last two commands
-        # (applied units) with their times, and the reference command of the last.
-        self._applied: np.ndarray | None = None
+        # The actuator's state: the lagged command as modelled (command units), the last
+        # two commands with their times and reference commands (applied units).
+        self._lagged: np.ndarray | None = None
         self._commands: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._actuator_tau: float | None = None
         self.period: float | None = None  # the control period (tau), from the plan
@@ -193,15 +193,25 @@ class PlanTracker:
 
     # ------------------------------------------------------------------ the world
     def observe(self, tau: float, x: np.ndarray) -> None:
-        """Give the estimator (if any) the state measured at ``tau``; the law follows it."""
+        """Take the state measured at ``tau``: the actuator's model and the estimator follow.
+
+        Behind a declared lag or delay the estimator is given the command that acted over
+        the period just ended (its mean through the lag), not the last one sent.
+        """
+        acting = None if self.actuator.direct else self._advance_actuator(tau)
         if self.estimator is None:
             return
+        if acting is not None:
+            self.estimator.sent(acting)
         self.estimator.observe(tau, x)
         self.law.set_world(self.estimator.estimate().world)
 
-    def sent(self, tensions: np.ndarray) -> None:
-        """Give the estimator (if any) the tensions commanded at the last state."""
-        if self.estimator is not None:
+    def sent(self, tau: float, tensions: np.ndarray,
+             reference: np.ndarray | None = None) -> None:
+        """Take the tensions commanded at the state of ``tau`` (with their reference, if any)."""
+        if not self.actuator.direct:
+            self._record_command(tau, tensions, reference)
+        elif self.estimator is not None:
             self.estimator.sent(tensions)
 
     # ------------------------------------------------------------------ plans
@@ -348,9 +358,7 @@ class PlanTracker:
         guarded = False
         if self.guard is not None:
             clipped, guarded = self._guarded(x, clipped, raw, correction, lam_c, dlam_c)
-        self.sent(clipped)
-        if extra:
-            self._record_command(tau, clipped, reference_command)
+        self.sent(tau, clipped, reference_command if extra else None)
         if schedule is not None:
             # A replaced command is not the law's: its error is not integrated either.
             self._hold_error(length_error, any_saturated or guarded)
@@ -361,20 +369,30 @@ class PlanTracker:
         world = self.law.world
         return command if world is None else world[3:6] * command + world[6:9]
 
-    def _advance_actuator(self, tau: float) -> None:
-        """Carry the modelled applied tensions to ``tau`` (once per new time)."""
+    def _advance_actuator(self, tau: float) -> np.ndarray | None:
+        """Carry the modelled lagged command to ``tau`` (once per new time).
+
+        Returns the command that acted over the period just ended, its mean through the
+        lag (command units), or None before any command and for a time seen before.
+        """
         last = self._actuator_tau
         if last is not None and tau <= last:
-            return
+            return None
         self._actuator_tau = tau
-        if last is None or not self._commands or self._applied is None:
-            return
+        if last is None or not self._commands:
+            return None
         delay = self.actuator.delay_periods
-        # The command that acted over the period just ended.
         acting = self._commands[-1 - delay] if len(self._commands) > delay else self._commands[0]
+        command, h = acting[1], tau - last
         lag = np.asarray(self.actuator.lag)
-        decay = np.where(lag > 0.0, np.exp(-(tau - last) / np.where(lag > 0.0, lag, 1.0)), 0.0)
-        self._applied = decay * self._applied + (1.0 - decay) * acting[1]
+        lagged = lag > 0.0
+        tau_lag = np.where(lagged, lag, 1.0)
+        decay = np.where(lagged, np.exp(-h / tau_lag), 0.0)
+        start = self._lagged
+        mean = np.where(lagged, command + (start - command) * tau_lag / h * (1.0 - decay),
+                        command)
+        self._lagged = command + (start - command) * decay
+        return mean
 
     def _actuator_errors(self, tau: float,
                          plan_tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -383,21 +401,24 @@ class PlanTracker:
         tension, command = self.schedule.actuator_reference(plan_tau)
         parts = []
         if self.actuator.lagged:
-            parts.append(np.zeros(3) if self._applied is None else self._applied - tension)
+            parts.append(np.zeros(3) if self._lagged is None
+                         else self._applied_units(self._lagged) - tension)
         if self.actuator.delay_periods:
             last = next((c for c in reversed(self._commands) if c[0] < tau), None)
-            parts.append(np.zeros(3) if last is None else last[1] - last[2])
+            parts.append(np.zeros(3) if last is None or last[2] is None
+                         else self._applied_units(last[1]) - last[2])
         return np.concatenate(parts), command - tension, command
 
-    def _record_command(self, tau: float, command: np.ndarray, reference: np.ndarray) -> None:
-        """Keep a command sent (applied units) with its reference; a resend replaces it."""
-        entry = (tau, self._applied_units(command), reference)
+    def _record_command(self, tau: float, command: np.ndarray,
+                        reference: np.ndarray | None) -> None:
+        """Keep a command sent (command units) with its reference; a resend replaces it."""
+        entry = (tau, np.array(command, dtype=float), reference)
         if self._commands and self._commands[-1][0] == tau:
             self._commands[-1] = entry
         else:
             self._commands = self._commands[-1:] + [entry]
-        if self._applied is None:  # the lag starts at rest at the first command
-            self._applied = entry[1].copy()
+        if self._lagged is None:  # the lag starts at rest at the first command
+            self._lagged = entry[1].copy()
 
     def _guarded(self, x: np.ndarray, clipped: np.ndarray, raw: np.ndarray,
                  correction: np.ndarray, lam_c: np.ndarray,

@@ -267,9 +267,14 @@ class WorldEstimator:
         if self.last_command is None or h > _LONGEST_GAP:
             self._restart_state(x)
             return
-        f.predict(self.last_command, h)
-        f.update(x)
-        if not np.all(np.isfinite(f.mean)) or not np.all(np.isfinite(f.covariance)):
+        try:
+            with np.errstate(over='ignore', invalid='ignore'):  # checked just below
+                f.predict(self.last_command, h)
+                f.update(x)
+            healthy = np.all(np.isfinite(f.mean)) and np.all(np.isfinite(f.covariance))
+        except np.linalg.LinAlgError:  # a state the model cannot propagate (a fold)
+            healthy = False
+        if not healthy:
             self.restarts += 1
             f.start(x, self._prior, self._prior_sigma)
 
