@@ -42,8 +42,6 @@ from ..world.truth_model import MeasurementNoise
 
 PARAMETER_NAMES = ('mu_1', 'mu_2', 'gain_1', 'gain_2', 'gain_3', 'bias_1', 'bias_2', 'bias_3')
 PARAMETER_SIZE = len(PARAMETER_NAMES)
-# The law's world: three mass fractions, three gains, three biases.
-WORLD_SIZE = 9
 # Runge-Kutta steps of the filter's map per control period (a period is some 1e-3 of the
 # orbital rate's unit of time; the fastest motion, the length loop, is ~10 rad per unit).
 _SUBSTEPS = 2
@@ -142,7 +140,10 @@ class WorldEstimate:
 
     @property
     def world(self) -> np.ndarray:
-        """The nine values the law takes (fractions, gains, biases), kept where it is defined."""
+        """The nine values the law takes (fractions, gains, biases), kept where it is defined.
+
+        See :meth:`..control.control_law.TensionLaw.set_world`.
+        """
         mu = np.clip(self.mu, *_MU_RANGE)
         return np.concatenate([mu / mu.sum(), np.clip(self.gain, *_GAIN_RANGE), self.bias])
 
