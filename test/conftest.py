@@ -34,7 +34,8 @@ def pytest_runtest_protocol(item, nextitem):
 # the end with one of them.
 LONGEST_FIRST = ('test_integration_maneuver_faults', 'test_integration_replanning',
                  'test_integration_maneuver', 'test_campaign', 'test_integration_flight',
-                 'test_campaign_dds', 'test_integration_faults', 'test_plan_symmetry_accuracy',
+                 'test_campaign_dds', 'test_replan_estimate', 'test_integration_faults',
+                 'test_plan_symmetry_accuracy',
                  'test_planner_core', 'test_opti_baseline')
 
 
