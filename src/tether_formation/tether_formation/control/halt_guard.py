@@ -125,19 +125,27 @@ class HaltGuard:
         """Whether ``x`` lies in the watch zone around the guarded limits.
 
         A length or the relative angle is extrapolated over the horizon at its present
-        rate: a tether reeled in fast is watched before it is short.
+        rate: a tether reeled in fast is watched before it is short. Checked at every
+        command, so in plain arithmetic (tether 3 from the law of cosines).
         """
         s = self.settings
         ahead = s.horizon_steps * period
-        lam, dlam = self.law.model.length_state(x)
-        count = 3 if s.limits.closed else 2
-        if np.min(lam[:count] + np.minimum(dlam[:count], 0.0) * ahead) < s.watch * self._floor:
+        floor = s.watch * self._floor
+        l1, l2, r = float(x[2]), float(x[3]), float(x[0] - x[1])
+        d1, d2, dr = float(x[6]), float(x[7]), float(x[4] - x[5])
+        if min(l1 + min(d1, 0.0) * ahead, l2 + min(d2, 0.0) * ahead) < floor:
             return True
         if not s.limits.closed:
             return False
+        c, sn = math.cos(r), math.sin(r)
+        l3 = math.sqrt(max(l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c, 0.0))
+        d3 = ((l1 * d1 + l2 * d2 + (d1 * l2 + l1 * d2) * c - l1 * l2 * sn * dr) / l3
+              if l3 > 0.0 else 0.0)
+        if l3 + min(d3, 0.0) * ahead < floor:
+            return True
         zone = s.watch * self._fold
         rel = relative_angle(x)
-        moved = rel + (x[4] - x[5]) * ahead
+        moved = rel + dr * ahead
         return max(rel, moved) > -zone or min(rel, moved) < -math.pi + zone
 
     def violation(self, x: np.ndarray, u: np.ndarray, lam_c: np.ndarray,
