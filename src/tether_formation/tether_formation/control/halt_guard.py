@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from .control_law import SingularGeometryError, TensionLaw, WORLD_SIZE
-from ..dynamics.geometry import relative_angle
+from ..dynamics.geometry import lambda_3, relative_angle
 from ..dynamics.integrator import AdaptiveDopri54, dopri54_step
 from ..dynamics.model import parametric_dynamics, STATE_SIZE
 from ..dynamics.safety import PhysicalLimits
@@ -138,7 +138,7 @@ class HaltGuard:
         if not s.limits.closed:
             return False
         c, sn = math.cos(r), math.sin(r)
-        l3 = math.sqrt(max(l1 * l1 + l2 * l2 + 2.0 * l1 * l2 * c, 0.0))
+        l3 = lambda_3(l1, l2, r)
         d3 = ((l1 * d1 + l2 * d2 + (d1 * l2 + l1 * d2) * c - l1 * l2 * sn * dr) / l3
               if l3 > 0.0 else 0.0)
         if l3 + min(d3, 0.0) * ahead < floor:

@@ -14,6 +14,7 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from .joint_state_receive import read_state, StateMessageError  # noqa: F401 (re-exported)
@@ -67,6 +68,13 @@ def timeline_from(values: Mapping[str, Any], events: Sequence[str]) -> StepTimel
 def _sec_nanosec(seconds_value: float) -> dict[str, int]:
     total_ns = int(round(seconds_value * 1e9))
     return {'sec': total_ns // 1_000_000_000, 'nanosec': total_ns % 1_000_000_000}
+
+
+def labelled_message(labels: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
+    """Return a Float64MultiArray with one double per label (``layout.dim[i].label``)."""
+    msg = Float64MultiArray(data=[float(v) for v in values])
+    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
+    return msg
 
 
 def stamp(seconds_value: float) -> Time:

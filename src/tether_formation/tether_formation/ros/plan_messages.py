@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from .common import duration, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC
+from .common import (
+    duration, labelled_message, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
+)
 from ..control.plan_contract import PlanContract
 from ..dynamics.state import JOINT_NAMES, TETHER_NAMES
 from ..planning.plan_export import PlanSI
@@ -31,10 +33,7 @@ def trajectory_messages(plan: PlanSI, start_stamp) -> tuple[JointTrajectory, Joi
 
 def plan_info_message(contract: PlanContract) -> Float64MultiArray:
     """formation/plan_info: one labelled double per figure of the contract."""
-    labels, values = contract.labelled_values()
-    msg = Float64MultiArray(data=values)
-    msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1) for label in labels]
-    return msg
+    return labelled_message(*contract.labelled_values())
 
 
 class PlanPublisher:

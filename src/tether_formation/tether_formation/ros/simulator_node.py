@@ -29,14 +29,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    CLOCK_TOPIC, Diagnostics, MARKERS_TOPIC, PLAN_QOS, reference_start, REFERENCE_TOPIC,
-    RUN_STATUS_TOPIC, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC,
-    timeline_from, TRUE_STATE_TOPIC,
+    CLOCK_TOPIC, Diagnostics, labelled_message, MARKERS_TOPIC, PLAN_QOS, reference_start,
+    REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
+    TENSION_TOPIC, timeline_from, TRUE_STATE_TOPIC,
 )
 from .formation_markers import FormationMarkers
 from .joint_state_receive import CommandMessageError, read_command
@@ -137,11 +137,7 @@ class SimulatorNode(ManagedNode):
 
     # ------------------------------------------------------------------ output
     def _publish_run_status(self, status: RunStatus) -> None:
-        labels, values = status.labelled_values()
-        msg = Float64MultiArray(data=values)
-        msg.layout.dim = [MultiArrayDimension(label=label, size=1, stride=1)
-                          for label in labels]
-        self.status_pub.publish(msg)
+        self.status_pub.publish(labelled_message(*status.labelled_values()))
 
     def _publish_state(self) -> None:
         run = self.run

@@ -37,11 +37,12 @@ import time
 
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .common import (
-    Diagnostics, ESTIMATE_TOPIC, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
+    Diagnostics, ESTIMATE_TOPIC, labelled_message, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS,
+    REFERENCE_TOPIC,
     seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from,
 )
 from .joint_state_receive import read_state
@@ -176,9 +177,7 @@ class TensionControllerNode(ManagedNode):
             return
         self.estimate_sent_s = t
         values = {'time_s': t, **self.estimator.estimate().labelled(self.scaling)}
-        msg = Float64MultiArray(data=list(values.values()))
-        msg.layout.dim = [MultiArrayDimension(label=k, size=1, stride=1) for k in values]
-        self.estimate_pub.publish(msg)
+        self.estimate_pub.publish(labelled_message(list(values), list(values.values())))
 
     def _send(self, command: Command | None, again: bool = False) -> None:
         """Publish a command; ``again``: it answers a state held for a replan."""
