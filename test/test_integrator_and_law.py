@@ -13,8 +13,8 @@ from scipy.linalg import expm
 
 from tether_formation.control.control_law import SingularGeometryError, TensionLaw
 from tether_formation.dynamics.compiled import CompiledFunction, KEEP_RECENT_S, prune_cache
-from tether_formation.dynamics.integrator import HeldTensionIntegrator
-from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
+from tether_formation.dynamics.model import FormationModel, mass_fractions, model_world
 from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import state_from_boundary
 
@@ -33,6 +33,33 @@ def test_held_tension_step_matches_dop853(model):
     lam, dlam = model.length_state(ref_next)
     _, lam_obs, dlam_obs = integ.step_observed(ref_next, u, 0.0)
     np.testing.assert_allclose(lam_obs, lam, atol=1e-15)
+
+
+def test_world_integrator_is_the_integrator_of_the_worlds_own_model():
+    """Masses, tension gains and biases as numbers: each world against its own model.
+
+    A world of other masses is that model's integrator; a world whose total differs by
+    a factor flies tensions in the other unit, so its gain is the ratio of the totals;
+    a bias adds to the tension held.
+    """
+    nominal = FormationModel.from_masses((100.0, 100.0, 100.0))
+    world = WorldIntegrator(nominal)
+    x = state_from_boundary([-110.0, 3.0, 2.0, 0.7, 0.9, 0.05, -0.02], 0.3)
+    u = np.array([0.9, 0.4, 0.7])
+    own = HeldTensionIntegrator(nominal)
+    np.testing.assert_allclose(world.step(x, u, 0.05), own.step(x, u, 0.05), atol=1e-14)
+    masses = (105.0, 100.0, 95.0)
+    other = HeldTensionIntegrator(FormationModel.from_masses(masses))
+    world.world = model_world(mass_fractions(masses))
+    np.testing.assert_allclose(world.step(x, u, 0.05), other.step(x, u, 0.05), atol=1e-13)
+    # The same masses, twice as heavy: tensions in units of 300 kg act as half as much.
+    world.world = model_world(mass_fractions(masses), 0.5)
+    np.testing.assert_allclose(world.step(x, u, 0.05), other.step(x, 0.5 * u, 0.05),
+                               atol=1e-13)
+    bias = np.array([0.01, -0.02, 0.03])
+    world.world = np.concatenate([mass_fractions(masses), np.ones(3), bias])
+    np.testing.assert_allclose(world.step(x, u, 0.05), other.step(x, u + bias, 0.05),
+                               atol=1e-13)
 
 
 def test_compiled_and_casadi_evaluations_agree(model):

@@ -14,6 +14,7 @@ import numpy as np
 from plan_cache import cached_plan
 import pytest
 
+from tether_formation.control import gain_schedule
 from tether_formation.control.control_law import TensionLaw
 from tether_formation.control.gain_schedule import (
     cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, linearisation_of,
@@ -263,6 +264,43 @@ def test_gains_are_computed_once_per_plan_and_law(deploy5):
     assert other is not first and np.max(np.abs(other.gains - first.gains)) > 0.0
     copied = Reference(plan.times.copy(), plan.states.copy(), plan.tensions.copy())
     assert cached_gain_schedule(law, copied, LqrWeights(), PERIOD) is not first
+
+
+def test_a_hold_started_from_a_nearby_one_converges_to_the_same_gains(deploy5, monkeypatch):
+    """The hold's periodic Riccati iteration from another plan's hold: the same fixed point.
+
+    The reference is the cold iteration from the stage weight; a start from the hold of
+    a plan whose end differs by 1e-3 rad (as a replan's does) must reach its gains to
+    the iteration's own tolerance (1e-6 between periods, so some 1e-5 from the limit),
+    in fewer periods.
+    """
+    plan = deploy5.sampled
+    law = TensionLaw(FormationModel.from_masses(deploy5.problem.masses))
+    sweeps = []
+    recursion = gain_schedule._riccati
+    monkeypatch.setattr(gain_schedule, '_riccati',
+                        lambda inputs, p: sweeps.append(inputs.count) or recursion(inputs, p))
+    cold = compute_gain_schedule(law, plan.times, plan.states, plan.tensions,
+                                 LqrWeights(), PERIOD)
+    cold_sweeps = len(sweeps)
+    shifted = plan.states.copy()
+    shifted[0:2] += 1e-3
+    nearby = compute_gain_schedule(law, plan.times, shifted, plan.tensions, LqrWeights(),
+                                   PERIOD)
+    del sweeps[:]
+    warm = compute_gain_schedule(law, plan.times, plan.states, plan.tensions, LqrWeights(),
+                                 PERIOD, hold_start=nearby.hold_cost)
+    # One sweep per hold period and one over the plan.
+    assert len(sweeps) < cold_sweeps / 4, (len(sweeps), cold_sweeps)
+    scale = np.max(np.abs(cold.hold_gains))
+    assert np.max(np.abs(warm.hold_gains - cold.hold_gains)) < 1e-4 * scale
+    assert np.max(np.abs(warm.gains - cold.gains)) < 1e-4 * np.max(np.abs(cold.gains))
+    assert np.max(np.abs(warm.hold_cost - cold.hold_cost)) < 1e-4 * np.max(
+        np.abs(cold.hold_cost))
+    # A start of another size (a design with a lag) is not used: the cold iteration.
+    other = compute_gain_schedule(law, plan.times, plan.states, plan.tensions,
+                                  LqrWeights(), PERIOD, hold_start=np.eye(3))
+    np.testing.assert_array_equal(other.gains, cold.gains)
 
 
 def test_plan_contract_round_trip_and_differences():

@@ -19,8 +19,9 @@ from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel, mass_fractions
 from tether_formation.estimation.world_estimator import WorldEstimator
+from tether_formation.planning.collocated import sample_plan
 from tether_formation.planning.maneuvers import build_problem
-from tether_formation.planning.planner import flight_law
+from tether_formation.planning.planner import continuous_plan, flight_law
 from tether_formation.planning.replanning import (
     fly_with_replanning, PlanInForce, Replanner, ReplanSchedule,
 )
@@ -83,6 +84,29 @@ def test_the_nlp_of_any_masses_is_the_nlp_with_those_masses(plan):
     assert given.validation.passed
 
 
+@pytest.mark.parametrize('masses', [(104.0, 101.0, 95.0), (110.0, 104.0, 99.0)])
+def test_a_replan_of_given_masses_validates_as_the_law_of_those_masses(plan, masses):
+    """Validated in the world of its masses: as the law of a model of those masses.
+
+    The replan of given masses flies the law of the paper's masses in the world of its
+    own (numbers, not constants of the code), with the tension unit converted where
+    the totals differ (313 kg against 300). The reference is the law and the integrator
+    built for the masses themselves.
+    """
+    sol = plan.solution
+    elapsed, x = float(sol.times[30]), sol.states[:, 30]
+    given = Replanner(SETTINGS).replan(plan, elapsed, x, masses=masses)
+    assert given.ok, given.message
+    own_law = flight_law(given.problem, SETTINGS)
+    sampled = sample_plan(continuous_plan(given.problem, given.solution), own_law,
+                          SETTINGS.control_period)
+    np.testing.assert_allclose(given.sampled.commanded, sampled.commanded, atol=1e-11)
+    own = validate(PlanTracker(own_law, 'lqr', SETTINGS.lqr_weights), sampled,
+                   SETTINGS.control_period, SETTINGS.validation_tolerance)
+    np.testing.assert_allclose(given.validation.states, own.states, atol=1e-8)
+    assert given.validation.max_state_error == pytest.approx(own.max_state_error, abs=1e-8)
+
+
 def test_masses_that_cannot_be_planned_with_are_a_status(plan):
     sol = plan.solution
     elapsed, x = float(sol.times[30]), sol.states[:, 30]
@@ -103,14 +127,15 @@ def test_the_replans_plan_with_the_estimated_masses(flights):
         np.testing.assert_allclose(replan.problem.masses, WORLD_MASSES, atol=0.5)
         assert replan.validation.passed
     assert replanner.builds == 1  # the NLP of any masses, once
-    # The validation flew the replan in its own model: flown again there, the same flight.
+    # The validation flew the replan in the world of its masses: flown again in their own
+    # model, the same flight to rounding (measured 1e-10).
     replan = flight.plans[-1][1]
     law = flight_law(replan.problem, SETTINGS)
     np.testing.assert_allclose(law.model.mu, mass_fractions(replan.problem.masses),
                                rtol=1e-15)
     again = validate(PlanTracker(law, 'lqr', SETTINGS.lqr_weights), replan.sampled,
                      SETTINGS.control_period, SETTINGS.validation_tolerance)
-    np.testing.assert_array_equal(again.states, replan.validation.states)
+    np.testing.assert_allclose(again.states, replan.validation.states, atol=1e-8)
     nominal, _ = flights[False]
     for _, replan in nominal.plans[1:]:
         assert replan.problem.masses == PROBLEM.masses

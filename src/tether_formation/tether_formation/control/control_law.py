@@ -22,10 +22,7 @@ import numpy as np
 
 from .law_settings import REFERENCE_K1, REFERENCE_K2
 from ..dynamics.compiled import CompiledFunction
-from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE
-
-# The world of :meth:`TensionLaw.set_world`: three mass fractions, three gains, three biases.
-WORLD_SIZE = 9
+from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE, WORLD_SIZE
 
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
 SINGULAR_DETERMINANT = 1e-9
@@ -102,7 +99,7 @@ class TensionLaw:
         self.set_gains(k1, k2)
         self.set_limits(u_min, u_max)
         self._law = self._build_law()
-        self._inverse: ca.Function | None = None
+        self._inverse: dict[bool, ca.Function] = {}
         self.world: np.ndarray | None = None
         self._world_law: CompiledFunction | None = None
         self._world_equilibrium: ca.Function | None = None
@@ -271,20 +268,28 @@ class TensionLaw:
         Returns
         -------
         tuple of numpy.ndarray
-            Commanded lengths and their rates, (3, K) each.
+            Commanded lengths and their rates, (3, K) each: in an estimated world
+            (:meth:`set_world`), those that make the world apply ``u``.
         """
-        if self._inverse is None:
+        with_world = self.world is not None
+        if self._inverse.get(with_world) is None:
             xs, us = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
             dxs, dus = ca.SX.sym('dx', STATE_SIZE), ca.SX.sym('du', 3)
             k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
-            # Eq. 22 solved for Lambda_c: zero commanded length gives the law's offset.
-            raw, _, _, lam, _ = self.symbolic(xs, ca.SX.zeros(3), k1, k2)
+            world = ca.SX.sym('world', WORLD_SIZE) if with_world else None
+            # Eq. 22 solved for Lambda_c: zero commanded length gives the law's offset,
+            # in the tensions the world applies.
+            raw, _, _, lam, _ = self.symbolic(xs, ca.SX.zeros(3), k1, k2, world=world)
+            if with_world:
+                raw = raw * world[3:6] + world[6:9]
             lam_c = (raw - us) / k1
             if not self.closed:
                 lam_c = ca.vertcat(lam_c[0:2], lam[2])  # tether 3 is slack: any length
             rate = ca.jtimes(lam_c, ca.vertcat(xs, us), ca.vertcat(dxs, dus))
-            self._inverse = ca.Function('eq22_inverse', [xs, us, dxs, dus, k1, k2],
-                                        [lam_c, rate])
+            self._inverse[with_world] = ca.Function(
+                'eq22_inverse', [xs, us, dxs, dus, k1, k2] + ([world] if with_world else []),
+                [lam_c, rate])
         count = np.shape(x)[1]
-        lam_c, rate = self._inverse.map(count)(x, u, dx, du, self.k1, self.k2)
+        args = [x, u, dx, du, self.k1, self.k2] + ([self.world] if with_world else [])
+        lam_c, rate = self._inverse[with_world].map(count)(*args)
         return np.asarray(lam_c), np.asarray(rate)

@@ -25,8 +25,8 @@ import numpy as np
 from .control_law import check_geometry, SINGULAR_DETERMINANT
 from .gain_schedule import AUGMENTED_SIZE
 from ..dynamics.compiled import CompiledFunction
-from ..dynamics.integrator import HeldTensionIntegrator
-from ..dynamics.model import STATE_SIZE
+from ..dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
+from ..dynamics.model import STATE_SIZE, WORLD_SIZE
 
 # Control periods per compiled call.
 _BLOCK = 64
@@ -35,23 +35,28 @@ _FUSED: dict[tuple, CompiledFunction] = {}
 
 
 def can_fuse(tracker, integrator) -> bool:
-    """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks."""
-    return (type(integrator) is HeldTensionIntegrator and tracker.profile is not None
+    """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks.
+
+    A law in an estimated world flies fused in a :class:`WorldIntegrator` (both worlds
+    are inputs of the block), a law in its model in a :class:`HeldTensionIntegrator`.
+    """
+    kind = HeldTensionIntegrator if tracker.law.world is None else WorldIntegrator
+    return (type(integrator) is kind and tracker.profile is not None
             and tracker.blend is None and tracker.estimator is None
-            and tracker.guard is None and tracker.actuator.direct
-            and tracker.law.world is None)
+            and tracker.guard is None and tracker.actuator.direct)
 
 
 def _fused_block(tracker, integrator) -> CompiledFunction:
     """``_BLOCK`` periods of tracker and step, compiled once per law, mode and world."""
     law = tracker.law
     feedback = tracker.schedule is not None
+    worlds = law.world is not None
     key = (tuple(np.asarray(law.model.mu).tolist()), law.closed, feedback,
            tuple(np.asarray(integrator.model.mu).tolist()), integrator.rel_tol,
-           integrator.abs_tol)
+           integrator.abs_tol, worlds)
     if key in _FUSED:
         return _FUSED[key]
-    track, rk = tracker._step.function, integrator._rk.function
+    track, rk = tracker.step_function(worlds).function, integrator._rk.function
     x, z = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('z', 3)
     pending, valid = ca.SX.sym('pending', 3), ca.SX.sym('valid')
     lam_c, x_ref = ca.SX.sym('lambda_c', 3), ca.SX.sym('x_ref', STATE_SIZE)
@@ -64,8 +69,11 @@ def _fused_block(tracker, integrator) -> CompiledFunction:
     z_now = z + valid * pending * dtau if lqr else z
     reference = x_ref if lqr else x
     gain_now = gain if lqr else ca.SX.zeros(_GAIN_SIZE)
-    clipped, raw, _, det, length_error = track(x, lam_c, k1, k2, lo, hi, reference,
-                                               ca.reshape(gain_now, 3, AUGMENTED_SIZE), z_now)
+    # In estimated worlds: the law's and the integrator's, each an input.
+    law_world, world = ca.SX.sym('law_world', WORLD_SIZE), ca.SX.sym('world', WORLD_SIZE)
+    clipped, raw, _, det, length_error = track(
+        x, lam_c, k1, k2, lo, hi, reference, ca.reshape(gain_now, 3, AUGMENTED_SIZE), z_now,
+        *([law_world] if worlds else []))
     tethers = 3 if law.closed else 2
     hit = [ca.logic_or(raw[i] < lo, raw[i] > hi) for i in range(tethers)]
     saturated = hit[0]
@@ -73,11 +81,12 @@ def _fused_block(tracker, integrator) -> CompiledFunction:
         saturated = ca.logic_or(saturated, flag)
     if not law.closed:
         length_error = ca.vertcat(length_error[0:2], 0.0)
-    x_next, error = rk(x, clipped, h)[0:2]
+    x_next, error = rk(x, ca.vertcat(clipped, world) if worlds else clipped, h)[0:2]
     step = ca.Function('fused_period', [x, z, pending, valid, lam_c, x_ref, gain, dtau, k1,
-                                        k2, lo, hi, h],
+                                        k2, lo, hi, h] + ([law_world, world] if worlds else []),
                        [x_next, z_now, length_error, 1.0 - saturated, error, det, saturated])
-    _FUSED[key] = CompiledFunction(step.mapaccum('fused_flight', _BLOCK, 4))
+    name = 'fused_flight_world' if worlds else 'fused_flight'
+    _FUSED[key] = CompiledFunction(step.mapaccum(name, _BLOCK, 4))
     return _FUSED[key]
 
 
@@ -135,6 +144,8 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
     constants = [np.tile(law.k1, _BLOCK), np.tile(law.k2, _BLOCK),
                  np.full(_BLOCK, law.u_min), np.full(_BLOCK, upper),
                  np.full(_BLOCK, control_period)]
+    if law.world is not None:
+        constants += [np.tile(law.world, _BLOCK), np.tile(integrator.world, _BLOCK)]
     done = 0  # commands given
     while done < count - 1:
         n = min(_BLOCK, count - 1 - done)

@@ -357,6 +357,9 @@ class GainSchedule:
         With a lag or a delay: the command that realises the reference tensions (3, K).
     hold_tensions : numpy.ndarray or None
         With a lag or a delay: the tensions of the hold (M, 3), phased as its gains.
+    hold_cost : numpy.ndarray or None
+        The Riccati matrix at the start of the hold (n, n): the cost to go that the plan's
+        recursion starts from, and where the hold of a next plan can start its iteration.
     """
 
     times: np.ndarray
@@ -370,6 +373,7 @@ class GainSchedule:
     actuator: ActuatorModel = ActuatorModel()
     commands: np.ndarray | None = None
     hold_tensions: np.ndarray | None = None
+    hold_cost: np.ndarray | None = None
 
     def actuator_reference(self, tau: float) -> tuple[np.ndarray, np.ndarray]:
         """Return the reference applied tension and command at plan time ``tau``.
@@ -470,7 +474,8 @@ def hold_state(final: np.ndarray) -> np.ndarray:
 def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray,
                           tensions: np.ndarray, weights: LqrWeights,
                           hold_step: float, world: np.ndarray | None = None,
-                          actuator: ActuatorModel = ActuatorModel()) -> GainSchedule:
+                          actuator: ActuatorModel = ActuatorModel(),
+                          hold_start: np.ndarray | None = None) -> GainSchedule:
     """Gains of the libration feedback along a sampled plan and in the hold after it.
 
     Parameters
@@ -488,6 +493,12 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
         the model's.
     actuator : ActuatorModel
         The lag and delay between a command and the formation that the gains allow for.
+    hold_start : numpy.ndarray, optional
+        Where the hold's periodic Riccati iteration starts (n, n): the ``hold_cost`` of a
+        plan with nearly the same end, such as the plan a replan replaces. The iteration
+        converges to the same gains from any start (to its tolerance), in two periods
+        instead of about a hundred from a nearby one. None, or a matrix of another
+        size: the stage weight of one period.
     """
     t0 = time.perf_counter()
     n = design_size(actuator)
@@ -520,7 +531,8 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     q = weighted(q)
     steps = np.full(count, hold_step)
     phi, gamma = discretise(a, b, g, c_len, steps)
-    p = q[0] * hold_step
+    fits = hold_start is not None and np.shape(hold_start) == (n, n)
+    p = np.array(hold_start, dtype=float) if fits else q[0] * hold_step
     hold_gains = None
     period_inputs = _riccati_inputs(phi, gamma, q, r, steps)  # the same every period
     for _ in range(min(_HOLD_MAX_PERIODS, max(_HOLD_MAX_STEPS // count, 1))):
@@ -538,16 +550,17 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     q = weighted(q)
     steps = np.diff(times)
     phi, gamma = discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
+    hold_cost = p
     gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps), p)
     gains = np.concatenate([gains, hold_gains[:1]])
     times = np.asarray(times, dtype=float)
     if actuator.direct:
         return GainSchedule(times, np.asarray(states), np.asarray(tensions), gains, x_hold,
-                            period, hold_gains, time.perf_counter() - t0)
+                            period, hold_gains, time.perf_counter() - t0, hold_cost=hold_cost)
     commands, _ = _feedforward(times, tensions, actuator)
     return GainSchedule(times, np.asarray(states), np.asarray(tensions), gains, x_hold,
                         period, hold_gains, time.perf_counter() - t0, actuator, commands,
-                        np.ascontiguousarray(us.T))
+                        np.ascontiguousarray(us.T), hold_cost)
 
 
 # Schedules of the last few references flown: a plan is validated and then flown (and a
@@ -557,8 +570,8 @@ _CACHE: OrderedDict[tuple, tuple[tuple[np.ndarray, ...], GainSchedule]] = Ordere
 
 
 def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
-                         hold_step: float,
-                         actuator: ActuatorModel = ActuatorModel()) -> GainSchedule:
+                         hold_step: float, actuator: ActuatorModel = ActuatorModel(),
+                         hold_start: np.ndarray | None = None) -> GainSchedule:
     """Return :func:`compute_gain_schedule` of a reference, computed once per law.
 
     Parameters
@@ -574,18 +587,22 @@ def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
         Control period in the hold (tau).
     actuator : ActuatorModel
         The lag and delay the gains allow for.
+    hold_start : numpy.ndarray, optional
+        Where the hold's iteration starts (:func:`compute_gain_schedule`).
     """
     arrays = (reference.times, reference.states, reference.tensions)
     world = law.world
     key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
            law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step),
-           None if world is None else world.tobytes(), actuator)
+           None if world is None else world.tobytes(), actuator,
+           None if hold_start is None else np.asarray(hold_start, dtype=float).tobytes())
     entry = _CACHE.get(key)
     if entry is not None and all(a is b for a, b in zip(entry[0], arrays)):
         _CACHE.move_to_end(key)
         return entry[1]
     schedule = compute_gain_schedule(law, *arrays, weights, hold_step,
-                                     None if world is None else world.copy(), actuator)
+                                     None if world is None else world.copy(), actuator,
+                                     hold_start)
     _CACHE[key] = (arrays, schedule)
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)

@@ -26,13 +26,12 @@ from dataclasses import dataclass, field
 import math
 from typing import Any, Mapping
 
-import casadi as ca
 import numpy as np
 
-from .control_law import SingularGeometryError, TensionLaw, WORLD_SIZE
+from .control_law import SingularGeometryError, TensionLaw
 from ..dynamics.geometry import lambda_3, relative_angle
-from ..dynamics.integrator import AdaptiveDopri54, dopri54_step
-from ..dynamics.model import parametric_dynamics, STATE_SIZE
+from ..dynamics.integrator import WorldIntegrator
+from ..dynamics.model import model_world
 from ..dynamics.safety import PhysicalLimits
 
 
@@ -74,27 +73,6 @@ def guard_settings(values: Mapping[str, Any]) -> GuardSettings:
                          values['guard.margin'], values['guard.watch'])
 
 
-class _WorldIntegrator(AdaptiveDopri54):
-    """Adaptive propagation in an estimated world: the input is ``[command; world]``."""
-
-    def __init__(self, model, rel_tol: float = 1e-8, abs_tol: float = 1e-10) -> None:
-        super().__init__(rel_tol, abs_tol)
-        x, v = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('v', 3 + WORLD_SIZE)
-        world = v[3:]
-        applied = ca.fmax(world[3:6] * v[:3] + world[6:9], 0.0)
-        dynamics = ca.Function('guard_dynamics', [x, v],
-                               [parametric_dynamics()(x, applied, world[0:3])])
-        self._rk = dopri54_step(dynamics, model.lengths, self.rel_tol, self.abs_tol,
-                                name='guard_dopri54_step')
-
-    def step_observed(self, x: np.ndarray, v: np.ndarray,
-                      dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Return the state after ``dt`` and its three lengths."""
-        xc, observed = self._propagate(lambda xs, _, h: self._rk(xs, v, h), x, dt,
-                                       'guard prediction')
-        return xc, observed[0]
-
-
 class HaltGuard:
     """Checks commands a few periods ahead and replaces those that lead to a halt.
 
@@ -108,7 +86,9 @@ class HaltGuard:
 
     def __init__(self, law: TensionLaw, settings: GuardSettings = GuardSettings()) -> None:
         self.law, self.settings = law, settings
-        self._integrator = _WorldIntegrator(law.model)
+        # Coarser than a world's: a prediction only needs to tell a halt from none.
+        self._integrator = WorldIntegrator(law.model, rel_tol=1e-8, abs_tol=1e-10,
+                                           name='guard_dopri54_step')
         self.counts = {'guard_checks': 0, 'guard_interventions': 0, 'guard_misses': 0}
         self.last_reason = ''
         limits = settings.limits
@@ -117,9 +97,7 @@ class HaltGuard:
 
     def _world(self) -> np.ndarray:
         law = self.law
-        if law.world is not None:
-            return law.world
-        return np.concatenate([np.asarray(law.model.mu, dtype=float), np.ones(3), np.zeros(3)])
+        return law.world if law.world is not None else model_world(law.model.mu)
 
     def watching(self, x: np.ndarray, period: float) -> bool:
         """Whether ``x`` lies in the watch zone around the guarded limits.
@@ -152,15 +130,14 @@ class HaltGuard:
                   dlam_c: np.ndarray, period: float) -> str:
         """Why ``u`` at ``x`` leads into the guarded limits within the horizon, or ''."""
         law, s = self.law, self.settings
-        world = self._world()
+        self._integrator.world = self._world()
         count = 3 if s.limits.closed else 2
         xk, command = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
         for k in range(s.horizon_steps):
             try:
                 if k > 0:
                     command = law.evaluate(xk, lam_c + k * period * dlam_c).tensions
-                xk, lam = self._integrator.step_observed(
-                    xk, np.concatenate([command, world]), period)
+                xk, lam, _ = self._integrator.step_observed(xk, command, period)
             except (RuntimeError, SingularGeometryError) as exc:
                 return f'the prediction fails {k + 1} periods ahead ({exc})'
             shortest = float(np.min(lam[:count]))

@@ -191,6 +191,15 @@ class PlanTracker:
         return CompiledFunction(ca.Function(
             name, inputs, [clipped, raw, correction, det, length_error]))
 
+    def step_function(self, with_world: bool = False, extra: int = 0) -> CompiledFunction:
+        """Return the compiled step of :meth:`_build_step` of a kind (built once)."""
+        if not with_world and not extra:
+            return self._step
+        key = (with_world, extra)
+        if key not in self._steps:
+            self._steps[key] = self._build_step(*key)
+        return self._steps[key]
+
     # ------------------------------------------------------------------ the world
     def observe(self, tau: float, x: np.ndarray) -> None:
         """Take the state measured at ``tau``: the actuator's model and the estimator follow.
@@ -216,7 +225,8 @@ class PlanTracker:
 
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
-                 hold_step: float, blend: float = 0.0) -> float:
+                 hold_step: float, blend: float = 0.0,
+                 hold_start: np.ndarray | None = None) -> float:
         """Fly a new plan from now on.
 
         Parameters
@@ -236,6 +246,10 @@ class PlanTracker:
             differences between the old and the new commanded lengths, their rates and
             the reference at ``start`` are added to the new ones and faded out over this
             time along cubics, so the command stays continuous through the switch.
+        hold_start : numpy.ndarray, optional
+            Where the gains' hold iteration starts (see :func:`compute_gain_schedule`);
+            default: the hold of the plan in force, whose end a next plan (a replan)
+            nearly shares. A first plan starts it from the stage weight.
 
         Returns
         -------
@@ -247,8 +261,10 @@ class PlanTracker:
         hold = None
         if reference is not None:
             if self.feedback == 'lqr':
+                if hold_start is None and self.schedule is not None:
+                    hold_start = self.schedule.hold_cost
                 schedule = cached_gain_schedule(self.law, reference, self.weights, hold_step,
-                                                self.actuator)
+                                                self.actuator, hold_start)
             hold, _ = self.law.model.length_state(hold_state(reference.states[:, -1]))
         transfer = None
         if blend > 0.0 and self.profile is not None:
@@ -338,15 +354,9 @@ class PlanTracker:
             errors, feedforward, reference_command = self._actuator_errors(tau, plan_tau)
             args += [errors, feedforward]
             extra = errors.size
-        if law.world is None and not extra:
-            step = self._step
-        else:
-            key = (law.world is not None, extra)
-            if key not in self._steps:
-                self._steps[key] = self._build_step(*key)
-            step = self._steps[key]
-            if law.world is not None:
-                args.append(law.world)
+        step = self.step_function(law.world is not None, extra)
+        if law.world is not None:
+            args.append(law.world)
         clipped, raw, correction, det, length_error = step(*args)
         check_geometry(float(det[0]))
         saturated = (raw < law.u_min) | (raw > law.u_max)

@@ -13,7 +13,10 @@ import casadi as ca
 import numpy as np
 
 from .compiled import CompiledFunction
-from .model import FormationModel, ORBIT_STATE_SIZE, OrbitModel, STATE_SIZE
+from .model import (
+    FormationModel, model_world, ORBIT_STATE_SIZE, OrbitModel, parametric_dynamics,
+    STATE_SIZE, WORLD_SIZE,
+)
 
 # Dormand-Prince 5(4) tableau (the pair used by ode45 / RK45): stage coefficients, the
 # weights of the fifth- and fourth-order solutions, and the stage times as fractions of
@@ -218,6 +221,48 @@ class HeldTensionIntegrator(AdaptiveDopri54):
     def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Propagate ``x`` over ``dt`` (nondimensional) with tensions ``u`` held."""
         return self.step_observed(x, u, dt)[0]
+
+
+class WorldIntegrator(HeldTensionIntegrator):
+    """:class:`HeldTensionIntegrator` in a world given by numbers, not by its model.
+
+    The world is nine values: mass fractions, and per tether the gain ``g`` and bias
+    ``b`` that make a held tension ``u`` act as ``max(g u + b, 0)``. They are an input of
+    the compiled step, so one compiled function serves every world (a flight's estimate,
+    a replan's masses) without new code to build.
+
+    Parameters
+    ----------
+    model : FormationModel
+        Source of the lengths (those do not depend on the masses).
+    world : numpy.ndarray, optional
+        The world flown in (default: ``model``'s own); :attr:`world` may be replaced
+        between steps.
+    rel_tol, abs_tol : float
+        Local error tolerances.
+    name : str
+        Of the compiled step.
+    """
+
+    def __init__(self, model: FormationModel, world: np.ndarray | None = None,
+                 rel_tol: float = 1e-10, abs_tol: float = 1e-12,
+                 name: str = 'world_dopri54_step') -> None:
+        self._setup(model, rel_tol, abs_tol)
+        x, v = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('v', 3 + WORLD_SIZE)
+        w = v[3:]
+        applied = ca.fmax(w[3:6] * v[:3] + w[6:9], 0.0)
+        dynamics = ca.Function('world_dynamics', [x, v],
+                               [parametric_dynamics()(x, applied, w[0:3])])
+        self._rk = dopri54_step(dynamics, model.lengths, self.rel_tol, self.abs_tol, name)
+        self.world = model_world(model.mu) if world is None else np.asarray(world, float)
+        self._input = np.zeros(3 + WORLD_SIZE)
+
+    def step_observed(self, x: np.ndarray, u: np.ndarray,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Propagate ``x`` over ``dt`` with tensions ``u`` held, in :attr:`world`."""
+        self._input[:3] = u
+        self._input[3:] = self.world
+        return super().step_observed(x, self._input, dt)
 
 
 class OrbitIntegrator(HeldTensionIntegrator):

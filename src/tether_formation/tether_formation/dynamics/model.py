@@ -34,10 +34,23 @@ STATE_SIZE = 8
 INPUT_SIZE = 3
 # The state of :class:`OrbitModel`: the formation's and the true anomaly of the orbit.
 ORBIT_STATE_SIZE = STATE_SIZE + 1
+# A world as the estimator, the law and :class:`.integrator.WorldIntegrator` see it: three
+# mass fractions, and per tether the gain and bias of the tension it applies.
+WORLD_SIZE = 9
 STATE_NAMES = (
     'theta_1', 'theta_2', 'Lambda_1', 'Lambda_2',
     'dtheta_1', 'dtheta_2', 'dLambda_1', 'dLambda_2',
 )
+
+
+def model_world(mu: Sequence[float], tension_gain: float = 1.0) -> np.ndarray:
+    """Return the world of a model with mass fractions ``mu``: gains ``tension_gain``, no bias.
+
+    A gain other than one converts tensions between two units (the masses of another
+    total: ``total / world total``).
+    """
+    return np.concatenate([np.asarray(mu, dtype=float), np.full(3, float(tension_gain)),
+                           np.zeros(3)])
 
 
 def mass_fractions(masses: Sequence[float]) -> np.ndarray:

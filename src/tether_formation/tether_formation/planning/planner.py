@@ -26,7 +26,7 @@ import numpy as np
 from .accuracy import CollocationError, CollocationErrorEstimator, refine_fractions
 from .collocated import CollocatedPlan, sample_plan, SampledPlan
 from .guess import linear_guess
-from .problem import ManeuverProblem
+from .problem import ManeuverProblem, PAPER_MASSES_KG
 from .settings import SearchSettings
 from .symmetry import (
     has_mirror, mirror_problem, mirror_solution, orientation_period, search_orientations,
@@ -38,7 +38,7 @@ from .worker_pool import WorkerFailure, WorkerPool
 from ..control.control_law import SingularGeometryError, TensionLaw
 from ..control.tracking import PlanTracker
 from ..control.trajectory import LengthProfile
-from ..dynamics.model import FormationModel
+from ..dynamics.model import FormationModel, mass_fractions, model_world
 from ..dynamics.state import boundary_from_state
 
 Progress = Callable[[str], None]
@@ -460,22 +460,36 @@ def distinct_optima(converged: list[StartResult], rtol: float) -> list[dict[str,
     return out
 
 
-def continuous_plan(problem: ManeuverProblem, sol: Solution) -> CollocatedPlan:
-    """Return the collocation's continuous representation of a solve of ``problem``."""
-    model = FormationModel.from_masses(problem.masses)
-    return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
-
-
 @functools.lru_cache(maxsize=16)
 def _model_of(masses: tuple[float, ...]) -> FormationModel:
     # Building a model's functions costs milliseconds, and a replan needs it three times.
     return FormationModel.from_masses(masses)
 
 
+def continuous_plan(problem: ManeuverProblem, sol: Solution) -> CollocatedPlan:
+    """Return the collocation's continuous representation of a solve of ``problem``."""
+    model = _model_of(tuple(float(m) for m in problem.masses))
+    return CollocatedPlan.from_interleaved(model, sol.times, sol.states, sol.tensions)
+
+
 def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
     """Eq. 22 as a plan is inverted and validated with (the planner's model, no limits)."""
     model = _model_of(tuple(float(m) for m in problem.masses))
     return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
+
+
+def world_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
+    """:func:`flight_law` for a plan of any masses, with nothing new to compile.
+
+    The law of the paper's masses set to fly in the world of the problem's
+    (:meth:`.TensionLaw.set_world`): the masses are numbers of the compiled functions
+    then, not constants, so a replan with a new estimate of them validates with code
+    built once. The gains convert between the two totals' tension units.
+    """
+    law = flight_law(replace(problem, masses=PAPER_MASSES_KG), settings)
+    gain = sum(PAPER_MASSES_KG) / float(sum(problem.masses))
+    law.set_world(model_world(mass_fractions(problem.masses), gain))
+    return law
 
 
 def commanded_length_violation(sampled: SampledPlan, closed: bool) -> str | None:
@@ -495,17 +509,20 @@ def commanded_length_violation(sampled: SampledPlan, closed: bool) -> str | None
 
 
 def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
-                    with_eq22: bool = True) -> PlanResult:
+                    with_eq22: bool = True, replaces: PlanResult | None = None,
+                    law: TensionLaw | None = None) -> PlanResult:
     """Sample a converged plan on the control grid and fly it with the configured law.
 
     Returns ``result`` with ``sampled``, ``validation`` and (``with_eq22``, when the
     feedback is not already Eq. 22 alone) ``validation_eq22``; a flight that departs or
     breaks down makes its status :attr:`PlanStatus.VALIDATION_FAILED`, and so do
     commanded lengths that are not all positive (no controller could fly them: it
-    refuses the plan).
+    refuses the plan). ``replaces``: the plan a replan replaces, whose feedback's hold
+    the new gains start their hold iteration from (as the controller does). ``law``: the
+    law to invert and fly the plan with (default: :func:`flight_law`).
     """
     s = settings
-    law = flight_law(result.problem, s)
+    law = law or flight_law(result.problem, s)
     sampled = sample_plan(continuous_plan(result.problem, result.solution), law,
                           s.control_period)
     found: dict[str, Any] = {'sampled': sampled}
@@ -515,10 +532,12 @@ def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
         return replace(result, status=PlanStatus.VALIDATION_FAILED, message=unflyable,
                        **found)
     modes = [s.feedback] + (['none'] if s.feedback != 'none' and with_eq22 else [])
+    replaced = None if replaces is None else replaces.validation
+    hold_start = None if replaced is None else replaced.hold_cost
     for mode in modes:
         try:
             v = validate(PlanTracker(law, mode, s.lqr_weights), sampled, s.control_period,
-                         s.validation_tolerance)
+                         s.validation_tolerance, hold_start=hold_start)
         except (RuntimeError, SingularGeometryError) as exc:
             # The flight itself broke down (stiff divergence, folded triangle).
             say(f'validation flight ({mode}) failed: {exc}')

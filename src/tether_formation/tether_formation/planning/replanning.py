@@ -28,6 +28,7 @@ import numpy as np
 from .collocated import sample_plan
 from .planner import (
     continuous_plan, flight_law, Planner, PlanResult, PlanStatus, Progress, with_validation,
+    world_law,
 )
 from .problem import Boundary, ManeuverProblem, PAPER_MASSES_KG
 from .settings import SearchSettings
@@ -199,7 +200,10 @@ class Replanner:
                             start_costs=[new.cost] if new.converged else [],
                             chosen_theta_1=float(x0[0]))
         if new.converged:
-            result = with_validation(result, self.settings, say, with_eq22=False)
+            # A plan of estimated masses is validated in their world, with code built once.
+            law = None if masses is None else world_law(problem, self.settings)
+            result = with_validation(result, self.settings, say, with_eq22=False,
+                                     replaces=current, law=law)
         return replace(result, total_time_s=time.perf_counter() - t0)
 
 

@@ -10,13 +10,16 @@ validation error.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from .collocated import SampledPlan
+from ..control.control_law import TensionLaw
 from ..control.tracking import fly, PlanTracker
-from ..dynamics.integrator import HeldTensionIntegrator
+from ..dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
+from ..dynamics.model import FormationModel
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,9 @@ class Validation:
         Wall time of the gain computation (0 without feedback).
     saturated_steps : int
         Control periods in which a tension was at a limit.
+    hold_cost : numpy.ndarray or None
+        The Riccati matrix at the start of the feedback's hold (None without feedback):
+        where the gains of a replan of this plan start their hold iteration.
     """
 
     max_state_error: float
@@ -53,6 +59,7 @@ class Validation:
     states: np.ndarray
     gain_time_s: float = 0.0
     saturated_steps: int = 0
+    hold_cost: np.ndarray | None = None
 
     @property
     def passed(self) -> bool:
@@ -89,8 +96,31 @@ def state_deviation(t_flown: np.ndarray, x_flown: np.ndarray, t_plan: np.ndarray
     return np.max(np.abs(np.asarray(x_flown)[:, inside] - reference), axis=1)
 
 
+# The integrators of the last few laws validated, in their model or in their world: a
+# replan is validated with the law of the plan it replaces, and compiling a step again
+# costs more than the flight.
+_INTEGRATORS: OrderedDict[tuple[int, bool], tuple[FormationModel, HeldTensionIntegrator]] = \
+    OrderedDict()
+
+
+def _integrator_of(law: TensionLaw) -> HeldTensionIntegrator:
+    """Return the world a law is validated in: its model's, or its estimated world."""
+    model, key = law.model, (id(law.model), law.world is not None)
+    entry = _INTEGRATORS.get(key)
+    if entry is None or entry[0] is not model:
+        made = HeldTensionIntegrator(model) if law.world is None else WorldIntegrator(model)
+        entry = _INTEGRATORS[key] = (model, made)
+        while len(_INTEGRATORS) > 8:
+            _INTEGRATORS.popitem(last=False)
+    _INTEGRATORS.move_to_end(key)
+    if law.world is not None:
+        entry[1].world = law.world.copy()
+    return entry[1]
+
+
 def validate(tracker: PlanTracker, plan: SampledPlan, control_period: float,
-             tolerance: float, integrator: HeldTensionIntegrator | None = None) -> Validation:
+             tolerance: float, integrator: HeldTensionIntegrator | None = None,
+             hold_start: np.ndarray | None = None) -> Validation:
     """Fly a sampled plan with ``tracker`` and compare with the plan.
 
     Parameters
@@ -102,20 +132,27 @@ def validate(tracker: PlanTracker, plan: SampledPlan, control_period: float,
     control_period, tolerance : float
         Zero-order hold (tau) and acceptance threshold.
     integrator : HeldTensionIntegrator, optional
-        The world flown in (default: the tracker's own model).
+        The world flown in (default: the tracker's own model, or the world its law is set
+        to fly in).
+    hold_start : numpy.ndarray, optional
+        Where the gains' hold iteration starts (the ``hold_cost`` of the plan this one
+        replaces); default: a first plan's start.
 
     Raises
     ------
     RuntimeError, SingularGeometryError
         If the flight itself breaks down (stiff divergence, folded triangle).
     """
-    integrator = integrator or HeldTensionIntegrator(tracker.law.model)
+    integrator = integrator or _integrator_of(tracker.law)
     tracker.reset()
-    gain_time = tracker.set_plan(0.0, plan.profile, plan.reference, control_period)
+    gain_time = tracker.set_plan(0.0, plan.profile, plan.reference, control_period,
+                                 hold_start=hold_start)
     duration = float(plan.times[-1])
     steps = max(int(np.ceil(duration / control_period - 1e-9)), 1)
     times = np.arange(steps + 1) * control_period
     states = fly(tracker, integrator, plan.states[:, 0], times, control_period)
     errors = state_deviation(times, states, plan.times, plan.states)
+    hold_cost = None if tracker.schedule is None else tracker.schedule.hold_cost
     return Validation(float(errors.max()), errors, float(tolerance), float(control_period),
-                      tracker.feedback, times, states, gain_time, tracker.saturated_steps)
+                      tracker.feedback, times, states, gain_time, tracker.saturated_steps,
+                      hold_cost)
