@@ -1,9 +1,10 @@
 """The validation flight in compiled blocks is the stepwise flight, bit for bit.
 
 Both paths of ``tracking.fly`` fly the same plans here: with and without the libration
-feedback, closed and open formations, a world with other masses, past the plan's end,
-through saturated tensions, with a tracker that has flown before, and through a control
-period too long for a single integration step.
+feedback, closed and open formations, a world with other masses, a law in an estimated
+world flown in another, past the plan's end, through saturated tensions, with a tracker
+that has flown before, and through a control period too long for a single integration
+step.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import numpy as np
 from plan_cache import cached_plan
 import pytest
 from tether_formation.control.control_law import SingularGeometryError, TensionLaw
+from tether_formation.control.fused_flight import can_fuse
 from tether_formation.control.tracking import fly, PlanTracker
-from tether_formation.dynamics.integrator import HeldTensionIntegrator
-from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
+from tether_formation.dynamics.model import FormationModel, mass_fractions
 from tether_formation.planning.maneuvers import build_problem
 from tether_formation.planning.planner import flight_law
 from tether_formation.planning.settings import SearchSettings
@@ -34,13 +36,13 @@ def plans():
 
 
 def _both(plan, mode, law=None, world_masses=None, times=None, x0=None, period=None,
-          before=None):
+          before=None, world=None):
     """Fly a plan stepwise and fused from identical trackers; both outcomes."""
     sampled = plan.sampled
     law = law or flight_law(plan.problem, SETTINGS)
     period = period or SETTINGS.control_period
-    world = HeldTensionIntegrator(FormationModel.from_masses(world_masses
-                                                             or plan.problem.masses))
+    world = world or HeldTensionIntegrator(FormationModel.from_masses(world_masses
+                                                                      or plan.problem.masses))
     times = sampled.times if times is None else times
     x0 = sampled.states[:, 0] if x0 is None else x0
     out = []
@@ -79,6 +81,25 @@ def test_the_fused_flight_of_a_plan_is_the_stepwise_one(plans, name, mode):
     _assert_same(stepwise, fused)
     if mode == 'lqr':
         assert np.max(np.abs(stepwise[1])) > 1e-4  # the integral moved
+
+
+@pytest.mark.parametrize('mode', ['lqr', 'none'])
+def test_a_law_in_an_estimated_world_flies_fused_in_a_world_integrator(plans, mode):
+    """Both worlds as inputs of the block: the law's estimate and the world flown in."""
+    plan = plans['deploy']
+    law = flight_law(plan.problem, SETTINGS)
+    law.set_world(np.concatenate([mass_fractions((104.0, 101.0, 95.0)), [1.01, 0.99, 1.0],
+                                  [1e-4, 0.0, -1e-4]]))
+    world = WorldIntegrator(law.model, np.concatenate(
+        [mass_fractions((105.0, 100.0, 95.0)), [1.02, 1.0, 0.99], [0.0, 2e-4, 0.0]]))
+    tracker = PlanTracker(law, mode, SETTINGS.lqr_weights)
+    tracker.set_plan(0.0, plan.sampled.profile, plan.sampled.reference,
+                     SETTINGS.control_period)
+    assert can_fuse(tracker, world) and not can_fuse(
+        tracker, HeldTensionIntegrator(law.model))
+    stepwise, fused = _both(plan, mode, law=law, world=world)
+    _assert_same(stepwise, fused)
+    assert stepwise[5] == len(plan.sampled.times) - 1  # every period in one step
 
 
 def test_saturated_tensions_and_an_earlier_flight_carry_over(plans):

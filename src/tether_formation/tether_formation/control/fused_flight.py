@@ -2,7 +2,8 @@
 
 :func:`tracking.fly` steps the tracker and the integrator from Python, two compiled calls
 and their bookkeeping per control period. For a flight in the model itself (a plain
-:class:`HeldTensionIntegrator`, no bumpless transfer), everything a period does is a
+:class:`HeldTensionIntegrator`, or a law in an estimated world in a
+:class:`WorldIntegrator`; no bumpless transfer), everything a period does is a
 function of the state, the integral of the length errors and the inputs of that period,
 which do not depend on the state: the commanded lengths, the reference and the gain.
 Those are precomputed for the whole flight, and ``_BLOCK`` periods at a time run as one
