@@ -87,6 +87,36 @@ def test_filter_on_a_linear_system_is_the_batch_posterior():
     assert filt.parameter_covariance[0, 0] == pytest.approx(post_cov[1, 1], rel=1e-7)
 
 
+def test_the_compiled_cycle_is_the_numpy_prediction_and_update():
+    """One generated call per period against the filter's NumPy arithmetic, on the model.
+
+    The world estimator's own map (the formation over one period, with fractions, gains
+    and biases), an angle innovation across the wrap, 20 periods of a spinning state.
+    """
+    model = FormationModel.from_masses([100.0, 100.0, 100.0])
+    estimator = WorldEstimator(model)
+    numpy_filter = AugmentedStateFilter(estimator.filter._step, estimator.filter.noise,
+                                        wrapped=(0, 1))
+    compiled = AugmentedStateFilter(estimator.filter._step, estimator.filter.noise,
+                                    wrapped=(0, 1))
+    rng = np.random.default_rng(3)
+    x = np.array([math.pi - 1e-4, 1.0, 0.6, 0.7, 2.0, 2.0, 0.01, -0.02])
+    for filt in (numpy_filter, compiled):
+        filt.start(x, estimator._prior, np.full(estimator._prior.size, 0.01))
+    u = np.array([0.3, 0.2, 0.25])
+    for k in range(20):
+        y = x + 1e-4 * rng.standard_normal(8)
+        y[0] = y[0] + 2.0 * math.pi * (k % 2)  # whole turns the innovation must drop
+        numpy_filter.predict(u, 1e-3)
+        expected = numpy_filter.update(y)
+        got = compiled.cycle(u, 1e-3, y)
+        np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+        x = x + 1e-3 * np.concatenate([x[4:8], np.zeros(4)])
+    np.testing.assert_allclose(compiled.mean, numpy_filter.mean, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(compiled.covariance, numpy_filter.covariance, rtol=1e-7,
+                               atol=1e-18)
+
+
 def test_the_law_in_the_true_world_makes_its_length_accelerations_vanish():
     nominal = FormationModel.from_masses([100.0, 100.0, 100.0])
     true = FormationModel.from_masses([105.0, 100.0, 95.0])

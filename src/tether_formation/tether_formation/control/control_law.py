@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .law_settings import REFERENCE_K1, REFERENCE_K2
-from ..dynamics.compiled import CompiledFunction
+from ..dynamics.compiled import CompiledFunction, external
 from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE, WORLD_SIZE
 
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
@@ -286,9 +286,12 @@ class TensionLaw:
             if not self.closed:
                 lam_c = ca.vertcat(lam_c[0:2], lam[2])  # tether 3 is slack: any length
             rate = ca.jtimes(lam_c, ca.vertcat(xs, us), ca.vertcat(dxs, dus))
-            self._inverse[with_world] = ca.Function(
-                'eq22_inverse', [xs, us, dxs, dus, k1, k2] + ([world] if with_world else []),
-                [lam_c, rate])
+            inverse = ca.Function(
+                'eq22_inverse' + ('_world' if with_world else ''),
+                [xs, us, dxs, dus, k1, k2] + ([world] if with_world else []), [lam_c, rate])
+            # In a world the masses are inputs, so its inverse is compiled once for every
+            # replan of estimated masses.
+            self._inverse[with_world] = external(inverse) if with_world else inverse
         count = np.shape(x)[1]
         args = [x, u, dx, du, self.k1, self.k2] + ([self.world] if with_world else [])
         lam_c, rate = self._inverse[with_world].map(count)(*args)

@@ -592,7 +592,9 @@ def cached_gain_schedule(law: TensionLaw, reference, weights: LqrWeights,
     """
     arrays = (reference.times, reference.states, reference.tensions)
     world = law.world
-    key = (*(id(a) for a in arrays), tuple(np.asarray(law.model.mu).tolist()),
+    # In a world the law's own masses play no part in the design.
+    masses = None if world is not None else tuple(np.asarray(law.model.mu).tolist())
+    key = (*(id(a) for a in arrays), masses,
            law.k1.tobytes(), law.k2.tobytes(), law.closed, weights, float(hold_step),
            None if world is None else world.tobytes(), actuator,
            None if hold_start is None else np.asarray(hold_start, dtype=float).tobytes())

@@ -213,7 +213,7 @@ class PlanTracker:
         if acting is not None:
             self.estimator.sent(acting)
         self.estimator.observe(tau, x)
-        self.law.set_world(self.estimator.estimate().world)
+        self.law.set_world(self.estimator.world())
 
     def sent(self, tau: float, tensions: np.ndarray,
              reference: np.ndarray | None = None) -> None:

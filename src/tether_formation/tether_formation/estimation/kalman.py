@@ -11,6 +11,9 @@ not model.
 The filter takes its derivatives from the map itself, so that the model is written once:
 one compiled function returns ``x+`` and the Jacobians with respect to ``x``, ``p`` and
 ``u``. The covariance update is Joseph's form, which stays symmetric and positive.
+:meth:`AugmentedStateFilter.predict` and :meth:`~AugmentedStateFilter.update` are that
+arithmetic in NumPy; :meth:`~AugmentedStateFilter.cycle` is the same prediction and update
+as one compiled call, for a filter run at every control period.
 """
 
 from __future__ import annotations
@@ -67,6 +70,23 @@ class LinearisedMap:
         self._function = CompiledFunction(ca.Function(
             f'{step.name()}_linearised', [x, u, p, h],
             [nxt, ca.jacobian(nxt, x), ca.jacobian(nxt, p), ca.jacobian(nxt, u)]))
+        self._cycles: dict[tuple[int, ...], CompiledFunction] = {}
+
+    def symbolic(self, x: ca.SX, u: ca.SX, p: ca.SX, h: ca.SX) -> list[ca.SX]:
+        """``x+`` and the Jacobians as expressions (what :meth:`__call__` evaluates)."""
+        return self._function.function(x, u, p, h)
+
+    def cycle(self, wrapped: Sequence[int]) -> CompiledFunction:
+        """Return one prediction and update of :class:`AugmentedStateFilter`, compiled.
+
+        ``(mean, covariance, u, h, y, r, q_state, q_param, fraction, floor) -> (mean+,
+        covariance+, innovation)``, the covariances flat (column-major), ``r`` and the
+        ``q`` their diagonals; built once per set of wrapped components.
+        """
+        key = tuple(int(i) for i in wrapped)
+        if key not in self._cycles:
+            self._cycles[key] = _compiled_cycle(self, key)
+        return self._cycles[key]
 
     def __call__(self, x: np.ndarray, u: np.ndarray, p: np.ndarray,
                  h: float) -> tuple[np.ndarray, ...]:
@@ -75,6 +95,41 @@ class LinearisedMap:
         nxt, f_x, f_p, f_u = self._function(x, u, p, h)
         return (nxt, f_x.reshape((n, n), order='F'), f_p.reshape((n, m), order='F'),
                 f_u.reshape((n, k), order='F'))
+
+
+def _compiled_cycle(step: LinearisedMap, wrapped: tuple[int, ...]) -> CompiledFunction:
+    """:meth:`AugmentedStateFilter.predict` then :meth:`~AugmentedStateFilter.update`, in SX."""
+    n, k, m = step.sizes
+    size = n + m
+    mean, cov = ca.SX.sym('mean', size), ca.SX.sym('covariance', size, size)
+    u, h, y = ca.SX.sym('u', k), ca.SX.sym('h'), ca.SX.sym('y', n)
+    r, q_state, q_param = ca.SX.sym('r', n), ca.SX.sym('q_state', n), ca.SX.sym('q_param', m)
+    fraction, floor = ca.SX.sym('fraction'), ca.SX.sym('floor')
+    x, p = mean[:n], mean[n:]
+    nxt, f_x, f_p, f_u = step.symbolic(x, u, p, h)
+    phi = ca.SX.eye(size)
+    phi[:n, :n], phi[:n, n:] = f_x, f_p
+    sigma_u = fraction * ca.fabs(u) + floor
+    q = ca.SX.zeros(size, size)
+    q[:n, :n] = ca.mtimes(f_u * ca.repmat((sigma_u ** 2).T, n, 1), f_u.T) + ca.diag(q_state * h)
+    q[n:, n:] = ca.diag(q_param * h)
+    predicted = ca.mtimes(ca.mtimes(phi, cov), phi.T) + q
+    predicted = 0.5 * (predicted + predicted.T)
+    innovation = y - nxt
+    for i in wrapped:
+        innovation[i] = ca.atan2(ca.sin(innovation[i]), ca.cos(innovation[i]))
+    s = predicted[:n, :n] + ca.diag(r)
+    gain = ca.solve(s, predicted[:n, :]).T
+    updated = ca.vertcat(nxt, p) + ca.mtimes(gain, innovation)
+    joseph = ca.SX.eye(size)
+    joseph[:, :n] = joseph[:, :n] - gain
+    corrected = (ca.mtimes(ca.mtimes(joseph, predicted), joseph.T)
+                 + ca.mtimes(gain * ca.repmat(r.T, size, 1), gain.T))
+    corrected = 0.5 * (corrected + corrected.T)
+    return CompiledFunction(ca.Function(
+        'augmented_filter_cycle',
+        [mean, cov, u, h, y, r, q_state, q_param, fraction, floor],
+        [updated, corrected, innovation]))
 
 
 class AugmentedStateFilter:
@@ -103,6 +158,7 @@ class AugmentedStateFilter:
         self.mean: np.ndarray | None = None
         self.covariance: np.ndarray | None = None
         self.updates = 0
+        self._cycle = step.cycle(self._wrapped)
 
     def start(self, x: np.ndarray, p: np.ndarray, p_sigma: Sequence[float]) -> None:
         """Start from a measured state and the parameters' prior (mean and deviation)."""
@@ -141,9 +197,25 @@ class AugmentedStateFilter:
         gain = np.linalg.solve(s, cov[:n, :]).T  # P H' S^-1, S symmetric
         self.mean = self.mean + gain @ innovation
         joseph = np.eye(cov.shape[0])
-        joseph[:, :n] -= gain
+        joseph[:, :n] = joseph[:, :n] - gain
         cov = joseph @ cov @ joseph.T + gain @ self._r @ gain.T
         self.covariance = 0.5 * (cov + cov.T)
+        self.updates += 1
+        return innovation
+
+    def cycle(self, u: np.ndarray, h: float, y: np.ndarray) -> np.ndarray:
+        """:meth:`predict` with ``u`` over ``h``, then :meth:`update` with ``y``, compiled.
+
+        The same arithmetic as the two calls (to rounding), as one call of generated C;
+        returns the innovation. A singular innovation covariance leaves a non-finite
+        estimate instead of raising: the caller checks it.
+        """
+        n, _, m = self.sizes
+        size = n + m
+        mean, cov, innovation = self._cycle(
+            self.mean, self.covariance.ravel(order='F'), u, h, y, np.diag(self._r),
+            self._q_state, self._q_param, self.noise.input_fraction, self.noise.input_floor)
+        self.mean, self.covariance = mean, cov.reshape((size, size), order='F')
         self.updates += 1
         return innovation
 

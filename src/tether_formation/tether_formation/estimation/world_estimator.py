@@ -114,6 +114,12 @@ def estimator_settings(values: Mapping[str, Any], scaling: Scaling) -> Estimator
         scale_walk=values['estimator.scale_walk_per_orbit'] / math.sqrt(2.0 * math.pi))
 
 
+def _law_world(mu: np.ndarray, gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """Return the nine values of a law's world from an estimate, kept where it is defined."""
+    mu = np.clip(mu, *_MU_RANGE)
+    return np.concatenate([mu / mu.sum(), np.clip(gain, *_GAIN_RANGE), bias])
+
+
 @dataclass(frozen=True)
 class WorldEstimate:
     """One estimate of the world, nondimensional, with its deviations.
@@ -144,8 +150,7 @@ class WorldEstimate:
 
         See :meth:`..control.control_law.TensionLaw.set_world`.
         """
-        mu = np.clip(self.mu, *_MU_RANGE)
-        return np.concatenate([mu / mu.sum(), np.clip(self.gain, *_GAIN_RANGE), self.bias])
+        return _law_world(self.mu, self.gain, self.bias)
 
     def labelled(self, scaling: Scaling) -> dict[str, float]:
         """Return the estimate in SI, labelled: masses kg, scale errors, biases N, and stds."""
@@ -270,8 +275,7 @@ class WorldEstimator:
             return
         try:
             with np.errstate(over='ignore', invalid='ignore'):  # checked just below
-                f.predict(self.last_command, h)
-                f.update(x)
+                f.cycle(self.last_command, h, x)
             healthy = np.all(np.isfinite(f.mean)) and np.all(np.isfinite(f.covariance))
         except np.linalg.LinAlgError:  # a state the model cannot propagate (a fold)
             healthy = False
@@ -289,6 +293,12 @@ class WorldEstimator:
     def sent(self, u: np.ndarray) -> None:
         """Take the tensions commanded at the last state (held until the next)."""
         self.last_command = np.array(u, dtype=float)
+
+    def world(self) -> np.ndarray:
+        """Return ``estimate().world`` alone: what the law flies with, at every period."""
+        f = self.filter
+        p = self._prior if f.mean is None else f.mean[STATE_SIZE:]
+        return _law_world(np.array([p[0], p[1], 1.0 - p[0] - p[1]]), p[2:5], p[5:8])
 
     def estimate(self) -> WorldEstimate:
         """Return what is estimated now (the prior before any state)."""

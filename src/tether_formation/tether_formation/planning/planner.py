@@ -478,17 +478,19 @@ def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw
     return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
 
 
-def world_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw:
+def world_law(problem: ManeuverProblem, settings: SearchSettings,
+              world: np.ndarray | None = None) -> TensionLaw:
     """:func:`flight_law` for a plan of any masses, with nothing new to compile.
 
-    The law of the paper's masses set to fly in the world of the problem's
-    (:meth:`.TensionLaw.set_world`): the masses are numbers of the compiled functions
-    then, not constants, so a replan with a new estimate of them validates with code
-    built once. The gains convert between the two totals' tension units.
+    A law of fixed masses (the paper's) set to fly in the world of the problem's masses
+    (:meth:`.TensionLaw.set_world`), or in ``world`` (an estimate: fractions, gains and
+    biases; its fractions those of the problem's masses): the masses are numbers of the
+    compiled functions then, not constants, so a replan with a new estimate of them
+    validates with code built once. In a world the law's own masses play no part.
     """
     law = flight_law(replace(problem, masses=PAPER_MASSES_KG), settings)
-    gain = sum(PAPER_MASSES_KG) / float(sum(problem.masses))
-    law.set_world(model_world(mass_fractions(problem.masses), gain))
+    law.set_world(model_world(mass_fractions(problem.masses)) if world is None
+                  else np.array(world, dtype=float))
     return law
 
 

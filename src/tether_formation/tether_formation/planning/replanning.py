@@ -121,8 +121,8 @@ class Replanner:
         self.solvers(problem, masses_input)
 
     def replan(self, current: PlanResult, elapsed: float, x: np.ndarray,
-               progress: Progress | None = None,
-               masses: Sequence[float] | None = None) -> PlanResult:
+               progress: Progress | None = None, masses: Sequence[float] | None = None,
+               world: np.ndarray | None = None) -> PlanResult:
         """Replan the remainder of ``current`` from the state ``x`` at plan time ``elapsed``.
 
         Parameters
@@ -137,6 +137,10 @@ class Replanner:
             Receives progress lines.
         masses : sequence of 3 floats, optional
             Plan with these masses (the unit of the problem's) instead of the problem's.
+        world : numpy.ndarray, optional
+            With ``masses``: the estimate they come from, as the flight's law flies in it
+            (:meth:`.TensionLaw.set_world`); the replan is validated in it, so that the
+            flight's gains are the validation's. Default: the world of the masses alone.
 
         Returns
         -------
@@ -201,7 +205,7 @@ class Replanner:
                             chosen_theta_1=float(x0[0]))
         if new.converged:
             # A plan of estimated masses is validated in their world, with code built once.
-            law = None if masses is None else world_law(problem, self.settings)
+            law = None if masses is None else world_law(problem, self.settings, world)
             result = with_validation(result, self.settings, say, with_eq22=False,
                                      replaces=current, law=law)
         return replace(result, total_time_s=time.perf_counter() - t0)
@@ -318,14 +322,15 @@ class PlanInForce:
         return self.next_replan is not None and t >= self.next_replan - self.tolerance
 
     def replan(self, replanner: Replanner, x: np.ndarray, t: float,
-               progress: Progress | None = None,
-               masses: Sequence[float] | None = None) -> ReplanOutcome:
+               progress: Progress | None = None, masses: Sequence[float] | None = None,
+               world: np.ndarray | None = None) -> ReplanOutcome:
         """Replan the plan in force from the state ``x`` at ``t`` and apply the outcome.
 
-        ``masses``: plan with these instead of the problem's (:meth:`Replanner.replan`).
+        ``masses``, ``world``: plan with these masses instead of the problem's, validated
+        in that world (:meth:`Replanner.replan`).
         """
         elapsed = self.to_tau(t - self.start)
-        attempt = replanner.replan(self.result, elapsed, x, progress, masses)
+        attempt = replanner.replan(self.result, elapsed, x, progress, masses, world)
         next_replan = self.schedule.next_replan(t, self._end())
         if attempt.ok:
             self.result, self.start, flown = attempt, t, attempt
@@ -367,7 +372,7 @@ def estimated_masses(tracker: PlanTracker, total: float) -> np.ndarray | None:
     """
     if tracker.estimator is None:
         return None
-    return tracker.estimator.estimate().world[0:3] * float(total)
+    return tracker.estimator.world()[0:3] * float(total)
 
 
 def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTensionIntegrator,
@@ -438,7 +443,10 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         if force.due(t):
             # The estimate of the states so far: the one the law flies with now.
             masses = estimated_masses(tracker, total) if replan_with_estimate else None
-            outcome = force.replan(replanner, seen, float(t), masses=masses)
+            # Validated in the world the law flies in now: the gains it designs for the
+            # replan are then the validation's own.
+            estimate = None if masses is None else tracker.law.world
+            outcome = force.replan(replanner, seen, float(t), masses=masses, world=estimate)
             replans.append((float(t), outcome.attempt.status))
             if outcome.attempt.ok:
                 plans.append((float(t), outcome.attempt))
