@@ -85,6 +85,34 @@ def test_when_no_command_avoids_the_limit_the_command_goes_out_and_the_miss_is_c
     assert 'no command within the limits avoids it' in guard.last_reason
 
 
+def test_the_compiled_horizon_is_the_stepwise_prediction(monkeypatch):
+    """One compiled call for the horizon gives the stepwise prediction's verdicts.
+
+    Commands around the limit of the constructed reel-in, from clear to crossing, and a
+    fold approached: each verdict (and its wording, the period it names) with the compiled
+    call where it answers and with the Python loop of adaptive steps alone.
+    """
+    law = _law()
+    guard = HaltGuard(law, GuardSettings(horizon_steps=60, margin=1.5))
+    lam = MODEL.length_state(REELING_IN)[0]
+    plain = law.evaluate(REELING_IN, lam).tensions
+    folding = np.array([-3.12, 0.0, 0.5, 0.5, 8.0, 8.3, 0.0, 0.0])
+    cases = [(REELING_IN, plain * f) for f in (0.0, 0.5, 1.0, 1.5, 3.0)]
+    cases += [(REELING_IN, HARD_PULL), (folding, np.array([1.0, 1.0, 1.0]))]
+    fast = [guard.violation(x, u, MODEL.length_state(x)[0], np.zeros(3), PERIOD)
+            for x, u in cases]
+    # The hard pull's first period is too stiff for one step: the stepwise path answers.
+    answered = [guard._predicted(x, u, MODEL.length_state(x)[0], np.zeros(3), PERIOD)
+                is not None for x, u in cases]
+    assert answered == [True] * 5 + [False, True]
+    monkeypatch.setattr(guard, '_predicted', lambda *args: None)
+    slow = [guard.violation(x, u, MODEL.length_state(x)[0], np.zeros(3), PERIOD)
+            for x, u in cases]
+    assert fast == slow
+    assert any(fast) and not all(fast)
+    assert any('folding' in reason for reason in fast)
+
+
 @pytest.mark.parametrize('field, value', [('horizon_steps', 0), ('margin', 0.5),
                                           ('watch', float('nan'))])
 def test_bad_settings_are_refused(field, value):

@@ -13,7 +13,10 @@ the miss is counted.
 
 Near the limits the motion is fast (a short tether spins up as it is reeled in), so the
 prediction uses the adaptive Dormand-Prince integrator on the model's own dynamics, with
-the estimated masses, scales and biases as inputs. It runs only while the formation is
+the estimated masses, scales and biases as inputs. The whole horizon is first one
+compiled call taking one step a period; where the adaptive integrator would take that
+step too (its error estimate accepts it, the rule at the suite's control periods) that is
+the prediction, and otherwise the stepwise one from Python answers. It runs only while the formation is
 in a watch zone around the limits (a tether within ``watch`` times its guarded length, or
 the relative angle within ``watch`` times its guarded margin of folding, now or at the
 end of the horizon at their present rates), so a flight far from them pays a few
@@ -26,12 +29,14 @@ from dataclasses import dataclass, field
 import math
 from typing import Any, Mapping
 
+import casadi as ca
 import numpy as np
 
-from .control_law import SingularGeometryError, TensionLaw
+from .control_law import SINGULAR_DETERMINANT, SingularGeometryError, TensionLaw
+from ..dynamics.compiled import CompiledFunction
 from ..dynamics.geometry import lambda_3, relative_angle
 from ..dynamics.integrator import WorldIntegrator
-from ..dynamics.model import model_world
+from ..dynamics.model import model_world, STATE_SIZE, WORLD_SIZE
 from ..dynamics.safety import PhysicalLimits
 
 
@@ -89,6 +94,7 @@ class HaltGuard:
         # Coarser than a world's: a prediction only needs to tell a halt from none.
         self._integrator = WorldIntegrator(law.model, rel_tol=1e-8, abs_tol=1e-10,
                                            name='guard_dopri54_step')
+        self._compiled: CompiledFunction | None = None
         self.counts = {'guard_checks': 0, 'guard_interventions': 0, 'guard_misses': 0}
         self.last_reason = ''
         limits = settings.limits
@@ -126,12 +132,68 @@ class HaltGuard:
         moved = rel + dr * ahead
         return max(rel, moved) > -zone or min(rel, moved) < -math.pi + zone
 
+    def _horizon(self) -> CompiledFunction:
+        """The whole prediction as one compiled call, one Dormand-Prince step a period.
+
+        ``(x, lam_c (3, H), first (1, H), command (3, H), k1, k2, lo, hi, world, h) ->
+        (states (8, H), step errors (H), lengths (3, H), determinants (H))``: period ``k``
+        holds ``command`` where ``first`` is one and Eq. 22 on ``lam_c[:, k]`` otherwise.
+        """
+        if self._compiled is None:
+            law, steps = self.law, self.settings.horizon_steps
+            x, lam_c = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('lambda_c', 3)
+            first, given = ca.SX.sym('first'), ca.SX.sym('command', 3)
+            k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
+            lo, hi, h = ca.SX.sym('u_min'), ca.SX.sym('u_max'), ca.SX.sym('h')
+            world = ca.SX.sym('world', WORLD_SIZE)
+            raw, _, det, _, _ = law.symbolic(x, lam_c, k1, k2, world=world)
+            clipped = ca.fmin(ca.fmax(raw, lo), hi)
+            if not law.closed:
+                clipped = ca.vertcat(clipped[0:2], 0.0)
+            command = ca.if_else(first, given, clipped)
+            x_next, error, lengths, _ = self._integrator._rk.function(
+                x, ca.vertcat(command, world), h)
+            period = ca.Function('guard_period', [x, lam_c, first, given, k1, k2, lo, hi,
+                                                  world, h], [x_next, error, lengths, det])
+            self._compiled = CompiledFunction(period.mapaccum(
+                f'guard_horizon_{"closed" if law.closed else "open"}_{steps}', steps, 1))
+        return self._compiled
+
+    def _predicted(self, x: np.ndarray, u: np.ndarray, lam_c: np.ndarray,
+                   dlam_c: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The states and lengths over the horizon from one compiled call (8, H), (3, H).
+
+        None where that call is not the adaptive prediction: a period its error estimate
+        would split, a degenerate triangle, a non-finite state (the stepwise prediction
+        then answers, with its reasons).
+        """
+        law, steps = self.law, self.settings.horizon_steps
+        upper = law.u_max if np.isfinite(law.u_max) else 1e300
+        ahead = np.arange(steps) * period
+        first = np.zeros(steps)
+        first[0] = 1.0
+        world = self._integrator.world
+        states, errors, lengths, dets = self._horizon()(
+            x, (lam_c[:, None] + dlam_c[:, None] * ahead).ravel(order='F'), first,
+            np.tile(u, steps), np.tile(law.k1, steps), np.tile(law.k2, steps),
+            np.full(steps, law.u_min), np.full(steps, upper), np.tile(world, steps),
+            np.full(steps, period))
+        states = states.reshape((steps, STATE_SIZE)).T
+        if not (np.all(errors <= 1.0) and np.all(np.isfinite(states))
+                and np.all(np.abs(dets[1:]) > SINGULAR_DETERMINANT)):
+            return None
+        return states, lengths.reshape((steps, 3)).T
+
     def violation(self, x: np.ndarray, u: np.ndarray, lam_c: np.ndarray,
                   dlam_c: np.ndarray, period: float) -> str:
         """Why ``u`` at ``x`` leads into the guarded limits within the horizon, or ''."""
         law, s = self.law, self.settings
         self._integrator.world = self._world()
         count = 3 if s.limits.closed else 2
+        predicted = self._predicted(np.asarray(x, dtype=float), np.asarray(u, dtype=float),
+                                    lam_c, dlam_c, period)
+        if predicted is not None:
+            return self._first_violation(*predicted, count)
         xk, command = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
         for k in range(s.horizon_steps):
             try:
@@ -151,6 +213,25 @@ class HaltGuard:
                     return (f'the triangle predicted within {math.degrees(self._fold):.3g} '
                             f'deg of folding {k + 1} periods ahead')
         return ''
+
+    def _first_violation(self, states: np.ndarray, lengths: np.ndarray, count: int) -> str:
+        """The reason of the stepwise prediction for the first period that crosses, or ''."""
+        s = self.settings
+        short = ~(np.min(lengths[:count], axis=0) > self._floor)
+        crossed = short.copy()
+        if s.limits.closed:
+            rel = np.remainder(states[0] - states[1] + math.pi, 2.0 * math.pi) - math.pi
+            crossed |= ~((-math.pi + self._fold < rel) & (rel < -self._fold))
+        hits = np.flatnonzero(crossed)
+        if hits.size == 0:
+            return ''
+        k = int(hits[0])
+        if short[k]:
+            j = int(np.argmin(lengths[:count, k]))
+            return (f'tether_{j + 1} predicted at {lengths[j, k]:.4g} L {k + 1} periods '
+                    f'ahead (kept above {self._floor:.4g} L)')
+        return (f'the triangle predicted within {math.degrees(self._fold):.3g} '
+                f'deg of folding {k + 1} periods ahead')
 
     def choose(self, x: np.ndarray, u: np.ndarray, plain: np.ndarray, lam_c: np.ndarray,
                dlam_c: np.ndarray, period: float) -> tuple[np.ndarray, bool]:

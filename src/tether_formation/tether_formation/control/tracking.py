@@ -434,6 +434,8 @@ class PlanTracker:
                  correction: np.ndarray, lam_c: np.ndarray,
                  dlam_c: np.ndarray) -> tuple[np.ndarray, bool]:
         """Return the halt guard's choice for a command (Eq. 22 alone its first fallback)."""
+        if not self.guard.watching(x, self.period):  # most periods: nothing to prepare
+            return clipped, False
         law = self.law
         scale = 1.0 if law.world is None else law.world[3:6]
         plain = np.clip(raw - correction / scale, law.u_min, law.u_max)
