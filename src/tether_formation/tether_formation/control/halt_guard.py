@@ -16,11 +16,11 @@ prediction uses the adaptive Dormand-Prince integrator on the model's own dynami
 the estimated masses, scales and biases as inputs. The whole horizon is first one
 compiled call taking one step a period; where the adaptive integrator would take that
 step too (its error estimate accepts it, the rule at the suite's control periods) that is
-the prediction, and otherwise the stepwise one from Python answers. It runs only while the formation is
-in a watch zone around the limits (a tether within ``watch`` times its guarded length, or
-the relative angle within ``watch`` times its guarded margin of folding, now or at the
-end of the horizon at their present rates), so a flight far from them pays a few
-comparisons per step.
+the prediction, and otherwise the stepwise one from Python answers. It runs only while
+the formation is in a watch zone around the limits (a tether within ``watch`` times its
+guarded length, or the relative angle within ``watch`` times its guarded margin of
+folding, now or at the end of the horizon at their present rates), so a flight far from
+them pays a few comparisons per step.
 """
 
 from __future__ import annotations
