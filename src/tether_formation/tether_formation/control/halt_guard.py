@@ -133,7 +133,7 @@ class HaltGuard:
         return max(rel, moved) > -zone or min(rel, moved) < -math.pi + zone
 
     def _horizon(self) -> CompiledFunction:
-        """The whole prediction as one compiled call, one Dormand-Prince step a period.
+        """Return the whole prediction as one compiled call, one step of Dormand-Prince a period.
 
         ``(x, lam_c (3, H), first (1, H), command (3, H), k1, k2, lo, hi, world, h) ->
         (states (8, H), step errors (H), lengths (3, H), determinants (H))``: period ``k``
@@ -161,7 +161,7 @@ class HaltGuard:
 
     def _predicted(self, x: np.ndarray, u: np.ndarray, lam_c: np.ndarray,
                    dlam_c: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """The states and lengths over the horizon from one compiled call (8, H), (3, H).
+        """Return the states and lengths over the horizon from one compiled call (8, H), (3, H).
 
         None where that call is not the adaptive prediction: a period its error estimate
         would split, a degenerate triangle, a non-finite state (the stepwise prediction
@@ -215,7 +215,7 @@ class HaltGuard:
         return ''
 
     def _first_violation(self, states: np.ndarray, lengths: np.ndarray, count: int) -> str:
-        """The reason of the stepwise prediction for the first period that crosses, or ''."""
+        """Return the stepwise prediction's reason for the first period that crosses, or ''."""
         s = self.settings
         short = ~(np.min(lengths[:count], axis=0) > self._floor)
         crossed = short.copy()
