@@ -24,3 +24,12 @@
     # Simulated time between states: the simulator steps with it, the planner samples
     # and validates its plans with it.
     control_period_s: 1.0
+# The controller flies that law in the world it estimates while flying (the masses, each
+# tether's tension scale and bias), and checks each command against the halt conditions
+# a minute ahead (doc/unknown_world.md). Set either false for the model as configured.
+tension_controller:
+  ros__parameters:
+    estimator:
+      enabled: true
+    guard:
+      enabled: true

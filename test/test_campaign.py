@@ -21,8 +21,8 @@ from tether_formation.campaign.flights import (
 from tether_formation.estimation.world_estimator import EstimatorSettings
 from tether_formation.report.campaign_figures import campaign_report
 from tether_formation.tools.campaign_cli import (
-    campaign_jobs, campaign_options, CampaignOptions, flown_samples, make_case, RowWriter,
-    run_campaign, SAMPLES_PER_TASK, split_overrides, summarise,
+    campaign_jobs, campaign_options, CampaignOptions, configured_options, flown_samples,
+    make_case, RowWriter, run_campaign, SAMPLES_PER_TASK, split_overrides, summarise,
 )
 from tether_formation.tools.campaign_dds import compare, node_overrides
 from tether_formation.world.truth_model import MeasurementNoise
@@ -30,8 +30,9 @@ from tether_formation.world.truth_model import MeasurementNoise
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
 SPEC = DispersionSpec(mass_sigma=0.02, tension_scale_sigma=0.02, tension_noise=0.01)
-# A quick plan of the deployment: the campaign machinery, not the plan, is under test.
-QUICK = ['n_intervals:=40', 'search.starts:=3']
+# A quick plan of the deployment: the campaign machinery, not the plan, is under test;
+# the law without the configuration's estimator and guard unless a test turns them on.
+QUICK = ['n_intervals:=40', 'search.starts:=3', 'estimator:=false', 'guard:=false']
 
 
 @pytest.fixture(scope='module')
@@ -288,6 +289,10 @@ def test_the_estimator_option_is_routed_apart_and_follows_the_campaigns_noise(
     assert campaign_options(ESTIMATED) == CampaignOptions(estimator=True)
     assert campaign_options(['estimator:=False']) == CampaignOptions(estimator=False)
     assert campaign_options(['mass_sigma:=0.02']) == CampaignOptions()
+    # A campaign flies the law as the configuration's controller does, unless told.
+    configured = configured_options(DEPLOY)
+    assert configured == CampaignOptions(estimator=True, guard=True)
+    assert campaign_options(['guard:=false'], configured) == CampaignOptions(estimator=True)
     with pytest.raises(ValueError, match="estimator: 'yes' is not true or false"):
         campaign_options(['estimator:=yes'])
     spec, planner = split_overrides(ESTIMATED + ['spin_rate:=5.0'])
@@ -399,11 +404,13 @@ def test_the_nodes_fly_a_feedback_mode_with_the_campaigns_estimator(
     assert float(controller['estimator.noise.length_m']) == 0.5
     assert float(controller['estimator.noise.angle_deg']) == 0.005
     assert float(controller['estimator.publish_period_s']) == 0.0
-    assert not any('estimator' in a for a in
-                   node_overrides(estimated_case, 0, 'none', 285.0, 450.0, 60.0))
-    assert not any('estimator' in a for a in
-                   node_overrides(replace(estimated_case, estimator=None), 0, 'lqr',
-                                  285.0, 450.0, 60.0))
+    # Without the estimator offline, the nodes fly without it whatever the configuration.
+    for args in (node_overrides(estimated_case, 0, 'none', 285.0, 450.0, 60.0),
+                 node_overrides(replace(estimated_case, estimator=None), 0, 'lqr',
+                                285.0, 450.0, 60.0)):
+        assert [a for a in args if 'estimator' in a] == [
+            'tension_controller:estimator.enabled:=false']
+        assert 'tension_controller:guard.enabled:=false' in args
     offline = estimated_rows[('lqr', 0)]
     dds = {**offline, 'exit_status': 0, 'est_mass_2_kg': offline['est_mass_2_kg'] + 0.25}
     assert compare(offline, dds)['max_mass_estimate_difference_kg'] == pytest.approx(0.25)

@@ -1,5 +1,8 @@
 """The shared formation is stated once: config/formation.yaml, the first --params-file.
 
+It holds the formation, its orbit and the law, and how the controller flies the law
+(with the world estimator and the halt guard).
+
 Every run file of config/ is given to the nodes after formation.yaml and states only
 what it changes: an entry that repeats the formation's value is refused, since an edit
 of the formation would silently not reach that file. The merge of the two files that the
@@ -25,6 +28,8 @@ FORMATION = os.path.join(CONFIG_DIR, 'formation.yaml')
 # What every node of every run shares: the formation, its orbit and the law.
 FORMATION_NAMES = {'masses_kg', 'altitude_km', 'reference_length_m', 'closed_formation',
                    'k1', 'k2', 'libration_feedback', 'control_period_s', 'start_time_s'}
+# How every run's controller flies the law: in the world it estimates, with the guard.
+FLIGHT_DEFAULTS = {'estimator.enabled': True, 'guard.enabled': True}
 
 
 def _run_files() -> list[str]:
@@ -44,8 +49,9 @@ def _maneuver_files() -> list[str]:
 
 def test_the_formation_file_holds_only_the_shared_formation():
     sections = read_sections(FORMATION)
-    assert list(sections) == ['/**']
+    assert list(sections) == ['/**', 'tension_controller']
     assert set(sections['/**']) == FORMATION_NAMES
+    assert sections['tension_controller'] == FLIGHT_DEFAULTS
 
 
 def test_every_run_file_comes_after_the_formation_file():

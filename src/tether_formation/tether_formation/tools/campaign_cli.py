@@ -9,11 +9,13 @@ sample is one flight of :func:`tether_formation.campaign.flights.fly_sample` in 
 drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the names of
 :class:`~tether_formation.campaign.dispersion.DispersionSpec`, which also holds the orbit of
 every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``).
-``estimator:=true`` flies the feedback modes with the controller's world estimator, told
-the campaign's tension and measurement noise (``none`` stays Eq. 22 on the model); the
-rows then hold the final estimates and the summary the error of the estimated masses.
-``guard:=true`` flies the feedback modes with the halt guard (its counts in the rows), and
-``declare_lag:=true`` designs their gains for the nominal ``tension_lag_s``. Other
+The feedback modes fly the law as the configuration's controller does: with the world
+estimator (``estimator.enabled``), told the campaign's tension and measurement noise, and
+with the halt guard (``guard.enabled``); ``estimator:=false`` or ``guard:=false`` (or
+``true``) decide instead. ``none`` stays Eq. 22 on the model, the paper's law. With the
+estimator the rows hold the final estimates and the summary the error of the estimated
+masses; with the guard the rows hold its counts. ``declare_lag:=true`` designs the
+feedback's gains for the nominal ``tension_lag_s``. Other
 ``name:=value`` are planner parameters. Dask runs the flights: a LocalCluster with one
 single-threaded worker process per core unless ``--scheduler`` names an existing one.
 Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
@@ -46,6 +48,7 @@ from ..campaign.flights import (
 from ..control.halt_guard import GuardSettings
 from ..dynamics.safety import PhysicalLimits
 from ..dynamics.scaling import Scaling
+from ..interface.param_files import merged_sections, node_values, parameter_files
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
 from ..schemas.planner import load_planner_values
@@ -138,15 +141,30 @@ _OPTION_NAMES = {f.name for f in fields(CampaignOptions)}
 _BOOLEANS = {'true': True, 'false': False}
 
 
-def campaign_options(overrides: Sequence[str]) -> CampaignOptions:
+def configured_options(config: str) -> CampaignOptions:
+    """Return the options the controller of a run with ``config`` flies with.
+
+    The ``estimator.enabled`` and ``guard.enabled`` of its parameter files (the
+    ``formation.yaml`` beside it, then the file): a campaign flies the law as the nodes
+    would, unless its ``name:=value`` say otherwise.
+    """
+    values = node_values(merged_sections(parameter_files(config)), 'tension_controller')
+    return CampaignOptions(estimator=bool(values.get('estimator.enabled', False)),
+                           guard=bool(values.get('guard.enabled', False)))
+
+
+def campaign_options(overrides: Sequence[str],
+                     defaults: CampaignOptions = CampaignOptions()) -> CampaignOptions:
     """Return the campaign's own options among ``name:=value`` overrides.
+
+    ``defaults``: those of the options not given (:func:`configured_options`).
 
     Raises
     ------
     ValueError
         For an option whose value is not true or false.
     """
-    values: dict[str, bool] = {}
+    values: dict[str, bool] = asdict(defaults)
     for rule in overrides:
         name, sep, text = rule.partition(':=')
         if sep and name in _OPTION_NAMES:
@@ -201,7 +219,7 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         If no validated plan was found.
     """
     spec, planner_overrides = split_overrides(overrides)
-    options = campaign_options(overrides)
+    options = campaign_options(overrides, configured_options(config))
     values = load_planner_values(config, planner_overrides)
     problem, settings = problem_and_settings(values)
     scaling = Scaling.from_parameters(values)

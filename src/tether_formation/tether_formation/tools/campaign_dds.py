@@ -106,9 +106,11 @@ def node_overrides(case: CampaignCase, index: int, mode: str,
         estimator = {**estimator_parameters(case.spec), 'estimator.publish_period_s': 0.0}
         out += [f'tension_controller:{name}:={_scalar(value)}'
                 for name, value in estimator.items()]
+    else:  # whatever the configuration says: the offline flight had none
+        out.append('tension_controller:estimator.enabled:=false')
+    guarded = mode != 'none' and case.guard is not None
+    out.append(f"tension_controller:guard.enabled:={'true' if guarded else 'false'}")
     if mode != 'none':
-        if case.guard is not None:
-            out.append('tension_controller:guard.enabled:=true')
         if case.declare_lag:
             lag = float(case.spec.tension_lag_s)
             out.append(f'tension_controller:tension_lag_s:=[{lag!r}, {lag!r}, {lag!r}]')

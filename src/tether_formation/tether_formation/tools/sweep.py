@@ -72,13 +72,23 @@ def cases() -> list[tuple[str, str, list[str]]]:
     return out + [('spin_up', 'spin_up', []), ('despin_reshape', 'despin_reshape', [])]
 
 
+# The paper's law: Eq. 22 alone on the model, whatever the configuration's controller adds.
+PAPER_LAW = ['tension_controller:estimator.enabled:=false',
+             'tension_controller:guard.enabled:=false']
+
+
 def mode_overrides(mode: str) -> list[str]:
-    """run_maneuver.sh overrides that fly a sweep mode."""
+    """run_maneuver.sh overrides that fly a sweep mode.
+
+    The feedback modes fly the law as configured (config/formation.yaml: with the world
+    estimator and the halt guard); ``none`` is the paper's law.
+    """
     if mode == 'lqr_replan':
         return ['tension_controller:libration_feedback:=lqr',
                 f'planner:replan_period_s:={REPLAN_PERIOD_S}',
                 f'planner:replan_min_horizon_s:={REPLAN_MIN_HORIZON_S}']
-    return [f'tension_controller:libration_feedback:={mode}']
+    return [f'tension_controller:libration_feedback:={mode}'] + (
+        PAPER_LAW if mode == 'none' else [])
 
 
 def flight_name(mode: str, mismatch: bool, tag: str = '') -> str:
