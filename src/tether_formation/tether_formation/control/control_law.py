@@ -24,6 +24,10 @@ from .law_settings import REFERENCE_K1, REFERENCE_K2
 from ..dynamics.compiled import CompiledFunction, external
 from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE, WORLD_SIZE
 
+# Compiled steps of the law and of the tracker, per model (its mass fractions), openness
+# and kind: the code depends on nothing else.
+COMPILED_LAWS: dict[tuple, CompiledFunction] = {}
+
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
 SINGULAR_DETERMINANT = 1e-9
 
@@ -156,8 +160,16 @@ class TensionLaw:
     def _build_law(self, with_world: bool = False) -> CompiledFunction:
         """One CasADi function for the whole law: a single call per control step.
 
-        ``with_world``: the estimated world is a last input.
+        ``with_world``: the estimated world is a last input. Kept per model and kind: a
+        law is made for every plan validated, and generating its code again costs more
+        than the validation flight.
         """
+        key = ('law', tuple(np.asarray(self.model.mu).tolist()), self.closed, with_world)
+        if key not in COMPILED_LAWS:
+            COMPILED_LAWS[key] = self._generate_law(with_world)
+        return COMPILED_LAWS[key]
+
+    def _generate_law(self, with_world: bool) -> CompiledFunction:
         x = ca.SX.sym('x', STATE_SIZE)
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)

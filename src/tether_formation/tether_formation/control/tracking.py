@@ -19,7 +19,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .control_law import check_geometry, TensionLaw, WORLD_SIZE
+from .control_law import check_geometry, COMPILED_LAWS, TensionLaw, WORLD_SIZE
 from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
 from .halt_guard import HaltGuard
@@ -160,8 +160,17 @@ class PlanTracker:
         """Eq. 22 plus the correction from a gain and an error, as one compiled call.
 
         ``with_world``: in an estimated world, its last input. ``extra``: the size of the
-        actuator's state in the gain (then its error and a feedforward follow ``z``).
+        actuator's state in the gain (then its error and a feedforward follow ``z``). Kept
+        per model and kind, as the law's own step.
         """
+        law = self.law
+        key = ('tracking', tuple(np.asarray(law.model.mu).tolist()), law.closed, with_world,
+               extra)
+        if key not in COMPILED_LAWS:
+            COMPILED_LAWS[key] = self._generate_step(with_world, extra)
+        return COMPILED_LAWS[key]
+
+    def _generate_step(self, with_world: bool, extra: int) -> CompiledFunction:
         x, x_ref = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('x_ref', STATE_SIZE)
         lam_c = ca.SX.sym('lambda_c', 3)
         k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
