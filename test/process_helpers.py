@@ -111,6 +111,10 @@ def params_args(*files: str) -> list[str]:
     return args
 
 
+# The controller as the model's law flies: without the configuration's estimator and guard.
+MODEL_LAW = {'tension_controller': {'estimator.enabled': False, 'guard.enabled': False}}
+
+
 def write_params(path: str, sections: dict[str, dict[str, Any]]) -> str:
     """Write a ROS parameter file with one section per node name."""
     with open(path, 'w', encoding='utf-8') as f:

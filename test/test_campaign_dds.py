@@ -20,7 +20,8 @@ pytestmark = pytest.mark.integration
 def test_offline_and_dds_flights_of_a_dispersed_sample_agree(tmp_path):
     """Every dispersion on at once: masses, actuation errors and lags, noise, start, sensors.
 
-    The eccentric orbit, which excludes a lag, is not flown here.
+    The eccentric orbit, which excludes a lag, is not flown here; the law is the model's
+    (the estimator over DDS is the next test's).
     """
     out = tmp_path / 'campaign'
     env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain()))
@@ -30,7 +31,8 @@ def test_offline_and_dds_flights_of_a_dispersed_sample_agree(tmp_path):
          'mass_sigma:=0.02', 'tension_scale_sigma:=0.02',
          'tension_bias_sigma_n:=0.05', 'tension_noise:=0.01', 'tension_lag_s:=5.0',
          'tension_lag_sigma:=0.2', 'initial_angle_sigma_deg:=0.2',
-         'initial_length_sigma:=1e-3', 'angle_noise_deg:=0.005', 'length_noise_m:=0.5'],
+         'initial_length_sigma:=1e-3', 'angle_noise_deg:=0.005', 'length_noise_m:=0.5',
+         'estimator:=false', 'guard:=false'],
         env=env, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads((out / 'summary.json').read_text())

@@ -20,6 +20,7 @@ from deployment_flight import (
     start_deployment,
 )
 from mcap.reader import make_reader
+import numpy as np
 from process_helpers import isolated_env, wait_for_sim_time
 import pytest
 from tether_formation.records.bag_file import bag_counts, read_bag
@@ -124,8 +125,10 @@ def test_bag_reads_back_with_every_topic(deployment):
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
     # The world is the model: nothing on the truth topic (its channel is there, empty).
     assert counts['/formation/true_state'] == 0
-    # Nor an estimate: the controller's estimator is off.
-    assert counts['/formation/world_estimate'] == 0 and 'estimate' not in summary
+    # The controller estimates the world as configured: the model's own masses.
+    assert counts['/formation/world_estimate'] > 0
+    np.testing.assert_allclose([summary['estimate'][f'mass_{k}_kg'] for k in (1, 2, 3)],
+                               [100.0, 100.0, 100.0], atol=1e-3)
     assert counts['/clock'] >= 1 and counts['/diagnostics'] >= 1
     # The MCAP project's reader (what Foxglove uses) sees a ros2 profile with CDR messages.
     [mcap_file] = [f for f in os.listdir(bag) if f.endswith('.mcap')]

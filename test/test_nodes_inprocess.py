@@ -14,7 +14,9 @@ from types import SimpleNamespace
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from kepler import kepler_true_anomaly
 import numpy as np
-from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
+from process_helpers import (
+    CONFIG_DIR, in_process_ros, MODEL_LAW, params_args, write_params,
+)
 import pytest
 from rcl_interfaces.msg import Log
 import rclpy
@@ -633,7 +635,23 @@ def test_the_simulator_reads_command_bytes_of_any_layout_and_refuses_garbage(tmp
     assert np.array_equal(finals[0], finals[1])  # bit for bit
 
 
-def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(wire):
+@pytest.fixture
+def model_wire(tmp_path):
+    """Return a wire to a controller that flies the model: the same state, the same command.
+
+    (With the configuration's estimator a state taken again a second later moves the
+    estimate, and with it the command.)
+    """
+    node = TensionControllerNode(cli_args=params_args(
+        STATION_KEEPING, write_params(str(tmp_path / 'model.yaml'), MODEL_LAW)))
+    link = _Wire(node)
+    yield link
+    link.close()
+    node.destroy_node()
+
+
+def test_the_controller_reads_state_bytes_of_any_layout_and_refuses_garbage(model_wire):
+    wire = model_wire
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     pos, vel = joint_arrays(state_from_boundary(SEVEN_BOUNDARY, 0.3), model, scaling)

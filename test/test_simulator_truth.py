@@ -14,7 +14,9 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from process_helpers import CONFIG_DIR, in_process_ros, params_args, write_params
+from process_helpers import (
+    CONFIG_DIR, in_process_ros, MODEL_LAW, params_args, write_params,
+)
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
@@ -153,7 +155,9 @@ def test_a_simulator_with_other_masses_flies_the_offline_loop_with_those_masses(
     masses = [105.0, 100.0, 95.0]
     steps = 600
     peer = _peer(tmp_path, 'masses', masses_kg=masses, end_time_s=float(steps))
-    ctl = TensionControllerNode(cli_args=params_args(STATION_KEEPING))
+    # The model's law, as the offline loop flies it (no estimator, no guard).
+    ctl = TensionControllerNode(cli_args=params_args(
+        STATION_KEEPING, write_params(str(tmp_path / 'model.yaml'), MODEL_LAW)))
     peer.executor.add_node(ctl)
     try:
         peer.spin_until(lambda: peer.last_stamp_ns() >= steps * 1_000_000_000, timeout_s=60.0)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import time
 
+import rclpy
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -253,9 +254,13 @@ class TensionControllerNode(ManagedNode):
         self.get_logger().info(f'parameters changed: {changed}')
 
     def on_shutdown(self) -> None:
-        """Send the last estimate; write the step timeline, when one is kept."""
-        if self.estimate_pub is not None and self.core.last_state_time is not None:
-            self._publish_estimate(self.core.last_state_time, force=True)
+        """Send the last estimate (while the context lives); write the step timeline."""
+        if self.estimate_pub is not None and self.core.last_state_time is not None \
+                and rclpy.ok():
+            try:
+                self._publish_estimate(self.core.last_state_time, force=True)
+            except RuntimeError:  # Ctrl-C took the context down meanwhile: nothing to send on
+                pass
         if self.timeline is not None:
             self.timeline.save(self.params.value('timeline_file'))
 
