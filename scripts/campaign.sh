@@ -21,7 +21,9 @@
 #              initial_rate_sigma, initial_length_sigma, initial_length_rate_sigma,
 #              angle_noise_deg, rate_noise_deg_s, length_noise_m, length_rate_noise_m_s;
 #              the orbit of every sample (not drawn): eccentricity, start_true_anomaly_deg;
-#              any other name is a planner parameter (e.g. spin_rate:=5.0)
+#              the feedback modes' law: estimator:=, guard:= (true or false; default as
+#              the configuration's controller flies: on in the shipped config),
+#              declare_lag:=true; any other name is a planner parameter (spin_rate:=5.0)
 # Output (default results/campaign/<NAME or config name>/): rows.csv and rows.parquet
 # (one row per sample and mode, streamed as they come), summary.json, end_error_cdf.png,
 # spin_rates.png and report.md.
