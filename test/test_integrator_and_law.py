@@ -53,7 +53,7 @@ def test_world_integrator_is_the_integrator_of_the_worlds_own_model():
     world.world = model_world(mass_fractions(masses))
     np.testing.assert_allclose(world.step(x, u, 0.05), other.step(x, u, 0.05), atol=1e-13)
     # The same masses, twice as heavy: tensions in units of 300 kg act as half as much.
-    world.world = model_world(mass_fractions(masses), 0.5)
+    world.world = np.concatenate([mass_fractions(masses), np.full(3, 0.5), np.zeros(3)])
     np.testing.assert_allclose(world.step(x, u, 0.05), other.step(x, 0.5 * u, 0.05),
                                atol=1e-13)
     bias = np.array([0.01, -0.02, 0.03])

@@ -43,14 +43,9 @@ STATE_NAMES = (
 )
 
 
-def model_world(mu: Sequence[float], tension_gain: float = 1.0) -> np.ndarray:
-    """Return the world of a model with mass fractions ``mu``: gains ``tension_gain``, no bias.
-
-    A gain other than one converts tensions between two units (the masses of another
-    total: ``total / world total``).
-    """
-    return np.concatenate([np.asarray(mu, dtype=float), np.full(3, float(tension_gain)),
-                           np.zeros(3)])
+def model_world(mu: Sequence[float]) -> np.ndarray:
+    """Return the world of a model with mass fractions ``mu``: tensions as commanded."""
+    return np.concatenate([np.asarray(mu, dtype=float), np.ones(3), np.zeros(3)])
 
 
 def mass_fractions(masses: Sequence[float]) -> np.ndarray:

@@ -114,6 +114,11 @@ def estimator_settings(values: Mapping[str, Any], scaling: Scaling) -> Estimator
         scale_walk=values['estimator.scale_walk_per_orbit'] / math.sqrt(2.0 * math.pi))
 
 
+def _fractions(p: np.ndarray) -> np.ndarray:
+    """Return the three mass fractions of the filter's parameters (the third by the sum)."""
+    return np.array([p[0], p[1], 1.0 - p[0] - p[1]])
+
+
 def _law_world(mu: np.ndarray, gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
     """Return the nine values of a law's world from an estimate, kept where it is defined."""
     mu = np.clip(mu, *_MU_RANGE)
@@ -298,7 +303,7 @@ class WorldEstimator:
         """Return ``estimate().world`` alone: what the law flies with, at every period."""
         f = self.filter
         p = self._prior if f.mean is None else f.mean[STATE_SIZE:]
-        return _law_world(np.array([p[0], p[1], 1.0 - p[0] - p[1]]), p[2:5], p[5:8])
+        return _law_world(_fractions(p), p[2:5], p[5:8])
 
     def estimate(self) -> WorldEstimate:
         """Return what is estimated now (the prior before any state)."""
@@ -307,7 +312,7 @@ class WorldEstimator:
             p, cov = self._prior, np.diag(self._prior_sigma ** 2)
         else:
             p, cov = f.parameters, f.parameter_covariance
-        mu = np.array([p[0], p[1], 1.0 - p[0] - p[1]])
+        mu = _fractions(p)
         # mu_3 = 1 - mu_1 - mu_2: its variance from the 2x2 block.
         var3 = cov[0, 0] + cov[1, 1] + 2.0 * cov[0, 1]
         mu_std = np.sqrt(np.maximum([cov[0, 0], cov[1, 1], var3], 0.0))
