@@ -118,3 +118,24 @@ def test_the_compiled_horizon_is_the_stepwise_prediction(monkeypatch):
 def test_bad_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         GuardSettings(**{field: value})
+
+
+def test_the_watch_zone_is_the_limits_extrapolated_over_the_horizon():
+    """The compiled zone against the model's own lengths and rates, straight lines ahead."""
+    guard = HaltGuard(_law())
+    ahead, floor, zone = guard.watch_terms(PERIOD)
+    assert ahead == pytest.approx(60 * PERIOD) and floor == pytest.approx(10 * 1.5e-3)
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(400):
+        x = np.concatenate([[rng.uniform(-3.0, 3.0), 0.0], rng.uniform(0.005, 0.3, 2),
+                            rng.uniform(-20.0, 20.0, 2), rng.uniform(-0.5, 0.5, 2)])
+        lam, dlam = MODEL.length_state(x)
+        short = np.min(lam + np.minimum(dlam, 0.0) * ahead) < floor
+        rel = float(np.angle(np.exp(1j * (x[0] - x[1]))))
+        ends = (rel, rel + (x[4] - x[5]) * ahead)
+        folding = max(ends) > -zone or min(ends) < -np.pi + zone
+        expected = bool(short or folding)
+        assert guard.watching(x, PERIOD) == expected and guard.watched == expected, x
+        seen.add(expected)
+    assert seen == {True, False}

@@ -22,6 +22,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .dispersion import DispersionSpec, draw_sample, FLIGHT_STREAM, SampleDraw
+from .fused_segments import FusedSegments
 from ..control.control_law import SingularGeometryError
 from ..control.halt_guard import GuardSettings, HaltGuard
 from ..control.law_settings import ActuatorModel
@@ -96,6 +97,10 @@ class CampaignCase:
         The halt guard the feedback modes fly with (None: none).
     declare_lag : bool
         The feedback modes' gains allow for the campaign's nominal tension lag.
+    fused : bool
+        Fly the estimating modes in compiled blocks where they can
+        (:class:`.fused_segments.FusedSegments`; the same flights to rounding); False
+        steps every period from Python.
     """
 
     plan: PlanResult
@@ -110,6 +115,7 @@ class CampaignCase:
     estimator: EstimatorSettings | None = None
     guard: GuardSettings | None = None
     declare_lag: bool = False
+    fused: bool = True
 
     def actuator(self) -> ActuatorModel:
         """Return what the feedback modes' gains allow for between command and tension."""
@@ -325,9 +331,13 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
                            'truth_seed': world_settings.truth.seed, **draw.columns()}
     x0 = plan.sampled.states[:, 0] + np.asarray(draw.initial_offset)
     tau_f = plan.solution.tau_f
+    segments = None
+    if case.fused and FusedSegments.applies(tracker, simulated):
+        segments = FusedSegments(tracker, simulated, world.unit_ratio, limits)
     try:
         flight = fly_with_replanning(plan, tracker, world, _replanner(settings), schedule,
-                                     tau_f, case.blend, x0=x0, measure=measure, check=check)
+                                     tau_f, case.blend, x0=x0, measure=measure, check=check,
+                                     segments=segments)
     except (SingularGeometryError, RuntimeError) as exc:
         row.update(status='failed', reason=str(exc), spin_rate_error=math.nan,
                    length_error=math.nan, angle_error_deg=math.nan,

@@ -34,7 +34,7 @@ import numpy as np
 
 from .control_law import SINGULAR_DETERMINANT, SingularGeometryError, TensionLaw
 from ..dynamics.compiled import CompiledFunction
-from ..dynamics.geometry import lambda_3, relative_angle
+from ..dynamics.geometry import relative_angle
 from ..dynamics.integrator import WorldIntegrator
 from ..dynamics.model import model_world, STATE_SIZE, WORLD_SIZE
 from ..dynamics.safety import PhysicalLimits
@@ -78,6 +78,36 @@ def guard_settings(values: Mapping[str, Any]) -> GuardSettings:
                          values['guard.margin'], values['guard.watch'])
 
 
+def watch_expression(x: ca.SX, terms: ca.SX, closed: bool) -> ca.SX:
+    """One where the state ``x`` lies in the guard's watch zone, else zero.
+
+    ``terms`` are :meth:`HaltGuard.watch_terms`: the horizon's span, and the length and
+    the angle from folding that are watched. A length and the relative angle are
+    extrapolated over the span at their present rates, so that a tether reeled in fast
+    is watched before it is short. The one definition of the zone: the guard evaluates
+    it compiled, and a fused flight inside its blocks.
+    """
+    ahead, floor, zone = terms[0], terms[1], terms[2]
+    l1, l2, r = x[2], x[3], x[0] - x[1]
+    d1, d2, dr = x[6], x[7], x[4] - x[5]
+    flag = ca.fmin(l1 + ca.fmin(d1, 0.0) * ahead, l2 + ca.fmin(d2, 0.0) * ahead) < floor
+    if not closed:
+        return flag
+    c, sn = ca.cos(r), ca.sin(r)
+    l3 = ca.sqrt(l1 ** 2 + l2 ** 2 + 2.0 * l1 * l2 * c)
+    d3 = ca.if_else(l3 > 0.0, (l1 * d1 + l2 * d2 + (d1 * l2 + l1 * d2) * c
+                               - l1 * l2 * sn * dr) / l3, 0.0)
+    flag = ca.logic_or(flag, l3 + ca.fmin(d3, 0.0) * ahead < floor)
+    rel = ca.atan2(sn, c)
+    moved = rel + dr * ahead
+    folding = ca.logic_or(ca.fmax(rel, moved) > -zone, ca.fmin(rel, moved) < -math.pi + zone)
+    return ca.logic_or(flag, folding)
+
+
+# The compiled watch zone, per openness.
+_WATCHES: dict[bool, CompiledFunction] = {}
+
+
 class HaltGuard:
     """Checks commands a few periods ahead and replaces those that lead to a halt.
 
@@ -97,6 +127,7 @@ class HaltGuard:
         self._compiled: CompiledFunction | None = None
         self.counts = {'guard_checks': 0, 'guard_interventions': 0, 'guard_misses': 0}
         self.last_reason = ''
+        self.watched = False  # the last answer of watching()
         limits = settings.limits
         self._floor = settings.margin * limits.min_length
         self._fold = settings.margin * limits.fold_margin_rad
@@ -105,32 +136,28 @@ class HaltGuard:
         law = self.law
         return law.world if law.world is not None else model_world(law.model.mu)
 
-    def watching(self, x: np.ndarray, period: float) -> bool:
-        """Whether ``x`` lies in the watch zone around the guarded limits.
+    def watch_terms(self, period: float) -> np.ndarray:
+        """Return what :func:`watch_expression` takes besides the state, for ``period``.
 
-        A length or the relative angle is extrapolated over the horizon at its present
-        rate: a tether reeled in fast is watched before it is short. Checked at every
-        command, so in plain arithmetic (tether 3 from the law of cosines).
+        The horizon's span, and the length and the angle from folding within which the
+        formation is watched.
         """
         s = self.settings
-        ahead = s.horizon_steps * period
-        floor = s.watch * self._floor
-        l1, l2, r = float(x[2]), float(x[3]), float(x[0] - x[1])
-        d1, d2, dr = float(x[6]), float(x[7]), float(x[4] - x[5])
-        if min(l1 + min(d1, 0.0) * ahead, l2 + min(d2, 0.0) * ahead) < floor:
-            return True
-        if not s.limits.closed:
-            return False
-        c, sn = math.cos(r), math.sin(r)
-        l3 = lambda_3(l1, l2, r)
-        d3 = ((l1 * d1 + l2 * d2 + (d1 * l2 + l1 * d2) * c - l1 * l2 * sn * dr) / l3
-              if l3 > 0.0 else 0.0)
-        if l3 + min(d3, 0.0) * ahead < floor:
-            return True
-        zone = s.watch * self._fold
-        rel = relative_angle(x)
-        moved = rel + dr * ahead
-        return max(rel, moved) > -zone or min(rel, moved) < -math.pi + zone
+        return np.array([s.horizon_steps * period, s.watch * self._floor, s.watch * self._fold])
+
+    def watching(self, x: np.ndarray, period: float) -> bool:
+        """Whether ``x`` lies in the watch zone (:func:`watch_expression`), kept in ``watched``.
+
+        Checked at every command, so compiled (once per openness).
+        """
+        closed = self.settings.limits.closed
+        if closed not in _WATCHES:
+            xs, terms = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('terms', 3)
+            _WATCHES[closed] = CompiledFunction(ca.Function(
+                'guard_watch_' + ('closed' if closed else 'open'), [xs, terms],
+                [watch_expression(xs, terms, closed)]))
+        self.watched = bool(_WATCHES[closed](x, self.watch_terms(period))[0] > 0.5)
+        return self.watched
 
     def _horizon(self) -> CompiledFunction:
         """Return the whole prediction as one compiled call, one step of Dormand-Prince a period.

@@ -220,6 +220,11 @@ class AugmentedStateFilter:
         return innovation
 
     @property
+    def cycle_function(self) -> CompiledFunction:
+        """The compiled :meth:`cycle` (its inputs are those of :meth:`LinearisedMap.cycle`)."""
+        return self._cycle
+
+    @property
     def parameters(self) -> np.ndarray:
         """The parameters' estimate."""
         return self.mean[self.sizes[0]:].copy()

@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from .kalman import AugmentedStateFilter, FilterNoise, LinearisedMap
+from ..dynamics.compiled import CompiledFunction
 from ..dynamics.model import FormationModel, parametric_dynamics, STATE_SIZE
 from ..dynamics.scaling import Scaling
 from ..world.truth_model import MeasurementNoise
@@ -53,7 +54,7 @@ _MEASUREMENT_FLOOR = 1e-6
 _MU_RANGE = (0.02, 0.96)
 _GAIN_RANGE = (0.2, 5.0)
 # A gap between states longer than this (tau) restarts the state's estimate.
-_LONGEST_GAP = 0.05
+LONGEST_GAP = 0.05
 
 
 @dataclass(frozen=True)
@@ -119,10 +120,31 @@ def _fractions(p: np.ndarray) -> np.ndarray:
     return np.array([p[0], p[1], 1.0 - p[0] - p[1]])
 
 
-def _law_world(mu: np.ndarray, gain: np.ndarray, bias: np.ndarray) -> np.ndarray:
-    """Return the nine values of a law's world from an estimate, kept where it is defined."""
-    mu = np.clip(mu, *_MU_RANGE)
-    return np.concatenate([mu / mu.sum(), np.clip(gain, *_GAIN_RANGE), bias])
+def law_world_expression(p: ca.SX) -> ca.SX:
+    """Return the nine values of a law's world from the filter's parameters ``p``, in SX.
+
+    The fractions and the gains kept where the law is defined (the fractions then
+    renormalised), the biases as estimated. The one definition: :func:`law_world`
+    evaluates it compiled, and a fused flight inside its blocks.
+    """
+    mu = ca.fmin(ca.fmax(ca.vertcat(p[0], p[1], 1.0 - p[0] - p[1]), _MU_RANGE[0]),
+                 _MU_RANGE[1])
+    total = (mu[0] + mu[1]) + mu[2]
+    return ca.vertcat(mu / total, ca.fmin(ca.fmax(p[2:5], _GAIN_RANGE[0]), _GAIN_RANGE[1]),
+                      p[5:8])
+
+
+_LAW_WORLD: CompiledFunction | None = None
+
+
+def law_world(p: np.ndarray) -> np.ndarray:
+    """Return :func:`law_world_expression` of the parameters ``p`` (8 values)."""
+    global _LAW_WORLD
+    if _LAW_WORLD is None:
+        ps = ca.SX.sym('p', PARAMETER_SIZE)
+        _LAW_WORLD = CompiledFunction(ca.Function('estimated_law_world', [ps],
+                                                  [law_world_expression(ps)]))
+    return _LAW_WORLD(p)[0]
 
 
 @dataclass(frozen=True)
@@ -155,7 +177,7 @@ class WorldEstimate:
 
         See :meth:`..control.control_law.TensionLaw.set_world`.
         """
-        return _law_world(self.mu, self.gain, self.bias)
+        return law_world(np.concatenate([self.mu[:2], self.gain, self.bias]))
 
     def labelled(self, scaling: Scaling) -> dict[str, float]:
         """Return the estimate in SI, labelled: masses kg, scale errors, biases N, and stds."""
@@ -275,7 +297,7 @@ class WorldEstimator:
             return
         h = tau - self.last_tau
         self.last_tau = tau
-        if self.last_command is None or h > _LONGEST_GAP:
+        if self.last_command is None or h > LONGEST_GAP:
             self._restart_state(x)
             return
         try:
@@ -302,8 +324,7 @@ class WorldEstimator:
     def world(self) -> np.ndarray:
         """Return ``estimate().world`` alone: what the law flies with, at every period."""
         f = self.filter
-        p = self._prior if f.mean is None else f.mean[STATE_SIZE:]
-        return _law_world(_fractions(p), p[2:5], p[5:8])
+        return law_world(self._prior if f.mean is None else f.mean[STATE_SIZE:])
 
     def estimate(self) -> WorldEstimate:
         """Return what is estimated now (the prior before any state)."""

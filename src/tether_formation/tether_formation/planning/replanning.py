@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -340,6 +340,18 @@ class PlanInForce:
         return ReplanOutcome(attempt, flown)
 
 
+class SegmentFlier(Protocol):
+    """What flies a run of periods of :func:`fly_with_replanning` in one go."""
+
+    def fly(self, times: np.ndarray, k: int, stop: int, x: np.ndarray, states: np.ndarray,
+            commanded: np.ndarray, tensions: np.ndarray) -> tuple[int, list[str]]:
+        """Fly periods ``k`` to at most ``stop - 1`` from ``x`` into the arrays.
+
+        Returns the periods flown and the limits the state after the last of them
+        crosses (empty: none). With none flown the loop flies period ``k`` itself.
+        """
+
+
 @dataclass
 class ReplannedFlight:
     """An offline flight with replanning (nondimensional).
@@ -380,7 +392,8 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
                         blend: float = 0.0, x0: np.ndarray | None = None,
                         measure: Callable[[np.ndarray], np.ndarray] | None = None,
                         check: Callable[[np.ndarray], list[str]] | None = None,
-                        replan_with_estimate: bool = True) -> ReplannedFlight:
+                        replan_with_estimate: bool = True,
+                        segments: SegmentFlier | None = None) -> ReplannedFlight:
     """Fly a plan in ``world`` with ``tracker``, replanning as the nodes do over DDS.
 
     With an estimator in the tracker each replan plans with the masses estimated then
@@ -412,6 +425,9 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         as the simulator checks them (default: none).
     replan_with_estimate : bool
         Whether the replans take the estimator's masses (when there is one).
+    segments : SegmentFlier, optional
+        Flies the periods between replans faster where it can (the same flight to
+        rounding: it measures, commands, steps and checks as this loop does).
 
     Returns
     -------
@@ -438,7 +454,22 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
     replans, plans = [], [(0.0, first)]
     x = (first.sampled.states[:, 0] if x0 is None else np.asarray(x0, dtype=float)).copy()
     total = float(sum(first.problem.masses))
-    for k, t in enumerate(times):
+    k = 0
+    while k < count:
+        t = times[k]
+        states[:, k] = x
+        if segments is not None and k + 1 < count and not force.due(t):
+            stop = k + 1
+            while stop < count - 1 and not force.due(times[stop]):
+                stop += 1
+            done, reasons = segments.fly(times, k, stop, x, states, commanded, tensions)
+            if done:
+                k += done
+                x = states[:, k].copy()
+                if reasons:
+                    raise RuntimeError(f'halted at {times[k] / (2.0 * np.pi):.4f} orbits: '
+                                       + '; '.join(reasons))
+                continue
         seen = x if measure is None else measure(x)
         if force.due(t):
             # The estimate of the states so far: the one the law flies with now.
@@ -452,7 +483,6 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
                 plans.append((float(t), outcome.attempt))
             sampled = outcome.flown.sampled
             tracker.set_plan(float(t), sampled.profile, sampled.reference, step, blend)
-        states[:, k] = x
         out = tracker.command(float(t), seen)
         commanded[:, k] = out.commanded
         tensions[:, k] = out.tensions
@@ -462,4 +492,5 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
             if reasons:
                 raise RuntimeError(f'halted at {times[k + 1] / (2.0 * np.pi):.4f} orbits: '
                                    + '; '.join(reasons))
+        k += 1
     return ReplannedFlight(times, states, commanded, replans, plans, tensions)
