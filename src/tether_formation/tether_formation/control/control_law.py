@@ -21,12 +21,12 @@ import casadi as ca
 import numpy as np
 
 from .law_settings import REFERENCE_K1, REFERENCE_K2
-from ..dynamics.compiled import CompiledFunction, external
+from ..dynamics.compiled import BlockedMap, CompiledFunction
 from ..dynamics.model import FormationModel, parametric_tension_map, STATE_SIZE, WORLD_SIZE
 
 # Compiled steps of the law and of the tracker, per model (its mass fractions), openness
 # and kind: the code depends on nothing else.
-COMPILED_LAWS: dict[tuple, CompiledFunction] = {}
+COMPILED_LAWS: dict[tuple, CompiledFunction | BlockedMap] = {}
 
 # |det A| below this means the triangle has (nearly) degenerated and u0 is meaningless.
 SINGULAR_DETERMINANT = 1e-9
@@ -103,7 +103,7 @@ class TensionLaw:
         self.set_gains(k1, k2)
         self.set_limits(u_min, u_max)
         self._law = self._build_law()
-        self._inverse: dict[bool, ca.Function] = {}
+        self._inverse: dict[bool, ca.Function | BlockedMap] = {}
         self.world: np.ndarray | None = None
         self._world_law: CompiledFunction | None = None
         self._world_equilibrium: ca.Function | None = None
@@ -284,6 +284,11 @@ class TensionLaw:
             (:meth:`set_world`), those that make the world apply ``u``.
         """
         with_world = self.world is not None
+        # In a world the masses are inputs (the law's own play no part), so its inverse
+        # is compiled once for every replan of estimated masses.
+        key = ('eq22_inverse_world', self.closed)
+        if with_world and with_world not in self._inverse and key in COMPILED_LAWS:
+            self._inverse[True] = COMPILED_LAWS[key]
         if self._inverse.get(with_world) is None:
             xs, us = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
             dxs, dus = ca.SX.sym('dx', STATE_SIZE), ca.SX.sym('du', 3)
@@ -301,10 +306,12 @@ class TensionLaw:
             inverse = ca.Function(
                 'eq22_inverse' + ('_world' if with_world else ''),
                 [xs, us, dxs, dus, k1, k2] + ([world] if with_world else []), [lam_c, rate])
-            # In a world the masses are inputs, so its inverse is compiled once for every
-            # replan of estimated masses.
-            self._inverse[with_world] = external(inverse) if with_world else inverse
-        count = np.shape(x)[1]
+            self._inverse[with_world] = inverse
+            if with_world:
+                self._inverse[True] = COMPILED_LAWS[key] = BlockedMap(inverse)
         args = [x, u, dx, du, self.k1, self.k2] + ([self.world] if with_world else [])
-        lam_c, rate = self._inverse[with_world].map(count)(*args)
+        if with_world:
+            lam_c, rate = self._inverse[True](*args)
+            return lam_c[:, :, 0].T, rate[:, :, 0].T
+        lam_c, rate = self._inverse[False].map(np.shape(x)[1])(*args)
         return np.asarray(lam_c), np.asarray(rate)

@@ -37,7 +37,7 @@ import numpy as np
 
 from .control_law import TensionLaw, WORLD_SIZE
 from .law_settings import ActuatorModel, LqrWeights
-from ..dynamics.compiled import CompiledFunction
+from ..dynamics.compiled import BlockedMap, CompiledFunction
 from ..dynamics.matrix_exp import expm_stack
 from ..dynamics.model import parametric_dynamics, STATE_SIZE
 
@@ -81,35 +81,13 @@ class Linearisation:
             [ca.jacobian(f, x), f_u, ca.jacobian(raw, x), ca.jacobian(lam, x),
              ca.jacobian(dlam, x)])
         self.closed = law.closed
-        self._shapes = [self.function.size_out(i) for i in range(self.function.n_out())]
-        self._block: CompiledFunction | None = None  # compiled at the first evaluation
+        self._map = BlockedMap(self.function, _LINEARISATION_BLOCK)
 
     def evaluate(self, x: np.ndarray, u: np.ndarray, k1: np.ndarray,
                  k2: np.ndarray, world: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         """Evaluate at the columns of ``x`` (8, K) and ``u`` (3, K) (and in ``world``)."""
-        if self._block is None:
-            self._block = CompiledFunction(self.function.map(_LINEARISATION_BLOCK))
-        count, block = x.shape[1], _LINEARISATION_BLOCK
-        blocks = -(-count // block)
-        # Padded at the end with the last point (its results discarded), and each block's
-        # points side by side in the column-major order the compiled function reads.
-        xs = np.empty((STATE_SIZE, blocks * block))
-        us = np.empty((3, blocks * block))
-        xs[:, :count], us[:, :count] = x, u
-        xs[:, count:], us[:, count:] = x[:, -1:], u[:, -1:]
-        # Every mapped input has a column per point, the gains too.
-        k1, k2 = (np.tile(np.asarray(k, dtype=float), block) for k in (k1, k2))
-        extra = () if world is None else (np.tile(np.asarray(world, dtype=float), block),)
-        parts = [self._block(xs[:, j * block:(j + 1) * block].ravel(order='F'),
-                             us[:, j * block:(j + 1) * block].ravel(order='F'), k1, k2,
-                             *extra)
-                 for j in range(blocks)]
-        out = []
-        for i, (rows, cols) in enumerate(self._shapes):
-            # A mapped output is the horizontal concatenation of the per-point matrices.
-            flat = np.concatenate([p[i] for p in parts])
-            out.append(flat.reshape(blocks * block, cols, rows)[:count].transpose(0, 2, 1))
-        return tuple(out)
+        extra = () if world is None else (world,)
+        return tuple(self._map(x, u, k1, k2, *extra))
 
 
 # Points per compiled call of the linearisation (a plan has 1e3 to 1e4 of them).

@@ -173,3 +173,54 @@ class CompiledFunction:
         if self._fn(self._arg, self._res, self._iw, self._w, 0) != 0:
             raise RuntimeError(f'{self.function.name()}: evaluation failed')
         return [r.copy() for r in self._outputs]
+
+
+class BlockedMap:
+    """A function of one point evaluated at many points, in compiled blocks.
+
+    ``fn`` is mapped over ``block`` points and compiled once (:class:`CompiledFunction`);
+    a call pads the last block with its last point and discards what that gives.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Of one point: column-vector inputs, any dense outputs.
+    block : int
+        Points per compiled call.
+    """
+
+    def __init__(self, fn: ca.Function, block: int = 64) -> None:
+        self.function, self.block = fn, int(block)
+        self._shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        self._compiled: CompiledFunction | None = None  # at the first call
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """Evaluate at the columns of the (rows, K) inputs; a 1-D input is the same at all.
+
+        Returns one (K, rows, cols) array per output.
+        """
+        if self._compiled is None:
+            self._compiled = CompiledFunction(self.function.map(self.block))
+        block = self.block
+        count = next(np.shape(a)[1] for a in args if np.ndim(a) == 2)
+        blocks = -(-count // block)
+        columns = []
+        for a in args:
+            a = np.asarray(a, dtype=float)
+            if a.ndim == 1:
+                columns.append(np.tile(a, block))
+                continue
+            # Each block's points side by side, in the column-major order it reads.
+            padded = np.empty((a.shape[0], blocks * block))
+            padded[:, :count], padded[:, count:] = a, a[:, -1:]
+            columns.append(padded)
+        parts = [self._compiled(*(c if c.ndim == 1 else
+                                  c[:, j * block:(j + 1) * block].ravel(order='F')
+                                  for c in columns))
+                 for j in range(blocks)]
+        out = []
+        for i, (rows, cols) in enumerate(self._shapes):
+            # A mapped output is the horizontal concatenation of the per-point matrices.
+            flat = np.concatenate([p[i] for p in parts])
+            out.append(flat.reshape(blocks * block, cols, rows)[:count].transpose(0, 2, 1))
+        return out
