@@ -7,6 +7,11 @@ writes the ``campaign`` entry of results/bench/bench.json: samples per second on
 and their ratio (aim: at least 1.7 on two cores). On the two workers it also reads each
 worker's resident memory after N and after 4 N more samples: their ratio says whether
 memory grows with the campaign's size (aim: about 1).
+
+The ``replanned`` entry flies a few replanned samples of the deployment at 8 rev/orbit, as
+the shipped configuration flies them (the world estimator and the halt guard on), in one
+process, with the estimating flight in compiled blocks and stepped from Python: the
+median wall time of each and their ratio.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from dataclasses import replace
 import os
 import time
 
+import numpy as np
 from tether_formation.campaign.dispersion import DispersionSpec
+from tether_formation.campaign.flights import fly_sample
 from tether_formation.records.json_file import update_json
 from tether_formation.tools.campaign_cli import flown_samples, make_case, SAMPLES_PER_TASK
 
@@ -47,6 +54,23 @@ def _rate(case, samples: int, workers: int) -> tuple[float, float, float]:
         return rate, after_n, _worker_rss_mb(client)
 
 
+def _replanned(config: str, samples: int) -> dict:
+    """Return the median wall time of replanned samples, in blocks and stepped, and more."""
+    case = make_case(config, ['spin_rate:=8.0'], seed=1, progress=lambda _: None)
+    case = replace(case, spec=_SPEC)
+    fly_sample(case, samples, 'lqr_replan')  # compiles what a first sample compiles
+    times: dict[bool, list[float]] = {True: [], False: []}
+    for index in range(samples):
+        for fused in (True, False):
+            row = fly_sample(replace(case, fused=fused), index, 'lqr_replan').row
+            times[fused].append(row['wall_time_s'])
+    fused, stepped = (float(np.median(times[f])) for f in (True, False))
+    return {'samples': samples, 'spin_rate': 8.0, 'estimator': case.estimator is not None,
+            'guard': case.guard is not None, 'median_s_blocks': fused,
+            'median_s_stepped': stepped, 'blocks_over_stepped': fused / stepped,
+            'largest_s_blocks': max(times[True])}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Measure and write the campaign entry of the benchmark file."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -63,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
              'two_over_one': two / one, 'cpus': os.cpu_count(),
              'worker_rss_mb_after_n': rss_n, 'worker_rss_mb_after_5n': rss_5n,
              'memory_5n_over_n': rss_5n / rss_n}
-    update_json(args.bench_json, {'campaign': entry})
+    replanned = _replanned(args.config, max(args.samples // 8, 3))
+    update_json(args.bench_json, {'campaign': entry, 'replanned_sample': replanned})
     print('| campaign (deployment, lqr, dispersed) | value |')
     print('|---|---|')
     print(f'| samples per second, 1 worker | {one:.2f} |')
@@ -71,6 +96,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| 2 workers / 1 | {entry['two_over_one']:.2f} (aim >= 1.7) |")
     print(f'| worker memory after {5 * args.samples} / after {args.samples} samples | '
           f"{entry['memory_5n_over_n']:.2f} ({rss_5n:.0f} / {rss_n:.0f} MB; aim about 1) |")
+    print(f"| replanned sample at 8 rev/orbit, median of {replanned['samples']}, blocks | "
+          f"{replanned['median_s_blocks']:.2f} s (aim <= 5 s on two workers) |")
+    print(f"| the same stepped from Python | {replanned['median_s_stepped']:.2f} s |")
+    print(f"| blocks / stepped | {replanned['blocks_over_stepped']:.2f} |")
     return 0
 
 

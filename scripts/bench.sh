@@ -31,7 +31,9 @@
 #    replan's solve and total time, the gain computation, against the first plan and
 #    against the period (a replan must cost far less than the time between replans).
 # 7. campaigns: dispersed lqr samples of the deployment per second on a Dask LocalCluster
-#    of one worker and of two, and their ratio (aim >= 1.7 on two cores).
+#    of one worker and of two, and their ratio (aim >= 1.7 on two cores); replanned
+#    samples at 8 rev/orbit with the shipped estimator and guard, the estimating flight
+#    in compiled blocks and stepped from Python: the median wall times and their ratio.
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
