@@ -18,6 +18,7 @@ from tether_formation.campaign.flights import CampaignCase, fly_sample
 from tether_formation.campaign.fused_segments import FusedSegments
 from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.model import FormationModel
+from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.safety import PhysicalLimits, state_violations
 from tether_formation.estimation.world_estimator import law_world, WorldEstimator
 from tether_formation.planning.planner import flight_law
@@ -26,6 +27,7 @@ from tether_formation.tools.campaign_cli import make_case
 from tether_formation.world.simulated_world import SimulatedWorld, TruthSettings
 from tether_formation.world.truth_model import MeasurementNoise
 
+SCALING = Scaling((100.0, 100.0, 100.0), 500.0, 10000.0)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEPLOY = os.path.join(ROOT, 'config', 'deploy.yaml')
 # A quick plan at the spin rate whose plan rides the limits (the guard watches), with
@@ -121,3 +123,19 @@ def test_the_law_world_keeps_the_estimate_where_the_law_is_defined():
         mu = np.clip([p[0], p[1], 1.0 - p[0] - p[1]], 0.02, 0.96)
         expected = np.concatenate([mu / mu.sum(), np.clip(p[2:5], 0.2, 5.0), p[5:8]])
         np.testing.assert_allclose(law_world(p), expected, rtol=1e-15, atol=1e-18)
+
+
+def test_a_world_of_masses_as_inputs_steps_as_the_world_compiled_for_them():
+    """A campaign's worlds build no code of their own, and step to the same bits."""
+    model = FormationModel.from_masses([104.0, 100.0, 96.0])
+    settings = TruthSettings(tension_scale=(0.02, -0.01, 0.0), tension_noise=0.01, seed=9)
+    worlds = [SimulatedWorld(settings, model, SCALING, masses_as_inputs=shared)
+              for shared in (False, True)]
+    assert [type(w.integrator).__name__ for w in worlds] == ['HeldTensionIntegrator',
+                                                           'WorldIntegrator']
+    x = np.array([-2.0, 0.0, 0.1, 0.1, 2.0, 2.0, 0.0, 0.0])
+    states = [x.copy(), x.copy()]
+    for k in range(200):
+        u = np.array([0.5, 0.4, 0.3]) * (1.0 + 0.1 * math.sin(0.05 * k))
+        states = [w.step_observed(s, u, 1e-3)[0] for w, s in zip(worlds, states)]
+        assert np.array_equal(states[0], states[1]), k

@@ -305,7 +305,7 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     world_settings = simulator_settings(case, draw)
     simulated = SimulatedWorld(world_settings.truth, FormationModel.from_masses(draw.masses_kg),
                                world_settings.scaling, eccentricity=world_settings.eccentricity,
-                               true_anomaly=world_settings.true_anomaly)
+                               true_anomaly=world_settings.true_anomaly, masses_as_inputs=True)
     world = _SampleWorld(simulated,
                          scaling.tension_unit_n / world_settings.scaling.tension_unit_n)
     measure = simulated.measure if simulated.noisy else None

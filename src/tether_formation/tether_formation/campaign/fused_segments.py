@@ -24,8 +24,8 @@ from ..control.gain_schedule import AUGMENTED_SIZE
 from ..control.halt_guard import watch_expression
 from ..control.tracking import PlanTracker
 from ..dynamics.compiled import CompiledFunction
-from ..dynamics.integrator import dopri54_step, HeldTensionIntegrator
-from ..dynamics.model import parametric_dynamics, STATE_SIZE
+from ..dynamics.integrator import dopri54_step, HeldTensionIntegrator, WorldIntegrator
+from ..dynamics.model import model_world, parametric_dynamics, STATE_SIZE
 from ..dynamics.safety import PhysicalLimits, state_violations
 from ..estimation.world_estimator import law_world_expression, LONGEST_GAP, PARAMETER_SIZE
 from ..world.simulated_world import SimulatedWorld
@@ -129,7 +129,9 @@ class FusedSegments:
         """Whether a flight of ``tracker`` in ``world`` can run in these blocks."""
         return (tracker.estimator is not None and tracker.feedback == 'lqr'
                 and tracker.actuator.direct and not world.settings.lagged
-                and type(world.integrator) is HeldTensionIntegrator)
+                and type(world.integrator) in (HeldTensionIntegrator, WorldIntegrator)
+                and np.array_equal(getattr(world.integrator, 'world', model_world(
+                    world.model.mu)), model_world(world.model.mu)))
 
     def _ready(self, tau: float) -> bool:
         """Whether the tracker's state lets the period at ``tau`` start a block."""

@@ -19,6 +19,7 @@ import numpy as np
 
 from .tension_lag import held_tension_stepper, lag_constants
 from .truth_model import ActuationErrors, dispersed_state, MeasurementNoise, TruthWorld
+from ..dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
 from ..dynamics.model import FormationModel
 from ..dynamics.scaling import Scaling
 
@@ -116,17 +117,26 @@ class SimulatedWorld:
     eccentricity, true_anomaly : float
         The orbit of the centre of mass (0: circular) and its true anomaly at the start
         (rad).
+    masses_as_inputs : bool
+        On a circular orbit without a lag, fly the masses as numbers of code compiled
+        once (a :class:`~..dynamics.integrator.WorldIntegrator`) rather than as constants
+        of code compiled for them: a campaign's worlds, each of its own masses, then
+        build nothing. The same steps to the bit.
     """
 
     def __init__(self, settings: TruthSettings, model: FormationModel, scaling: Scaling,
                  rel_tol: float = 1e-10, abs_tol: float = 1e-12, eccentricity: float = 0.0,
-                 true_anomaly: float = 0.0) -> None:
+                 true_anomaly: float = 0.0, masses_as_inputs: bool = False) -> None:
         self.settings = settings
         self.scaling = scaling
         self.model = model
         tau = scaling.to_tau(np.asarray(settings.tension_lag_s, dtype=float))
-        self.integrator = held_tension_stepper(model, tau, rel_tol, abs_tol, eccentricity,
-                                               true_anomaly)
+        if masses_as_inputs and eccentricity == 0.0 and not settings.lagged:
+            self.integrator: HeldTensionIntegrator = WorldIntegrator(
+                model, rel_tol=rel_tol, abs_tol=abs_tol, name='simulated_world_step')
+        else:
+            self.integrator = held_tension_stepper(model, tau, rel_tol, abs_tol,
+                                                   eccentricity, true_anomaly)
         self.truth = TruthWorld(self.integrator, settings.actuation(scaling),
                                 truth_rng(settings.seed, ACTUATION_STREAM))
         self._initial_rng = truth_rng(settings.seed, INITIAL_STREAM)
