@@ -18,8 +18,8 @@ from tether_formation.campaign.flights import CampaignCase, fly_sample
 from tether_formation.campaign.fused_segments import FusedSegments
 from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.model import FormationModel
-from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.safety import PhysicalLimits, state_violations
+from tether_formation.dynamics.scaling import Scaling
 from tether_formation.estimation.world_estimator import law_world, WorldEstimator
 from tether_formation.planning.planner import flight_law
 from tether_formation.planning.replanning import fly_with_replanning, ReplanSchedule
@@ -131,8 +131,8 @@ def test_a_world_of_masses_as_inputs_steps_as_the_world_compiled_for_them():
     settings = TruthSettings(tension_scale=(0.02, -0.01, 0.0), tension_noise=0.01, seed=9)
     worlds = [SimulatedWorld(settings, model, SCALING, masses_as_inputs=shared)
               for shared in (False, True)]
-    assert [type(w.integrator).__name__ for w in worlds] == ['HeldTensionIntegrator',
-                                                           'WorldIntegrator']
+    names = [type(w.integrator).__name__ for w in worlds]
+    assert names == ['HeldTensionIntegrator', 'WorldIntegrator']
     x = np.array([-2.0, 0.0, 0.1, 0.1, 2.0, 2.0, 0.0, 0.0])
     states = [x.copy(), x.copy()]
     for k in range(200):
