@@ -8,6 +8,7 @@ integral action, and a perturbed flight for the stabilisation.
 
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -328,3 +329,23 @@ def test_mismatch_targets_are_relative_spin_absolute_length_and_angle():
     assert not _within_targets({**good, 'spin_rate_2': 0.051}, end)  # 1.02 % of 5
     assert not _within_targets({**good, 'length_1': 5.1e-3}, end)
     assert not _within_targets({**good, 'theta_rel_deg': 0.51}, end)
+
+
+def test_the_recursion_skipping_known_zeros_and_ones_is_the_dense_one(deploy5, monkeypatch):
+    """The structured Riccati block against the dense one, on a plan: the same bits."""
+    plan = deploy5.sampled
+    law = TensionLaw(FormationModel.from_masses(deploy5.problem.masses))
+    structured = compute_gain_schedule(law, plan.times, plan.states, plan.tensions,
+                                       LqrWeights(), PERIOD)
+    stacked = gain_schedule._riccati_inputs
+
+    def dense(*args):
+        inputs = stacked(*args)
+        assert inputs.structured  # the direct design has the structure
+        return replace(inputs, structured=False)
+    monkeypatch.setattr(gain_schedule, '_riccati_inputs', dense)
+    plain = compute_gain_schedule(law, plan.times, plan.states, plan.tensions, LqrWeights(),
+                                  PERIOD)
+    np.testing.assert_array_equal(structured.gains, plain.gains)
+    np.testing.assert_array_equal(structured.hold_gains, plain.hold_gains)
+    np.testing.assert_array_equal(structured.hold_cost, plain.hold_cost)

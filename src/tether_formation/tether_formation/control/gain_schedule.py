@@ -235,20 +235,60 @@ def _feedforward(times: np.ndarray, tensions: np.ndarray,
 _BLOCK = 64
 
 
-def _riccati_block(n: int = AUGMENTED_SIZE) -> CompiledFunction:
-    """``_BLOCK`` steps of the backward recursion for ``n`` states, in generated C."""
+def _direct_structure() -> tuple[np.ndarray, np.ndarray]:
+    """Return the entries of the direct design's ``Phi`` and ``Gamma`` known beforehand.
+
+    NaN where an entry varies; elsewhere its value, the same at every step (see
+    :func:`_discretise`): the formation does not see the integral, the integral takes the
+    lengths (which do not depend on the rates) and itself, and a command acts on the
+    formation only.
+    """
+    phi = np.full((AUGMENTED_SIZE, AUGMENTED_SIZE), np.nan)
+    phi[:STATE_SIZE, STATE_SIZE:] = 0.0
+    phi[STATE_SIZE:, 4:STATE_SIZE] = 0.0
+    phi[STATE_SIZE:, STATE_SIZE:] = np.eye(3)
+    gamma = np.full((AUGMENTED_SIZE, 3), np.nan)
+    gamma[STATE_SIZE:, :] = 0.0
+    return phi, gamma
+
+
+DIRECT_STRUCTURE = _direct_structure()
+
+
+def _with_known(symbol: ca.SX, known: np.ndarray | None) -> ca.SX:
+    """Return ``symbol`` with the known entries (not NaN in ``known``) as constants."""
+    if known is None:
+        return symbol
+    out = ca.SX(symbol)
+    for i, j in zip(*np.nonzero(~np.isnan(known))):
+        out[int(i), int(j)] = float(known[i, j])
+    return out
+
+
+def _riccati_block(n: int = AUGMENTED_SIZE,
+                   structure: tuple[np.ndarray, np.ndarray] | None = None) -> CompiledFunction:
+    """``_BLOCK`` steps of the backward recursion for ``n`` states, in generated C.
+
+    ``structure``: the entries of ``Phi`` and ``Gamma`` known to be constants (NaN
+    elsewhere). The products then skip the zeros and the ones, which leaves every other
+    term, in its order: the same numbers for a third less arithmetic.
+    """
     p, f = ca.SX.sym('p', n, n), ca.SX.sym('phi', n, n)
     g, q = ca.SX.sym('gamma', n, 3), ca.SX.sym('q', n, n)
     r = ca.SX.sym('r', 3, 3)
-    pg = ca.mtimes(p, g)
-    gain = ca.solve(r + ca.mtimes(g.T, pg), ca.mtimes(pg.T, f))
-    p_new = q + ca.mtimes(f.T, ca.mtimes(p, f) - ca.mtimes(pg, gain))
+    f_known, g_known = structure if structure is not None else (None, None)
+    fk, gk = _with_known(f, f_known), _with_known(g, g_known)
+    pg = ca.mtimes(p, gk)
+    gain = ca.solve(r + ca.mtimes(gk.T, pg), ca.mtimes(pg.T, fk))
+    p_new = q + ca.mtimes(fk.T, ca.mtimes(p, fk) - ca.mtimes(pg, gain))
     one = ca.Function('riccati_step', [p, f, g, q, r], [0.5 * (p_new + p_new.T), gain])
     name = 'riccati_block' if n == AUGMENTED_SIZE else f'riccati_block_{n}'
+    if structure is not None:
+        name += '_structured'
     return CompiledFunction(one.mapaccum(name, _BLOCK))
 
 
-_RICCATI_BLOCKS: dict[int, CompiledFunction] = {}
+_RICCATI_BLOCKS: dict[tuple[int, bool], CompiledFunction] = {}
 
 
 @dataclass(frozen=True)
@@ -260,6 +300,7 @@ class _RiccatiInputs:
     gamma: np.ndarray
     q: np.ndarray
     r: np.ndarray
+    structured: bool = False  # the direct design's known entries hold at every step
 
 
 def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
@@ -279,9 +320,16 @@ def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.nda
             rev[count:] = a[0]
         return rev.transpose(0, 2, 1).reshape(blocks, -1)
 
+    structured = False
+    if phi.shape[1:] == (AUGMENTED_SIZE, AUGMENTED_SIZE) and gamma.shape[2] == 3:
+        f_known, g_known = DIRECT_STRUCTURE
+        f_mask, g_mask = ~np.isnan(f_known), ~np.isnan(g_known)
+        structured = bool(np.all(phi[:, f_mask] == f_known[f_mask])
+                          and np.all(gamma[:, g_mask] == g_known[g_mask]))
     return _RiccatiInputs(count, stacked(phi), stacked(gamma),
                           stacked(q * steps[:, None, None]),
-                          stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None]))
+                          stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None]),
+                          structured)
 
 
 def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -290,9 +338,11 @@ def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.
     Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
     """
     n, count = p_end.shape[0], inputs.count
-    if n not in _RICCATI_BLOCKS:
-        _RICCATI_BLOCKS[n] = _riccati_block(n)
-    block = _RICCATI_BLOCKS[n]
+    key = (n, inputs.structured)
+    if key not in _RICCATI_BLOCKS:
+        _RICCATI_BLOCKS[key] = _riccati_block(n, DIRECT_STRUCTURE if inputs.structured
+                                              else None)
+    block = _RICCATI_BLOCKS[key]
     blocks = inputs.phi.shape[0]
     padded = blocks * _BLOCK
     p = np.asarray(p_end, dtype=float).ravel(order='F')

@@ -30,8 +30,9 @@ def _cache_dir() -> str:
     return base
 
 
-# The cache keeps this many libraries: a campaign compiles one world per sample (its
-# masses are constants of the code), so without a bound it would grow by one per sample.
+# The cache keeps this many libraries: a campaign behind a tension lag or on an eccentric
+# orbit compiles one world per sample (its masses and lags are constants of the code), so
+# without a bound it would grow by one per sample.
 CACHE_LIMIT = 400
 # A library used this recently is never removed (another process may be loading it).
 KEEP_RECENT_S = 60.0

@@ -59,10 +59,15 @@ def expm_stack(matrices: np.ndarray) -> np.ndarray:
     x = m / 2.0 ** squarings
     eye = np.broadcast_to(np.eye(m.shape[1]), m.shape)
     order = _order(norm / 2.0 ** squarings)
-    # Horner: I + X (I + X/2 (I + X/3 (...))).
+    # Horner: I + X (I + X/2 (I + X/3 (...))), in two buffers (the same arithmetic).
     result = eye + x / order
+    spare = np.empty_like(result)
     for k in range(order - 1, 0, -1):
-        result = eye + (x @ result) / k
+        np.matmul(x, result, out=spare)
+        spare /= k
+        spare += eye
+        result, spare = spare, result
     for _ in range(squarings):
-        result = result @ result
+        np.matmul(result, result, out=spare)
+        result, spare = spare, result
     return result
