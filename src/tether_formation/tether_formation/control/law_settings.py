@@ -50,7 +50,7 @@ class LqrWeights:
     length_rate: float = 1.0
     length_integral: float = 100.0
     tension: float = 0.1
-    applied_tension: float = 1000.0
+    applied_tension: float = 100.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
