@@ -121,7 +121,6 @@ class FusedSegments:
                  limits: PhysicalLimits) -> None:
         self.tracker, self.world, self.unit_ratio, self.limits = (
             tracker, world, float(unit_ratio), limits)
-        self.blocks = 0  # compiled calls made
         self.fused_periods = 0
 
     @staticmethod
@@ -233,7 +232,6 @@ class FusedSegments:
             out = block(*carried, padded(lam), padded(refs), padded(gains),
                         padded(integral_dtaus[None, :]), padded(dtaus[None, :]),
                         padded(seen_noise.T), padded(tension_noise.T), *constant)
-            self.blocks += 1
             xs = out[0].reshape(_BLOCK, STATE_SIZE).T[:, :n]
             means = out[1].reshape(_BLOCK, _SIZE).T[:, :n]
             covs = out[2].reshape(_BLOCK, _SIZE ** 2).T[:, :n]

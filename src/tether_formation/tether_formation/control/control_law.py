@@ -285,11 +285,11 @@ class TensionLaw:
         """
         with_world = self.world is not None
         # In a world the masses are inputs (the law's own play no part), so its inverse
-        # is compiled once for every replan of estimated masses.
+        # is compiled once, for every law and every replan of estimated masses.
         key = ('eq22_inverse_world', self.closed)
-        if with_world and with_world not in self._inverse and key in COMPILED_LAWS:
+        if with_world and True not in self._inverse and key in COMPILED_LAWS:
             self._inverse[True] = COMPILED_LAWS[key]
-        if self._inverse.get(with_world) is None:
+        if with_world not in self._inverse:
             xs, us = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('u', 3)
             dxs, dus = ca.SX.sym('dx', STATE_SIZE), ca.SX.sym('du', 3)
             k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
@@ -306,9 +306,10 @@ class TensionLaw:
             inverse = ca.Function(
                 'eq22_inverse' + ('_world' if with_world else ''),
                 [xs, us, dxs, dus, k1, k2] + ([world] if with_world else []), [lam_c, rate])
-            self._inverse[with_world] = inverse
             if with_world:
                 self._inverse[True] = COMPILED_LAWS[key] = BlockedMap(inverse)
+            else:
+                self._inverse[False] = inverse
         args = [x, u, dx, du, self.k1, self.k2] + ([self.world] if with_world else [])
         if with_world:
             lam_c, rate = self._inverse[True](*args)

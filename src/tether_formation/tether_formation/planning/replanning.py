@@ -459,9 +459,9 @@ def fly_with_replanning(first: PlanResult, tracker: PlanTracker, world: HeldTens
         t = times[k]
         states[:, k] = x
         if segments is not None and k + 1 < count and not force.due(t):
-            stop = k + 1
-            while stop < count - 1 and not force.due(times[stop]):
-                stop += 1
+            # The next replan's period, or the last (which commands without a step).
+            stop = count - 1 if force.next_replan is None else min(count - 1, int(
+                np.searchsorted(times, force.next_replan - force.tolerance)))
             done, reasons = segments.fly(times, k, stop, x, states, commanded, tensions)
             if done:
                 k += done
