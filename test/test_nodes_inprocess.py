@@ -31,6 +31,8 @@ from simulator_peer import command, SimulatorPeer
 from spinning import Spinning
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.gain_schedule import LqrWeights
+from tether_formation.control.plan_contract import PlanContract
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import Scaling
@@ -769,6 +771,45 @@ def test_controller_with_the_estimator_publishes_what_it_makes_of_the_world(tmp_
         assert np.all(np.abs(masses - [105.0, 100.0, 95.0]) < 2.5), masses
         assert masses.sum() == pytest.approx(300.0, rel=1e-12)
         assert last['mass_1_kg_std'] < first['mass_1_kg_std']
+    finally:
+        wire.close()
+        node.destroy_node()
+
+
+def test_controller_marks_the_estimate_of_a_replan_time(tmp_path):
+    """At the first state of the replan time an estimate goes out marked with it, once."""
+    override = write_params(str(tmp_path / 'estimate.yaml'), {'tension_controller': {
+        'estimator.enabled': True, 'estimator.publish_period_s': 1000.0,
+        'replan_wait_s': 30.0}})
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
+    wire = _Wire(node)
+    estimates: list[dict[str, float]] = []
+    wire.probe.create_subscription(
+        Float64MultiArray, ESTIMATE_TOPIC,
+        lambda msg: estimates.append(dict(zip((d.label for d in msg.layout.dim), msg.data))),
+        PLAN_QOS)
+    try:
+        names = ['tether_1', 'tether_2', 'tether_3']
+        node.core.add_lengths(0.0, names, [(t, [10000.0] * 3, [0.0] * 3) for t in (0.0, 100.0)])
+        node.core.add_contract(*PlanContract(
+            0.0, 100.0, 10.0, 1.0, 'none', LqrWeights(), 1e-6, 1e-6, 5.0).labelled_values())
+        model = FormationModel([1.0, 1.0, 1.0])
+        scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
+        pos, vel = joint_arrays(state_from_boundary(SEVEN_BOUNDARY, 0.3), model, scaling)
+        for k, t in enumerate([1.0, 2.0, 3.0, 4.0, 5.0, 5.0, 6.0]):
+            msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                             velocity=vel.tolist())
+            msg.header.stamp = stamp(t)
+            wire.states.publish(msg)
+            wire.spin_until(lambda: node.core.last_state_time == t, 'the state')
+        wire.spin_until(lambda: len(estimates) == 2, 'the estimates')
+        wire.spin_for(0.2)
+        # The periodic one at the first state; the state at 5 s is held for the replan
+        # (not taken): its estimate is that of the states up to 4 s. The resend of 5 s and
+        # the state at 6 s (held in its place) send no other.
+        assert len(wire.commands) == 4 and node.core.phase == 'waiting for a replan'
+        assert [(e['time_s'], e['replan_s'], e['updates']) for e in estimates] == [
+            (1.0, 0.0, 0.0), (4.0, 5.0, 3.0)]
     finally:
         wire.close()
         node.destroy_node()

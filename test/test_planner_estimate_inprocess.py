@@ -169,3 +169,82 @@ def test_a_replan_plans_with_the_latest_estimate_and_says_so(peer):
     values = peer.report()
     assert values['replan_masses_kg'] == '[100, 100, 100]'
     assert values['replan_masses_from'] == 'configured'
+
+
+def _scheduled(planner: PlannerNode, plan) -> PlanInForce:
+    """Return the plan in force from 0 s with a replan due at 100 s."""
+    scaling = planner.scaling
+    force = PlanInForce(ReplanSchedule(100.0, 10.0), scaling.to_tau, scaling.to_seconds)
+    force.put(plan, 0.0)
+    assert force.next_replan == 100.0
+    return force
+
+
+def _replan_at_100_s(planner: PlannerNode, force: PlanInForce, plan) -> int:
+    """Offer the state of the replan time (the plan's own, 100 s in); the replans done."""
+    k = int(np.searchsorted(plan.sampled.times, planner.scaling.to_tau(100.0)))
+    x = plan.sampled.states[:, k].copy()
+    x[4] += 0.01
+    done = planner.plans['replans'] + planner.plans['replans_failed']
+    planner.start_replanning(force, x, stamp(100.0))
+    return done
+
+
+def test_a_replan_waits_for_the_estimate_of_its_replan_time(peer):
+    """The state of the replan time comes before the estimate the controller sent at it."""
+    plan = cached_plan(PROBLEM, SETTINGS)
+    planner = peer.planner
+    force = _scheduled(planner, plan)
+    peer.send(_message(GOOD))
+    done = _replan_at_100_s(planner, force, plan)
+    # A periodic estimate does not start it; the one marked with 100 s does, with its masses.
+    peer.send(_message(dict(GOOD, time_s=95.0, mass_1_kg=103.0, mass_2_kg=102.0)))
+    peer.spin_for(0.3)
+    assert planner.plans['replans'] + planner.plans['replans_failed'] == done
+    assert planner.estimates.waiting is not None
+    peer.send(_message(dict(GOOD, time_s=99.5, mass_1_kg=105.0, mass_2_kg=100.0,
+                            replan_s=100.0)))
+    peer.spin_until(lambda: planner.plans['replans'] + planner.plans['replans_failed'] > done,
+                    'the replan', timeout_s=120.0)
+    assert planner.plans['replans'] == 1, planner.diagnostics.last_error
+    np.testing.assert_allclose(force.result.problem.masses, [105.0, 100.0, 95.0], rtol=1e-15)
+    values = peer.report()
+    assert values['estimate_waits'] == '1' and values['estimate_wait_timeouts'] == '0'
+
+
+def test_a_replan_whose_estimate_came_first_takes_it(peer):
+    plan = cached_plan(PROBLEM, SETTINGS)
+    planner = peer.planner
+    force = _scheduled(planner, plan)
+    peer.send(_message(dict(GOOD, time_s=99.5, mass_1_kg=105.0, mass_2_kg=100.0,
+                            replan_s=100.0)))
+    peer.send(_message(dict(GOOD, time_s=100.0)))  # periodic, later: not this replan's
+    done = _replan_at_100_s(planner, force, plan)
+    peer.spin_until(lambda: planner.plans['replans'] + planner.plans['replans_failed'] > done,
+                    'the replan', timeout_s=120.0)
+    np.testing.assert_allclose(force.result.problem.masses, [105.0, 100.0, 95.0], rtol=1e-15)
+    assert planner.estimates.counts['estimate_waits'] == 0
+
+
+def test_a_missing_estimate_is_waited_out_and_said(peer):
+    plan = cached_plan(PROBLEM, SETTINGS)
+    planner = peer.planner
+    planner.set_parameters([Parameter('replan_estimate_wait_s', value=0.2)])
+    force = _scheduled(planner, plan)
+    peer.send(_message(GOOD))
+    done = _replan_at_100_s(planner, force, plan)
+    peer.spin_until(lambda: planner.plans['replans'] + planner.plans['replans_failed'] > done,
+                    'the replan', timeout_s=120.0)
+    np.testing.assert_allclose(force.result.problem.masses, [104.0, 101.0, 95.0], rtol=1e-15)
+    values = peer.report()
+    assert values['estimate_wait_timeouts'] == '1'
+    assert values['last_error'] == (
+        'the world estimate for the replan at 100.000 s has not arrived within '
+        'replan_estimate_wait_s 0.2 s; replanning with the estimate of 10.000 s')
+
+
+def test_an_estimate_with_a_bad_replan_time_is_refused(peer):
+    peer.send(_message(dict(GOOD, replan_s=-1.0)))
+    assert peer.planner.estimate_counts == {'estimates': 0, 'estimates_rejected': 1}
+    assert peer.report()['last_error'].startswith(
+        'ignored world estimate: world estimate with replan_s -1.0 (a time >= 0 s)')

@@ -41,6 +41,12 @@ STREAM_QOS = QoSProfile(
 PLAN_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The world estimate is latched by its publisher (PLAN_QOS): transient_local gets the
+# latest after a late match, and the deeper queue keeps those that come faster than they
+# are taken (the one sent for a replan time must not be overwritten by the next).
+ESTIMATE_READER_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def make_executor() -> Executor:

@@ -15,10 +15,14 @@ stamped the same way, so a controller waiting at the replan time always gets an 
 The next replan time travels in formation/plan_info; no replan is scheduled that would
 leave less than ``replan_min_horizon_s`` of the plan.
 
-With ``replan_with_estimate`` each replan plans with the masses of the latest
-formation/world_estimate (the controller's estimator), once one has arrived: the plan's
-tensions are then those the estimated world is to apply, as the controller's law flies in
-that world. A malformed estimate is reported and the last good one kept.
+With ``replan_with_estimate`` each replan plans with the masses of the
+formation/world_estimate (the controller's estimator) that the controller sends at the
+state of the replan time, once estimates have begun to arrive: the plan's tensions are then
+those the estimated world is to apply, as the controller's law flies in that world. A state
+that comes before its estimate waits for it, ``replan_estimate_wait_s`` of wall time at
+most (then the latest estimate is taken, and the wait reported), so that a lockstep flight
+replans with the same masses however the two messages race. A malformed estimate is
+reported and the last good one kept.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .common import (
-    Diagnostics, ESTIMATE_TOPIC, PLAN_QOS, read_state, seconds, stamp, STATE_TOPIC,
+    Diagnostics, ESTIMATE_READER_QOS, ESTIMATE_TOPIC, read_state, seconds, stamp, STATE_TOPIC,
     StateMessageError, STREAM_QOS,
 )
 from .node_main import exit_process, ManagedNode, run
@@ -48,44 +52,33 @@ from ..estimation.world_estimator import masses_from_labelled
 from ..planning.plan_export import plan_contract, plan_in_si, plan_record
 from ..planning.plan_files import plan_figures, PlanFiles, replan_entry
 from ..planning.planner import PlanResult
+from ..planning.replan_estimate import MassEstimate, ReplanEstimate
 from ..planning.replanning import PlanInForce, Replanner, ReplanSchedule, Solvers, start_boundary
 from ..planning.settings import problem_and_settings
 from ..schemas.planner import PLANNER_NODE_SPECS
 
 
-@dataclasses.dataclass(frozen=True)
-class MassEstimate:
-    """The masses of one formation/world_estimate message.
-
-    Attributes
-    ----------
-    time_s : float
-        Simulated time of the estimate.
-    masses_kg : numpy.ndarray
-        The three estimated masses.
-    """
-
-    time_s: float
-    masses_kg: np.ndarray
-
-
 def read_estimate(msg: Float64MultiArray) -> MassEstimate:
-    """Return the time and masses of a world estimate message.
+    """Return the time, masses and replan time of a world estimate message.
 
     Raises
     ------
     ValueError
-        If the labels do not match the values, or the time or a mass is missing or not
-        a finite value (a mass also not > 0).
+        If the labels do not match the values, the time or a mass is missing or not a
+        finite value (a mass also not > 0), or the replan time is not finite and >= 0.
     """
     labels = [d.label for d in msg.layout.dim]
     values = list(msg.data)
     if len(labels) != len(values):
         raise ValueError(f'{len(labels)} labels for {len(values)} values')
     named = dict(zip(labels, values))
-    if 'time_s' not in named or not math.isfinite(named['time_s']):
+    if not math.isfinite(named.get('time_s', math.nan)):
         raise ValueError(f'world estimate without a finite time_s ({named.get("time_s")})')
-    return MassEstimate(float(named['time_s']), masses_from_labelled(labels, values))
+    replan_s = named.get('replan_s', 0.0)  # absent: a periodic estimate
+    if not math.isfinite(replan_s) or replan_s < 0.0:
+        raise ValueError(f'world estimate with replan_s {replan_s} (a time >= 0 s)')
+    return MassEstimate(float(named['time_s']), masses_from_labelled(labels, values),
+                        float(replan_s))
 
 
 def _problem_reason(values: dict) -> str | None:
@@ -109,18 +102,22 @@ class PlannerNode(ManagedNode):
         self.scaling = Scaling.from_parameters(self.params.values())
         self.plan_pub = PlanPublisher(self)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS)
-        self.create_subscription(Float64MultiArray, ESTIMATE_TOPIC, self._on_estimate, PLAN_QOS)
+        self.create_subscription(Float64MultiArray, ESTIMATE_TOPIC, self._on_estimate,
+                                 ESTIMATE_READER_QOS)
         self.create_service(Trigger, '~/plan', self._on_trigger)
         self.diagnostics = Diagnostics(self)
         self.params.report = self.diagnostics.error
         self.diagnostics.update_status('OK', 'idle')
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.params.value('diagnostics_period_s'), self._publish_diagnostics,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+                          clock=steady)
+        self.create_timer(0.05, self._expire_estimate_wait, clock=steady)
         self.measured: tuple[np.ndarray, object] | None = None
         self.last_good: PlanResult | None = None
         self.plans = {'requested': 0, 'published': 0, 'failed': 0, 'replans': 0,
                       'replans_failed': 0}
-        self.estimate: MassEstimate | None = None  # the latest good one
+        # The good estimates, and a replan waiting for the one of its replan time.
+        self.estimates: ReplanEstimate[tuple] = ReplanEstimate()
         self.estimate_counts = {'estimates': 0, 'estimates_rejected': 0}
         # The masses of the last replan and where they came from (estimate or configured).
         self.replan_masses: tuple[list[float], str] | None = None
@@ -151,6 +148,11 @@ class PlannerNode(ManagedNode):
             self._plan_on_first_state = False
             self.start_planning('start-up, from the first measured state')
 
+    @property
+    def estimate(self) -> MassEstimate | None:
+        """Return the latest good world estimate, None until one has arrived."""
+        return self.estimates.latest
+
     def _on_estimate(self, msg: Float64MultiArray) -> None:
         try:
             estimate = read_estimate(msg)
@@ -164,8 +166,25 @@ class PlannerNode(ManagedNode):
         # The motion does not tell the total mass: the estimator takes it as configured,
         # and so does the planner (the same total unless the nodes' masses differ).
         masses = estimate.masses_kg / estimate.masses_kg.sum() * self.scaling.total_mass
-        self.estimate = MassEstimate(estimate.time_s, masses)
-        self.estimate_counts['estimates'] += 1
+        with self._lock:
+            waited = self.estimates.take(dataclasses.replace(estimate, masses_kg=masses))
+            self.estimate_counts['estimates'] += 1
+            if waited is not None:
+                self._start_waiting_replan(waited.replan, self.estimates.for_replan)
+
+    def _expire_estimate_wait(self) -> None:
+        """Replan with the latest estimate once a replan has waited out its own."""
+        with self._lock:
+            wait_s = self.params.value('replan_estimate_wait_s')
+            waited = self.estimates.expire(time.monotonic(), wait_s)
+            if waited is None:
+                return
+            latest = self.estimates.latest
+            self.diagnostics.error(
+                f'the world estimate for the replan at {waited.due_s:.3f} s has not arrived '
+                f'within replan_estimate_wait_s {wait_s} s; replanning with the estimate of '
+                f'{latest.time_s:.3f} s')
+            self._start_waiting_replan(waited.replan, latest)
 
     def _on_trigger(self, _request, response):
         response.success, response.message = self.start_planning('request')
@@ -200,12 +219,25 @@ class PlannerNode(ManagedNode):
         with self._lock:
             if self._busy:
                 return  # due again at the next state (a waiting controller resends it)
-            force.next_replan = None  # once per replan time, whatever happens
+            due, force.next_replan = force.next_replan, None  # once per replan time
             values = self.params.values()
-            # The estimate known when the state of the replan time arrived.
-            estimate = self.estimate if values['replan_with_estimate'] else None
-            self._in_background(lambda: self._replan(force, x, stamp_msg, values, estimate),
-                                'replanning')
+            replan = (force, x, stamp_msg, values)
+            if not values['replan_with_estimate']:
+                self._start_waiting_replan(replan, None)
+                return
+            # The estimate sent at the state of the replan time, if need be waited for.
+            estimate = self.estimates.offer(due, replan, time.monotonic())
+            if estimate is not None or self.estimates.waiting is None:
+                self._start_waiting_replan(replan, estimate)
+                return
+            self._busy = True
+            self._progress = f'waiting for the world estimate of the replan at {due:.3f} s'
+
+    def _start_waiting_replan(self, replan: tuple, estimate: MassEstimate | None) -> None:
+        """Start ``replan`` (force, state, stamp, values) with ``estimate``; lock held."""
+        force, x, stamp_msg, values = replan
+        self._in_background(lambda: self._replan(force, x, stamp_msg, values, estimate),
+                            'replanning')
 
     def _in_background(self, work: Callable[[], None], what: str) -> None:
         """Run ``work`` in a thread; the caller holds the lock and found the node idle."""
@@ -318,6 +350,7 @@ class PlannerNode(ManagedNode):
         self.diagnostics.update_status('OK', 'planning' if self._busy else 'idle')
         force = self.in_force
         values = {'progress': self._progress, **self.plans, **self.estimate_counts,
+                  **self.estimates.counts,
                   'next_replan_s': (force.next_replan if force else None) or 0.0}
         if self.estimate is not None:
             values['estimate_masses_kg'] = self.estimate.masses_kg.tolist()

@@ -33,9 +33,9 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC, LENGTHS_TOPIC, LEVELS,
-    MARKERS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC,
-    STREAM_QOS, TENSION_TOPIC, TRUE_STATE_TOPIC,
+    CLOCK_TOPIC, Diagnostics, DIAGNOSTICS_TOPIC, ESTIMATE_READER_QOS, ESTIMATE_TOPIC,
+    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC,
+    RUN_STATUS_TOPIC, STATE_TOPIC, STREAM_QOS, TENSION_TOPIC, TRUE_STATE_TOPIC,
 )
 from .joint_state_receive import CommandMessageError, read_command, read_state, StateMessageError
 from .joint_state_wire import JointStateWire
@@ -57,11 +57,6 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 _OTHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# The estimate is latched by its publisher (depth 1): transient_local gets the latest
-# after a late match, the deeper queue keeps those that come faster than they are taken.
-_ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                           reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # topic, message class, subscription QoS, offered QoS stored in the bag
 _RECORDED = (
     (STATE_TOPIC, JointState, RECORD_QOS, STREAM_QOS),
@@ -71,7 +66,7 @@ _RECORDED = (
     (REFERENCE_TOPIC, JointTrajectory, PLAN_QOS, PLAN_QOS),
     (PLAN_INFO_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
     (RUN_STATUS_TOPIC, Float64MultiArray, PLAN_QOS, PLAN_QOS),
-    (ESTIMATE_TOPIC, Float64MultiArray, _ESTIMATE_QOS, PLAN_QOS),
+    (ESTIMATE_TOPIC, Float64MultiArray, ESTIMATE_READER_QOS, PLAN_QOS),
     (MARKERS_TOPIC, MarkerArray, _OTHER_QOS, _OTHER_QOS),
     (CLOCK_TOPIC, ClockMsg, RECORD_QOS, STREAM_QOS),
     (DIAGNOSTICS_TOPIC, DiagnosticArray, _OTHER_QOS, _OTHER_QOS),

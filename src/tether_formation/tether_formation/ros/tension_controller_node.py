@@ -15,7 +15,9 @@ With ``estimator.enabled`` the controller estimates the world as it flies (the m
 fractions, each tether's tension scale and bias:
 :mod:`tether_formation.estimation.world_estimator`), flies the law in the estimated world
 and publishes the estimate with its deviations on formation/world_estimate, a labelled
-std_msgs/Float64MultiArray, every ``estimator.publish_period_s`` of simulated time.
+std_msgs/Float64MultiArray, every ``estimator.publish_period_s`` of simulated time, and
+once more at the first state of each replan time, marked with it (``replan_s``): the
+planner replans with that one.
 With ``guard.enabled`` each command is checked a horizon ahead against the halt
 conditions (:mod:`tether_formation.control.halt_guard`); the interventions are counted
 on /diagnostics.
@@ -98,6 +100,7 @@ class TensionControllerNode(ManagedNode):
                                    actuator=actuator)
         self.estimate_pub = None
         self.estimate_sent_s: float | None = None  # sim time of the last estimate sent
+        self.estimate_replan_s: float | None = None  # the replan time last sent for
         if self.estimator is not None:
             self.estimate_pub = self.create_publisher(Float64MultiArray, ESTIMATE_TOPIC,
                                                       PLAN_QOS)
@@ -167,17 +170,36 @@ class TensionControllerNode(ManagedNode):
         if self.core.last_state_time == t:  # taken, if not answered (yet)
             self.last_state_wall = time.monotonic()
         self._send(command)
-        if self.estimate_pub is not None:
+        if self.estimate_pub is None:
+            return
+        due = self.core.replan_due()
+        if due is not None and t >= due and self.estimate_replan_s != due:
+            # The one the planner's replan from this state waits for (whether this state
+            # is held for the replan or answered already).
+            self.estimate_replan_s = due
+            self._publish_estimate(t, force=True, replan_s=due)
+        else:
             self._publish_estimate(t)
 
-    def _publish_estimate(self, t: float, force: bool = False) -> None:
-        """Publish the world estimate once per ``estimator.publish_period_s`` (or now)."""
+    def _publish_estimate(self, t: float, force: bool = False, replan_s: float = 0.0) -> None:
+        """Publish the world estimate once per ``estimator.publish_period_s`` (or now).
+
+        ``t``: the time of the state being answered; ``replan_s``: the replan time the
+        estimate is sent for (0: none).
+        """
         last = self.estimate_sent_s
         if not force and last is not None and \
                 t - last < self.params.value('estimator.publish_period_s'):
             return
-        self.estimate_sent_s = t
-        values = {'time_s': t, **self.estimator.estimate().labelled(self.scaling)}
+        if not replan_s:  # the periodic schedule goes on as if it had not been sent
+            self.estimate_sent_s = t
+        # A state held for a replan is not taken yet: the time is that of the last taken
+        # (``t`` itself, exact, when that is the state just answered).
+        taken = self.estimator.last_tau
+        taken_s = t if taken is None or taken == self.scaling.to_tau(t) \
+            else self.scaling.to_seconds(taken)
+        values = {'time_s': taken_s,
+                  'replan_s': replan_s, **self.estimator.estimate().labelled(self.scaling)}
         self.estimate_pub.publish(labelled_message(list(values), list(values.values())))
 
     def _send(self, command: Command | None, again: bool = False) -> None:

@@ -142,6 +142,11 @@ PLANNER_NODE_SPECS = PLANNER_SPECS + (
               'Replan with the masses of the latest formation/world_estimate (the '
               "controller's estimator) once one has arrived, so that the replan's tensions "
               'are those the estimated world applies; false: with the configured masses'),
+    ParamSpec('replan_estimate_wait_s', 2.0,
+              'Wall time a replan waits for the world estimate the controller sends at the '
+              'state of its replan time (with replan_with_estimate, once estimates arrive); '
+              "then it takes the latest. Keep it below the controller's replan_wait_s", 's',
+              low=0.0, high=3600.0),
     ParamSpec('replan_max_wall_time_s', 10.0,
               'IPOPT wall-time limit of a replan (a waiting flight waits this long at most '
               'before the remainder of the plan in force is sent instead)', 's',
