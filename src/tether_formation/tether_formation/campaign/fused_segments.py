@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..control.control_law import SINGULAR_DETERMINANT
+from ..control.fused_flight import padded, tracker_period
 from ..control.gain_schedule import AUGMENTED_SIZE
 from ..control.halt_guard import watch_expression
 from ..control.tracking import PlanTracker
@@ -45,7 +46,6 @@ def _fused_block(tracker: PlanTracker, world: SimulatedWorld) -> CompiledFunctio
            integrator.abs_tol)
     if key in _BLOCKS:
         return _BLOCKS[key]
-    track = tracker.step_function(True).function
     cycle = tracker.estimator.filter.cycle_function.function
     sym = ca.SX.sym
     # Carried from period to period.
@@ -68,18 +68,8 @@ def _fused_block(tracker: PlanTracker, world: SimulatedWorld) -> CompiledFunctio
     mean_next, cov_next, _ = cycle(mean, ca.reshape(cov, _SIZE, _SIZE), last, h_est, seen,
                                    r, q_state, q_param, fraction, floor)
     law_world = law_world_expression(mean_next[STATE_SIZE:])
-    # The tracker's rules (see fused_flight): the last period's length error is added
-    # before it is used, unless a tension saturated then.
-    z_now = z + valid * pending * dtau
-    clipped, raw, _, det, length_error = track(
-        seen, lam_c, k1, k2, lo, hi, x_ref, ca.reshape(gain, 3, AUGMENTED_SIZE), z_now,
-        law_world)
-    tethers = 3 if law.closed else 2
-    saturated = ca.logic_or(raw[0] < lo, raw[0] > hi)
-    for i in range(1, tethers):
-        saturated = ca.logic_or(saturated, ca.logic_or(raw[i] < lo, raw[i] > hi))
-    if not law.closed:
-        length_error = ca.vertcat(length_error[0:2], 0.0)
+    clipped, _, det, length_error, saturated, z_now = tracker_period(
+        tracker, seen, lam_c, k1, k2, lo, hi, x_ref, gain, z, pending, valid, dtau, law_world)
     watch = watched * watch_expression(seen, terms, law.closed)
     # The truth model: the tension errors of ActuationErrors, then the world's own step.
     u = clipped * ratio
@@ -224,14 +214,9 @@ class FusedSegments:
         while done < n_total:
             n = min(_BLOCK, n_total - done)
             part = slice(done, done + n)
-
-            def padded(values: np.ndarray) -> np.ndarray:
-                out = np.repeat(values[:, -1:], _BLOCK, axis=1)
-                out[:, :n] = values[:, part]
-                return out.ravel(order='F')
-            out = block(*carried, padded(lam), padded(refs), padded(gains),
-                        padded(integral_dtaus[None, :]), padded(dtaus[None, :]),
-                        padded(seen_noise.T), padded(tension_noise.T), *constant)
+            out = block(*carried, *(padded(v, done, n, _BLOCK) for v in (
+                lam, refs, gains, integral_dtaus[None, :], dtaus[None, :], seen_noise.T,
+                tension_noise.T)), *constant)
             xs = out[0].reshape(_BLOCK, STATE_SIZE).T[:, :n]
             means = out[1].reshape(_BLOCK, _SIZE).T[:, :n]
             covs = out[2].reshape(_BLOCK, _SIZE ** 2).T[:, :n]

@@ -35,6 +35,50 @@ _GAIN_SIZE = 3 * AUGMENTED_SIZE
 _FUSED: dict[tuple, CompiledFunction] = {}
 
 
+def tracker_period(tracker, x: ca.SX, lam_c: ca.SX, k1: ca.SX, k2: ca.SX, lo: ca.SX,
+                   hi: ca.SX, x_ref: ca.SX, gain: ca.SX, z: ca.SX, pending: ca.SX,
+                   valid: ca.SX, dtau: ca.SX, law_world: ca.SX | None = None) -> tuple:
+    """One period of :meth:`PlanTracker.command` in SX, for the compiled flights.
+
+    The tracker's rules: the last period's length error (``pending``, counted where
+    ``valid`` is one) is added to the integral ``z`` over ``dtau`` before it is used;
+    without feedback the reference is the state itself and there is no gain.
+
+    Returns
+    -------
+    tuple
+        The tensions sent (clipped), Eq. 22's before the clip, the determinant of its
+        geometry, the length error (tether 3's zero for an open formation), whether a
+        tension saturated (one or zero) and the integral used.
+    """
+    law = tracker.law
+    lqr = tracker.schedule is not None
+    z_now = z + valid * pending * dtau if lqr else z
+    reference = x_ref if lqr else x
+    gain_now = gain if lqr else ca.SX.zeros(gain.numel())
+    clipped, raw, _, det, length_error = tracker.step_function(law_world is not None).function(
+        x, lam_c, k1, k2, lo, hi, reference, ca.reshape(gain_now, 3, AUGMENTED_SIZE), z_now,
+        *([] if law_world is None else [law_world]))
+    tethers = 3 if law.closed else 2
+    saturated = ca.logic_or(raw[0] < lo, raw[0] > hi)
+    for i in range(1, tethers):
+        saturated = ca.logic_or(saturated, ca.logic_or(raw[i] < lo, raw[i] > hi))
+    if not law.closed:
+        length_error = ca.vertcat(length_error[0:2], 0.0)
+    return clipped, raw, det, length_error, saturated, z_now
+
+
+def padded(values: np.ndarray, start: int, count: int, block: int) -> np.ndarray:
+    """Columns ``start`` to ``start + count`` of ``values``, the last repeated to ``block``.
+
+    A compiled block of ``block`` periods takes its inputs flat, period after period; a
+    last block that is not full computes its remaining periods on the last inputs, in vain.
+    """
+    out = np.repeat(values[:, start + count - 1:start + count], block, axis=1)
+    out[:, :count] = values[:, start:start + count]
+    return out.ravel(order='F')
+
+
 def can_fuse(tracker, integrator) -> bool:
     """Whether a flight of ``tracker`` in ``integrator`` can run in compiled blocks.
 
@@ -57,31 +101,18 @@ def _fused_block(tracker, integrator) -> CompiledFunction:
            integrator.abs_tol, worlds)
     if key in _FUSED:
         return _FUSED[key]
-    track, rk = tracker.step_function(worlds).function, integrator._rk.function
+    rk = integrator._rk.function
     x, z = ca.SX.sym('x', STATE_SIZE), ca.SX.sym('z', 3)
     pending, valid = ca.SX.sym('pending', 3), ca.SX.sym('valid')
     lam_c, x_ref = ca.SX.sym('lambda_c', 3), ca.SX.sym('x_ref', STATE_SIZE)
     gain, dtau = ca.SX.sym('gain', _GAIN_SIZE), ca.SX.sym('dtau')
     k1, k2 = ca.SX.sym('k1', 3), ca.SX.sym('k2', 3)
     lo, hi, h = ca.SX.sym('u_min'), ca.SX.sym('u_max'), ca.SX.sym('h')
-    lqr = feedback
-    # The tracker's rules: the last period's length error is added before it is used,
-    # unless a tension saturated then; without feedback the error is the state's own.
-    z_now = z + valid * pending * dtau if lqr else z
-    reference = x_ref if lqr else x
-    gain_now = gain if lqr else ca.SX.zeros(_GAIN_SIZE)
     # In estimated worlds: the law's and the integrator's, each an input.
     law_world, world = ca.SX.sym('law_world', WORLD_SIZE), ca.SX.sym('world', WORLD_SIZE)
-    clipped, raw, _, det, length_error = track(
-        x, lam_c, k1, k2, lo, hi, reference, ca.reshape(gain_now, 3, AUGMENTED_SIZE), z_now,
-        *([law_world] if worlds else []))
-    tethers = 3 if law.closed else 2
-    hit = [ca.logic_or(raw[i] < lo, raw[i] > hi) for i in range(tethers)]
-    saturated = hit[0]
-    for flag in hit[1:]:
-        saturated = ca.logic_or(saturated, flag)
-    if not law.closed:
-        length_error = ca.vertcat(length_error[0:2], 0.0)
+    clipped, _, det, length_error, saturated, z_now = tracker_period(
+        tracker, x, lam_c, k1, k2, lo, hi, x_ref, gain, z, pending, valid, dtau,
+        law_world if worlds else None)
     x_next, error = rk(x, ca.vertcat(clipped, world) if worlds else clipped, h)[0:2]
     step = ca.Function('fused_period', [x, z, pending, valid, lam_c, x_ref, gain, dtau, k1,
                                         k2, lo, hi, h] + ([law_world, world] if worlds else []),
@@ -150,15 +181,9 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
     done = 0  # commands given
     while done < count - 1:
         n = min(_BLOCK, count - 1 - done)
-        part = slice(done, done + n)
-
-        def padded(values: np.ndarray) -> np.ndarray:
-            out = np.repeat(values[:, -1:], _BLOCK, axis=1)
-            out[:, :n] = values[:, part]
-            return out.ravel(order='F')
         xs, zs, pends, valids, errors, dets, sats = block(
-            x, z, pending, valid, padded(lam), padded(refs), padded(gains),
-            padded(dtaus[None, :]), *constants)
+            x, z, pending, valid, *(padded(v, done, n, _BLOCK) for v in (
+                lam, refs, gains, dtaus[None, :])), *constants)
         xs = xs.reshape(_BLOCK, STATE_SIZE).T
         # A non-finite state left to the stepwise path raises its own error there.
         bad = np.flatnonzero(~(np.abs(dets[:n]) > SINGULAR_DETERMINANT)
