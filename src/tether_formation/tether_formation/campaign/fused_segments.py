@@ -146,7 +146,7 @@ class FusedSegments:
         if blend is not None:
             for i in np.flatnonzero((plan_tau >= 0.0) & (plan_tau < blend.span)):
                 lam[i] = tracker.commanded(float(plan_tau[i]))[0]
-                refs[i], gains[i] = tracker._reference(float(plan_tau[i]))
+                refs[i], gains[i] = tracker.reference_at(float(plan_tau[i]))
         return lam.T, refs.T, gains.T
 
     def _draws(self, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +155,7 @@ class FusedSegments:
         noise = world.settings.noise
         seen = np.zeros((count, STATE_SIZE))
         if not noise.is_exact:
-            seen = noise.sigmas(world.scaling) * world._measurement_rng.standard_normal(
+            seen = noise.sigmas(world.scaling) * world.measurement_rng.standard_normal(
                 (count, STATE_SIZE))
         tension = np.zeros((count, 3))
         actuation = world.truth.actuation
@@ -182,7 +182,7 @@ class FusedSegments:
         tracker, world = self.tracker, self.world
         law, estimator = tracker.law, tracker.estimator
         filt = estimator.filter
-        rngs = [world._measurement_rng, world.truth.rng]
+        rngs = [world.measurement_rng, world.truth.rng]
         saved = [g.bit_generator.state for g in rngs]
         block = _fused_block(tracker, world)
         n_total = stop - k
@@ -190,19 +190,14 @@ class FusedSegments:
         lam, refs, gains = self._inputs(taus)
         seen_noise, tension_noise = self._draws(n_total)
         dtaus = np.diff(np.concatenate([[estimator.last_tau], taus]))
-        valid = 0.0
-        pending = np.zeros(3)
-        if tracker._pending is not None and tracker._last_tau is not None \
-                and taus[0] > tracker._last_tau:
-            pending, valid = tracker._pending.copy(), 1.0
-        first = 0.0 if tracker._last_tau is None else taus[0] - tracker._last_tau
+        pending, valid = tracker.pending_error(float(taus[0]))
+        last = tracker.last_integrated()
+        first = 0.0 if last is None else taus[0] - last
         integral_dtaus = np.concatenate([[first], np.diff(taus)])
         actuation = world.truth.actuation
         upper = law.u_max if np.isfinite(law.u_max) else 1e300
-        noise = filt.noise
         constant = [law.k1, law.k2, [law.u_min], [upper], [tracker.period],
-                    np.diag(filt._r), filt._q_state, filt._q_param, [noise.input_fraction],
-                    [noise.input_floor], actuation.scale, actuation.bias, [actuation.noise],
+                    *filt.noise_inputs(), actuation.scale, actuation.bias, [actuation.noise],
                     [self.unit_ratio], world.model.mu, [float(tracker.guard is not None)],
                     np.zeros(3) if tracker.guard is None else tracker.guard.watch_terms(
                         tracker.period)]
@@ -269,7 +264,5 @@ class FusedSegments:
         estimator.last_tau = float(taus[done - 1])
         estimator.last_command = carried[6]
         tracker.law.set_world(estimator.world())
-        tracker.integral = carried[3]
-        tracker._pending = carried[4] if carried[5][0] else None
-        tracker._last_tau = float(taus[done - 1])
+        tracker.carry_integral(carried[3], carried[4], carried[5][0], float(taus[done - 1]))
         self.fused_periods += done

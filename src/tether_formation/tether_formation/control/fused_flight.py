@@ -167,11 +167,11 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
     x = np.asarray(x0, dtype=float).copy()
     z = tracker.integral.copy()
     feedback = tracker.schedule is not None
-    if feedback and tracker._pending is not None \
-            and tracker._last_tau is not None and taus[0] > tracker._last_tau:
-        pending, valid, first_dtau = tracker._pending.copy(), 1.0, taus[0] - tracker._last_tau
-    else:
-        pending, valid, first_dtau = np.zeros(3), 0.0, 0.0
+    pending, valid, first_dtau = np.zeros(3), 0.0, 0.0
+    if feedback:
+        pending, valid = tracker.pending_error(float(taus[0]))
+        if valid:
+            first_dtau = taus[0] - tracker.last_integrated()
     dtaus = np.concatenate([[first_dtau], np.diff(taus[:-1])])
     constants = [np.tile(law.k1, _BLOCK), np.tile(law.k2, _BLOCK),
                  np.full(_BLOCK, law.u_min), np.full(_BLOCK, upper),
@@ -205,7 +205,5 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
         if good < n:
             break
     if feedback and done:
-        tracker.integral = z
-        tracker._pending = pending if valid else None
-        tracker._last_tau = float(taus[done - 1])
+        tracker.carry_integral(z, pending, valid, float(taus[done - 1]))
     return done

@@ -287,7 +287,7 @@ class PlanTracker:
             if self.schedule is not None and schedule is not None:
                 # The reference moves with the commanded lengths, or the feedback would
                 # fight Eq. 22 through the transfer.
-                ref_offset = self._reference(start - self.start)[0] - schedule.at(0.0)[0]
+                ref_offset = self.reference_at(start - self.start)[0] - schedule.at(0.0)[0]
                 ref_offset[0:2] = wrap_angle(ref_offset[0:2])
             transfer = Transfer(float(blend), offset, rate_offset, ref_offset)
         # The integral carries over: a model error does not change with the plan.
@@ -331,7 +331,7 @@ class PlanTracker:
         """Return the lengths held after the plan: its final state's, else its last command."""
         return self.profile.final_lengths if self.hold_lengths is None else self.hold_lengths
 
-    def _reference(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
+    def reference_at(self, plan_tau: float) -> tuple[np.ndarray, np.ndarray]:
         """Return the reference state (with a transfer's fading offset) and flat gain."""
         x_ref, gain = self.schedule.at(plan_tau, flat=True)
         if self.blend is not None and self.blend.active(plan_tau):
@@ -355,7 +355,7 @@ class PlanTracker:
         if schedule is None:
             x_ref, gain = x, _NO_GAIN
         else:
-            x_ref, gain = self._reference(plan_tau)
+            x_ref, gain = self.reference_at(plan_tau)
             self._accumulate(tau)
         args = [x, lam_c, law.k1, law.k2, law.u_min, upper, x_ref, gain, self.integral]
         extra = 0
@@ -466,6 +466,29 @@ class PlanTracker:
             self._pending = None
         if self._last_tau is None or tau > self._last_tau:
             self._last_tau = tau
+
+    def pending_error(self, tau: float) -> tuple[np.ndarray, float]:
+        """Return the length error :meth:`_accumulate` adds at ``tau``, and one if it does.
+
+        For a compiled flight that carries the integral itself (zeros and zero: none).
+        """
+        if self._pending is not None and self._last_tau is not None and tau > self._last_tau:
+            return self._pending.copy(), 1.0
+        return np.zeros(3), 0.0
+
+    def carry_integral(self, integral: np.ndarray, pending: np.ndarray, valid: float,
+                       tau: float) -> None:
+        """Take the integral a compiled flight carried to the period at ``tau``.
+
+        ``pending``: that period's length error, held for the next (if ``valid``).
+        """
+        self.integral = integral
+        self._pending = pending if valid else None
+        self._last_tau = float(tau)
+
+    def last_integrated(self) -> float | None:
+        """Return the time of the last period whose error went into the integral."""
+        return self._last_tau
 
     def _hold_error(self, error: np.ndarray, saturated: bool) -> None:
         """Keep this period's length error for the next step; none while saturated.

@@ -213,11 +213,19 @@ class AugmentedStateFilter:
         n, _, m = self.sizes
         size = n + m
         mean, cov, innovation = self._cycle(
-            self.mean, self.covariance.ravel(order='F'), u, h, y, np.diag(self._r),
-            self._q_state, self._q_param, self.noise.input_fraction, self.noise.input_floor)
+            self.mean, self.covariance.ravel(order='F'), u, h, y, *self.noise_inputs())
         self.mean, self.covariance = mean, cov.reshape((size, size), order='F')
         self.updates += 1
         return innovation
+
+    def noise_inputs(self) -> list:
+        """Return the noise arguments of :attr:`cycle_function`, after its first five.
+
+        The measurement variances, the state's and the parameters' rates of process
+        variance, and the input noise's fraction and floor.
+        """
+        return [np.diag(self._r), self._q_state, self._q_param, self.noise.input_fraction,
+                self.noise.input_floor]
 
     @property
     def cycle_function(self) -> CompiledFunction:

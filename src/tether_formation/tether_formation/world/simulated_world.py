@@ -164,6 +164,11 @@ class SimulatedWorld:
         """Fly the true state over ``dt`` for ``command``; also the lengths and rates."""
         return self.truth.step_observed(x, command, dt)
 
+    @property
+    def measurement_rng(self) -> np.random.Generator:
+        """The generator of the measurement noise (one draw of 8 per measurement)."""
+        return self._measurement_rng
+
     def measure(self, x: np.ndarray) -> np.ndarray:
         """Return one measurement of the true state ``x`` (itself without noise)."""
         return self.settings.noise.measure(x, self.scaling, self._measurement_rng)
