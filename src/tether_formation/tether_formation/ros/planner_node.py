@@ -170,7 +170,7 @@ class PlannerNode(ManagedNode):
             waited = self.estimates.take(dataclasses.replace(estimate, masses_kg=masses))
             self.estimate_counts['estimates'] += 1
             if waited is not None:
-                self._start_waiting_replan(waited.replan, self.estimates.for_replan)
+                self._start_replan(waited.replan, self.estimates.for_replan)
 
     def _expire_estimate_wait(self) -> None:
         """Replan with the latest estimate once a replan has waited out its own."""
@@ -184,7 +184,7 @@ class PlannerNode(ManagedNode):
                 f'the world estimate for the replan at {waited.due_s:.3f} s has not arrived '
                 f'within replan_estimate_wait_s {wait_s} s; replanning with the estimate of '
                 f'{latest.time_s:.3f} s')
-            self._start_waiting_replan(waited.replan, latest)
+            self._start_replan(waited.replan, latest)
 
     def _on_trigger(self, _request, response):
         response.success, response.message = self.start_planning('request')
@@ -223,17 +223,17 @@ class PlannerNode(ManagedNode):
             values = self.params.values()
             replan = (force, x, stamp_msg, values)
             if not values['replan_with_estimate']:
-                self._start_waiting_replan(replan, None)
+                self._start_replan(replan, None)
                 return
             # The estimate sent at the state of the replan time, if need be waited for.
             estimate = self.estimates.offer(due, replan, time.monotonic())
             if estimate is not None or self.estimates.waiting is None:
-                self._start_waiting_replan(replan, estimate)
+                self._start_replan(replan, estimate)
                 return
             self._busy = True
             self._progress = f'waiting for the world estimate of the replan at {due:.3f} s'
 
-    def _start_waiting_replan(self, replan: tuple, estimate: MassEstimate | None) -> None:
+    def _start_replan(self, replan: tuple, estimate: MassEstimate | None) -> None:
         """Start ``replan`` (force, state, stamp, values) with ``estimate``; lock held."""
         force, x, stamp_msg, values = replan
         self._in_background(lambda: self._replan(force, x, stamp_msg, values, estimate),
