@@ -8,6 +8,7 @@ not match the values) is refused with its reason, and the last good one stays.
 from __future__ import annotations
 
 import os
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -80,11 +81,19 @@ class EstimatePeer(Spinning):
         self.estimates.publish(msg)
         self.spin_until(lambda: sum(counts.values()) > before, 'the estimate')
 
-    def report(self) -> dict[str, str]:
-        """Return a /diagnostics report published from now on."""
+    def report(self, ready: Callable[[dict[str, str]], bool] = lambda _: True
+               ) -> dict[str, str]:
+        """Return the first /diagnostics report from now on for which ``ready`` is true.
+
+        A report sent before what the test waits for may arrive after it: ``ready``
+        tells the one that follows it (a count it shows, say).
+        """
         count = len(self.reports)
-        self.spin_until(lambda: len(self.reports) > count, 'a report')
-        return self.reports[-1]
+
+        def arrived() -> bool:
+            return any(ready(r) for r in self.reports[count:])
+        self.spin_until(arrived, 'a report')
+        return next(r for r in self.reports[count:] if ready(r))
 
     def destroy(self) -> None:
         self.executor.shutdown()
@@ -124,7 +133,7 @@ def test_a_bad_estimate_leaves_the_masses_and_says_why(peer):
         assert planner.estimate_counts == {'estimates': 1, 'estimates_rejected': count}
         np.testing.assert_allclose(_masses(peer), [104.0, 101.0, 95.0], rtol=1e-15)
         assert planner.estimate.time_s == 10.0
-        values = peer.report()
+        values = peer.report(lambda v: v.get('estimates_rejected') == str(count))
         error = values['last_error']
         assert error.startswith(f'ignored world estimate: {reason}'), error
         assert error.endswith('; the replans keep the estimate of 10.000 s'), error
@@ -156,7 +165,7 @@ def test_a_replan_plans_with_the_latest_estimate_and_says_so(peer):
     _replan(peer, force, plan, 1000)
     assert planner.plans['replans'] == 1, planner.diagnostics.last_error
     np.testing.assert_allclose(force.result.problem.masses, [104.0, 101.0, 95.0], rtol=1e-15)
-    values = peer.report()
+    values = peer.report(lambda v: v.get('replans') == '1')
     assert values['replan_masses_kg'] == '[104, 101, 95]'
     assert values['replan_masses_from'] == 'estimate'
     peer.spin_until(lambda: any('with the estimated masses 104, 101, 95 kg (world estimate '
@@ -166,7 +175,7 @@ def test_a_replan_plans_with_the_latest_estimate_and_says_so(peer):
     _replan(peer, force, plan, 2000)
     assert planner.plans['replans'] == 2, planner.diagnostics.last_error
     assert force.result.problem.masses == (100.0, 100.0, 100.0)
-    values = peer.report()
+    values = peer.report(lambda v: v.get('replans') == '2')
     assert values['replan_masses_kg'] == '[100, 100, 100]'
     assert values['replan_masses_from'] == 'configured'
 
@@ -208,7 +217,7 @@ def test_a_replan_waits_for_the_estimate_of_its_replan_time(peer):
                     'the replan', timeout_s=120.0)
     assert planner.plans['replans'] == 1, planner.diagnostics.last_error
     np.testing.assert_allclose(force.result.problem.masses, [105.0, 100.0, 95.0], rtol=1e-15)
-    values = peer.report()
+    values = peer.report(lambda v: v.get('replans') == '1')
     assert values['estimate_waits'] == '1' and values['estimate_wait_timeouts'] == '0'
 
 
@@ -236,7 +245,7 @@ def test_a_missing_estimate_is_waited_out_and_said(peer):
     peer.spin_until(lambda: planner.plans['replans'] + planner.plans['replans_failed'] > done,
                     'the replan', timeout_s=120.0)
     np.testing.assert_allclose(force.result.problem.masses, [104.0, 101.0, 95.0], rtol=1e-15)
-    values = peer.report()
+    values = peer.report(lambda v: v.get('replans') == '1')
     assert values['estimate_wait_timeouts'] == '1'
     assert values['last_error'] == (
         'the world estimate for the replan at 100.000 s has not arrived within '
@@ -246,5 +255,5 @@ def test_a_missing_estimate_is_waited_out_and_said(peer):
 def test_an_estimate_with_a_bad_replan_time_is_refused(peer):
     peer.send(_message(dict(GOOD, replan_s=-1.0)))
     assert peer.planner.estimate_counts == {'estimates': 0, 'estimates_rejected': 1}
-    assert peer.report()['last_error'].startswith(
+    assert peer.report(lambda v: v.get('estimates_rejected') == '1')['last_error'].startswith(
         'ignored world estimate: world estimate with replan_s -1.0 (a time >= 0 s)')
