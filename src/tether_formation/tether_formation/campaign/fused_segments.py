@@ -190,9 +190,8 @@ class FusedSegments:
         lam, refs, gains = self._inputs(taus)
         seen_noise, tension_noise = self._draws(n_total)
         dtaus = np.diff(np.concatenate([[estimator.last_tau], taus]))
-        pending, valid = tracker.pending_error(float(taus[0]))
-        last = tracker.last_integrated()
-        first = 0.0 if last is None else taus[0] - last
+        # The span of the first period counts only with an error pending.
+        pending, valid, first = tracker.pending_error(float(taus[0]))
         integral_dtaus = np.concatenate([[first], np.diff(taus)])
         actuation = world.truth.actuation
         upper = law.u_max if np.isfinite(law.u_max) else 1e300

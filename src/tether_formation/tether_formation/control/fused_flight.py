@@ -169,9 +169,7 @@ def fly_fused(tracker, integrator: HeldTensionIntegrator, x0: np.ndarray,
     feedback = tracker.schedule is not None
     pending, valid, first_dtau = np.zeros(3), 0.0, 0.0
     if feedback:
-        pending, valid = tracker.pending_error(float(taus[0]))
-        if valid:
-            first_dtau = taus[0] - tracker.last_integrated()
+        pending, valid, first_dtau = tracker.pending_error(float(taus[0]))
     dtaus = np.concatenate([[first_dtau], np.diff(taus[:-1])])
     constants = [np.tile(law.k1, _BLOCK), np.tile(law.k2, _BLOCK),
                  np.full(_BLOCK, law.u_min), np.full(_BLOCK, upper),

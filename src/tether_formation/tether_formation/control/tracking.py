@@ -467,14 +467,14 @@ class PlanTracker:
         if self._last_tau is None or tau > self._last_tau:
             self._last_tau = tau
 
-    def pending_error(self, tau: float) -> tuple[np.ndarray, float]:
-        """Return the length error :meth:`_accumulate` adds at ``tau``, and one if it does.
+    def pending_error(self, tau: float) -> tuple[np.ndarray, float, float]:
+        """Return what :meth:`_accumulate` adds at ``tau``: the error, one if it does, the span.
 
-        For a compiled flight that carries the integral itself (zeros and zero: none).
+        For a compiled flight that carries the integral itself (zeros, zero and zero: none).
         """
         if self._pending is not None and self._last_tau is not None and tau > self._last_tau:
-            return self._pending.copy(), 1.0
-        return np.zeros(3), 0.0
+            return self._pending.copy(), 1.0, tau - self._last_tau
+        return np.zeros(3), 0.0, 0.0
 
     def carry_integral(self, integral: np.ndarray, pending: np.ndarray, valid: float,
                        tau: float) -> None:
@@ -485,10 +485,6 @@ class PlanTracker:
         self.integral = integral
         self._pending = pending if valid else None
         self._last_tau = float(tau)
-
-    def last_integrated(self) -> float | None:
-        """Return the time of the last period whose error went into the integral."""
-        return self._last_tau
 
     def _hold_error(self, error: np.ndarray, saturated: bool) -> None:
         """Keep this period's length error for the next step; none while saturated.
