@@ -324,7 +324,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     guard = HaltGuard(law, case.guard) if case.guard is not None and feedback else None
     tracker = PlanTracker(law, 'lqr' if feedback else 'none', settings.lqr_weights,
                           estimator=estimator, guard=guard,
-                          actuator=case.actuator() if feedback else ActuatorModel())
+                          actuator=case.actuator() if feedback else ActuatorModel(),
+                          saturation=settings.lqr_saturation)
     schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,

@@ -43,7 +43,7 @@ def _fused_block(tracker: PlanTracker, world: SimulatedWorld) -> CompiledFunctio
     """``_BLOCK`` periods of the estimating flight, compiled once per kind of flight."""
     law, integrator = tracker.law, world.integrator
     key = (tuple(np.asarray(law.model.mu).tolist()), law.closed, integrator.rel_tol,
-           integrator.abs_tol)
+           integrator.abs_tol, tracker.saturation)
     if key in _BLOCKS:
         return _BLOCKS[key]
     cycle = tracker.estimator.filter.cycle_function.function

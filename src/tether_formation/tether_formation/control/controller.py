@@ -298,15 +298,19 @@ class TensionController:
         return self.tracker.commanded(self.scaling.to_tau(t - self.plan_start))[0]
 
     def set_law(self, k1: float, k2: float, tension_min: float, tension_max: float,
-                feedback: str, weights: LqrWeights) -> None:
-        """Change the law; a plan in force gets its gains anew if they depend on the change."""
+                feedback: str, weights: LqrWeights, saturation: str | None = None) -> None:
+        """Change the law; a plan in force gets its gains anew if they depend on the change.
+
+        ``saturation``: what a saturating correction becomes (None: unchanged).
+        """
         law, tracker = self.law, self.tracker
         regain = (k1, k2, feedback, weights) != (
             law.k1[0], law.k2[0], tracker.feedback, tracker.weights)
         law.set_gains(k1, k2)
         law.set_limits(tension_min, tension_max)
-        if (feedback, weights) != (tracker.feedback, tracker.weights):
-            tracker.set_feedback(feedback, weights)
+        if (feedback, weights, saturation or tracker.saturation) != (
+                tracker.feedback, tracker.weights, tracker.saturation):
+            tracker.set_feedback(feedback, weights, saturation)
         if regain and self.book.active is not None and self.plan_start is not None:
             self._set_plan()
         self._check_contract()
@@ -318,7 +322,7 @@ class TensionController:
         period = self.period_s if self.spacings_seen >= SPACINGS_FOR_PERIOD else None
         mismatch = '; '.join(contract.differences(
             float(self.law.k1[0]), float(self.law.k2[0]), period, self.tracker.feedback,
-            self.tracker.weights))
+            self.tracker.weights, self.tracker.saturation))
         if mismatch and mismatch != self.plan_mismatch:
             self.report(f'flying a plan made for another law: {mismatch}', None)
         self.plan_mismatch = mismatch

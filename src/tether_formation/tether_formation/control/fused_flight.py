@@ -98,7 +98,7 @@ def _fused_block(tracker, integrator) -> CompiledFunction:
     worlds = law.world is not None
     key = (tuple(np.asarray(law.model.mu).tolist()), law.closed, feedback,
            tuple(np.asarray(integrator.model.mu).tolist()), integrator.rel_tol,
-           integrator.abs_tol, worlds)
+           integrator.abs_tol, worlds, tracker.saturation)
     if key in _FUSED:
         return _FUSED[key]
     rk = integrator._rk.function

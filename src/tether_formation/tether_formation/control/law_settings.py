@@ -15,6 +15,8 @@ REFERENCE_K1 = 100.0
 REFERENCE_K2 = 10.0
 # Libration feedback on top of Eq. 22: none (the paper) or a time-varying LQR correction.
 FEEDBACK_MODES = ('none', 'lqr')
+# What a correction that would push a tension past a limit becomes (control.saturation).
+SATURATION_MODES = ('clip', 'scale')
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, fields
 import math
 from typing import Sequence
 
-from .law_settings import FEEDBACK_MODES, LqrWeights
+from .law_settings import FEEDBACK_MODES, LqrWeights, SATURATION_MODES
 
 # Relative difference below which two figures are the same (they cross DDS as doubles).
 _SAME = 1e-9
@@ -40,6 +40,8 @@ class PlanContract:
         The same with Eq. 22 alone (NaN if that flight broke down).
     next_replan_s : float
         Simulated time of the planner's next replan (0: none scheduled).
+    saturation : str
+        What that feedback's correction became where it saturated ('clip' or 'scale').
     """
 
     start_time_s: float
@@ -51,6 +53,7 @@ class PlanContract:
     validation_error: float
     validation_error_eq22: float
     next_replan_s: float = 0.0
+    saturation: str = 'clip'
 
     def labelled_values(self) -> tuple[list[str], list[float]]:
         """Return the labels and values of the message form (all doubles)."""
@@ -60,7 +63,8 @@ class PlanContract:
                  *((f'lqr.{k}', v) for k, v in asdict(self.weights).items()),
                  ('validation_error', self.validation_error),
                  ('validation_error_eq22', self.validation_error_eq22),
-                 ('next_replan_s', self.next_replan_s)]
+                 ('next_replan_s', self.next_replan_s),
+                 ('lqr.saturation', float(SATURATION_MODES.index(self.saturation)))]
         return [p[0] for p in pairs], [float(p[1]) for p in pairs]
 
     @classmethod
@@ -81,16 +85,23 @@ class PlanContract:
             code = int(data['libration_feedback'])
             if not 0 <= code < len(FEEDBACK_MODES):
                 raise ValueError(f'libration_feedback code {code} is unknown')
+            cut = int(data.get('lqr.saturation', 0.0))
+            if not 0 <= cut < len(SATURATION_MODES):
+                raise ValueError(f'lqr.saturation code {cut} is unknown')
             return cls(data['start_time_s'], data['k1'], data['k2'],
                        data['control_period_s'], FEEDBACK_MODES[code], weights,
                        data['validation_error'], data['validation_error_eq22'],
-                       data.get('next_replan_s', 0.0))
+                       data.get('next_replan_s', 0.0), SATURATION_MODES[cut])
         except KeyError as exc:
             raise ValueError(f'plan_info lacks {exc.args[0]!r}') from exc
 
     def differences(self, k1: float, k2: float, control_period_s: float | None,
-                    feedback: str, weights: LqrWeights) -> list[str]:
-        """How the law about to fly this plan differs from the one it was made for."""
+                    feedback: str, weights: LqrWeights,
+                    saturation: str | None = None) -> list[str]:
+        """How the law about to fly this plan differs from the one it was made for.
+
+        ``saturation``: the feedback's, compared when given.
+        """
         out = []
 
         def differ(a: float, b: float) -> bool:
@@ -109,4 +120,7 @@ class PlanContract:
                        if differ(getattr(weights, f.name), getattr(self.weights, f.name))]
             if changed:
                 out.append(f'lqr weights {", ".join(changed)} differ from the validated ones')
+        if feedback == 'lqr' == self.libration_feedback and saturation is not None \
+                and saturation != self.saturation:
+            out.append(f'lqr.saturation {saturation} (plan validated with {self.saturation})')
         return out

@@ -23,7 +23,8 @@ from .control_law import check_geometry, COMPILED_LAWS, TensionLaw, WORLD_SIZE
 from .fused_flight import can_fuse, fly_fused
 from .gain_schedule import AUGMENTED_SIZE, cached_gain_schedule, GainSchedule, hold_state
 from .halt_guard import HaltGuard
-from .law_settings import ActuatorModel, FEEDBACK_MODES, LqrWeights
+from .law_settings import ActuatorModel, FEEDBACK_MODES, LqrWeights, SATURATION_MODES
+from .saturation import scaled_command
 from .trajectory import LengthProfile, Reference
 from ..dynamics.compiled import CompiledFunction
 from ..dynamics.model import STATE_SIZE
@@ -120,12 +121,17 @@ class PlanTracker:
         The lag and delay between a command and the formation that the feedback is
         designed for; the tracker keeps the state they add (the applied tensions as its
         commands make them, the command waiting to act) from its own commands.
+    saturation : str
+        What a correction that would push a tension past a limit becomes
+        (:mod:`.saturation`): 'scale', shortened as a whole, or 'clip', each tension
+        clipped on its own.
     """
 
     def __init__(self, law: TensionLaw, feedback: str = 'lqr',
                  weights: LqrWeights = LqrWeights(), estimator=None,
                  guard: HaltGuard | None = None,
-                 actuator: ActuatorModel = ActuatorModel()) -> None:
+                 actuator: ActuatorModel = ActuatorModel(),
+                 saturation: str = 'clip') -> None:
         self.law = law
         self.estimator = estimator
         self.guard = guard
@@ -136,7 +142,8 @@ class PlanTracker:
         self._commands: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._actuator_tau: float | None = None
         self.period: float | None = None  # the control period (tau), from the plan
-        self.set_feedback(feedback, weights)
+        self.saturation = ''  # set_feedback validates it and compiles the step for it
+        self.set_feedback(feedback, weights, saturation)
         self.profile: LengthProfile | None = None
         self.schedule: GainSchedule | None = None
         self.hold_lengths: np.ndarray | None = None
@@ -146,15 +153,24 @@ class PlanTracker:
         self.saturated_steps = 0
         self._last_tau: float | None = None
         self._pending: np.ndarray | None = None
-        self._step = self._build_step()
-        self._steps: dict[tuple[bool, int], CompiledFunction] = {}
 
-    def set_feedback(self, feedback: str, weights: LqrWeights) -> None:
-        """Choose the mode and weights (gains follow at the next :meth:`set_plan`)."""
+    def set_feedback(self, feedback: str, weights: LqrWeights,
+                     saturation: str | None = None) -> None:
+        """Choose the mode and weights (gains follow at the next :meth:`set_plan`).
+
+        ``saturation``: what a saturating correction becomes (None: unchanged).
+        """
         if feedback not in FEEDBACK_MODES:
             raise ValueError(f'libration_feedback: {feedback!r} is not one of '
                              f'{list(FEEDBACK_MODES)}')
+        if saturation is not None and saturation not in SATURATION_MODES:
+            raise ValueError(f'lqr.saturation: {saturation!r} is not one of '
+                             f'{list(SATURATION_MODES)}')
         self.feedback, self.weights = feedback, weights
+        if saturation is not None and saturation != self.saturation:
+            self.saturation = saturation
+            self._step = self._build_step()
+            self._steps: dict[tuple[bool, int], CompiledFunction] = {}
 
     def _build_step(self, with_world: bool = False, extra: int = 0) -> CompiledFunction:
         """Eq. 22 plus the correction from a gain and an error, as one compiled call.
@@ -165,7 +181,7 @@ class PlanTracker:
         """
         law = self.law
         key = ('tracking', tuple(np.asarray(law.model.mu).tolist()), law.closed, with_world,
-               extra)
+               extra, self.saturation)
         if key not in COMPILED_LAWS:
             COMPILED_LAWS[key] = self._generate_step(with_world, extra)
         return COMPILED_LAWS[key]
@@ -189,12 +205,17 @@ class PlanTracker:
             correction = -ca.mtimes(gain, ca.vertcat(err, z))
         world = ca.SX.sym('world', WORLD_SIZE) if with_world else None
         raw, _, det, lam, _ = self.law.symbolic(x, lam_c, k1, k2, correction, world)
-        clipped = ca.fmin(ca.fmax(raw, lo), hi)
+        if self.saturation == 'scale':
+            plain = self.law.symbolic(x, lam_c, k1, k2, None, world)[0]
+            clipped = scaled_command(plain, raw, lo, hi, 3 if self.law.closed else 2)
+        else:
+            clipped = ca.fmin(ca.fmax(raw, lo), hi)
         if not self.law.closed:
             clipped = ca.vertcat(clipped[0:2], 0.0)
         length_error = lam - self.law.model.lengths(x_ref)[0]
         name = ('eq22_tracking_closed' if self.law.closed else 'eq22_tracking_open') + (
-            '_world' if with_world else '') + (f'_actuated_{extra}' if extra else '')
+            '_world' if with_world else '') + (f'_actuated_{extra}' if extra else '') + (
+            '_scaled' if self.saturation == 'scale' else '')
         inputs = [x, lam_c, k1, k2, lo, hi, x_ref, gain, z] + actuated + (
             [world] if with_world else [])
         return CompiledFunction(ca.Function(

@@ -75,7 +75,7 @@ def plan_contract(result: PlanResult, values: Mapping[str, Any], start_time_s: f
         libration_feedback=values['libration_feedback'], weights=weights_from(values),
         validation_error=result.validation.max_state_error,
         validation_error_eq22=eq22.max_state_error if eq22 is not None else math.nan,
-        next_replan_s=next_replan_s)
+        next_replan_s=next_replan_s, saturation=values['lqr.saturation'])
 
 
 def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]:
@@ -89,6 +89,7 @@ def plan_record(result: PlanResult, values: Mapping[str, Any]) -> dict[str, Any]
         'k1': values['k1'], 'k2': values['k2'],
         'libration_feedback': values['libration_feedback'],
         'lqr_weights': dataclasses.asdict(weights_from(values)),
+        'lqr_saturation': values['lqr.saturation'],
         'control_period_s': values['control_period_s']}
     record['parameters'] = dict(values)
     return record

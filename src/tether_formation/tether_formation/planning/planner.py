@@ -538,8 +538,9 @@ def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
     hold_start = None if replaced is None else replaced.hold_cost
     for mode in modes:
         try:
-            v = validate(PlanTracker(law, mode, s.lqr_weights), sampled, s.control_period,
-                         s.validation_tolerance, hold_start=hold_start)
+            v = validate(PlanTracker(law, mode, s.lqr_weights, saturation=s.lqr_saturation),
+                         sampled, s.control_period, s.validation_tolerance,
+                         hold_start=hold_start)
         except (RuntimeError, SingularGeometryError) as exc:
             # The flight itself broke down (stiff divergence, folded triangle).
             say(f'validation flight ({mode}) failed: {exc}')

@@ -36,6 +36,8 @@ class SearchSettings:
         Libration feedback it will be flown with ('none' or 'lqr').
     lqr_weights : LqrWeights
         Weights of that feedback.
+    lqr_saturation : str
+        What its correction becomes where it saturates ('clip' or 'scale').
     control_period : float
         Control period of the flight (tau): the commanded lengths and the reference are
         sampled on this grid, and the validation flight holds the tensions over it.
@@ -73,6 +75,7 @@ class SearchSettings:
     k2: float = REFERENCE_K2
     feedback: str = 'lqr'
     lqr_weights: LqrWeights = LqrWeights()
+    lqr_saturation: str = 'clip'
     control_period: float = 1.1068e-3
     validation_tolerance: float = 0.02
     max_wall_time_s: float = 300.0
@@ -103,7 +106,7 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
         starts=values['search.starts'], coarse_intervals=values['search.coarse_intervals'],
         workers=values['search.workers'], tau_f_guess=values['search.tau_f_guess'],
         k1=values['k1'], k2=values['k2'], feedback=values['libration_feedback'],
-        lqr_weights=weights_from(values),
+        lqr_weights=weights_from(values), lqr_saturation=values['lqr.saturation'],
         control_period=scaling.to_tau(values['control_period_s']),
         validation_tolerance=values['validation.tolerance'],
         max_wall_time_s=values['search.max_wall_time_s'], max_iter=values['search.max_iter'],

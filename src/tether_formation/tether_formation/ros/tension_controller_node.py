@@ -97,7 +97,7 @@ class TensionControllerNode(ManagedNode):
                                  p['command_delay_periods'])
         self.tracker = PlanTracker(self.law, p['libration_feedback'], weights_from(p),
                                    estimator=self.estimator, guard=self.guard,
-                                   actuator=actuator)
+                                   actuator=actuator, saturation=p['lqr.saturation'])
         self.estimate_pub = None
         self.estimate_sent_s: float | None = None  # sim time of the last estimate sent
         self.estimate_replan_s: float | None = None  # the replan time last sent for
@@ -272,7 +272,7 @@ class TensionControllerNode(ManagedNode):
         self.core.options = _options(values)
         self.core.set_law(values['k1'], values['k2'], values['tension_min'],
                           values['tension_max'], values['libration_feedback'],
-                          weights_from(values))
+                          weights_from(values), values['lqr.saturation'])
         self.get_logger().info(f'parameters changed: {changed}')
 
     def on_shutdown(self) -> None:

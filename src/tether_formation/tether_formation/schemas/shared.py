@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from ..control.law_settings import FEEDBACK_MODES, LqrWeights, REFERENCE_K1, REFERENCE_K2
+from ..control.law_settings import (FEEDBACK_MODES, LqrWeights, REFERENCE_K1, REFERENCE_K2,
+                                    SATURATION_MODES)
 from ..interface.param_schema import ParamSpec
 from ..planning.problem import PAPER_MASSES_KG
 
@@ -80,6 +81,11 @@ LAW_SPECS = (
               'on the full state error against formation/reference, with integral action on '
               'the lengths (gains from the linearised model along the plan)',
               choices=FEEDBACK_MODES),
+    ParamSpec('lqr.saturation', 'clip',
+              'What an LQR correction that would push a tension past tension_min or '
+              'tension_max becomes: clip, each tension clipped on its own; scale, the whole '
+              'correction shortened (its direction kept) until the tensions Eq. 22 alone keeps '
+              'within the limits stay within them', choices=SATURATION_MODES),
 ) + tuple(
     ParamSpec(f'lqr.{name}', getattr(_DEFAULT_WEIGHTS, name), text, unit,
               low=1e-9 if name == 'tension' else 0.0, high=1e9)
