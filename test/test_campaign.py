@@ -18,10 +18,13 @@ from tether_formation.campaign.flights import (
     CampaignCase, end_errors, ESTIMATE_COLUMNS, fly_sample, MASS_ERRORS,
     mass_estimate_errors,
 )
+from tether_formation.control.halt_guard import GuardSettings
+from tether_formation.dynamics.safety import PhysicalLimits
 from tether_formation.estimation.world_estimator import EstimatorSettings
 from tether_formation.report.campaign_figures import campaign_report
 from tether_formation.tools.campaign_cli import (
-    campaign_jobs, campaign_options, CampaignOptions, configured_options, flown_samples,
+    campaign_jobs, campaign_options, CampaignOptions, configured_guard, configured_options,
+    flown_samples,
     make_case, RowWriter, run_campaign, SAMPLES_PER_TASK, split_overrides, summarise,
 )
 from tether_formation.tools.campaign_dds import compare, node_overrides
@@ -306,6 +309,21 @@ def test_the_estimator_option_is_routed_apart_and_follows_the_campaigns_noise(
     assert settings.measurement_sigmas[2] == 0.5 / 10000.0  # m over the reference length
     assert settings.mass_sigma == EstimatorSettings().mass_sigma
     assert case.estimator is None  # made without the option
+
+
+def test_the_guard_is_the_configured_controllers(tmp_path):
+    """The guard.* of the parameter files, the schema's defaults elsewhere."""
+    assert configured_guard(DEPLOY, True) == GuardSettings(PhysicalLimits(closed=True))
+    with open(os.path.join(ROOT, 'config', 'formation.yaml')) as f:
+        formation = f.read()
+    guard_section = '    guard:\n      enabled: true\n'
+    assert guard_section in formation
+    (tmp_path / 'formation.yaml').write_text(formation.replace(
+        guard_section, guard_section + '      margin: 4.0\n'))
+    with open(DEPLOY) as f:
+        (tmp_path / 'deploy.yaml').write_text(f.read())
+    guard = configured_guard(str(tmp_path / 'deploy.yaml'), False)
+    assert guard == GuardSettings(PhysicalLimits(closed=False), margin=4.0)
 
 
 def test_a_sample_flown_with_the_estimator_holds_estimates_of_its_drawn_world(

@@ -51,6 +51,7 @@ from ..dynamics.scaling import Scaling
 from ..interface.param_files import merged_sections, node_values, parameter_files
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
+from ..schemas.guard import GUARD_SPECS
 from ..schemas.planner import load_planner_values
 
 # Tasks in flight per worker: enough to keep it busy, few enough that memory stays
@@ -153,6 +154,19 @@ def configured_options(config: str) -> CampaignOptions:
                            guard=bool(values.get('guard.enabled', False)))
 
 
+def configured_guard(config: str, closed: bool) -> GuardSettings:
+    """Return the guard the controller of a run with ``config`` flies with.
+
+    Its ``guard.*`` settings from the parameter files (the schema's defaults where they
+    say nothing), on the simulator's limits: a sample halts where a simulator would.
+    """
+    values = {spec.name: spec.default for spec in GUARD_SPECS}
+    given = node_values(merged_sections(parameter_files(config)), 'tension_controller')
+    values.update({k: v for k, v in given.items() if k in values})
+    return GuardSettings(PhysicalLimits(closed=closed), values['guard.horizon_periods'],
+                         values['guard.margin'], values['guard.watch'])
+
+
 def campaign_options(overrides: Sequence[str],
                      defaults: CampaignOptions = CampaignOptions()) -> CampaignOptions:
     """Return the campaign's own options among ``name:=value`` overrides.
@@ -232,7 +246,7 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
     period, horizon, blend = (float(scaling.to_tau(v)) for v in replanning_s)
     estimator = campaign_estimator(spec, scaling) if options.estimator else None
-    guard = GuardSettings(PhysicalLimits(closed=problem.closed)) if options.guard else None
+    guard = configured_guard(config, problem.closed) if options.guard else None
     return CampaignCase(plan, settings, scaling, spec, int(seed), period, horizon, blend,
                         EndTolerances(), estimator, guard, options.declare_lag)
 
