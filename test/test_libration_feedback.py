@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 
+from held_formation import hold_only, PERIOD
 import numpy as np
 from plan_cache import cached_plan
 import pytest
@@ -18,20 +19,18 @@ import pytest
 from tether_formation.control import gain_schedule
 from tether_formation.control.control_law import TensionLaw
 from tether_formation.control.gain_schedule import (
-    cached_gain_schedule, compute_gain_schedule, hold_state, Linearisation, linearisation_of,
+    cached_gain_schedule, compute_gain_schedule, Linearisation, linearisation_of,
 )
 from tether_formation.control.law_settings import LqrWeights
 from tether_formation.control.plan_contract import PlanContract
 from tether_formation.control.tracking import fly, PlanTracker
-from tether_formation.control.trajectory import LengthProfile, Reference
+from tether_formation.control.trajectory import Reference
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.planning.collocated import CollocatedPlan, sample_plan, sample_times
 from tether_formation.planning.maneuvers import build_problem
 from tether_formation.planning.settings import SearchSettings
 
-# One second at 500 km, in tau: the suite's control period.
-PERIOD = 1.1068e-3
 MISMATCH = (105.0, 100.0, 95.0)
 
 
@@ -179,16 +178,6 @@ def test_feedback_stabilises_a_perturbed_start_that_eq22_alone_does_not(deploy5)
     assert end['none'] > start_error, end
 
 
-def _hold_only(model: FormationModel) -> tuple[np.ndarray, LengthProfile, Reference]:
-    """Return an equilateral formation at 3 rev/orbit and a one-period plan holding it."""
-    x = hold_state(np.array([0.0, math.radians(120.0), 1.0, 1.0, 3.0, 3.0, 0.0, 0.0]))
-    u0 = TensionLaw(model).equilibrium(x)
-    reference = Reference(np.array([0.0, PERIOD]), np.column_stack([x, x]),
-                          np.column_stack([u0, u0]))
-    return x, LengthProfile(reference.times, np.tile(model.length_state(x)[0], (2, 1))), \
-        reference
-
-
 def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
     """Eq. 22 alone settles (u0_true - u0_model) / k1 off; with the integral, on target.
 
@@ -197,7 +186,7 @@ def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
     """
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
     truth = FormationModel.from_masses(MISMATCH)
-    x, profile, reference = _hold_only(model)
+    x, profile, reference = hold_only(model)
     offsets = {}
     for mode in ('none', 'lqr'):
         tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 1e3), mode)
@@ -218,7 +207,7 @@ def test_integral_action_removes_the_steady_length_offset_of_a_mass_error():
 def test_a_saturated_correction_does_not_wind_up():
     """While a tension sits at its limit, the integral of the length errors is frozen."""
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
-    x, profile, reference = _hold_only(model)
+    x, profile, reference = hold_only(model)
     u0 = reference.tensions[:, 0]
     tracker = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, 0.5 * u0.min()), 'lqr')
     tracker.set_plan(0.0, profile, reference, PERIOD)

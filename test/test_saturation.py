@@ -7,23 +7,19 @@ commands against Eq. 22 alone and with the whole correction, each evaluated on i
 
 from __future__ import annotations
 
-import math
 
 import casadi as ca
+from held_formation import hold_only, PERIOD
 import numpy as np
 import pytest
 
 from tether_formation.control.control_law import TensionLaw
-from tether_formation.control.gain_schedule import hold_state
 from tether_formation.control.law_settings import LqrWeights
 from tether_formation.control.plan_contract import PlanContract
 from tether_formation.control.saturation import scaled_command
 from tether_formation.control.tracking import fly, PlanTracker
-from tether_formation.control.trajectory import LengthProfile, Reference
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
-
-PERIOD = 1.1068e-3
 
 
 def _scaled_function(tethers: int) -> ca.Function:
@@ -89,20 +85,10 @@ def test_a_crossing_tether_shortens_the_others_correction():
     np.testing.assert_allclose(out[1], 0.0, atol=1e-15)
 
 
-def _held_equilateral(model: FormationModel) -> tuple[np.ndarray, LengthProfile, Reference]:
-    """Return an equilateral formation at 3 rev/orbit and a one-period plan holding it."""
-    x = hold_state(np.array([0.0, math.radians(120.0), 1.0, 1.0, 3.0, 3.0, 0.0, 0.0]))
-    u0 = TensionLaw(model).equilibrium(x)
-    reference = Reference(np.array([0.0, PERIOD]), np.column_stack([x, x]),
-                          np.column_stack([u0, u0]))
-    return x, LengthProfile(reference.times, np.tile(model.length_state(x)[0], (2, 1))), \
-        reference
-
-
 def test_the_tracker_sends_eq22_plus_the_shortened_correction():
     """Each command against Eq. 22 alone and with the whole correction, evaluated apart."""
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
-    x, profile, reference = _held_equilateral(model)
+    x, profile, reference = hold_only(model)
     u0 = reference.tensions[:, 0]
     upper = 1.05 * u0.max()
     trackers = {mode: PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, upper), 'lqr',
@@ -130,7 +116,7 @@ def test_the_tracker_sends_eq22_plus_the_shortened_correction():
 def test_a_flight_that_never_saturates_is_the_same_to_the_bit():
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
     truth = FormationModel.from_masses((105.0, 100.0, 95.0))
-    x, profile, reference = _held_equilateral(model)
+    x, profile, reference = hold_only(model)
     times = np.arange(400) * PERIOD
     flown = {}
     for mode in ('clip', 'scale'):
@@ -162,7 +148,7 @@ def test_an_unknown_mode_is_refused_and_the_contract_names_a_change():
 def test_a_tracker_switched_to_scale_commands_as_one_made_so():
     """The mode set at run time (the controller's parameter) rebuilds the step."""
     model = FormationModel.from_masses((100.0, 100.0, 100.0))
-    x, profile, reference = _held_equilateral(model)
+    x, profile, reference = hold_only(model)
     upper = 1.05 * reference.tensions[:, 0].max()
     switched = PlanTracker(TensionLaw(model, 100.0, 10.0, 0.0, upper), 'lqr')
     switched.set_feedback('lqr', LqrWeights(), 'scale')
