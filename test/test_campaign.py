@@ -324,6 +324,13 @@ def test_the_guard_is_the_configured_controllers(tmp_path):
         (tmp_path / 'deploy.yaml').write_text(f.read())
     guard = configured_guard(str(tmp_path / 'deploy.yaml'), False)
     assert guard == GuardSettings(PhysicalLimits(closed=False), margin=4.0)
+    # A campaign's own name:=value wins, and is neither a dispersion nor the planner's.
+    rules = ['guard.margin:=2.5', 'guard.horizon_periods:=120', 'spin_rate:=5.0']
+    assert configured_guard(DEPLOY, True, rules) == GuardSettings(
+        PhysicalLimits(closed=True), horizon_steps=120, margin=2.5)
+    assert split_overrides(rules)[1] == ['spin_rate:=5.0']
+    with pytest.raises(ValueError, match='guard.margin'):
+        configured_guard(DEPLOY, True, ['guard.margin:=0.5'])
 
 
 def test_a_sample_flown_with_the_estimator_holds_estimates_of_its_drawn_world(

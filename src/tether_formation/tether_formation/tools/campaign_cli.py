@@ -11,13 +11,15 @@ drawn from the dispersions (``mass_sigma:=0.02 tension_noise:=0.01 ...``; the na
 every sample's world: ``eccentricity:=0.01 start_true_anomaly_deg:=90``).
 The feedback modes fly the law as the configuration's controller does: with the world
 estimator (``estimator.enabled``), told the campaign's tension and measurement noise, and
-with the halt guard (``guard.enabled``); ``estimator:=false`` or ``guard:=false`` (or
-``true``) decide instead. ``none`` stays Eq. 22 on the model, the paper's law. With the
-estimator the rows hold the final estimates and the summary the error of the estimated
-masses; with the guard the rows hold its counts. ``declare_lag:=true`` designs the
-feedback's gains for the nominal ``tension_lag_s``. Other
-``name:=value`` are planner parameters. Dask runs the flights: a LocalCluster with one
-single-threaded worker process per core unless ``--scheduler`` names an existing one.
+with the halt guard (``guard.enabled``, with the controller's ``guard.*`` settings);
+``estimator:=false`` or ``guard:=false`` (or ``true``) decide instead, and
+``guard.margin:=4.0`` (``guard.horizon_periods``, ``guard.watch``) changes a setting.
+``none`` stays Eq. 22 on the model, the paper's law. With the estimator the rows hold
+the final estimates and the summary the error of the estimated masses; with the guard
+the rows hold its counts. ``declare_lag:=true`` designs the feedback's gains for the
+nominal ``tension_lag_s``. Other ``name:=value`` are planner parameters. Dask runs the
+flights: a LocalCluster with one single-threaded worker process per core unless
+``--scheduler`` names an existing one.
 Rows stream to ``rows.csv`` and ``rows.parquet`` as they come; a lost worker's samples
 are run again (Dask's retries), and a sample's draws depend only on the seed and its
 index, so the rows are the same on any number of workers. ``--dds K`` then flies the
@@ -48,7 +50,8 @@ from ..campaign.flights import (
 from ..control.halt_guard import GuardSettings
 from ..dynamics.safety import PhysicalLimits
 from ..dynamics.scaling import Scaling
-from ..interface.param_files import merged_sections, node_values, parameter_files
+from ..interface.param_files import (merged_sections, node_values, parameter_files,
+                                     parameter_value)
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
 from ..schemas.guard import GUARD_SPECS
@@ -127,8 +130,8 @@ class CampaignOptions:
     estimator : bool
         Fly the modes of ``ESTIMATING_MODES`` with the world estimator.
     guard : bool
-        Fly the feedback modes with the halt guard (the simulator's limits, the guard's
-        default horizon and margins).
+        Fly the feedback modes with the halt guard (the simulator's limits, the
+        configured controller's settings: :func:`configured_guard`).
     declare_lag : bool
         Design the feedback modes' gains for the nominal ``tension_lag_s``.
     """
@@ -154,15 +157,34 @@ def configured_options(config: str) -> CampaignOptions:
                            guard=bool(values.get('guard.enabled', False)))
 
 
-def configured_guard(config: str, closed: bool) -> GuardSettings:
+# The guard's settings a campaign's name:=value may give (guard.enabled is its option guard).
+_GUARD_SPECS = {spec.name: spec for spec in GUARD_SPECS if spec.name != 'guard.enabled'}
+
+
+def configured_guard(config: str, closed: bool,
+                     overrides: Sequence[str] = ()) -> GuardSettings:
     """Return the guard the controller of a run with ``config`` flies with.
 
     Its ``guard.*`` settings from the parameter files (the schema's defaults where they
-    say nothing), on the simulator's limits: a sample halts where a simulator would.
+    say nothing), then from ``overrides`` (``guard.margin:=4.0``), on the simulator's
+    limits: a sample halts where a simulator would.
+
+    Raises
+    ------
+    ValueError
+        For a guard setting out of its range.
     """
-    values = {spec.name: spec.default for spec in GUARD_SPECS}
+    values = {name: spec.default for name, spec in _GUARD_SPECS.items()}
     given = node_values(merged_sections(parameter_files(config)), 'tension_controller')
     values.update({k: v for k, v in given.items() if k in values})
+    for rule in overrides:
+        name, sep, text = rule.partition(':=')
+        if sep and name in _GUARD_SPECS:
+            value = parameter_value(text)
+            reason = _GUARD_SPECS[name].validate(value)
+            if reason:
+                raise ValueError(f'{name}: {reason}')
+            values[name] = value
     return GuardSettings(PhysicalLimits(closed=closed), values['guard.horizon_periods'],
                          values['guard.margin'], values['guard.watch'])
 
@@ -191,7 +213,8 @@ def campaign_options(overrides: Sequence[str],
 def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]]:
     """Return the dispersion spec of ``name:=value`` overrides and the planner's others.
 
-    The campaign's own options (:func:`campaign_options`) are neither.
+    The campaign's own options (:func:`campaign_options`) and the guard's settings
+    (:func:`configured_guard`) are neither.
 
     Raises
     ------
@@ -205,7 +228,7 @@ def split_overrides(overrides: Sequence[str]) -> tuple[DispersionSpec, list[str]
         name, sep, text = rule.partition(':=')
         if not sep or not name:
             raise ValueError(f'override {rule!r} is not name:=value')
-        if name in _OPTION_NAMES:
+        if name in _OPTION_NAMES or name in _GUARD_SPECS:
             continue
         if name in names:
             try:
@@ -246,7 +269,7 @@ def make_case(config: str, overrides: Sequence[str], seed: int,
         raise RuntimeError(f'no validated plan: {plan.status}: {plan.message}')
     period, horizon, blend = (float(scaling.to_tau(v)) for v in replanning_s)
     estimator = campaign_estimator(spec, scaling) if options.estimator else None
-    guard = configured_guard(config, problem.closed) if options.guard else None
+    guard = configured_guard(config, problem.closed, overrides) if options.guard else None
     return CampaignCase(plan, settings, scaling, spec, int(seed), period, horizon, blend,
                         EndTolerances(), estimator, guard, options.declare_lag)
 
