@@ -202,6 +202,23 @@ def test_unknown_maneuver_names_the_key():
         build_problem({'maneuver': 'somersault'})
 
 
+def test_the_spin_floor_raises_the_lower_tension_bound_with_the_spin_squared():
+    """A floor of f n^2 at n rev/orbit; below the published floor or off, that floor."""
+    published = build_problem({'maneuver': 'deploy', 'spin_rate': 2.0})
+    for spin in (2.0, 5.0, 8.0):
+        plain = build_problem({'maneuver': 'deploy', 'spin_rate': spin})
+        raised = build_problem({'maneuver': 'deploy', 'spin_rate': spin,
+                                'tension_floor_spin_fraction': 4.7e-4})
+        assert raised.tension_bounds == (max(plain.tension_bounds[0], 4.7e-4 * spin * spin),
+                                         plain.tension_bounds[1])
+        assert dataclasses.replace(raised, tension_bounds=plain.tension_bounds) == plain
+    assert build_problem({'maneuver': 'deploy', 'spin_rate': 2.0,
+                          'tension_floor_spin_fraction': 4.7e-4}) == published
+    with pytest.raises(ValueError, match='tension_floor_spin_fraction'):
+        build_problem({'maneuver': 'retrieve', 'spin_rate': 8.0,
+                       'tension_floor_spin_fraction': 2.0})
+
+
 def test_despin_reshape_reaches_lambda_3(planner):
     result = planner.plan(build_problem({'maneuver': 'despin_reshape', 'n_intervals': 60}))
     assert result.ok, result.message

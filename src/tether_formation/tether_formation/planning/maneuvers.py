@@ -42,9 +42,11 @@ def build_problem(config: Mapping[str, Any]) -> ManeuverProblem:
 
     Keys (nondimensional; missing ones take the paper's values): ``maneuver``, ``masses``,
     ``n_intervals``, ``tension_bounds`` [2], ``weights`` [2], ``min_length``,
-    ``theta_rel_bounds_deg`` [2]; for deploy/retrieve ``spin_rate`` (rev/orbit) and
-    ``duration_orbits``; for despin_reshape ``final_lambda_3``; for reconfigure
-    ``start`` [7], ``end`` [7] (NaN = free), ``cost``, ``final_time`` (<= 0: free).
+    ``theta_rel_bounds_deg`` [2]; for deploy/retrieve ``spin_rate`` (rev/orbit),
+    ``duration_orbits`` and ``tension_floor_spin_fraction`` (the lower tension bound is
+    at least this times ``spin_rate^2``, the scale of the tensions at that spin; 0:
+    none); for despin_reshape ``final_lambda_3``; for reconfigure ``start`` [7],
+    ``end`` [7] (NaN = free), ``cost``, ``final_time`` (<= 0: free).
 
     Raises
     ------
@@ -84,6 +86,13 @@ def build_problem(config: Mapping[str, Any]) -> ManeuverProblem:
     if name in ('deploy', 'retrieve'):
         spin = float(config.get('spin_rate', SPIN_RATE))
         orbits = float(config.get('duration_orbits', DURATION_ORBITS))
+        floor = float(config.get('tension_floor_spin_fraction', 0.0)) * spin ** 2
+        if floor > bounds[0]:
+            if floor >= bounds[1]:
+                raise ValueError(f'tension_floor_spin_fraction: the floor {floor:g} at '
+                                 f'{spin:g} rev/orbit reaches the upper tension bound '
+                                 f'{bounds[1]:g}')
+            bounds = (floor, bounds[1])
         short, long = _nominal(spin, length=0.1), _nominal(spin)
         start, end = (short, long) if name == 'deploy' else (long, short)
         return ManeuverProblem(

@@ -98,6 +98,7 @@ def problem_and_settings(values: Mapping[str, Any]) -> tuple[ManeuverProblem, Se
         'theta_rel_bounds_deg': values['theta_rel_bounds_deg'],
         'weights': values['weights'], 'closed': values['closed_formation'],
         'tension_bounds': values['tension_bounds'], 'spin_rate': values['spin_rate'],
+        'tension_floor_spin_fraction': values['tension_floor_spin_fraction'],
         'duration_orbits': values['duration_orbits'],
         'final_lambda_3': values['final_lambda_3'], 'start': values['start'],
         'end': values['end'], 'cost': values['cost'], 'final_time': values['final_time'],

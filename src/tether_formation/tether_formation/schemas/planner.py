@@ -71,6 +71,11 @@ PLANNER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('tension_bounds', list(ManeuverProblem.tension_bounds),
               'Lower and upper tension bound', 'm w^2 L', size=2, low=0.0, high=1e6,
               check=_pair_increasing),
+    ParamSpec('tension_floor_spin_fraction', 0.0,
+              'deploy and retrieve: the lower tension bound is at least this times '
+              'spin_rate^2, the scale of the tensions of a formation spinning at spin_rate, '
+              'so that a faster maneuver keeps its tethers further from slack (0: '
+              'tension_bounds alone)', 'm w^2 L per (rev/orbit)^2', low=0.0, high=1.0),
     ParamSpec('weights', list(ManeuverProblem.weights),
               'W1 (angular) and W2 (length) acceleration weights', '', size=2, low=0.0,
               high=1e6),
