@@ -21,6 +21,23 @@ def _first_line(exc: Exception) -> str:
     return str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
 
 
+def interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or was caused by, a Ctrl-C (``KeyboardInterrupt``).
+
+    A SIGINT that lands while a callback is inside a C extension (CasADi converting a
+    matrix to an array) leaves the extension with an exception set, and Python reports a
+    ``SystemError`` whose cause is the ``KeyboardInterrupt``.
+    """
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
+
+
 def _security_hint() -> str:
     if os.environ.get('ROS_SECURITY_ENABLE', '').lower() != 'true':
         return ''
@@ -129,6 +146,10 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
+    except SystemError as exc:
+        if not interrupted(exc):
+            raise
+        code = 0  # a Ctrl-C inside a C extension: the same interruption
     finally:
         if node is not None:
             node.on_shutdown()
