@@ -218,8 +218,9 @@ class PlanTracker:
             '_scaled' if self.saturation == 'scale' else '')
         inputs = [x, lam_c, k1, k2, lo, hi, x_ref, gain, z] + actuated + (
             [world] if with_world else [])
+        # Eq. 22 with and without the correction share their terms: evaluate them once.
         return CompiledFunction(ca.Function(
-            name, inputs, [clipped, raw, correction, det, length_error]))
+            name, inputs, [clipped, raw, correction, det, length_error], {'cse': True}))
 
     def step_function(self, with_world: bool = False, extra: int = 0) -> CompiledFunction:
         """Return the compiled step of :meth:`_build_step` of a kind (built once)."""
