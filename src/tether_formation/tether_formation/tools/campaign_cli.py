@@ -145,6 +145,14 @@ _OPTION_NAMES = {f.name for f in fields(CampaignOptions)}
 _BOOLEANS = {'true': True, 'false': False}
 
 
+def _controller_values(config: str) -> dict[str, Any]:
+    """Return what the parameter files of a run with ``config`` give its controller.
+
+    The ``formation.yaml`` beside it, then the file itself.
+    """
+    return node_values(merged_sections(parameter_files(config)), 'tension_controller')
+
+
 def configured_options(config: str) -> CampaignOptions:
     """Return the options the controller of a run with ``config`` flies with.
 
@@ -152,7 +160,7 @@ def configured_options(config: str) -> CampaignOptions:
     ``formation.yaml`` beside it, then the file): a campaign flies the law as the nodes
     would, unless its ``name:=value`` say otherwise.
     """
-    values = node_values(merged_sections(parameter_files(config)), 'tension_controller')
+    values = _controller_values(config)
     return CampaignOptions(estimator=bool(values.get('estimator.enabled', False)),
                            guard=bool(values.get('guard.enabled', False)))
 
@@ -175,7 +183,7 @@ def configured_guard(config: str, closed: bool,
         For a guard setting out of its range.
     """
     values = {name: spec.default for name, spec in _GUARD_SPECS.items()}
-    given = node_values(merged_sections(parameter_files(config)), 'tension_controller')
+    given = _controller_values(config)
     values.update({k: v for k, v in given.items() if k in values})
     for rule in overrides:
         name, sep, text = rule.partition(':=')
