@@ -12,6 +12,10 @@ planner:
     spin_rate: 2.0
     duration_orbits: 1.0
     tension_bounds: [0.01, 100.0]
+    # The lower bound grows with the spin (0.0019 at 2 rev/orbit, below 0.01: the
+    # published problem; 0.0118 at 5 and 0.0301 at 8), keeping the faster maneuvers'
+    # tethers far enough from slack for the feedback to act (doc/unknown_world.md).
+    tension_floor_spin_fraction: 0.00047
     weights: [1.0, 1.0]
     min_length: 0.01
     theta_rel_bounds_deg: [-179.0, -1.0]

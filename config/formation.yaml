@@ -17,10 +17,14 @@
     start_time_s: 1.0
     # The law plans are made, validated and flown with: Eq. 22 (the paper's gains) and
     # the libration feedback (lqr; none: Eq. 22 alone). The lqr.* weights keep their
-    # defaults (doc/parameters.md).
+    # defaults (doc/parameters.md). A correction that would push a tension past its
+    # bounds is shortened as a whole (scale) rather than cut tension by tension (clip):
+    # it keeps its direction, and the feedback gives way instead of fighting the bound.
     k1: 100.0
     k2: 10.0
     libration_feedback: lqr
+    lqr:
+      saturation: scale
     # Simulated time between states: the simulator steps with it, the planner samples
     # and validates its plans with it.
     control_period_s: 1.0

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tether_formation.control.control_law import TensionLaw
+from tether_formation.control.control_law import SingularGeometryError, TensionLaw
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.state import boundary_from_state
 from tether_formation.planning.maneuvers import build_problem
@@ -195,6 +195,26 @@ def test_a_result_is_a_value_that_validation_copies(planner, deploy):
     np.testing.assert_array_equal(again.sampled.commanded, deploy.sampled.commanded)
     assert again.validation.max_state_error == deploy.validation.max_state_error
     assert again.validation_eq22.max_state_error == deploy.validation_eq22.max_state_error
+
+
+def test_a_validation_flight_that_breaks_down_is_recorded_as_failed(planner, deploy,
+                                                                    monkeypatch):
+    """A halted Eq. 22 flight leaves its reason in plan.json, and the plan stands."""
+    import tether_formation.planning.planner as planner_module
+    real = planner_module.validate
+
+    def folding_without_feedback(tracker, *args, **kwargs):
+        if tracker.feedback == 'none':
+            raise SingularGeometryError('stand-in fold')
+        return real(tracker, *args, **kwargs)
+
+    monkeypatch.setattr(planner_module, 'validate', folding_without_feedback)
+    bare = dataclasses.replace(deploy, sampled=None, validation=None, validation_eq22=None)
+    again = with_validation(bare, planner.settings, lambda _msg: None)
+    assert again.ok and again.validation_eq22 is None
+    record = again.summary()
+    assert record['validation_eq22'] == {'passed': False, 'breakdown': 'stand-in fold'}
+    assert record['validation']['max_state_error'] == deploy.validation.max_state_error
 
 
 def test_unknown_maneuver_names_the_key():

@@ -66,8 +66,10 @@ class PlanResult:
 
     ``status`` is a :class:`PlanStatus` (its value is accepted too). ``coarse`` is the
     search's solve the plan was refined from, ``candidates`` the optima solved again on
-    the starting grid, ``refinements`` one entry per grid of the mesh refinement. A
-    result is a value: the stages of a plan (refinement, validation) return new ones.
+    the starting grid, ``refinements`` one entry per grid of the mesh refinement.
+    ``breakdowns`` holds, by plan.json key (``validation``, ``validation_eq22``), why a
+    validation flight broke down before its end. A result is a value: the stages of a
+    plan (refinement, validation) return new ones.
     """
 
     status: PlanStatus
@@ -91,6 +93,7 @@ class PlanResult:
     refinements: list[dict[str, Any]] = field(default_factory=list)
     candidates: list[dict[str, Any]] = field(default_factory=list)
     coarse: Solution | None = None
+    breakdowns: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # A solve's status is its string value; ValueError for anything else.
@@ -153,6 +156,9 @@ class PlanResult:
                        ('validation_eq22', self.validation_eq22)):
             if v is not None:
                 out[key] = v.summary()
+            elif key in self.breakdowns:
+                # A flight that halted is a failed validation with its reason, not a gap.
+                out[key] = {'passed': False, 'breakdown': self.breakdowns[key]}
         if self.sampled is not None:
             out['samples'] = int(self.sampled.times.size)
         return out
@@ -544,6 +550,10 @@ def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
         except (RuntimeError, SingularGeometryError) as exc:
             # The flight itself broke down (stiff divergence, folded triangle).
             say(f'validation flight ({mode}) failed: {exc}')
+            keys = (['validation'] if mode == s.feedback else []) + (
+                ['validation_eq22'] if mode == 'none' else [])
+            found['breakdowns'] = {**found.get('breakdowns', result.breakdowns),
+                                   **dict.fromkeys(keys, str(exc))}
             if mode == s.feedback:
                 found.update(status=PlanStatus.VALIDATION_FAILED,
                              message=f'validation flight failed: {exc}')

@@ -176,6 +176,11 @@ def _target_errors(flight: dict, plan: dict, where: str) -> dict[str, float]:
             'angle_deg': errors.get('theta_rel_deg', math.nan)}
 
 
+def _validation_error(record: dict) -> float | str | None:
+    """A validation's largest state error, or 'halted' for a flight that broke down."""
+    return 'halted' if 'breakdown' in record else record.get('max_state_error')
+
+
 def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, object]:
     """One table row: the plan's figures and, per flight, its agreement with the plan."""
     params = plan.get('parameters', {})
@@ -195,8 +200,8 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
             **{f'rate_max_{j + 1}': rates['max'][j] for j in range(3)},
             'final_length': max(final),
             'peak_reel_rate_m_s': float(scaling.to_metres_per_second(peak)),
-            'validation_error': plan.get('validation', {}).get('max_state_error'),
-            'validation_eq22': plan.get('validation_eq22', {}).get('max_state_error'),
+            'validation_error': _validation_error(plan.get('validation', {})),
+            'validation_eq22': _validation_error(plan.get('validation_eq22', {})),
             # Distinct local optima the search reached, the final grid and its error.
             'optima': len(plan['optima']) if 'optima' in plan else None,
             'n_intervals': plan.get('n_intervals'),
@@ -254,7 +259,8 @@ def markdown(rows: list[dict]) -> str:
               'Length-rate ranges in w L. Optima: distinct local optima the search reached. '
               'Grid: final intervals; collocation error: the largest estimate of an '
               'interval. Validation: largest state error of the '
-              "planner's flight with the libration feedback (lqr) and with Eq. 22 alone. "
+              "planner's flight with the libration feedback (lqr) and with Eq. 22 alone "
+              '(halted: the flight broke down before its end). '
               'Plan s: wall time to the validated plan, search included.\n\n')
     header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
               "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
