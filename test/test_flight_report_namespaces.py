@@ -129,6 +129,19 @@ def test_a_namespaced_run_is_reported_from_the_namespace_its_bag_holds(tmp_path,
         capsys.readouterr().err
 
 
+def test_a_plan_whose_eq22_validation_halted_is_reported(tmp_path):
+    run_dir = _run_dir(tmp_path, {'/sat_a': 1e-3})
+    path = os.path.join(run_dir, 'plan.json')
+    with open(path, encoding='utf-8') as f:
+        plan = json.load(f)
+    plan['validation_eq22'] = {'passed': False, 'breakdown': 'the triangle folds'}
+    with open(path, 'w', encoding='utf-8') as f:
+        json.dump(plan, f)
+    assert report_main([run_dir]) == 0
+    with open(os.path.join(run_dir, 'report.md'), encoding='utf-8') as f:
+        assert 'halted with Eq. 22 alone (the triangle folds).' in f.read()
+
+
 def test_with_the_truth_recorded_the_errors_are_the_truths(tmp_path):
     # The truth is 1e-3 off the plan in theta_2', the measured state 5e-3 more.
     run_dir = _run_dir(tmp_path, {'/sat_a': 1e-3}, noise=5e-3)

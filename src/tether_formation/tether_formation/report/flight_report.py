@@ -131,6 +131,15 @@ def _row(label: str, values, unit: str, fmt: str = '.4g') -> str:
     return f'| {label} | {cells} | {unit} |'
 
 
+def _eq22_clause(record: dict | None) -> str:
+    """The plan line's words on the validation flight of Eq. 22 alone, if there was one."""
+    if record is None:
+        return ''
+    if 'breakdown' in record:
+        return f", halted with Eq. 22 alone ({record['breakdown']})"
+    return f", {record['max_state_error']:.2e} with Eq. 22 alone"
+
+
 def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
                     start_mode: str) -> str:
     """Return the run's one-page report (markdown)."""
@@ -171,8 +180,7 @@ def report_markdown(summary: dict, plan: dict, analysis: dict, scaling: Scaling,
         f"{plan['validation']['max_state_error']:.2e} with "
         f"{plan['validation'].get('libration_feedback', 'none')} (tolerance "
         f"{plan['validation']['tolerance']:g})"
-        + (f", {plan['validation_eq22']['max_state_error']:.2e} with Eq. 22 alone"
-           if 'validation_eq22' in plan else '') + '.',
+        + _eq22_clause(plan.get('validation_eq22')) + '.',
         '',
         '## Plan against flight',
         '',
