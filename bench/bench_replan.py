@@ -45,7 +45,7 @@ def bench_replanning(config: str, overrides: list[str], period_s: float,
     if not first.ok:
         raise SystemExit(f'bench_replan: the plan failed: {first.status}: {first.message}')
     tracker = PlanTracker(flight_law(problem, settings), settings.feedback,
-                          settings.lqr_weights)
+                          settings.lqr_weights, saturation=settings.lqr_saturation)
     schedule = ReplanSchedule(scaling.to_tau(period_s), scaling.to_tau(min_horizon_s))
     flight = fly_with_replanning(
         first, tracker, HeldTensionIntegrator(FormationModel.from_masses(MISMATCH)),

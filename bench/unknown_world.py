@@ -75,7 +75,8 @@ def estimate_flight(result, settings, scaling: Scaling, world: tuple) -> dict:
     law = flight_law(result.problem, settings)
     estimator = WorldEstimator(law.model, EstimatorSettings(
         tension_noise=0.01, measurement_sigmas=tuple(sensor.sigmas(scaling))))
-    tracker = PlanTracker(law, 'lqr', settings.lqr_weights, estimator=estimator)
+    tracker = PlanTracker(law, 'lqr', settings.lqr_weights, estimator=estimator,
+                          saturation=settings.lqr_saturation)
     period = settings.control_period
     plan = result.sampled
     tracker.set_plan(0.0, plan.profile, plan.reference, period)
@@ -130,7 +131,7 @@ def lag_flight(result, settings, scaling: Scaling, lag_s: float, mode: str) -> d
     lag = float(scaling.to_tau(lag_s))
     actuator = ActuatorModel((lag,) * 3) if mode == 'lqr, lag declared' else ActuatorModel()
     tracker = PlanTracker(law, 'none' if mode == 'none' else 'lqr', settings.lqr_weights,
-                          actuator=actuator)
+                          actuator=actuator, saturation=settings.lqr_saturation)
     period = settings.control_period
     plan = result.sampled
     tracker.set_plan(0.0, plan.profile, plan.reference, period)
