@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 from tether_formation.dynamics.model import FormationModel
-from tether_formation.dynamics.spatial import SpatialFormation, spatial_state
+from tether_formation.dynamics.spatial import spatial_state, SpatialFormation
 from tether_formation.dynamics.spatial_integrator import SpatialIntegrator
 
 NO_LINES = np.zeros(0)

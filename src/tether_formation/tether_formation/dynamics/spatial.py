@@ -111,7 +111,7 @@ class SpatialFormation:
 
     @classmethod
     def triangle(cls, masses: Sequence[float], closed: bool = True) -> 'SpatialFormation':
-        """The three-satellite formation of :mod:`.model`: tethers 1, 2 (and 3)."""
+        """Return the three-satellite formation of :mod:`.model`: tethers 1, 2 (and 3)."""
         return cls(mass_fractions(masses), TRIANGLE if closed else TRIANGLE[:2])
 
     @property

@@ -132,7 +132,7 @@ def _row(label: str, values, unit: str, fmt: str = '.4g') -> str:
 
 
 def _eq22_clause(record: dict | None) -> str:
-    """The plan line's words on the validation flight of Eq. 22 alone, if there was one."""
+    """Return the plan line's words on the flight of Eq. 22 alone, if there was one."""
     if record is None:
         return ''
     if 'breakdown' in record:

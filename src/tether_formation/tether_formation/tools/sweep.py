@@ -177,7 +177,7 @@ def _target_errors(flight: dict, plan: dict, where: str) -> dict[str, float]:
 
 
 def _validation_error(record: dict) -> float | str | None:
-    """A validation's largest state error, or 'halted' for a flight that broke down."""
+    """Return a validation's largest state error, or 'halted' for a halted flight."""
     return 'halted' if 'breakdown' in record else record.get('max_state_error')
 
 
