@@ -25,9 +25,11 @@ from tether_formation.schemas.planner import load_planner_values
 import yaml
 
 FORMATION = os.path.join(CONFIG_DIR, 'formation.yaml')
-# What every node of every run shares: the formation, its orbit and the law.
+# What every node of every run shares: the formation, its orbit and the law (with how a
+# saturating correction is cut, which the planner validates with and the controller flies).
 FORMATION_NAMES = {'masses_kg', 'altitude_km', 'reference_length_m', 'closed_formation',
-                   'k1', 'k2', 'libration_feedback', 'control_period_s', 'start_time_s'}
+                   'k1', 'k2', 'libration_feedback', 'lqr.saturation', 'control_period_s',
+                   'start_time_s'}
 # How every run's controller flies the law: in the world it estimates, with the guard.
 FLIGHT_DEFAULTS = {'estimator.enabled': True, 'guard.enabled': True}
 
