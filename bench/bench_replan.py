@@ -16,11 +16,10 @@ import statistics
 import sys
 import time
 
-from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.scaling import Scaling
-from tether_formation.planning.planner import flight_law, Planner
+from tether_formation.planning.planner import flight_law, flight_tracker, Planner
 from tether_formation.planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
@@ -44,8 +43,7 @@ def bench_replanning(config: str, overrides: list[str], period_s: float,
     plan_s = time.perf_counter() - t0
     if not first.ok:
         raise SystemExit(f'bench_replan: the plan failed: {first.status}: {first.message}')
-    tracker = PlanTracker(flight_law(problem, settings), settings.feedback,
-                          settings.lqr_weights, saturation=settings.lqr_saturation)
+    tracker = flight_tracker(flight_law(problem, settings), settings)
     schedule = ReplanSchedule(scaling.to_tau(period_s), scaling.to_tau(min_horizon_s))
     flight = fly_with_replanning(
         first, tracker, HeldTensionIntegrator(FormationModel.from_masses(MISMATCH)),

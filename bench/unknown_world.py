@@ -30,13 +30,12 @@ import numpy as np
 
 from tether_formation.control.control_law import SingularGeometryError
 from tether_formation.control.law_settings import ActuatorModel
-from tether_formation.control.tracking import PlanTracker
 from tether_formation.dynamics.integrator import HeldTensionIntegrator
 from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.safety import PhysicalLimits, state_violations
 from tether_formation.dynamics.scaling import Scaling
 from tether_formation.estimation.world_estimator import EstimatorSettings, WorldEstimator
-from tether_formation.planning.planner import flight_law, Planner
+from tether_formation.planning.planner import flight_law, flight_tracker, Planner
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import write_json
 from tether_formation.schemas.planner import load_planner_values
@@ -75,8 +74,7 @@ def estimate_flight(result, settings, scaling: Scaling, world: tuple) -> dict:
     law = flight_law(result.problem, settings)
     estimator = WorldEstimator(law.model, EstimatorSettings(
         tension_noise=0.01, measurement_sigmas=tuple(sensor.sigmas(scaling))))
-    tracker = PlanTracker(law, 'lqr', settings.lqr_weights, estimator=estimator,
-                          saturation=settings.lqr_saturation)
+    tracker = flight_tracker(law, settings, 'lqr', estimator=estimator)
     period = settings.control_period
     plan = result.sampled
     tracker.set_plan(0.0, plan.profile, plan.reference, period)
@@ -130,8 +128,8 @@ def lag_flight(result, settings, scaling: Scaling, lag_s: float, mode: str) -> d
     law = flight_law(result.problem, settings)
     lag = float(scaling.to_tau(lag_s))
     actuator = ActuatorModel((lag,) * 3) if mode == 'lqr, lag declared' else ActuatorModel()
-    tracker = PlanTracker(law, 'none' if mode == 'none' else 'lqr', settings.lqr_weights,
-                          actuator=actuator, saturation=settings.lqr_saturation)
+    tracker = flight_tracker(law, settings, 'none' if mode == 'none' else 'lqr',
+                             actuator=actuator)
     period = settings.control_period
     plan = result.sampled
     tracker.set_plan(0.0, plan.profile, plan.reference, period)

@@ -26,13 +26,12 @@ from .fused_segments import FusedSegments
 from ..control.control_law import SingularGeometryError
 from ..control.halt_guard import GuardSettings, HaltGuard
 from ..control.law_settings import ActuatorModel
-from ..control.tracking import PlanTracker
 from ..dynamics.model import FormationModel, STATE_NAMES
 from ..dynamics.safety import PhysicalLimits, state_violations
 from ..dynamics.scaling import Scaling
 from ..estimation.world_estimator import estimator_settings, EstimatorSettings, WorldEstimator
 from ..interface.param_schema import defaults
-from ..planning.planner import flight_law, PlanResult
+from ..planning.planner import flight_law, flight_tracker, PlanResult
 from ..planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from ..planning.settings import SearchSettings
 from ..planning.validation import state_deviation
@@ -322,10 +321,9 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
         estimator = WorldEstimator(law.model, case.estimator, closed=plan.problem.closed)
     feedback = mode != 'none'
     guard = HaltGuard(law, case.guard) if case.guard is not None and feedback else None
-    tracker = PlanTracker(law, 'lqr' if feedback else 'none', settings.lqr_weights,
-                          estimator=estimator, guard=guard,
-                          actuator=case.actuator() if feedback else ActuatorModel(),
-                          saturation=settings.lqr_saturation)
+    tracker = flight_tracker(law, settings, 'lqr' if feedback else 'none',
+                             estimator=estimator, guard=guard,
+                             actuator=case.actuator() if feedback else ActuatorModel())
     schedule = ReplanSchedule(case.replan_period if mode in REPLANNING_MODES else 0.0,
                               case.replan_min_horizon)
     row: dict[str, Any] = {'seed': case.seed, 'sample': index, 'mode': mode,

@@ -13,6 +13,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .integrator import checked_tolerances
 from .spatial import SpatialFormation
 
 
@@ -34,8 +35,7 @@ class SpatialIntegrator:
 
     def __init__(self, world: SpatialFormation, rel_tol: float = 1e-10,
                  abs_tol: float = 1e-12) -> None:
-        if not (0.0 < rel_tol < 1.0 and 0.0 < abs_tol < 1.0):
-            raise ValueError(f'tolerances must lie in (0, 1), got {rel_tol}, {abs_tol}')
+        rel_tol, abs_tol = checked_tolerances(rel_tol, abs_tol)
         self.world = world
         n, k = 6 * world.n_masses, world.n_lines
         x = ca.SX.sym('x', n)
@@ -47,7 +47,7 @@ class SpatialIntegrator:
         # Time scaled to [0, 1] so that one integrator serves any span h.
         dae = {'x': ca.vertcat(x, rest), 'p': ca.vertcat(pay_out, p, h),
                'ode': h * ca.vertcat(xdot, pay_out)}
-        options = {'reltol': float(rel_tol), 'abstol': float(abs_tol),
+        options = {'reltol': rel_tol, 'abstol': abs_tol,
                    'max_num_steps': 200000}
         solver = ca.integrator('spatial_span', 'cvodes', dae, 0.0, 1.0, options)
         out = solver(x0=ca.vertcat(x, rest), p=ca.vertcat(pay_out, p, h))['xf']

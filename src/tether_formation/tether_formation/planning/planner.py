@@ -484,6 +484,17 @@ def flight_law(problem: ManeuverProblem, settings: SearchSettings) -> TensionLaw
     return TensionLaw(model, settings.k1, settings.k2, 0.0, np.inf, closed=problem.closed)
 
 
+def flight_tracker(law: TensionLaw, settings: SearchSettings, feedback: str | None = None,
+                   **options: Any) -> PlanTracker:
+    """Return a tracker of ``law`` with the settings' feedback, weights and saturation mode.
+
+    ``feedback`` replaces the settings' mode; ``options`` go to :class:`.PlanTracker`
+    (an estimator, a guard, an actuator model).
+    """
+    return PlanTracker(law, settings.feedback if feedback is None else feedback,
+                       settings.lqr_weights, saturation=settings.lqr_saturation, **options)
+
+
 def world_law(problem: ManeuverProblem, settings: SearchSettings,
               world: np.ndarray | None = None) -> TensionLaw:
     """:func:`flight_law` for a plan of any masses, with nothing new to compile.
@@ -543,15 +554,15 @@ def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
     replaced = None if replaces is None else replaces.validation
     hold_start = None if replaced is None else replaced.hold_cost
     for mode in modes:
+        # The plan.json records this flight is: the configured law's, Eq. 22 alone's, or both.
+        keys = (['validation'] if mode == s.feedback else []) + (
+            ['validation_eq22'] if mode == 'none' else [])
         try:
-            v = validate(PlanTracker(law, mode, s.lqr_weights, saturation=s.lqr_saturation),
-                         sampled, s.control_period, s.validation_tolerance,
-                         hold_start=hold_start)
+            v = validate(flight_tracker(law, s, mode), sampled, s.control_period,
+                         s.validation_tolerance, hold_start=hold_start)
         except (RuntimeError, SingularGeometryError) as exc:
             # The flight itself broke down (stiff divergence, folded triangle).
             say(f'validation flight ({mode}) failed: {exc}')
-            keys = (['validation'] if mode == s.feedback else []) + (
-                ['validation_eq22'] if mode == 'none' else [])
             found['breakdowns'] = {**found.get('breakdowns', result.breakdowns),
                                    **dict.fromkeys(keys, str(exc))}
             if mode == s.feedback:
@@ -560,10 +571,8 @@ def with_validation(result: PlanResult, settings: SearchSettings, say: Progress,
             continue
         say(f'validation ({mode}): flown vs planned max state error '
             f'{v.max_state_error:.3e} (tolerance {s.validation_tolerance:g})')
-        if mode == 'none':
-            found['validation_eq22'] = v
+        found.update(dict.fromkeys(keys, v))
         if mode == s.feedback:
-            found['validation'] = v
             if not v.passed:
                 found.update(status=PlanStatus.VALIDATION_FAILED,
                              message=(f'flown trajectory departs from the plan by '
