@@ -87,6 +87,25 @@ def test_a_watch_that_cannot_reach_the_simulator_is_not_waited_for(tmp_path):
         subprocess.run(['ip', 'netns', 'del', name], check=True)
 
 
+def test_a_free_running_flight_declares_the_delay_unless_one_is_set(tmp_path):
+    free = 'simulator:mode:=free_running'
+    written = _written(tmp_path, _options(DEPLOY, str(tmp_path), free))
+    assert written['tension_controller']['command_delay_periods'] == 1
+    written = _written(tmp_path, _options(DEPLOY, str(tmp_path), free,
+                                          'tension_controller:command_delay_periods:=0'))
+    assert written['tension_controller']['command_delay_periods'] == 0
+    # A lockstep flight has no delay to declare.
+    written = _written(tmp_path, _options(DEPLOY, str(tmp_path)))
+    assert 'command_delay_periods' not in written['tension_controller']
+    # Nor does a free-running one whose file states its delay.
+    own = tmp_path / 'own.yaml'
+    own.write_text(yaml.safe_dump({
+        'simulator': {'ros__parameters': {'mode': 'free_running'}},
+        'tension_controller': {'ros__parameters': {'command_delay_periods': 2}}}))
+    written = _written(tmp_path, _options(str(own), str(tmp_path)))
+    assert 'command_delay_periods' not in written.get('tension_controller', {})
+
+
 def test_relays_are_not_counted_as_listeners_and_take_their_own_overrides(tmp_path):
     written = _written(tmp_path, _options(STATION_KEEPING, str(tmp_path), '--relay',
                                           'state_relay:loss:=0.25'))

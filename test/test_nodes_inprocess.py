@@ -39,6 +39,7 @@ from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import (
     joint_arrays, JOINT_NAMES, state_from_boundary, state_from_joint_arrays, TETHER_NAMES,
 )
+from tether_formation.estimation.world_estimator import WorldEstimator
 from tether_formation.interface.param_schema import ConfigurationError, markdown_table
 from tether_formation.planning.maneuvers import (
     ACCELERATION_TENSION_BOUNDS, build_problem, MANEUVERS,
@@ -47,9 +48,9 @@ from tether_formation.planning.problem import ManeuverProblem
 from tether_formation.planning.settings import problem_and_settings, SearchSettings
 from tether_formation.records.json_file import read_json
 from tether_formation.ros.common import (
-    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, duration, ESTIMATE_TOPIC, LENGTHS_TOPIC, LEVELS,
-    MARKERS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC,
-    STREAM_QOS, TENSION_TOPIC,
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, duration, ESTIMATE_TOPIC, HELD_COMMAND_TOPIC,
+    LENGTHS_TOPIC, LEVELS, MARKERS_TOPIC, PLAN_QOS, REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp,
+    STATE_TOPIC, STREAM_QOS, TENSION_TOPIC,
 )
 from tether_formation.ros.joint_state_wire import JointStateWire
 from tether_formation.ros.recorder_node import RecorderNode
@@ -588,9 +589,16 @@ def test_the_simulators_state_bytes_are_the_message_rclpy_would_send(tmp_path):
         x, lengths = run.x.copy(), run.lengths
     finally:
         peer.destroy()
-    # The bytes are the state rclpy would have serialised, bit for bit.
+    # The bytes are the state rclpy would have serialised, bit for bit but for the
+    # padding, which CDR leaves to the writer (rclpy's may hold whatever was in memory).
     msg = _joint_state(raw[-1])
-    assert serialize_message(msg) == raw[-1]
+    wire = JointStateWire(JOINT_NAMES)
+    serialised = serialize_message(msg)
+    assert len(serialised) == len(raw[-1])
+    ours, theirs = wire.decode(raw[-1]), wire.decode(serialised)
+    assert ours is not None and theirs is not None
+    assert ours[:2] == theirs[:2]
+    assert all(np.array_equal(a, b) for a, b in zip(ours[2:], theirs[2:]))
     model = FormationModel([1.0, 1.0, 1.0])
     scaling = Scaling.create([100.0, 100.0, 100.0], 500.0, 10000.0)
     position, velocity = joint_arrays(x, model, scaling, lengths)
@@ -771,6 +779,56 @@ def test_controller_with_the_estimator_publishes_what_it_makes_of_the_world(tmp_
         assert np.all(np.abs(masses - [105.0, 100.0, 95.0]) < 2.5), masses
         assert masses.sum() == pytest.approx(300.0, rel=1e-12)
         assert last['mass_1_kg_std'] < first['mass_1_kg_std']
+    finally:
+        wire.close()
+        node.destroy_node()
+
+
+def test_controller_estimates_on_the_commands_the_world_echoes_as_held(tmp_path):
+    """A world that flies every command a step late, and says so on formation/held_command.
+
+    The node's estimate is that of the core's estimator given the same states, the same
+    commands and the same echoes (a second computation of the same filter), and no period
+    falls back to the command sent.
+    """
+    override = write_params(str(tmp_path / 'estimate.yaml'), {'tension_controller': {
+        'estimator.enabled': True}})
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
+    wire = _Wire(node)
+    echoes = wire.probe.create_publisher(JointState, HELD_COMMAND_TOPIC, STREAM_QOS)
+    wire.spin_until(lambda: echoes.get_subscription_count() > 0, 'the echo to match')
+    scaling = node.scaling
+    reference = WorldEstimator(node.model, node.estimator.settings)
+    unechoed = WorldEstimator(node.model, node.estimator.settings)
+    try:
+        world = HeldTensionIntegrator(FormationModel.from_masses([105.0, 100.0, 95.0]))
+        x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
+        held = late = None
+        for k in range(20):
+            pos, vel = joint_arrays(x, node.model, scaling)
+            msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                             velocity=vel.tolist())
+            msg.header.stamp = stamp(1.0 + k)
+            tau = float(scaling.to_tau(1.0 + k))
+            if held is not None:
+                echo = JointState(name=list(TETHER_NAMES), effort=held.tolist())
+                echo.header.stamp = msg.header.stamp
+                echoes.publish(echo)
+                reference.held(tau, scaling.to_u(held))
+                wire.spin_until(lambda: tau in node.estimator._echoes, 'the echo')
+            wire.states.publish(msg)
+            wire.spin_until(lambda: len(wire.commands) == k + 1, 'the command')
+            sent = np.array(wire.commands[-1].effort)
+            for e in (reference, unechoed):
+                e.observe(tau, state_from_joint_arrays(pos, vel, scaling))
+                e.sent(scaling.to_u(sent))
+            held, late = (sent if late is None else late), sent
+            x = world.step(x, scaling.to_u(held), float(scaling.to_tau(1.0)))
+        assert node.estimator.echoed and node.estimator.unechoed_periods == 0
+        np.testing.assert_allclose(node.estimator.filter.mean, reference.filter.mean,
+                                   rtol=1e-9, atol=1e-12)
+        # Taking the command sent as held reads the world otherwise.
+        assert np.max(np.abs(unechoed.filter.mean - reference.filter.mean)) > 1e-6
     finally:
         wire.close()
         node.destroy_node()

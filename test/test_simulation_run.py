@@ -200,11 +200,13 @@ def test_free_running_holds_the_latest_command_and_pauses_on_a_timeout():
     run.begin()
     assert run.tick() == Tick.REPEAT and len(log.published) == 2  # the state again
     for t in (0, 1, 2):  # a command answers each state, then none comes
-        run.command(t * S, U)
+        run.command(t * S, (1.0 + t) * U)
         assert run.tick() == Tick.STEP
+        assert np.array_equal(run.flown, (1.0 + t) * U)  # what the step's echo says
     assert run.time_ns == 3 * S and run.counts['late_command_steps'] == 0
     for _ in range(3):  # the command of 2 s is held for 3 s: late, but within timeout
         run.tick()
+        assert np.array_equal(run.flown, 3.0 * U)
     assert run.time_ns == 6 * S and run.counts['late_command_steps'] == 3
     frozen = run.x.copy()
     assert run.tick() == Tick.PAUSE

@@ -10,6 +10,9 @@
   with the world's 1 % tension noise, the estimate meets its targets in a tenth of an
   orbit (the world's own values are the reference), and measurement noise does not make
   it diverge.
+- Behind a link that loses states and delivers half the commands a period late, the
+  estimate given the world's echo of the command it held meets the same targets, while the
+  one that takes the last command sent as held misses them.
 """
 
 from __future__ import annotations
@@ -202,6 +205,71 @@ def test_measurement_noise_does_not_make_it_diverge(plan):
     assert np.all(np.abs(mass_error) < 4.0 * est.mu_std * SCALING.total_mass + 1e-3)
     assert np.max(np.abs(est.gain - 1.0 - scale)) < 0.003, est.gain
     assert np.all(np.abs(est.gain - 1.0 - scale) < 4.0 * est.gain_std)
+
+
+def _fly_behind_a_late_link(plan, masses, scale, echo: bool, seed: int, orbits: float):
+    """Fly with a tenth of the states lost and half the commands arriving a step late.
+
+    A late command is held from the step after the one it answers; a lost state is not
+    answered, so the world holds on. With ``echo`` the tracker is told what was held.
+    """
+    world = TruthWorld(HeldTensionIntegrator(FormationModel.from_masses(masses)),
+                       ActuationErrors(scale=scale, noise=0.01), np.random.default_rng(seed))
+    law = flight_law(plan.problem, SETTINGS)
+    estimator = WorldEstimator(law.model)
+    tracker = PlanTracker(law, 'lqr', SETTINGS.lqr_weights, estimator=estimator)
+    period = SETTINGS.control_period
+    tracker.set_plan(0.0, plan.sampled.profile, plan.sampled.reference, period)
+    link = np.random.default_rng(seed + 1)
+    x = plan.sampled.states[:, 0].copy()
+    held = late = None
+    for k in range(int(round(orbits * 2.0 * math.pi / period))):
+        lost, slow = link.random(2) < (0.1, 0.5)
+        if k == 0 or not lost:
+            command = tracker.command(k * period, x).tensions
+            if held is None or not slow:
+                held = command
+            else:
+                late = command
+        x = world.step(x, held, period)
+        if echo:
+            tracker.held((k + 1) * period, held)
+        if late is not None:
+            held, late = late, None
+    return estimator
+
+
+def test_the_echo_of_the_held_command_keeps_the_estimate_behind_a_late_link(plan):
+    masses = np.array([105.0, 100.0, 95.0])
+    scale = np.array([0.02, -0.01, 0.015])
+    errors = {}
+    for echo in (True, False):
+        est = _fly_behind_a_late_link(plan, masses, scale, echo, 4, 0.1)
+        errors[echo] = (np.max(np.abs(est.estimate().mu * SCALING.total_mass - masses)),
+                        np.max(np.abs(est.estimate().gain - 1.0 - scale)))
+        assert est.unechoed_periods == 0 if echo else not est.echoed
+    assert errors[True][0] < 0.5 and errors[True][1] < 0.003, errors
+    assert errors[False][0] > 0.5 or errors[False][1] > 0.003, errors
+
+
+def test_a_period_without_its_echo_falls_back_to_the_command_sent():
+    """Pieces between echoes are flown on them; the uncovered rest on the last command."""
+    model = FormationModel.from_masses([100.0, 100.0, 100.0])
+    x = np.array([0.0, -2.0, 0.5, 0.5, 2.0, 2.0, 0.0, 0.0])
+    sent, echoed = np.array([0.5, 0.5, 0.5]), np.array([0.4, 0.6, 0.5])
+    est, reference = WorldEstimator(model), WorldEstimator(model)
+    for e in (est, reference):
+        e.observe(0.0, x)
+        e.sent(sent)
+    est.held(1e-3, echoed)
+    est.observe(3e-3, x)  # the state at 1e-3 and 2e-3 lost, the echo of 2e-3 too
+    f = reference.filter
+    f.predict(echoed, 1e-3)
+    f.cycle(sent, 2e-3, x)
+    np.testing.assert_allclose(est.filter.mean, f.mean, rtol=1e-12, atol=1e-15)
+    assert est.unechoed_periods == 1
+    est.held(2e-3, echoed)  # an echo older than the state taken changes nothing
+    assert not est._echoes
 
 
 def test_a_resent_state_adds_nothing():

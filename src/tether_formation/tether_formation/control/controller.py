@@ -364,6 +364,10 @@ class TensionController:
         self.counts['rejected_states'] += 1
         self.report(f'rejected state: {reason}', kind)
 
+    def held(self, stamp: Stamp, tensions: np.ndarray) -> None:
+        """Take the world's echo of the command (tension units) it held until ``stamp``."""
+        self.tracker.held(self.scaling.to_tau(seconds(stamp)), tensions)
+
     def answer(self, x: np.ndarray, stamp: Stamp) -> Command | None:
         """Return the command for the measured state ``x`` (nondimensional) at ``stamp``.
 

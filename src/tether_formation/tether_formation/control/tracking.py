@@ -254,6 +254,16 @@ class PlanTracker:
         elif self.estimator is not None:
             self.estimator.sent(tensions)
 
+    def held(self, tau: float, tensions: np.ndarray) -> None:
+        """Take the world's echo of the command it held over the period ending at ``tau``.
+
+        The estimator flies its periods on the echoes. Behind a declared lag the modelled
+        mean through the lag stays its input (an echo is the command, not what the lag
+        made of it).
+        """
+        if self.estimator is not None and not self.actuator.lagged:
+            self.estimator.held(tau, tensions)
+
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
                  hold_step: float, blend: float = 0.0,

@@ -55,6 +55,8 @@ _MU_RANGE = (0.02, 0.96)
 _GAIN_RANGE = (0.2, 5.0)
 # A gap between states longer than this (tau) restarts the state's estimate.
 LONGEST_GAP = 0.05
+# Echoes kept for states not yet seen (a state may arrive after the echo of a later period).
+_ECHOES_KEPT = 16
 
 
 @dataclass(frozen=True)
@@ -251,7 +253,12 @@ class WorldEstimator:
     """Estimates the world from the measured states and the commanded tensions.
 
     Feed it every measured state (:meth:`observe`) and every command sent
-    (:meth:`sent`); the command sent at one state is taken as held until the next.
+    (:meth:`sent`); the command sent at one state is taken as held until the next. Where
+    the world reports the command it held over each period (:meth:`held`, the simulator's
+    echo), the periods are propagated with those instead: a command lost or late on its
+    way leaves the world holding an older one, and the filter then reads the difference
+    as a wrong mass or scale. A period without an echo falls back to the last command
+    sent.
 
     Parameters
     ----------
@@ -285,6 +292,9 @@ class WorldEstimator:
         self.last_tau: float | None = None
         self.last_command: np.ndarray | None = None
         self.restarts = 0
+        self._echoes: dict[float, np.ndarray] = {}
+        self.echoed = False  # whether any echo has arrived
+        self.unechoed_periods = 0  # periods flown on the fallback once echoes arrive
 
     def observe(self, tau: float, x: np.ndarray) -> None:
         """Take the measured state at ``tau``; a state seen before (a resend) adds nothing."""
@@ -296,19 +306,44 @@ class WorldEstimator:
         if tau <= self.last_tau:
             return
         h = tau - self.last_tau
+        segments = self._segments(tau)
         self.last_tau = tau
-        if self.last_command is None or h > LONGEST_GAP:
+        if segments is None or h > LONGEST_GAP:
             self._restart_state(x)
             return
         try:
             with np.errstate(over='ignore', invalid='ignore'):  # checked just below
-                f.cycle(self.last_command, h, x)
+                for start, end, u in segments[:-1]:  # periods whose state was lost
+                    f.predict(u, end - start)
+                start, end, u = segments[-1]
+                f.cycle(u, end - start, x)
             healthy = np.all(np.isfinite(f.mean)) and np.all(np.isfinite(f.covariance))
         except np.linalg.LinAlgError:  # a state the model cannot propagate (a fold)
             healthy = False
         if not healthy:
             self.restarts += 1
             f.start(x, self._prior, self._prior_sigma)
+
+    def _segments(self, tau: float) -> list[tuple[float, float, np.ndarray]] | None:
+        """Return the pieces ``(start, end, command)`` from the last state to ``tau``.
+
+        Each echo ends a piece; what no echo covers is flown on the last command sent.
+        None when a piece has no command at all.
+        """
+        last = self.last_tau
+        pieces, start = [], last
+        for end in sorted(t for t in self._echoes if last < t <= tau):
+            pieces.append((start, end, self._echoes[end]))
+            start = end
+        for t in [t for t in self._echoes if t <= tau]:
+            del self._echoes[t]
+        if start < tau:
+            if self.echoed:
+                self.unechoed_periods += 1
+            if self.last_command is None:
+                return None
+            pieces.append((start, tau, self.last_command))
+        return pieces
 
     def _restart_state(self, x: np.ndarray) -> None:
         """Keep the parameters' estimate, start the state afresh from ``x``."""
@@ -320,6 +355,18 @@ class WorldEstimator:
     def sent(self, u: np.ndarray) -> None:
         """Take the tensions commanded at the last state (held until the next)."""
         self.last_command = np.array(u, dtype=float)
+
+    def held(self, tau: float, u: np.ndarray) -> None:
+        """Take the command the world held over the period that ended at ``tau``.
+
+        An echo of a period already propagated (it came after its state) is ignored.
+        """
+        if self.last_tau is not None and tau <= self.last_tau:
+            return
+        self.echoed = True
+        self._echoes[tau] = np.array(u, dtype=float)
+        while len(self._echoes) > _ECHOES_KEPT:
+            del self._echoes[min(self._echoes)]
 
     def world(self) -> np.ndarray:
         """Return ``estimate().world`` alone: what the law flies with, at every period."""

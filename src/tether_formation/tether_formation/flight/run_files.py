@@ -18,10 +18,14 @@ import yaml
 
 from .options import FlightOptions, UsageError
 from ..interface.param_files import (
-    in_namespace_document, is_shared_section, merged_sections, parameter_files, read_sections,
-    section_node, unknown_name_reason,
+    in_namespace_document, is_shared_section, merged_sections, node_values, parameter_files,
+    read_sections, section_node, unknown_name_reason,
 )
 from ..schemas.executables import declared_names
+
+
+# The delay a free-running flight declares to its controller, in control periods.
+FREE_RUNNING_DELAY_PERIODS = 1
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,26 @@ def run_parameters(options: FlightOptions, maneuver: str,
                              f"({' '.join(names)}) declares {override.name!r}{hint}")
         for node in targets:
             values[node][override.name] = value
+    _declare_free_running_delay(options.config, values)
     return values
+
+
+def _declare_free_running_delay(config: str, values: dict[str, dict[str, Any]]) -> None:
+    """Design the controller's gains for the one-period delay of a free-running flight.
+
+    Free-running, the simulator steps on its timer: a command computed from the state at
+    ``t_k`` mostly arrives after that step, and the world flies the one before. Unless the
+    configuration or the command line sets ``command_delay_periods`` for the controller,
+    the flight declares that period's delay.
+    """
+    if 'tension_controller' not in values or 'simulator' not in values:
+        return
+    sections = merged_sections(parameter_files(config))
+    mode = values['simulator'].get('mode', node_values(sections, 'simulator').get('mode'))
+    stated = any('command_delay_periods' in v for v in (
+        values['tension_controller'], node_values(sections, 'tension_controller')))
+    if mode == 'free_running' and not stated:
+        values['tension_controller']['command_delay_periods'] = FREE_RUNNING_DELAY_PERIODS
 
 
 def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:

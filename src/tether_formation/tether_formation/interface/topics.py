@@ -12,6 +12,8 @@ STATE_TOPIC = 'formation/state'
 # The true state, where the simulator's truth model adds noise to formation/state.
 TRUE_STATE_TOPIC = 'formation/true_state'
 TENSION_TOPIC = 'formation/tension_cmd'
+# The simulator's echo of the command it held over each step, stamped at the step's end.
+HELD_COMMAND_TOPIC = 'formation/held_command'
 LENGTHS_TOPIC = 'formation/commanded_lengths'
 REFERENCE_TOPIC = 'formation/reference'
 PLAN_INFO_TOPIC = 'formation/plan_info'

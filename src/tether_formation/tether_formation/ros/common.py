@@ -22,8 +22,9 @@ from ..dynamics.scaling import Scaling
 from ..dynamics.state import state_from_joint_arrays
 from ..interface.stamps import seconds
 from ..interface.topics import (  # noqa: F401 (the nodes import the topic names from here)
-    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC, LENGTHS_TOPIC, MARKERS_TOPIC, PLAN_INFO_TOPIC,
-    REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC, TRUE_STATE_TOPIC,
+    CLOCK_TOPIC, DIAGNOSTICS_TOPIC, ESTIMATE_TOPIC, HELD_COMMAND_TOPIC, LENGTHS_TOPIC,
+    MARKERS_TOPIC, PLAN_INFO_TOPIC, REFERENCE_TOPIC, RUN_STATUS_TOPIC, STATE_TOPIC, TENSION_TOPIC,
+    TRUE_STATE_TOPIC,
 )
 from ..records.log_throttle import LogThrottle
 from ..records.step_timeline import StepTimeline

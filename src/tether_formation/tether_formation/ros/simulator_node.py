@@ -13,6 +13,11 @@ first-order tension lag, a dispersed start, and measurement noise on formation/s
 true state then goes out on formation/true_state too. The simulator's ``masses_kg`` may
 differ from the planner's and the controller's as well.
 
+Before each state it has integrated to, the simulator publishes on formation/held_command
+the tensions it held over that step (the command it flew, stamped with the state that ends
+the step): free-running, a command lost or late leaves an older one held, and the
+controller's estimator reads the world correctly only with the command that acted.
+
 The run (its world, state, rules for commands, pauses and resends, and its end) is
 :class:`tether_formation.world.simulation_run.SimulationRun`; this node translates and
 keeps the timers. Each change of the run's state (and its end, with the reason and the
@@ -34,7 +39,8 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from .common import (
-    CLOCK_TOPIC, Diagnostics, labelled_message, MARKERS_TOPIC, PLAN_QOS, reference_start,
+    CLOCK_TOPIC, Diagnostics, HELD_COMMAND_TOPIC, labelled_message, MARKERS_TOPIC, PLAN_QOS,
+    reference_start,
     REFERENCE_TOPIC, RUN_STATUS_TOPIC, stamp, STATE_TOPIC, StateMessageError, STREAM_QOS,
     TENSION_TOPIC, timeline_from, TRUE_STATE_TOPIC,
 )
@@ -53,6 +59,8 @@ from ..world.simulation_run import RunListener, RunSettings, SimulationRun
 
 _ACTUATION = ('truth.tension_scale', 'truth.tension_bias_n', 'truth.tension_noise')
 _NS = 1_000_000_000
+# The echo carries tensions alone: its lengths and rates are not part of it.
+_NO_VALUES = np.full(len(TETHER_NAMES), np.nan)
 # Longest wall time the simulator waits after the end for its subscribers to acknowledge
 # the final state, status and diagnostics, s.
 EXIT_LINGER_S = 1.0
@@ -91,6 +99,11 @@ class SimulatorNode(ManagedNode):
         # Whenever the world is not the model, its true state goes out as well.
         self.true_state_pub = None if self.run.world is None else self.create_publisher(
             JointState, TRUE_STATE_TOPIC, STREAM_QOS)
+        # The echo of the command held over each step (tensions only: the other fields NaN),
+        # which an estimator needs when commands are lost or late.
+        self.echo_wire = JointStateWire(TETHER_NAMES)
+        self.echo_pub = self.create_publisher(JointState, HELD_COMMAND_TOPIC, STREAM_QOS)
+        self.echoed_step = 0
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         self.markers = FormationMarkers(self.model, self.scaling,
                                         self.run.settings.limits.closed)
@@ -146,6 +159,11 @@ class SimulatorNode(ManagedNode):
         sec, nanosec = divmod(run.time_ns, _NS)
         now = time.monotonic()
         final = run.state.ended
+        if run.step_index != self.echoed_step and run.flown is not None:
+            # Before the state it ends, so that a reader has the echo when the state comes.
+            self.echoed_step = run.step_index
+            self.echo_pub.publish(self.echo_wire.encode(
+                sec, nanosec, _NO_VALUES, _NO_VALUES, self.scaling.to_newtons(run.flown)))
         position, velocity = joint_arrays(run.x, self.model, self.scaling, run.lengths)
         self.effort[2:] = self.scaling.to_newtons(run.applied)
         truth = self.state_wire.encode(sec, nanosec, position, velocity, self.effort)

@@ -17,7 +17,9 @@ fractions, each tether's tension scale and bias:
 and publishes the estimate with its deviations on formation/world_estimate, a labelled
 std_msgs/Float64MultiArray, every ``estimator.publish_period_s`` of simulated time, and
 once more at the first state of each replan time, marked with it (``replan_s``): the
-planner replans with that one.
+planner replans with that one. The estimator propagates each period with the command the
+simulator echoes on formation/held_command as held over it, where the echo came, and with
+the last command sent where it did not.
 With ``guard.enabled`` each command is checked a horizon ahead against the halt
 conditions (:mod:`tether_formation.control.halt_guard`); the interventions are counted
 on /diagnostics.
@@ -44,11 +46,11 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from .common import (
-    Diagnostics, ESTIMATE_TOPIC, labelled_message, LENGTHS_TOPIC, PLAN_INFO_TOPIC, PLAN_QOS,
-    REFERENCE_TOPIC,
-    seconds, STATE_TOPIC, StateMessageError, STREAM_QOS, TENSION_TOPIC, timeline_from,
+    Diagnostics, ESTIMATE_TOPIC, HELD_COMMAND_TOPIC, labelled_message, LENGTHS_TOPIC,
+    PLAN_INFO_TOPIC, PLAN_QOS, REFERENCE_TOPIC, seconds, STATE_TOPIC, StateMessageError,
+    STREAM_QOS, TENSION_TOPIC, timeline_from,
 )
-from .joint_state_receive import read_state
+from .joint_state_receive import CommandMessageError, read_command, read_state
 from .joint_state_wire import JointStateLike, JointStateWire
 from .node_main import exit_process, ManagedNode, run
 from .params import ParameterSet
@@ -115,6 +117,11 @@ class TensionControllerNode(ManagedNode):
         self.state_wire = JointStateWire(JOINT_NAMES)
         self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
+        if self.estimator is not None:
+            # Created before the states' subscription: an executor that finds both ready
+            # takes the echo of a step before the state that ends it.
+            self.create_subscription(JointState, HELD_COMMAND_TOPIC, self._on_held,
+                                     STREAM_QOS, raw=True)
         self.create_subscription(JointState, STATE_TOPIC, self._on_state, STREAM_QOS,
                                  raw=True)
         self.create_subscription(JointTrajectory, LENGTHS_TOPIC, self._on_trajectory, PLAN_QOS)
@@ -153,6 +160,15 @@ class TensionControllerNode(ManagedNode):
                    again=True)
 
     # ------------------------------------------------------------------ control
+    def _on_held(self, data: bytes | JointStateLike) -> None:
+        """Take the simulator's echo of the command it held over a step."""
+        try:
+            echo = read_command(data, self.cmd_wire)
+        except CommandMessageError as exc:
+            self.diagnostics.error(f'rejected held-command echo: {exc}', kind='malformed')
+            return
+        self.core.held(echo.stamp, self.scaling.to_u(echo.effort))
+
     def _on_state(self, data: bytes | JointStateLike) -> None:
         """Answer a state: CDR bytes (the simulator's layout read in place) or a message."""
         try:
@@ -262,6 +278,9 @@ class TensionControllerNode(ManagedNode):
                 {f'estimate.{k}': v
                  for k, v in self.estimator.estimate().labelled(self.scaling).items()})
             self.diagnostics.values['estimator_restarts'] = self.estimator.restarts
+            # Periods flown on the last command sent because no echo of theirs came.
+            self.diagnostics.values['estimator_unechoed_periods'] = \
+                self.estimator.unechoed_periods if self.estimator.echoed else 'no echoes'
         if self.guard is not None:
             self.diagnostics.values.update(self.guard.counts)
             self.diagnostics.values['guard_last_reason'] = self.guard.last_reason

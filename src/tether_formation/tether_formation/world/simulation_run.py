@@ -174,6 +174,7 @@ class SimulationRun:
         self.x = np.array(settings.x0, dtype=float)
         self.lengths = model.length_state(self.x)
         self.applied = np.zeros(3)
+        self.flown: np.ndarray | None = None  # the command held over the last step
         # The published (measured) state and its lengths; None: the true one.
         self.measured: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
         self.protocol: RunProtocol[np.ndarray] = RunProtocol(
@@ -469,6 +470,7 @@ class SimulationRun:
             self._halt(f'integration failed: {exc}', EndReason.INTEGRATION_FAILED)
             return
         self.x, self.lengths = x_next, (lam, dlam)
+        self.flown = np.array(u, dtype=float)
         if self.world is None:
             self.applied = np.array(u, dtype=float)
         else:
