@@ -2,7 +2,7 @@
 # Benchmarks (not tests): measured in one run on this machine, reported as ratios.
 #   scripts/bench.sh [--count N] [--only SECTIONS]
 # SECTIONS: a comma-separated choice of loop (1, 2), plans (3), demo (4), feedback (5),
-# replan (6) and campaign (7); all by default.
+# replan (6), campaign (7) and world (8); all by default.
 # 1. raw DDS round trip between two processes (JointState, the suite's QoS and executor),
 #    as rclpy messages and as CDR bytes packed in place (what the nodes send);
 # 2. the lockstep closed loop (simulator <-> tension_controller), station keeping for two
@@ -34,20 +34,25 @@
 #    of one worker and of two, and their ratio (aim >= 1.7 on two cores); replanned
 #    samples at 8 rev/orbit with the shipped estimator and guard, the estimating flight
 #    in compiled blocks and stepped from Python: the median wall times and their ratio.
+# 8. the elastic world: the deployment flown over DDS in lockstep in the rigid world, in
+#    the elastic world with massless tethers and with 5 elements per tether (estimator
+#    off, so that the controller's work is the same in all three), three times each,
+#    interleaved: the flights' wall times and their ratios to the rigid one (aims <= 3
+#    and <= 10).
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"
 count=3000
-only=loop,plans,demo,feedback,replan,campaign
+only=loop,plans,demo,feedback,replan,campaign,world
 while [ $# -gt 0 ]; do
     case "$1" in
         --count)
             [[ "${2:-}" =~ ^[0-9]+$ ]] || { echo "bench.sh: --count needs a number" >&2; exit 2; }
             count=$2; shift 2 ;;
         --only)
-            [[ "${2:-}" =~ ^(loop|plans|demo|feedback|replan|campaign)(,(loop|plans|demo|feedback|replan|campaign))*$ ]] \
-                || { echo "bench.sh: --only needs sections among loop,plans,demo,feedback,replan,campaign" >&2; exit 2; }
+            [[ "${2:-}" =~ ^(loop|plans|demo|feedback|replan|campaign|world)(,(loop|plans|demo|feedback|replan|campaign|world))*$ ]] \
+                || { echo "bench.sh: --only needs sections among loop,plans,demo,feedback,replan,campaign,world" >&2; exit 2; }
             only=$2; shift 2 ;;
         -h|--help) tf_usage "$0"; exit 0 ;;
         *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
@@ -306,7 +311,54 @@ section_campaign() {
     python -m bench.bench_campaign "$out/bench.json" "$TF_ROOT/config/deploy.yaml"
 }
 
-for section in loop plans demo feedback replan campaign; do
+section_world() {
+    echo "[bench] the elastic world: the deployment in the rigid and the elastic worlds, interleaved"
+    local -A worlds=(
+        [rigid]=""
+        [elastic]="simulator:truth.elastic.enabled:=true"
+        [elastic5]="simulator:truth.elastic.enabled:=true simulator:truth.elastic.elements:=5")
+    for rep in 1 2 3; do
+        for world in rigid elastic elastic5; do
+            # shellcheck disable=SC2086  # the world's overrides are words
+            "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
+                --out "$out/world_${world}_$rep" tension_controller:estimator.enabled:=false \
+                ${worlds[$world]} > "$out/world_${world}_$rep.log" 2>&1 \
+                || { tail -n 20 "$out/world_${world}_$rep.log" >&2; exit 1; }
+        done
+    done
+    python - "$out" <<'PY'
+import glob, json, os, statistics, sys
+out = sys.argv[1]
+worlds = ('rigid', 'elastic', 'elastic5')
+
+
+def flying_s(world):
+    # The flight itself: first to last state (run.json's timeline), not start-up or plan.
+    return [json.load(open(p))['run']['flying_wall_s'] for p in sorted(glob.glob(
+        os.path.join(out, f'world_{world}_[0-9]', 'run.json')))]
+
+
+walls = {w: flying_s(w) for w in worlds}
+entry = {'flying_s': {w: statistics.median(v) for w, v in walls.items()},
+         'flying_s_runs': walls}
+# Each repetition's three flights ran back to back: the ratio per repetition, its median.
+for w in worlds[1:]:
+    entry[f'{w}_over_rigid'] = statistics.median(
+        e / r for e, r in zip(walls[w], walls['rigid']))
+bench_path = os.path.join(out, 'bench.json')
+data = json.load(open(bench_path)) if os.path.exists(bench_path) else {}
+data['elastic_world'] = entry
+json.dump(data, open(bench_path, 'w'), indent=2)
+print('| the deployment, lockstep, estimator off | rigid | elastic | elastic, 5 elements |')
+print('|---|---|---|---|')
+print('| flight wall time, median of 3 | ' + ' | '.join(
+    f"{entry['flying_s'][w]:.1f} s" for w in worlds) + ' |')
+print(f"| over the rigid world | 1 | {entry['elastic_over_rigid']:.2f} (aim <= 3) | "
+      f"{entry['elastic5_over_rigid']:.2f} (aim <= 10) |")
+PY
+}
+
+for section in loop plans demo feedback replan campaign world; do
     if [[ ",$only," == *",$section,"* ]]; then
         "section_$section"
     fi

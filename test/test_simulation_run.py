@@ -21,6 +21,7 @@ from tether_formation.dynamics.model import FormationModel
 from tether_formation.dynamics.safety import PhysicalLimits
 from tether_formation.dynamics.scaling import Scaling
 from tether_formation.dynamics.state import state_from_boundary
+from tether_formation.world.elastic_world import ElasticSettings, ElasticStepper
 from tether_formation.world.run_protocol import EndReason, RunState, RunStatus, Tick, Verdict
 from tether_formation.world.simulated_world import INITIAL_STREAM, truth_rng, TruthSettings
 from tether_formation.world.simulation_run import RunListener, RunSettings, SimulationRun
@@ -284,6 +285,25 @@ def test_an_actuation_change_on_the_model_flies_the_scaled_tensions_from_the_nex
 
 def _truth_run(log: _Log | None = None, **truth) -> SimulationRun:
     return _run(log, truth=TruthSettings(**truth))
+
+
+def test_an_elastic_run_flies_the_elastic_world_and_reports_its_extremes():
+    """The run's steps are the elastic world's own, stepped here with the same commands."""
+    settings = ElasticSettings(out_of_plane_m=(5.0, 0.0, -5.0))
+    run = _truth_run(elastic=settings)
+    run.begin()
+    reference = ElasticStepper(settings, MODEL, [100.0, 100.0, 100.0], SCALING)
+    x = X0
+    for k in range(3):
+        u = (1.0 + 0.1 * k) * U
+        run.command(k * S, u)
+        x = reference.step(x, u, SCALING.to_tau(1.0))
+    np.testing.assert_array_equal(run.x, x)
+    np.testing.assert_array_equal(run.applied, reference.mean_tension)
+    report = run.report()
+    assert report['elastic.out_of_plane_max_m'] == reference.extremes()['out_of_plane_max_m']
+    assert 4.9 < report['elastic.out_of_plane_max_m'] <= 5.0
+    assert 'elastic tethers' in report['truth_model']
 
 
 def test_the_world_applies_scale_and_bias_and_the_lag_its_closed_form_mean():

@@ -17,8 +17,12 @@ its inner loop follows that command as a motor does, and both have limits:
   (back-calculation, ``s' = e + (t_I / (g t_T)) (v_c - v_wanted)``), so that it does not
   wind up; the correction is continuous, which a stiff integrator needs (an integration
   switched off at the limit chatters on it);
-- reel acceleration ``a = clip((v_c - v) / t_v, -a_max, a_max)``: the motor follows the
-  rate command with the time constant ``t_v``, within its acceleration limit.
+- reel acceleration ``a = clip((v_c - v) / t_v + a_ff, -a_max, a_max)``: the motor follows
+  the rate command with the time constant ``t_v``, within its acceleration limit, and
+  with the rate of the pay-out that holds the strain, ``a_ff = d/dt ((l0 / l) l')``, fed
+  forward while the command is within its limit: otherwise the motor lags the line speed
+  as the ends accelerate, by ``t_v l''``, and a stiff line turns that lag into a tension
+  error of ``kappa t_v l'' / l0`` for the integral to chase.
 
 The winch's states are its paid-out (unstretched) length ``l0``, its reel rate ``v``
 (``l0' = v``) and the error integral ``s``. Units are those of :mod:`.spatial`: lengths
@@ -73,7 +77,7 @@ class WinchLimits:
 
 
 def winch_rates(tension_command: ca.SX, tension: ca.SX, line: ca.SX, line_rate: ca.SX,
-                rest: ca.SX,
+                line_acceleration: ca.SX, rest: ca.SX,
                 rate: ca.SX, integral: ca.SX, stiffness: ca.SX,
                 limits: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """Return ``(l0', v', s')``: the winch's states' rates, symbolically.
@@ -82,8 +86,8 @@ def winch_rates(tension_command: ca.SX, tension: ca.SX, line: ca.SX, line_rate: 
     ----------
     tension_command, tension : casadi.SX
         The commanded tension and the line's tension at the winch.
-    line, line_rate : casadi.SX
-        The distance between the line's ends and its rate.
+    line, line_rate, line_acceleration : casadi.SX
+        The distance between the line's ends and its first two derivatives.
     rest, rate, integral : casadi.SX
         The winch's states: unstretched length paid out, reel rate, error integral.
     stiffness : casadi.SX
@@ -95,9 +99,13 @@ def winch_rates(tension_command: ca.SX, tension: ca.SX, line: ca.SX, line_rate: 
         limits[i] for i in range(len(WINCH_PARAMETERS)))
     gain = rest / (stiffness * tension_time)
     error = tension - tension_command
-    wanted = rest / line * line_rate + gain * (error + integral / integral_time)
+    holding = rest / line * line_rate  # the pay-out rate that holds the strain
+    wanted = holding + gain * (error + integral / integral_time)
     command = ca.fmin(ca.fmax(wanted, -max_rate), max_rate)
-    acceleration = ca.fmin(ca.fmax((command - rate) / speed_time, -max_acceleration),
-                           max_acceleration)
+    holding_rate = (rate * line_rate + rest * line_acceleration) / line \
+        - rest * line_rate ** 2 / line ** 2
+    feedforward = ca.if_else(ca.fabs(wanted) < max_rate, holding_rate, 0.0)
+    acceleration = ca.fmin(ca.fmax((command - rate) / speed_time + feedforward,
+                                   -max_acceleration), max_acceleration)
     winding = error + integral_time / (gain * tension_time) * (command - wanted)
     return rate, acceleration, winding

@@ -73,15 +73,19 @@ class WinchedTethers:
         at_winch = ca.vertcat(*[line_tensions[chain[0]] for chain in tethers.segments])
         r = [x[3 * j:3 * j + 3] for j in range(world.n_masses)]
         vel = [x[n // 2 + 3 * j:n // 2 + 3 * j + 3] for j in range(world.n_masses)]
+        accel = [xdot[n // 2 + 3 * j:n // 2 + 3 * j + 3] for j in range(world.n_masses)]
         integral = ca.SX.sym('s', t)
         pay, acc, wind = [], [], []
         for i, (a, b) in enumerate(tethers.tethers):
             d = r[b] - r[a]
+            dd, ddd = vel[b] - vel[a], accel[b] - accel[a]
             line = ca.norm_2(d)
-            line_rate = ca.dot(vel[b] - vel[a], d) / line
+            line_rate = ca.dot(dd, d) / line
+            line_acceleration = (ca.dot(dd, dd) + ca.dot(d, ddd) - line_rate ** 2) / line
             stiffness = p[tethers.segments[i][0]]
-            dl0, dv, ds = winch_rates(command[i], at_winch[i], line, line_rate, rest[i],
-                                      rate[i], integral[i], stiffness, limits)
+            dl0, dv, ds = winch_rates(command[i], at_winch[i], line, line_rate,
+                                      line_acceleration, rest[i], rate[i], integral[i],
+                                      stiffness, limits)
             pay.append(dl0)
             acc.append(dv)
             wind.append(ds)

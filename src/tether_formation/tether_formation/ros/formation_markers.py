@@ -53,14 +53,23 @@ class FormationMarkers:
             self._points[a].append(lines.points[2 * k])
             self._points[b].append(lines.points[2 * k + 1])
 
-    def update(self, x: np.ndarray, t: Time) -> MarkerArray:
-        """Return the message for state ``x`` (nondimensional) stamped ``t``."""
-        r, _ = self.model.positions(x)
-        r_m = self.scaling.to_metres(np.asarray(r))
+    def update(self, x: np.ndarray, t: Time,
+               positions: np.ndarray | None = None) -> MarkerArray:
+        """Return the message for state ``x`` (nondimensional) stamped ``t``.
+
+        ``positions`` (3 x 3, nondimensional), where given, are the satellites' own, out
+        of the plane too (the elastic world's); otherwise the model's of ``x``, in it.
+        """
+        if positions is None:
+            r = np.zeros((3, 3))
+            r[:, :2] = np.asarray(self.model.positions(x)[0])
+        else:
+            r = np.asarray(positions, dtype=float)
+        r_m = self.scaling.to_metres(r)
         for j, points in enumerate(self._points):
-            px, py = float(r_m[j, 0]), float(r_m[j, 1])
+            px, py, pz = (float(v) for v in r_m[j])
             for point in points:
-                point.x, point.y = px, py
+                point.x, point.y, point.z = px, py, pz
         for m in self.message.markers:
             m.header.stamp = t
         return self.message

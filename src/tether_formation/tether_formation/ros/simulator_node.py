@@ -186,7 +186,11 @@ class SimulatorNode(ManagedNode):
             self.next_clock_wall = now + self.clock_period_s
         self.last_publish_wall = now
         if now >= self.next_marker_wall or final:
-            self.marker_pub.publish(self.markers.update(run.x, Time(sec=sec, nanosec=nanosec)))
+            elastic = None if run.world is None else run.world.elastic
+            self.marker_pub.publish(self.markers.update(
+                run.x, Time(sec=sec, nanosec=nanosec),
+                None if elastic is None or elastic.spatial is None
+                else elastic.satellites()[0]))
             self.next_marker_wall = now + self.marker_period_s
 
     # ------------------------------------------------------------------ commands

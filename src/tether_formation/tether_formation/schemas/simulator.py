@@ -46,6 +46,50 @@ TRUTH_SPECS = (
     for name, what, unit, high in SIGMA_UNITS
 )
 
+# The elastic world (doc/world.md): off by default, read-only (it is the integrated
+# system). The defaults describe a braided high-modulus line of some 1 mm.
+_ELASTIC = 'truth.elastic.'
+ELASTIC_SPECS = (
+    ParamSpec(_ELASTIC + 'enabled', False,
+              'Fly the elastic world: the satellites in three dimensions, each tether an '
+              'elastic line that goes slack, paid out by a tension-controlled winch with '
+              "limits. The commanded tensions are the winches' commands; formation/state "
+              "reports the distances between the satellites and the tethers' angles in the "
+              'orbital plane', read_only=True),
+    ParamSpec(_ELASTIC + 'stiffness_n', [1e5, 1e5, 1e5],
+              'Axial stiffness EA of each tether', 'N', read_only=True, low=1.0, high=1e12,
+              size=3),
+    ParamSpec(_ELASTIC + 'damping_s', 0.1,
+              'Material damping of the lines as a retardation time (damping coefficient EA '
+              'times this)', 's', read_only=True, low=0.0, high=1e4),
+    ParamSpec(_ELASTIC + 'tether_mass_kg', [7.0, 7.0, 7.0],
+              'Mass of each tether (0.7 kg/km over 10 km by default); constant through the '
+              'run', 'kg', read_only=True, low=0.0, high=1e6, size=3),
+    ParamSpec(_ELASTIC + 'elements', 1,
+              'Lumped elements per tether (1: a massless line, its mass at its ends; more: '
+              'beads that swing sideways)', '', read_only=True, low=1, high=50),
+    ParamSpec(_ELASTIC + 'winch.max_rate_m_s', 10.0, 'Largest reel rate of each winch',
+              'm/s', read_only=True, low=1e-6, high=1e4),
+    ParamSpec(_ELASTIC + 'winch.max_acceleration_m_s2', 0.5,
+              'Largest reel acceleration of each winch', 'm/s^2', read_only=True, low=1e-6,
+              high=1e4),
+    ParamSpec(_ELASTIC + 'winch.tension_time_s', 5.0,
+              'Time constant with which a winch brings its tension to the command',
+              's', read_only=True, low=1e-3, high=1e5),
+    ParamSpec(_ELASTIC + 'winch.integral_time_s', 20.0,
+              "Integral time of the winch's tension loop (4 times the tension time: "
+              'critically damped)', 's', read_only=True, low=1e-3, high=1e6),
+    ParamSpec(_ELASTIC + 'winch.speed_time_s', 0.5,
+              "Time constant with which a winch's motor follows its reel-rate command",
+              's', read_only=True, low=1e-4, high=1e4),
+    ParamSpec(_ELASTIC + 'out_of_plane_m', [0.0, 0.0, 0.0],
+              "Each satellite's offset from the orbital plane at the start", 'm',
+              read_only=True, low=-1e6, high=1e6, size=3),
+    ParamSpec(_ELASTIC + 'out_of_plane_rate_m_s', [0.0, 0.0, 0.0],
+              "Each satellite's rate out of the orbital plane at the start", 'm/s',
+              read_only=True, low=-1e3, high=1e3, size=3),
+)
+
 SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('initial.source', 'config',
               'Start from the initial.* parameters (config) or from the first point of the '
@@ -123,4 +167,4 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
     ParamSpec('shutdown_at_end', True,
               'Exit when the run ends (status 0 at end_time, 1 after a physical violation)'),
     TIMELINE_SPEC,
-) + TRUTH_SPECS
+) + TRUTH_SPECS + ELASTIC_SPECS

@@ -17,6 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .elastic_world import ElasticSettings, ElasticStepper
 from .tension_lag import held_tension_stepper, lag_constants
 from .truth_model import ActuationErrors, dispersed_state, MeasurementNoise, TruthWorld
 from ..dynamics.integrator import HeldTensionIntegrator, WorldIntegrator
@@ -51,6 +52,9 @@ class TruthSettings:
         Deviations of the start state around the nominal one, same units.
     seed : int
         Seed of every draw.
+    elastic : ElasticSettings or None
+        Elastic tethers on winches, out of the plane (:mod:`.elastic_world`); None: the
+        model's rigid planar formation.
     """
 
     tension_scale: Sequence[float] = (0.0, 0.0, 0.0)
@@ -60,6 +64,7 @@ class TruthSettings:
     noise: MeasurementNoise = field(default_factory=MeasurementNoise)
     initial_sigma: MeasurementNoise = field(default_factory=MeasurementNoise)
     seed: int = 0
+    elastic: ElasticSettings | None = None
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> 'TruthSettings':
@@ -71,7 +76,7 @@ class TruthSettings:
                    tension_noise=values['truth.tension_noise'],
                    tension_lag_s=tuple(values['truth.tension_lag_s']),
                    noise=sigmas('noise'), initial_sigma=sigmas('initial_sigma'),
-                   seed=values['truth.seed'])
+                   seed=values['truth.seed'], elastic=elastic_settings(values))
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'tension_lag_s', tuple(lag_constants(self.tension_lag_s)))
@@ -82,6 +87,9 @@ class TruthSettings:
                            tuple(float(v) for v in self.tension_bias_n))
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f'seed: expected an integer >= 0, got {self.seed}')
+        if self.elastic is not None and self.lagged:
+            raise ValueError('truth.tension_lag_s: the elastic world has winches, whose '
+                             'loop is its lag; set the lag to 0')
 
     @property
     def lagged(self) -> bool:
@@ -92,6 +100,7 @@ class TruthSettings:
     def is_model(self) -> bool:
         """Whether the world is exactly the model (nothing on)."""
         return (not self.lagged and self.noise.is_exact and self.initial_sigma.is_exact
+                and self.elastic is None
                 and not (any(self.tension_scale) or any(self.tension_bias_n)
                          or self.tension_noise))
 
@@ -99,6 +108,23 @@ class TruthSettings:
         """Return the actuation errors, nondimensional."""
         bias = np.asarray(scaling.to_u(np.asarray(self.tension_bias_n, dtype=float)))
         return ActuationErrors(self.tension_scale, tuple(bias.tolist()), self.tension_noise)
+
+
+def elastic_settings(values: Mapping[str, Any]) -> ElasticSettings | None:
+    """Return the elastic world of the ``truth.elastic.*`` parameter values (None: off)."""
+    if not values.get('truth.elastic.enabled', False):
+        return None
+    e = 'truth.elastic.'
+    return ElasticSettings(
+        stiffness_n=tuple(values[e + 'stiffness_n']), damping_s=values[e + 'damping_s'],
+        tether_mass_kg=tuple(values[e + 'tether_mass_kg']), elements=values[e + 'elements'],
+        max_rate_m_s=values[e + 'winch.max_rate_m_s'],
+        max_acceleration_m_s2=values[e + 'winch.max_acceleration_m_s2'],
+        tension_time_s=values[e + 'winch.tension_time_s'],
+        integral_time_s=values[e + 'winch.integral_time_s'],
+        speed_time_s=values[e + 'winch.speed_time_s'],
+        out_of_plane_m=tuple(values[e + 'out_of_plane_m']),
+        out_of_plane_rate_m_s=tuple(values[e + 'out_of_plane_rate_m_s']))
 
 
 class SimulatedWorld:
@@ -122,16 +148,28 @@ class SimulatedWorld:
         once (a :class:`~..dynamics.integrator.WorldIntegrator`) rather than as constants
         of code compiled for them: a campaign's worlds, each of its own masses, then
         build nothing. The same steps to the bit.
+    closed : bool
+        Whether tether 3 exists (the elastic world builds only the tethers there are).
     """
 
     def __init__(self, settings: TruthSettings, model: FormationModel, scaling: Scaling,
                  rel_tol: float = 1e-10, abs_tol: float = 1e-12, eccentricity: float = 0.0,
-                 true_anomaly: float = 0.0, masses_as_inputs: bool = False) -> None:
+                 true_anomaly: float = 0.0, masses_as_inputs: bool = False,
+                 closed: bool = True) -> None:
         self.settings = settings
         self.scaling = scaling
         self.model = model
         tau = scaling.to_tau(np.asarray(settings.tension_lag_s, dtype=float))
-        if masses_as_inputs and eccentricity == 0.0 and not settings.lagged:
+        self.elastic: ElasticStepper | None = None
+        if settings.elastic is not None:
+            if eccentricity != 0.0:
+                raise ValueError('truth.elastic.enabled: the elastic world flies a circular '
+                                 'orbit (orbit.eccentricity 0)')
+            masses = np.asarray(model.mu) * scaling.total_mass
+            self.elastic = ElasticStepper(settings.elastic, model, masses, scaling, closed,
+                                          rel_tol, abs_tol)
+            self.integrator = self.elastic
+        elif masses_as_inputs and eccentricity == 0.0 and not settings.lagged:
             self.integrator: HeldTensionIntegrator = WorldIntegrator(
                 model, rel_tol=rel_tol, abs_tol=abs_tol, name='simulated_world_step')
         else:

@@ -213,7 +213,8 @@ class SimulationRun:
             self._stepper: HeldTensionIntegrator | SimulatedWorld = self.integrator
         else:
             self.world = SimulatedWorld(truth, self.model, self.scaling, s.rel_tol, s.abs_tol,
-                                        s.eccentricity, true_anomaly)
+                                        s.eccentricity, true_anomaly,
+                                        closed=s.limits.closed)
             self.integrator = self.world.integrator
             self._stepper = self.world
 
@@ -291,6 +292,11 @@ class SimulationRun:
             parts.append('measurement noise (formation/true_state has the truth)')
         if not s.initial_sigma.is_exact:
             parts.append('dispersed start')
+        if s.elastic is not None:
+            e = s.elastic
+            parts.append(f'elastic tethers (EA {list(e.stiffness_n)} N, {e.elements} '
+                         f'element(s), {list(e.tether_mass_kg)} kg) on winches, out of '
+                         f'the plane {list(e.out_of_plane_m)} m')
         return ', '.join(parts) + f', seed {s.seed}'
 
     def summary(self) -> tuple[str, str] | None:
@@ -324,6 +330,8 @@ class SimulationRun:
             'truth_model': self.truth_summary(),
             'halt_reason': self.halt_reason,
             'true_anomaly_deg': math.degrees(self.true_anomaly) % 360.0,
+            **({} if self.world is None or self.world.elastic is None
+               else {f'elastic.{k}': v for k, v in self.world.elastic.extremes().items()}),
         }
 
     def describe(self) -> str:
