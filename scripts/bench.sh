@@ -34,11 +34,12 @@
 #    of one worker and of two, and their ratio (aim >= 1.7 on two cores); replanned
 #    samples at 8 rev/orbit with the shipped estimator and guard, the estimating flight
 #    in compiled blocks and stepped from Python: the median wall times and their ratio.
-# 8. the elastic world: the deployment flown over DDS in lockstep in the rigid world, in
-#    the elastic world with massless tethers and with 5 elements per tether (estimator
-#    off, so that the controller's work is the same in all three), three times each,
-#    interleaved: the flights' wall times and their ratios to the rigid one (aims <= 3
-#    and <= 10).
+# 8. the elastic world: one orbit of station keeping flown over DDS in lockstep in the
+#    rigid world, in the elastic world with massless tethers and with 5 elements per
+#    tether (estimator off, so that the controller's work is the same in all three),
+#    three times each, interleaved: the wall time per step of the flight (a flight that
+#    a limit halts counts its steps) and its ratio to the rigid one (aims <= 3 and
+#    <= 10).
 # Prints tables and writes results/bench/bench.json.
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
@@ -312,17 +313,20 @@ section_campaign() {
 }
 
 section_world() {
-    echo "[bench] the elastic world: the deployment in the rigid and the elastic worlds, interleaved"
+    echo "[bench] the elastic world: one orbit of station keeping, rigid and elastic, interleaved"
     local -A worlds=(
         [rigid]=""
         [elastic]="simulator:truth.elastic.enabled:=true"
         [elastic5]="simulator:truth.elastic.enabled:=true simulator:truth.elastic.elements:=5")
     for rep in 1 2 3; do
         for world in rigid elastic elastic5; do
+            # A halted flight still times its steps: its status is not the bench's.
             # shellcheck disable=SC2086  # the world's overrides are words
-            "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/deploy.yaml" \
-                --out "$out/world_${world}_$rep" tension_controller:estimator.enabled:=false \
-                ${worlds[$world]} > "$out/world_${world}_$rep.log" 2>&1 \
+            "$TF_ROOT/scripts/run_maneuver.sh" "$TF_ROOT/config/station_keeping.yaml" \
+                --out "$out/world_${world}_$rep" simulator:end_time_s:=5678.0 \
+                tension_controller:estimator.enabled:=false ${worlds[$world]} \
+                > "$out/world_${world}_$rep.log" 2>&1 || true
+            [ -f "$out/world_${world}_$rep/run.json" ] \
                 || { tail -n 20 "$out/world_${world}_$rep.log" >&2; exit 1; }
         done
     done
@@ -332,29 +336,32 @@ out = sys.argv[1]
 worlds = ('rigid', 'elastic', 'elastic5')
 
 
-def flying_s(world):
-    # The flight itself: first to last state (run.json's timeline), not start-up or plan.
-    return [json.load(open(p))['run']['flying_wall_s'] for p in sorted(glob.glob(
+def runs(world):
+    return [json.load(open(p))['run'] for p in sorted(glob.glob(
         os.path.join(out, f'world_{world}_[0-9]', 'run.json')))]
 
 
-walls = {w: flying_s(w) for w in worlds}
-entry = {'flying_s': {w: statistics.median(v) for w, v in walls.items()},
-         'flying_s_runs': walls}
+per_step = {w: [r['flying_wall_s'] / r['steps'] * 1e3 for r in runs(w)] for w in worlds}
+entry = {'ms_per_step': {w: statistics.median(v) for w, v in per_step.items()},
+         'ms_per_step_runs': per_step,
+         'ended': {w: [r['state'] for r in runs(w)] for w in worlds}}
 # Each repetition's three flights ran back to back: the ratio per repetition, its median.
 for w in worlds[1:]:
     entry[f'{w}_over_rigid'] = statistics.median(
-        e / r for e, r in zip(walls[w], walls['rigid']))
+        e / r for e, r in zip(per_step[w], per_step['rigid']))
 bench_path = os.path.join(out, 'bench.json')
 data = json.load(open(bench_path)) if os.path.exists(bench_path) else {}
 data['elastic_world'] = entry
 json.dump(data, open(bench_path, 'w'), indent=2)
-print('| the deployment, lockstep, estimator off | rigid | elastic | elastic, 5 elements |')
+print('| one orbit of station keeping, lockstep, estimator off | rigid | elastic | '
+      'elastic, 5 elements |')
 print('|---|---|---|---|')
-print('| flight wall time, median of 3 | ' + ' | '.join(
-    f"{entry['flying_s'][w]:.1f} s" for w in worlds) + ' |')
+print('| wall time per step, median of 3 | ' + ' | '.join(
+    f"{entry['ms_per_step'][w]:.2f} ms" for w in worlds) + ' |')
 print(f"| over the rigid world | 1 | {entry['elastic_over_rigid']:.2f} (aim <= 3) | "
       f"{entry['elastic5_over_rigid']:.2f} (aim <= 10) |")
+print('| how the flights ended | ' + ' | '.join(
+    ', '.join(entry['ended'][w]) for w in worlds) + ' |')
 PY
 }
 
