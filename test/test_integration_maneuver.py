@@ -32,7 +32,7 @@ pytestmark = pytest.mark.integration
 TOPICS = {'/formation/state', '/formation/tension_cmd', '/formation/commanded_lengths',
           '/formation/reference', '/formation/plan_info', '/formation/run_status',
           '/formation/satellites', '/clock', '/diagnostics', '/formation/true_state',
-          '/formation/world_estimate'}
+          '/formation/world_estimate', '/formation/held_command'}
 
 
 def test_configured_start_orientation_is_the_one_the_planner_chooses(deployment):
@@ -103,11 +103,16 @@ def test_bag_reads_back_with_every_topic(deployment):
     assert counts == summary['bag']['messages']
     stamps = set()
     statuses = []
+    commands: dict[int, list] = {}
+    echoes: dict[int, list] = {}
     read = dict.fromkeys(TOPICS, 0)
     for topic, _, msg in read_bag(bag):
         read[topic] += 1
         if topic == '/formation/state':
             stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        elif topic in ('/formation/tension_cmd', '/formation/held_command'):
+            key = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            (commands if topic.endswith('tension_cmd') else echoes)[key] = list(msg.effort)
         elif topic == '/formation/run_status':
             statuses.append(RunStatus.from_labelled_values(
                 [d.label for d in msg.layout.dim], list(msg.data)))
@@ -120,6 +125,10 @@ def test_bag_reads_back_with_every_topic(deployment):
     # One state per step and the initial one (resends of a held state share a stamp).
     assert len(stamps) == summary['steps'] + 1 == summary['states_recorded']
     assert counts['/formation/tension_cmd'] >= summary['steps']
+    # The simulator's echo: one per step; in lockstep the command that answered the
+    # state the step starts from (the control period is 1 s).
+    assert counts['/formation/held_command'] == summary['steps']
+    assert all(echoes[t] == commands[t - 10**9] for t in echoes)
     # The recorder matched a command to every state but the last: it lost none.
     assert summary['states_without_command'] == 0
     assert counts['/formation/commanded_lengths'] == counts['/formation/reference'] == 1
