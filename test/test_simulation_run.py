@@ -209,6 +209,11 @@ def test_free_running_holds_the_latest_command_and_pauses_on_a_timeout():
         run.tick()
         assert np.array_equal(run.flown, 3.0 * U)
     assert run.time_ns == 6 * S and run.counts['late_command_steps'] == 3
+    # Three steps on time, then the command of 2 s one, two and three periods old.
+    assert run.protocol.command_ages == {0: 3, 1: 1, 2: 1, 3: 1}
+    report = run.report()
+    assert report['command_age_median_periods'] == 0.5
+    assert report['command_age_max_periods'] == 3.0
     frozen = run.x.copy()
     assert run.tick() == Tick.PAUSE
     for _ in range(4):

@@ -209,6 +209,9 @@ class RunProtocol(Generic[Payload]):
         self.last_command_ns = -1
         self.held: Payload | None = None  # free-running: the command flown
         self.counts = dict.fromkeys(self.COUNTERS, 0)
+        # Free-running: how many steps flew a command that answers a state so many
+        # periods older than the step's own (0: on time).
+        self.command_ages: dict[int, int] = {}
 
     # ------------------------------------------------------------------ state
     @property
@@ -308,6 +311,8 @@ class RunProtocol(Generic[Payload]):
                 return Tick.PAUSE
             if age_ns > 0:
                 self.counts['late_command_steps'] += 1
+            periods = age_ns // self.period_ns
+            self.command_ages[periods] = self.command_ages.get(periods, 0) + 1
             return Tick.STEP
         if self.state == RunState.WAITING:
             return Tick.REPEAT

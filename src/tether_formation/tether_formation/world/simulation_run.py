@@ -325,6 +325,7 @@ class SimulationRun:
                for kind in ('rejected', 'stale', 'duplicate', 'future')},
             'state_resends': counts['resends'],
             'late_command_steps': counts['late_command_steps'],
+            **self._command_age_report(),
             'command_timeouts': counts['command_timeouts'],
             'applied_tensions_n': self.scaling.to_newtons(self.applied),
             'truth_model': self.truth_summary(),
@@ -333,6 +334,19 @@ class SimulationRun:
             **({} if self.world is None or self.world.elastic is None
                else {f'elastic.{k}': v for k, v in self.world.elastic.extremes().items()}),
         }
+
+    def _command_age_report(self) -> dict[str, float]:
+        """Free-running: the age of the command each step flew, in control periods.
+
+        The median and the largest over the steps so far (0: every command on time), the
+        delay the loop was flown with; nothing in lockstep, where it is 0 by rule.
+        """
+        ages = self.protocol.command_ages
+        if not ages:
+            return {}
+        values = np.repeat(np.array(list(ages), dtype=float), list(ages.values()))
+        return {'command_age_median_periods': float(np.median(values)),
+                'command_age_max_periods': float(values.max())}
 
     def describe(self) -> str:
         """Return what the run flies and waits for, for its first log line."""
