@@ -16,7 +16,7 @@ import pytest
 from tether_formation.campaign.dispersion import DispersionSpec, draw_sample
 from tether_formation.campaign.flights import (
     CampaignCase, end_errors, ESTIMATE_COLUMNS, fly_sample, MASS_ERRORS,
-    mass_estimate_errors,
+    mass_estimate_errors, simulator_settings,
 )
 from tether_formation.control.halt_guard import GuardSettings
 from tether_formation.dynamics.safety import PhysicalLimits
@@ -193,6 +193,52 @@ def test_tension_lags_are_drawn_per_tether_around_their_nominal_time_constant(ca
                         for n in ('theta_1', 'Lambda_1', 'dtheta_1', 'dLambda_1'))
                     for lag in (0.01, 20.0))
     assert 0.0 < small < 1e-3 * large, (small, large)
+
+
+ELASTIC = replace(SPEC, stiffness_n=1e5, stiffness_sigma=0.1, tether_mass_sigma=0.1,
+                  out_of_plane_sigma_m=10.0)
+
+
+def test_the_elastic_worlds_draws_come_last_and_reach_the_sample_and_the_nodes(case):
+    draws = [draw_sample(ELASTIC, (100.0,) * 3, 3, i) for i in range(2000)]
+    stiffness = np.array([d.stiffness_n for d in draws])
+    lift = np.array([d.out_of_plane_m for d in draws])
+    # Sample moments of 6000 draws: the means within 4 standard errors, spreads to 5 %.
+    assert abs(stiffness.mean() - 1e5) < 4.0 * 1e4 / math.sqrt(stiffness.size)
+    assert abs(stiffness.std() / 1e4 - 1.0) < 0.05
+    assert abs(lift.mean()) < 4.0 * 10.0 / math.sqrt(lift.size)
+    assert abs(lift.std() / 10.0 - 1.0) < 0.05
+    # Drawn after everything else: the other draws do not move with them.
+    plain = [draw_sample(SPEC, (100.0,) * 3, 3, i) for i in range(2000)]
+    assert [replace(d, stiffness_n=(0.0,) * 3, tether_mass_kg=(0.0,) * 3,
+                    out_of_plane_m=(0.0,) * 3) for d in draws] == plain
+    assert 'stiffness_1_n' not in plain[0].columns()
+    assert draws[0].columns()['stiffness_2_n'] == draws[0].stiffness_n[1]
+    with pytest.raises(ValueError, match='stiffness_sigma: disperses the elastic world'):
+        DispersionSpec(stiffness_sigma=0.1)
+    with pytest.raises(ValueError, match='stiffness_n: the elastic world has its winches'):
+        DispersionSpec(stiffness_n=1e5, tension_lag_s=5.0)
+    # The sample's world and the nodes' parameters are those of its draw.
+    world = simulator_settings(replace(case, spec=ELASTIC), draw_sample(
+        ELASTIC, case.plan.problem.masses, case.seed, 4))
+    elastic = world.truth.elastic
+    drawn = draw_sample(ELASTIC, case.plan.problem.masses, case.seed, 4)
+    assert elastic.stiffness_n == drawn.stiffness_n
+    assert elastic.out_of_plane_m == drawn.out_of_plane_m
+    overrides = node_overrides(replace(case, spec=ELASTIC), 4, 'lqr', 0.0, 0.0, 0.0)
+    assert 'simulator:truth.elastic.enabled:=true' in overrides
+    assert f'simulator:truth.elastic.stiffness_n:=[{drawn.stiffness_n[0]!r},' \
+        f'{drawn.stiffness_n[1]!r},{drawn.stiffness_n[2]!r}]' in overrides
+
+
+@pytest.mark.integration
+def test_a_sample_of_the_elastic_world_flies_it_to_the_end_conditions(case):
+    # The deployment's plan and law carry into the elastic world (doc/results/
+    # elastic_world.md): a dispersed sample of it meets the end conditions.
+    row = fly_sample(replace(case, spec=ELASTIC), 0, 'lqr').row
+    assert row['status'] == 'met', row['reason']
+    assert row['stiffness_1_n'] == draw_sample(ELASTIC, case.plan.problem.masses, case.seed,
+                                               0).stiffness_n[0]
 
 
 def test_eq22_alone_holds_the_lengths_up_to_the_lag_routh_hurwitz_allows(case):

@@ -14,6 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..dynamics.model import STATE_SIZE
+from ..world.elastic_world import ElasticSettings
 from ..world.truth_model import MeasurementNoise
 
 # The streams of one sample: its world (drawn here) and the noise of its flight.
@@ -51,6 +52,17 @@ initial_length_rate_sigma : float
     tension_lag_sigma : float
         Of each tether's lag time constant, as a fraction of ``tension_lag_s`` (a draw
         below zero is no lag).
+    stiffness_n : float
+        Nominal axial stiffness EA of every tether, N: above 0 the samples fly the
+        elastic world (:mod:`..world.elastic_world`), at 0 the rigid one.
+    stiffness_sigma, tether_mass_sigma : float
+        Of each tether's EA and mass, as fractions of their nominal values.
+    tether_mass_kg : float
+        Nominal mass of every tether in the elastic world, kg.
+    out_of_plane_sigma_m : float
+        Of each satellite's offset from the orbital plane at the start, m.
+    winch_max_rate_m_s, winch_max_acceleration_m_s2 : float
+        The winches' limits in the elastic world (not drawn).
     """
 
     mass_sigma: float = 0.0
@@ -69,6 +81,13 @@ initial_length_rate_sigma : float
     start_true_anomaly_deg: float = 0.0
     tension_lag_s: float = 0.0
     tension_lag_sigma: float = 0.0
+    stiffness_n: float = 0.0
+    stiffness_sigma: float = 0.0
+    tether_mass_kg: float = ElasticSettings.tether_mass_kg[0]
+    tether_mass_sigma: float = 0.0
+    out_of_plane_sigma_m: float = 0.0
+    winch_max_rate_m_s: float = ElasticSettings.max_rate_m_s
+    winch_max_acceleration_m_s2: float = ElasticSettings.max_acceleration_m_s2
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -86,6 +105,22 @@ initial_length_rate_sigma : float
                              'modelled; set tension_lag_s or eccentricity to 0')
         if self.tension_lag_sigma > 0.0 and self.tension_lag_s == 0.0:
             raise ValueError('tension_lag_sigma: disperses tension_lag_s, which is 0')
+        if self.stiffness_n == 0.0:
+            for name in ('stiffness_sigma', 'tether_mass_sigma', 'out_of_plane_sigma_m'):
+                if getattr(self, name) > 0.0:
+                    raise ValueError(f'{name}: disperses the elastic world, which is off '
+                                     '(stiffness_n 0)')
+        elif self.tension_lag_s > 0.0 or self.eccentricity > 0.0:
+            raise ValueError('stiffness_n: the elastic world has its winches for a lag and '
+                             'flies a circular orbit; set tension_lag_s and eccentricity to 0')
+        elif max(self.stiffness_sigma, self.tether_mass_sigma) >= 0.5:
+            raise ValueError('stiffness_sigma, tether_mass_sigma: use less than 0.5, or a '
+                             'draw comes near zero')
+
+    @property
+    def elastic(self) -> bool:
+        """Whether the samples fly the elastic world."""
+        return self.stiffness_n > 0.0
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'DispersionSpec':
@@ -139,6 +174,10 @@ class SampleDraw:
         Added to the plan's first state (8 nondimensional components).
     tension_lag_s : tuple of float
         Per-tether lag time constants, s (0: none).
+    stiffness_n, tether_mass_kg : tuple of float
+        Per-tether EA (N) and mass (kg) of the elastic world (EA 0: the rigid world).
+    out_of_plane_m : tuple of float
+        Per-satellite offsets from the orbital plane at the start, m.
     """
 
     index: int
@@ -147,6 +186,9 @@ class SampleDraw:
     tension_bias_n: tuple[float, float, float]
     initial_offset: tuple[float, ...]
     tension_lag_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    stiffness_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tether_mass_kg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    out_of_plane_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def columns(self) -> dict[str, float]:
         """Return the draw as flat columns of a result row."""
@@ -158,6 +200,11 @@ class SampleDraw:
             out[f'tension_lag_{k + 1}_s'] = self.tension_lag_s[k]
         for k, value in enumerate(self.initial_offset):
             out[f'initial_offset_{k}'] = value
+        if any(self.stiffness_n):  # the elastic world's draws, in its campaigns only
+            for k in range(3):
+                out[f'stiffness_{k + 1}_n'] = self.stiffness_n[k]
+                out[f'tether_mass_{k + 1}_kg'] = self.tether_mass_kg[k]
+                out[f'out_of_plane_{k + 1}_m'] = self.out_of_plane_m[k]
         return out
 
 
@@ -179,5 +226,13 @@ def draw_sample(spec: DispersionSpec, nominal_masses_kg, seed: int, index: int) 
     # Drawn last, so that the draws above are those of campaigns before lags were drawn.
     lag = np.maximum(spec.tension_lag_s * (1.0 + spec.tension_lag_sigma
                                            * rng.standard_normal(3)), 0.0)
+    # The elastic world's, after those: the draws of earlier campaigns stay as they were.
+    stiffness = spec.stiffness_n * (1.0 + spec.stiffness_sigma * rng.standard_normal(3))
+    tether_mass = spec.tether_mass_kg * (1.0 + spec.tether_mass_sigma * rng.standard_normal(3))
+    lift = spec.out_of_plane_sigma_m * rng.standard_normal(3)
+    elastic = spec.elastic
     return SampleDraw(int(index), tuple(masses.tolist()), tuple(scale.tolist()),
-                      tuple(bias.tolist()), tuple(offset.tolist()), tuple(lag.tolist()))
+                      tuple(bias.tolist()), tuple(offset.tolist()), tuple(lag.tolist()),
+                      tuple(stiffness.tolist()) if elastic else (0.0, 0.0, 0.0),
+                      tuple(tether_mass.tolist()) if elastic else (0.0, 0.0, 0.0),
+                      tuple(lift.tolist()) if elastic else (0.0, 0.0, 0.0))

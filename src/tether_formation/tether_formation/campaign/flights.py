@@ -36,6 +36,7 @@ from ..planning.replanning import fly_with_replanning, Replanner, ReplanSchedule
 from ..planning.settings import SearchSettings
 from ..planning.validation import state_deviation
 from ..schemas.estimator import ESTIMATOR_SPECS
+from ..world.elastic_world import ElasticSettings
 from ..world.simulated_world import SimulatedWorld, TruthSettings
 
 MODES = ('none', 'lqr', 'lqr_replan')
@@ -238,11 +239,17 @@ def simulator_settings(case: CampaignCase, draw: SampleDraw) -> SampleWorld:
     """Return the world of a sample as a simulator node's parameters would give it."""
     nominal, spec = case.scaling, case.spec
     scaling = Scaling(tuple(draw.masses_kg), nominal.altitude_km, nominal.reference_length_m)
+    elastic = None
+    if spec.elastic:
+        elastic = ElasticSettings(
+            stiffness_n=draw.stiffness_n, tether_mass_kg=draw.tether_mass_kg,
+            out_of_plane_m=draw.out_of_plane_m, max_rate_m_s=spec.winch_max_rate_m_s,
+            max_acceleration_m_s2=spec.winch_max_acceleration_m_s2)
     truth = TruthSettings(tension_scale=draw.tension_scale,
                           tension_bias_n=draw.tension_bias_n,
                           tension_noise=spec.tension_noise, tension_lag_s=draw.tension_lag_s,
                           noise=spec.measurement_noise(),
-                          seed=sample_truth_seed(case.seed, draw.index))
+                          seed=sample_truth_seed(case.seed, draw.index), elastic=elastic)
     return SampleWorld(scaling, truth, spec.eccentricity,
                        math.radians(spec.start_true_anomaly_deg))
 
@@ -304,7 +311,8 @@ def fly_sample(case: CampaignCase, index: int, mode: str,
     world_settings = simulator_settings(case, draw)
     simulated = SimulatedWorld(world_settings.truth, FormationModel.from_masses(draw.masses_kg),
                                world_settings.scaling, eccentricity=world_settings.eccentricity,
-                               true_anomaly=world_settings.true_anomaly, masses_as_inputs=True)
+                               true_anomaly=world_settings.true_anomaly, masses_as_inputs=True,
+                               closed=plan.problem.closed)
     world = _SampleWorld(simulated,
                          scaling.tension_unit_n / world_settings.scaling.tension_unit_n)
     measure = simulated.measure if simulated.noisy else None

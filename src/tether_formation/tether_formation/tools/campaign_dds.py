@@ -93,6 +93,16 @@ def node_overrides(case: CampaignCase, index: int, mode: str,
         'initial.length_rates': _vector(x0[6:8]),
         'settle_orbits': '0.0',  # the run ends at the plan's end, where the errors are taken
     }
+    elastic = truth.elastic
+    if elastic is not None:
+        sim.update({
+            'truth.elastic.enabled': 'true',
+            'truth.elastic.stiffness_n': _vector(elastic.stiffness_n),
+            'truth.elastic.tether_mass_kg': _vector(elastic.tether_mass_kg),
+            'truth.elastic.out_of_plane_m': _vector(elastic.out_of_plane_m),
+            'truth.elastic.winch.max_rate_m_s': repr(float(elastic.max_rate_m_s)),
+            'truth.elastic.winch.max_acceleration_m_s2':
+                repr(float(elastic.max_acceleration_m_s2))})
     replanning = mode == 'lqr_replan'
     out = [f'simulator:{name}:={value}' for name, value in sim.items()]
     # The controller flies the mode; the planner plans (and validates replans) with the
