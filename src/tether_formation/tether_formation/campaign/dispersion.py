@@ -230,9 +230,9 @@ def draw_sample(spec: DispersionSpec, nominal_masses_kg, seed: int, index: int) 
     stiffness = spec.stiffness_n * (1.0 + spec.stiffness_sigma * rng.standard_normal(3))
     tether_mass = spec.tether_mass_kg * (1.0 + spec.tether_mass_sigma * rng.standard_normal(3))
     lift = spec.out_of_plane_sigma_m * rng.standard_normal(3)
-    elastic = spec.elastic
+    if not spec.elastic:  # drawn all the same, and zero: the rigid world has no tethers
+        stiffness = tether_mass = lift = np.zeros(3)
     return SampleDraw(int(index), tuple(masses.tolist()), tuple(scale.tolist()),
                       tuple(bias.tolist()), tuple(offset.tolist()), tuple(lag.tolist()),
-                      tuple(stiffness.tolist()) if elastic else (0.0, 0.0, 0.0),
-                      tuple(tether_mass.tolist()) if elastic else (0.0, 0.0, 0.0),
-                      tuple(lift.tolist()) if elastic else (0.0, 0.0, 0.0))
+                      tuple(stiffness.tolist()), tuple(tether_mass.tolist()),
+                      tuple(lift.tolist()))

@@ -22,6 +22,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
+from ..control.tracking import fly  # noqa: E402
 from ..dynamics.integrator import HeldTensionIntegrator  # noqa: E402
 from ..dynamics.scaling import Scaling  # noqa: E402
 from ..planning.planner import flight_law, flight_tracker, Planner  # noqa: E402
@@ -33,24 +34,29 @@ TILT_M = (20.0, 0.0, -20.0)
 _COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 
 
-def fly(result, settings, world, record=None) -> tuple[np.ndarray, np.ndarray]:
-    """Fly a plan offline in ``world`` (anything with ``step``); times and states (8, M).
-
-    ``record`` is called after each step with the world.
-    """
+def flight(result, settings, world) -> tuple[np.ndarray, np.ndarray]:
+    """Fly a plan offline in ``world`` with the settings' feedback; times and states (8, M)."""
     law = flight_law(result.problem, settings)
     tracker = flight_tracker(law, settings, 'lqr')
     plan, period = result.sampled, settings.control_period
     tracker.set_plan(0.0, plan.profile, plan.reference, period)
-    x = plan.states[:, 0].copy()
-    times, states = [0.0], [x]
-    for k in range(int(round(plan.times[-1] / period))):
-        x = world.step(x, tracker.command(k * period, x).tensions, period)
-        times.append((k + 1) * period)
-        states.append(x)
-        if record is not None:
-            record(world)
-    return np.array(times), np.array(states).T
+    times = np.arange(int(round(plan.times[-1] / period)) + 1) * period
+    return times, fly(tracker, world, plan.states[:, 0], times, period)
+
+
+class _Recorded:
+    """The elastic world, its strain and out-of-plane distances kept after every step."""
+
+    def __init__(self, world: ElasticStepper, scaling: Scaling) -> None:
+        self.world, self.scaling = world, scaling
+        self.strains: list[np.ndarray] = []
+        self.heights: list[np.ndarray] = []
+
+    def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        x = self.world.step(x, u, dt)
+        self.strains.append(self.world.stretch())
+        self.heights.append(self.scaling.to_metres(self.world.satellites()[0][:, 2]))
+        return x
 
 
 def figure(path: str, config: str, overrides: list[str]) -> str:
@@ -66,16 +72,12 @@ def figure(path: str, config: str, overrides: list[str]) -> str:
     if not result.ok:
         raise RuntimeError(f'no plan: {result.message}')
     model = flight_law(problem, settings).model
-    rigid_t, rigid_x = fly(result, settings, HeldTensionIntegrator(model))
-    elastic = ElasticStepper(ElasticSettings(out_of_plane_m=TILT_M), model,
-                             np.asarray(model.mu) * scaling.total_mass, scaling,
-                             closed=problem.closed)
-    strains, heights = [], []
-
-    def record(world: ElasticStepper) -> None:
-        strains.append(world.stretch())
-        heights.append(scaling.to_metres(world.satellites()[0][:, 2]))
-    elastic_t, elastic_x = fly(result, settings, elastic, record)
+    rigid_t, rigid_x = flight(result, settings, HeldTensionIntegrator(model))
+    elastic = _Recorded(ElasticStepper(ElasticSettings(out_of_plane_m=TILT_M), model,
+                                       np.asarray(model.mu) * scaling.total_mass, scaling,
+                                       closed=problem.closed), scaling)
+    _, elastic_x = flight(result, settings, elastic)
+    strains, heights = elastic.strains, elastic.heights
     orbits = rigid_t / (2.0 * np.pi)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for k, strain in enumerate(np.array(strains).T):

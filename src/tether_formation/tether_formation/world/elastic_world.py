@@ -112,6 +112,18 @@ def _wrapped(angle: float) -> float:
     return math.atan2(math.sin(angle), math.cos(angle))
 
 
+def _sides(r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Return the triangle's sides of satellites at ``r``, moving at ``v`` (rows).
+
+    The vectors from each tether's first end to its second and their rates (3 x 3), and
+    the sides' lengths and their rates (3).
+    """
+    d = np.array([r[b] - r[a] for a, b in TRIANGLE])
+    dd = np.array([v[b] - v[a] for a, b in TRIANGLE])
+    lengths = np.linalg.norm(d, axis=1)
+    return d, dd, lengths, np.einsum('ij,ij->i', d, dd) / lengths
+
+
 class ElasticStepper:
     """The elastic world as the simulator's integrator: commanded tensions in, state out.
 
@@ -180,11 +192,7 @@ class ElasticStepper:
         self.spatial = self.tethers.state(satellites)
         # The distances in three dimensions: off the plane a line is longer than the
         # model's length, and a stiff line turns that difference into tension.
-        r, v = satellites[:9].reshape(3, 3), satellites[9:].reshape(3, 3)
-        d = np.array([r[b] - r[a] for a, b in TRIANGLE])
-        dd = np.array([v[b] - v[a] for a, b in TRIANGLE])
-        lam = np.linalg.norm(d, axis=1)
-        dlam = np.einsum('ij,ij->i', d, dd) / lam
+        _, _, lam, dlam = _sides(*self.satellites())
         u0, _ = (np.asarray(v).ravel() for v in (
             self.model.equilibrium_tensions if self.closed
             else self.model.equilibrium_tensions_open)(x))
@@ -237,22 +245,18 @@ class ElasticStepper:
         Tether k's angle is that of its projection on the orbital plane, kept
         continuous with the last state; its length is the distance between its ends.
         """
-        r, v = self.satellites()
-        angles, lengths, angle_rates, length_rates = [], [], [], []
-        for k, (a, b) in enumerate(TRIANGLE):
-            d, dd = r[b] - r[a], v[b] - v[a]
-            distance = float(np.linalg.norm(d))
-            lengths.append(distance)
-            length_rates.append(float(d @ dd) / distance)
-            if k < 2:
-                seen = math.atan2(d[1], d[0])
-                previous = self._planar[k] if self._planar is not None else seen
-                angles.append(previous + _wrapped(seen - previous))
-                angle_rates.append(float(d[0] * dd[1] - d[1] * dd[0]) / (d[0] ** 2 + d[1] ** 2))
+        sides, side_rates, lengths, length_rates = _sides(*self.satellites())
+        angles, angle_rates = [], []
+        for k in range(2):
+            (dx, dy, _), (ddx, ddy, _) = sides[k], side_rates[k]
+            seen = math.atan2(dy, dx)
+            previous = self._planar[k] if self._planar is not None else seen
+            angles.append(previous + _wrapped(seen - previous))
+            angle_rates.append(float(dx * ddy - dy * ddx) / (dx ** 2 + dy ** 2))
         # Tether 3 runs from satellite 3 to 1; the model's Lambda_3 is that distance.
-        x = np.array(angles + lengths[:2] + angle_rates + length_rates[:2])
+        x = np.array(angles + list(lengths[:2]) + angle_rates + list(length_rates[:2]))
         self._planar = x
-        return x, np.array(lengths), np.array(length_rates)
+        return x, lengths, length_rates
 
     def out_of_plane(self) -> float:
         """Return the largest distance of a satellite from the orbital plane now (L)."""
@@ -286,6 +290,4 @@ class ElasticStepper:
 
     def stretch(self) -> np.ndarray:
         """Return each tether's strain now: distance over paid-out length, less one."""
-        r, _ = self.satellites()
-        return np.array([np.linalg.norm(r[b] - r[a]) for a, b in TRIANGLE[:self.count]]) \
-            / self.rest - 1.0
+        return _sides(*self.satellites())[2][:self.count] / self.rest - 1.0
