@@ -1,12 +1,15 @@
 """The feedback designed for the loop as flown: a tension lag and a command delay.
 
 - One period of a lagged channel in the design is the closed form of the first-order lag
-  driving an acceleration; a delayed command waits one period as state.
+  driving an acceleration; a delayed command waits one period as state, and one delayed
+  d periods first moves the formation d + 1 periods after it is computed.
 - The applied tensions the tracker models from its own commands are those the simulator's
   lagged world integrates.
 - On the deployment at 2 rev/orbit behind an 80 s lag, twice what Eq. 22 alone tolerates,
   the gains designed for the lag meet the end conditions, where Eq. 22 alone misses them
   and gains designed without the lag halt the run.
+- Through a world that holds each command 5 periods late, gains designed for that delay
+  meet the deployment's end conditions, where gains designed for one period halt.
 - Behind a declared lag the world estimator, given the tensions that acted, finds masses
   of 105, 100 and 95 kg in a tenth of an orbit.
 """
@@ -72,6 +75,22 @@ def test_a_delayed_command_waits_one_period_as_state():
     assert phi.shape == (STATE_SIZE + 6, STATE_SIZE + 6)
 
 
+@pytest.mark.parametrize('delay', [1, 2, 5])
+def test_a_command_delayed_d_periods_reaches_the_formation_after_d_plus_one(delay):
+    """A unit command enters at the back, moves up a place a period, then acts: Lambda_1'
+    first moves over period d + 1 after the one the command is computed in."""
+    phi, gamma, beta, h = _one_channel(0.0, delay)
+    assert phi.shape == (STATE_SIZE + 3 * delay + 3,) * 2
+    z = gamma @ np.array([1.0, 0.0, 0.0])  # after the period the command is computed in
+    rates = [z[6]]
+    for _ in range(delay):
+        z = phi @ z
+        rates.append(z[6])
+    # Lambda_1' moves first after the period over which the command acts: beta h.
+    assert rates[:-1] == [0.0] * delay
+    assert rates[-1] == pytest.approx(beta * h, rel=1e-12)
+
+
 @pytest.fixture(scope='module')
 def plan():
     result = cached_plan(PROBLEM, SETTINGS)
@@ -79,8 +98,10 @@ def plan():
     return result
 
 
-def _fly(plan, feedback: str, actuator: ActuatorModel, lag_s: float, steps: int | None = None):
-    """Fly the plan in a world lagging by ``lag_s``; returns (tracker, world, x, halted)."""
+def _fly(plan, feedback: str, actuator: ActuatorModel, lag_s: float, steps: int | None = None,
+         late: int = 0):
+    """Fly the plan in a world lagging by ``lag_s`` that holds each command ``late``
+    periods after the next; returns (tracker, world, x, halted)."""
     law = flight_law(plan.problem, SETTINGS)
     tracker = PlanTracker(law, feedback, SETTINGS.lqr_weights, actuator=actuator)
     period = SETTINGS.control_period
@@ -88,8 +109,10 @@ def _fly(plan, feedback: str, actuator: ActuatorModel, lag_s: float, steps: int 
     world = held_tension_stepper(law.model, float(SCALING.to_tau(lag_s)))
     x = plan.sampled.states[:, 0].copy()
     total = int(math.ceil(plan.sampled.times[-1] / period - 1e-9))
+    sent = []
     for k in range(total if steps is None else steps):
-        x = world.step(x, tracker.command(k * period, x).tensions, period)
+        sent.append(tracker.command(k * period, x).tensions)
+        x = world.step(x, sent[max(0, k - late)], period)
         if state_violations(law.model, x, PhysicalLimits()):
             return tracker, world, x, True
     return tracker, world, x, False
@@ -127,9 +150,21 @@ def test_gains_for_an_80_s_lag_meet_the_end_conditions(plan):
     assert halted_plain
 
 
+def test_gains_for_a_five_period_delay_fly_a_world_that_late(plan):
+    """Designed for the delay flown, the feedback meets the end conditions, as Eq. 22 alone
+    does; designed for one period, it halts the run."""
+    *_, x_five, halted_five = _fly(plan, 'lqr', ActuatorModel(delay_periods=5), 0.0, late=5)
+    assert not halted_five and _met(plan, x_five)
+    *_, x_one, halted_one = _fly(plan, 'lqr', ActuatorModel(delay_periods=1), 0.0, late=5)
+    assert halted_one
+    *_, x_none, halted_none = _fly(plan, 'none', ActuatorModel(), 0.0, late=5)
+    assert not halted_none and _met(plan, x_none)
+
+
 @pytest.mark.parametrize('lag, delay, reason', [
     ((0.0, -1.0, 0.0), 0, 'tension lag'), ((0.0, 0.0), 0, 'tension lag'),
-    ((0.0, 0.0, 0.0), 2, 'command delay')])
+    ((0.0, 0.0, 0.0), -1, 'command delay'), ((0.0, 0.0, 0.0), 11, 'command delay'),
+    ((0.0, 0.0, 0.0), 1.5, 'command delay'), ((0.0, 0.0, 0.0), True, 'command delay')])
 def test_a_bad_actuator_is_refused(lag, delay, reason):
     with pytest.raises(ValueError, match=reason):
         ActuatorModel(lag, delay)

@@ -149,8 +149,8 @@ def _discretise(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.ndarray,
 def design_size(actuator: ActuatorModel) -> int:
     """Size of the state the feedback is designed on for ``actuator``.
 
-    ``[dx (8); applied tensions (3, with a lag); previous command (3, with a delay);
-    integrals of the length errors (3)]``.
+    ``[dx (8); applied tensions (3, with a lag); the commands waiting to act (3 per
+    period of delay, the next to act first); integrals of the length errors (3)]``.
     """
     return (STATE_SIZE + 3 * actuator.lagged + 3 * actuator.delay_periods + 3)
 
@@ -162,8 +162,8 @@ def _discretise_actuated(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.
 
     A lag makes the applied tensions state, ``a' = (c - a) / tau``, integrated with the
     formation over the period (the command held); a tether without lag takes its
-    command at once. A one-period delay applies each command over the period after the
-    next: the command waits one period as state.
+    command at once. A delay of ``d`` periods applies each command ``d`` periods after
+    the next: the last ``d`` commands wait as state, the oldest acting next.
     """
     count = a.shape[0]
     lag = np.asarray(actuator.lag)
@@ -185,12 +185,17 @@ def _discretise_actuated(a: np.ndarray, b: np.ndarray, g: np.ndarray, c_len: np.
     feedback[:, :, :STATE_SIZE] = g
     phi = np.zeros((count, n, n))
     gamma = np.zeros((count, n, 3))
-    if actuator.delay_periods:
-        waiting = slice(ns, ns + 3)
+    delay = actuator.delay_periods
+    if delay:
+        # The waiting commands, the next to act first: each period the first acts, the
+        # others move up a place and the new command joins at the back.
         phi[:, :ns, :ns] = free
-        phi[:, :ns, waiting] = held
-        phi[:, waiting, :ns] = feedback
-        gamma[:, waiting, :] = np.eye(3)
+        phi[:, :ns, ns:ns + 3] = held
+        for j in range(1, delay):
+            phi[:, ns + 3 * (j - 1):ns + 3 * j, ns + 3 * j:ns + 3 * (j + 1)] = np.eye(3)
+        newest = slice(ns + 3 * (delay - 1), ns + 3 * delay)
+        phi[:, newest, :ns] = feedback
+        gamma[:, newest, :] = np.eye(3)
     else:
         phi[:, :ns, :ns] = free + held @ feedback
         gamma[:, :ns, :] = held

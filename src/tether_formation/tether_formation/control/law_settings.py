@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 import math
+import operator
 from typing import Any, Mapping
 
 # The paper's gains of Eq. 22 (u per unit of Lambda - Lambda_c, and of Lambda').
@@ -63,6 +64,11 @@ class LqrWeights:
             raise ValueError(f'lqr weight tension must be > 0, got {self.tension}')
 
 
+# Each period of delay adds three states to the design; a loop later than this is not one
+# a feedback should be designed for.
+MAX_DELAY_PERIODS = 10
+
+
 @dataclass(frozen=True)
 class ActuatorModel:
     """What lies between a command and the tension it becomes, as the feedback is designed.
@@ -74,7 +80,8 @@ class ActuatorModel:
         command (nondimensional time; 0: none).
     delay_periods : int
         Whole control periods between the state a command answers and the period it is
-        applied over (0: the next period, as in lockstep).
+        applied over (0: the next period, as in lockstep; at most
+        :data:`MAX_DELAY_PERIODS`).
     """
 
     lag: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -86,8 +93,14 @@ class ActuatorModel:
             raise ValueError(f'tension lag: expected 3 finite time constants >= 0, got '
                              f'{list(self.lag)}')
         object.__setattr__(self, 'lag', lag)
-        if self.delay_periods not in (0, 1):
-            raise ValueError(f'command delay: expected 0 or 1 periods, got {self.delay_periods}')
+        try:
+            delay = operator.index(self.delay_periods)
+        except TypeError:
+            delay = -1
+        if isinstance(self.delay_periods, bool) or not 0 <= delay <= MAX_DELAY_PERIODS:
+            raise ValueError(f'command delay: expected a whole number of periods from 0 to '
+                             f'{MAX_DELAY_PERIODS}, got {self.delay_periods}')
+        object.__setattr__(self, 'delay_periods', delay)
 
     @property
     def direct(self) -> bool:

@@ -137,7 +137,8 @@ class PlanTracker:
         self.guard = guard
         self.actuator = actuator
         # The actuator's state: the lagged command as modelled (command units), the last
-        # two commands with their times and reference commands (applied units).
+        # commands (the delay's and one more, at least two) with their times and reference
+        # commands (applied units).
         self._lagged: np.ndarray | None = None
         self._commands: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._actuator_tau: float | None = None
@@ -454,10 +455,12 @@ class PlanTracker:
         if self.actuator.lagged:
             parts.append(np.zeros(3) if self._lagged is None
                          else self._applied_units(self._lagged) - tension)
-        if self.actuator.delay_periods:
-            last = next((c for c in reversed(self._commands) if c[0] < tau), None)
-            parts.append(np.zeros(3) if last is None or last[2] is None
-                         else self._applied_units(last[1]) - last[2])
+        delay = self.actuator.delay_periods
+        if delay:
+            waiting = [c for c in self._commands if c[0] < tau][-delay:]
+            parts.extend(np.zeros(3) for _ in range(delay - len(waiting)))
+            parts.extend(np.zeros(3) if c[2] is None else self._applied_units(c[1]) - c[2]
+                         for c in waiting)
         return np.concatenate(parts), command - tension, command
 
     def _record_command(self, tau: float, command: np.ndarray,
@@ -466,8 +469,8 @@ class PlanTracker:
         entry = (tau, np.array(command, dtype=float), reference)
         if self._commands and self._commands[-1][0] == tau:
             self._commands[-1] = entry
-        else:
-            self._commands = self._commands[-1:] + [entry]
+        else:  # the commands waiting and the one acting
+            self._commands = self._commands[-max(1, self.actuator.delay_periods):] + [entry]
         if self._lagged is None:  # the lag starts at rest at the first command
             self._lagged = entry[1].copy()
 

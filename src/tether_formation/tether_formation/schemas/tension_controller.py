@@ -5,6 +5,7 @@ from __future__ import annotations
 from .estimator import ESTIMATOR_SPECS
 from .guard import GUARD_SPECS
 from .shared import FORMATION_SPECS, LAW_SPECS, TIMELINE_SPEC
+from ..control.law_settings import MAX_DELAY_PERIODS
 from ..interface.param_schema import ParamSpec
 
 CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
@@ -40,7 +41,9 @@ CONTROLLER_SPECS = FORMATION_SPECS + LAW_SPECS + (
     ParamSpec('command_delay_periods', 0,
               'Control periods between the state a command answers and the period it acts '
               'over that the libration feedback is designed for (0: the next period, as in '
-              'lockstep; 1: a period later)', 'periods', read_only=True, low=0, high=1),
+              "lockstep; 1: a period later; the simulator's command_age_median_periods "
+              'reports what a free-running loop flies with)', 'periods', read_only=True,
+              low=0, high=MAX_DELAY_PERIODS),
     ParamSpec('diagnostics_period_s', 1.0, 'Wall time between /diagnostics messages', 's',
               low=0.05, high=60.0),
     TIMELINE_SPEC,
