@@ -77,8 +77,10 @@ def test_a_delayed_command_waits_one_period_as_state():
 
 @pytest.mark.parametrize('delay', [1, 2, 5])
 def test_a_command_delayed_d_periods_reaches_the_formation_after_d_plus_one(delay):
-    """A unit command enters at the back, moves up a place a period, then acts: Lambda_1'
-    first moves over period d + 1 after the one the command is computed in."""
+    """A unit command enters at the back, moves up a place a period, then acts.
+
+    Lambda_1' first moves over period d + 1 after the one the command is computed in.
+    """
     phi, gamma, beta, h = _one_channel(0.0, delay)
     assert phi.shape == (STATE_SIZE + 3 * delay + 3,) * 2
     z = gamma @ np.array([1.0, 0.0, 0.0])  # after the period the command is computed in
@@ -100,8 +102,10 @@ def plan():
 
 def _fly(plan, feedback: str, actuator: ActuatorModel, lag_s: float, steps: int | None = None,
          late: int = 0):
-    """Fly the plan in a world lagging by ``lag_s`` that holds each command ``late``
-    periods after the next; returns (tracker, world, x, halted)."""
+    """Fly the plan in a world lagging by ``lag_s``; returns (tracker, world, x, halted).
+
+    The world holds each command ``late`` periods after the next.
+    """
     law = flight_law(plan.problem, SETTINGS)
     tracker = PlanTracker(law, feedback, SETTINGS.lqr_weights, actuator=actuator)
     period = SETTINGS.control_period
@@ -151,8 +155,10 @@ def test_gains_for_an_80_s_lag_meet_the_end_conditions(plan):
 
 
 def test_gains_for_a_five_period_delay_fly_a_world_that_late(plan):
-    """Designed for the delay flown, the feedback meets the end conditions, as Eq. 22 alone
-    does; designed for one period, it halts the run."""
+    """Gains for the delay flown meet the end conditions; gains for one period halt.
+
+    Eq. 22 alone, slower, meets them too.
+    """
     *_, x_five, halted_five = _fly(plan, 'lqr', ActuatorModel(delay_periods=5), 0.0, late=5)
     assert not halted_five and _met(plan, x_five)
     *_, x_one, halted_one = _fly(plan, 'lqr', ActuatorModel(delay_periods=1), 0.0, late=5)
