@@ -17,6 +17,7 @@ import time
 
 import pytest
 from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
+from tether_formation.flight import run_files
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
     check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters, watch_sees_simulator,
@@ -87,23 +88,29 @@ def test_a_watch_that_cannot_reach_the_simulator_is_not_waited_for(tmp_path):
         subprocess.run(['ip', 'netns', 'del', name], check=True)
 
 
-def test_a_free_running_flight_declares_the_delay_unless_one_is_set(tmp_path):
+def test_a_free_running_flight_declares_one_delay_to_both_sides_unless_one_is_set(tmp_path):
     free = 'simulator:mode:=free_running'
-    written = _written(tmp_path, _options(DEPLOY, str(tmp_path), free))
-    assert written['tension_controller']['command_delay_periods'] == 1
-    written = _written(tmp_path, _options(DEPLOY, str(tmp_path), free,
-                                          'tension_controller:command_delay_periods:=0'))
-    assert written['tension_controller']['command_delay_periods'] == 0
+    delay = run_files.FREE_RUNNING_DELAY_PERIODS
+
+    def pair(*args, config=DEPLOY):
+        written = _written(tmp_path, _options(config, str(tmp_path), *args))
+        return (written.get('tension_controller', {}).get('command_delay_periods'),
+                written.get('simulator', {}).get('command_latency_periods'))
+
+    assert pair(free) == (delay, delay)
+    # The side that is set decides the other.
+    assert pair(free, 'tension_controller:command_delay_periods:=0') == (0, 0)
+    assert pair(free, 'simulator:command_latency_periods:=3') == (3, 3)
+    assert pair(free, 'simulator:command_latency_periods:=3',
+                'tension_controller:command_delay_periods:=1') == (1, 3)
     # A lockstep flight has no delay to declare.
-    written = _written(tmp_path, _options(DEPLOY, str(tmp_path)))
-    assert 'command_delay_periods' not in written['tension_controller']
-    # Nor does a free-running one whose file states its delay.
+    assert pair() == (None, None)
+    # A free-running file that states its delay: the flight gives it to the simulator.
     own = tmp_path / 'own.yaml'
     own.write_text(yaml.safe_dump({
         'simulator': {'ros__parameters': {'mode': 'free_running'}},
         'tension_controller': {'ros__parameters': {'command_delay_periods': 2}}}))
-    written = _written(tmp_path, _options(str(own), str(tmp_path)))
-    assert 'command_delay_periods' not in written.get('tension_controller', {})
+    assert pair(config=str(own)) == (None, 2)
 
 
 def test_relays_are_not_counted_as_listeners_and_take_their_own_overrides(tmp_path):

@@ -1,7 +1,8 @@
 """Core: the simulator's run protocol, the controller's replan gate and the log throttle.
 
 Without ROS: the lockstep rules against a constructed stream of stale, duplicate and
-future commands whose counts are known, the free-running timeout and pause, resends,
+future commands whose counts are known, the free-running timeout and pause, a latency
+that flies every command a fixed number of periods after its state, resends,
 the run_status contract (exact stamps, refused malformed messages), the replan waits,
 and the log limit's counts, which must add up to every error.
 """
@@ -93,6 +94,45 @@ def test_commands_before_the_plan_and_after_the_end_are_ignored_uncounted():
     assert changes[-1] == RunStatus(RunState.FINISHED, EndReason.PLAN_END, 9 * P, 2)
     with pytest.raises(ValueError, match='not a reason to halt'):
         proto.halt(EndReason.END_TIME)
+
+
+def test_free_running_with_a_latency_flies_each_command_that_many_periods_after_its_state():
+    """A command is held from its state plus 3 periods, however late within them it came.
+
+    Each command answering the state at k arrives at a tick drawn from k to k + 3 (the
+    first on time); the command flown over step j must be the one answering j - 3.
+    One that comes later than that (answering 20, arriving at 25) flies from its arrival.
+    """
+    proto = RunProtocol(False, P, 0, False, latency_periods=3)
+    rng = random.Random(4)
+    arrivals: dict[int, list[int]] = {}
+    last = 0
+    for k in range(40):  # in order: a command older than the latest is stale
+        last = max(last, k + {0: 0, 20: 5}.get(k, rng.randint(0, 3)))
+        arrivals.setdefault(last, []).append(k)
+    flown = []
+    for tick in range(40):
+        for k in arrivals.get(tick, []):
+            assert proto.classify(k * P) == Verdict.ACCEPTED
+            proto.accept(k * P, k)
+        assert proto.tick(0) == Tick.STEP
+        flown.append(proto.held)
+        proto.stepped()
+    # Nothing flies before the first command: it is held at once.
+    assert flown[:4] == [0, 0, 0, 0]
+    expected = [j - 3 for j in range(4, 40)]
+    for j in range(23, 26):  # 20 is missing: 19 flies until 20 comes, then 22 is due
+        expected[j - 4] = 19 if j < 25 else 22
+    assert flown[4:] == expected
+    ages = dict(proto.command_ages)
+    assert ages == {0: 1, 1: 1, 2: 1, 3: 35, 4: 1, 5: 1}
+
+
+def test_a_latency_is_refused_in_lockstep_and_below_zero():
+    with pytest.raises(ValueError, match='command_latency_periods'):
+        RunProtocol(True, P, 0, False, latency_periods=1)
+    with pytest.raises(ValueError, match='command_latency_periods'):
+        RunProtocol(False, P, 0, False, latency_periods=-1)
 
 
 def test_free_running_holds_the_command_then_pauses_until_the_current_state_is_answered():

@@ -420,6 +420,7 @@ def test_settings_from_parameters_and_the_run_time_ones():
               'limits.fold_margin_deg': 1.0, 'closed_formation': True,
               'truth.tension_scale': [0.0, 0.1, 0.0], 'truth.tension_bias_n': [0.0] * 3,
               'truth.tension_noise': 0.0, 'truth.tension_lag_s': [0.0] * 3, 'truth.seed': 4,
+              'command_latency_periods': 3,
               **{f'truth.{g}.{n}': 0.0 for g in ('noise', 'initial_sigma')
                  for n in ('angle_deg', 'rate_deg_s', 'length_m', 'length_rate_m_s')}}
     settings = RunSettings.from_parameters(values)
@@ -427,7 +428,7 @@ def test_settings_from_parameters_and_the_run_time_ones():
         x0=X0, lockstep=False, period_ns=S // 4, start_ns=2 * S + S // 2, from_plan=True,
         eccentricity=0.1, start_true_anomaly=math.pi / 2, rel_tol=1e-9, abs_tol=1e-11,
         limits=PhysicalLimits(0.01, math.radians(1.0), True),
-        truth=TruthSettings(tension_scale=(0.0, 0.1, 0.0), seed=4))
+        truth=TruthSettings(tension_scale=(0.0, 0.1, 0.0), seed=4), latency_periods=3)
     for name in (f.name for f in fields(RunSettings) if f.name != 'x0'):
         assert getattr(settings, name) == getattr(expected, name), name
     np.testing.assert_allclose(settings.x0, X0, rtol=0.0, atol=0.0)

@@ -24,8 +24,9 @@ from ..interface.param_files import (
 from ..schemas.executables import declared_names
 
 
-# The delay a free-running flight declares to its controller, in control periods.
-FREE_RUNNING_DELAY_PERIODS = 1
+# The fixed delay of a free-running flight, in control periods: at 500 times real time
+# with a busy loop on each core of a 2-core machine, 97 % of the commands arrive within it.
+FREE_RUNNING_DELAY_PERIODS = 8
 
 
 @dataclass(frozen=True)
@@ -152,21 +153,32 @@ def run_parameters(options: FlightOptions, maneuver: str,
 
 
 def _declare_free_running_delay(config: str, values: dict[str, dict[str, Any]]) -> None:
-    """Design the controller's gains for the one-period delay of a free-running flight.
+    """Fly a free-running flight with one fixed delay that its controller is designed for.
 
-    Free-running, the simulator steps on its timer: a command computed from the state at
-    ``t_k`` mostly arrives after that step, and the world flies the one before. Unless the
-    configuration or the command line sets ``command_delay_periods`` for the controller,
-    the flight declares that period's delay.
+    Free-running, the simulator steps on its timer and a command arrives some periods
+    after the state it answers, more under load. The simulator holds each command from
+    ``command_latency_periods`` after its state, so that the delay is fixed, and the
+    controller's gains are designed for it (``command_delay_periods``). Where the
+    configuration or the command line sets one of the two, the other follows it;
+    where neither is set, both are :data:`FREE_RUNNING_DELAY_PERIODS`.
     """
     if 'tension_controller' not in values or 'simulator' not in values:
         return
     sections = merged_sections(parameter_files(config))
     mode = values['simulator'].get('mode', node_values(sections, 'simulator').get('mode'))
-    stated = any('command_delay_periods' in v for v in (
-        values['tension_controller'], node_values(sections, 'tension_controller')))
-    if mode == 'free_running' and not stated:
-        values['tension_controller']['command_delay_periods'] = FREE_RUNNING_DELAY_PERIODS
+    if mode != 'free_running':
+        return
+    pairs = (('tension_controller', 'command_delay_periods'),
+             ('simulator', 'command_latency_periods'))
+    stated = {}
+    for node, name in pairs:
+        for source in (values[node], node_values(sections, node)):
+            if name in source:
+                stated.setdefault(node, source[name])
+    delay = next(iter(stated.values()), FREE_RUNNING_DELAY_PERIODS)
+    for node, name in pairs:
+        if node not in stated:
+            values[node][name] = delay
 
 
 def check_config(config: str, nodes: list[NodeLaunch]) -> list[str]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .shared import FORMATION_SPECS, LIMIT_SPECS, SIGMA_UNITS, TIMELINE_SPEC
+from ..control.law_settings import MAX_DELAY_PERIODS
 from ..interface.param_schema import ParamSpec
 
 # The truth model: how the simulated world departs from the model, all off by default.
@@ -116,6 +117,12 @@ SIMULATOR_SPECS = FORMATION_SPECS + (
               read_only=True, choices=('lockstep', 'free_running')),
     ParamSpec('real_time_factor', 100.0, 'Simulated seconds per wall second (free_running)',
               '', low=1e-3, high=1e6),
+    ParamSpec('command_latency_periods', 0,
+              'free_running: a command answering the state at t is held from the step that '
+              'begins at t + command_latency_periods control periods (at once if it arrives '
+              'later), so that the loop flies a fixed delay the controller can be designed '
+              'for (its command_delay_periods); 0: from the tick after it arrives. Must be 0 '
+              'in lockstep', 'periods', read_only=True, low=0, high=MAX_DELAY_PERIODS),
     ParamSpec('command_timeout_s', 10.0,
               'free_running: the longest simulated time a command is held. Past it the run '
               'pauses (time stands still, the state is published again every '

@@ -17,6 +17,7 @@ state.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import enum
 import re
@@ -188,15 +189,25 @@ class RunProtocol(Generic[Payload]):
         The run begins in ``WAITING_FOR_PLAN`` (its initial state comes with the plan).
     on_change : callable, optional
         Called with the new :class:`RunStatus` on every change of state.
+    latency_periods : int
+        Free-running: a command answering the state at ``t`` is held from the step that
+        begins at ``t + latency_periods * period`` (or at once, if it arrives later), so
+        that the loop's delay is that many periods however late within it the command
+        arrives; 0: each command is held from the tick after it arrives.
     """
 
     COUNTERS = ('stale', 'duplicate', 'future', 'resends', 'late_command_steps',
                 'command_timeouts')
 
     def __init__(self, lockstep: bool, period_ns: int, epoch_ns: int, wait_for_plan: bool,
-                 on_change: Callable[[RunStatus], None] | None = None) -> None:
+                 on_change: Callable[[RunStatus], None] | None = None,
+                 latency_periods: int = 0) -> None:
         if period_ns <= 0:
             raise ValueError(f'period_ns must be > 0, got {period_ns}')
+        if latency_periods < 0 or (lockstep and latency_periods):
+            raise ValueError(f'command_latency_periods: expected 0 or more periods, and 0 in '
+                             f'lockstep (each state waits for its own command), got '
+                             f'{latency_periods}')
         self.lockstep = lockstep
         self.period_ns = period_ns
         self.epoch_ns = epoch_ns
@@ -208,6 +219,10 @@ class RunProtocol(Generic[Payload]):
         self.pending = True
         self.last_command_ns = -1
         self.held: Payload | None = None  # free-running: the command flown
+        self.held_ns = -1  # the state it answers
+        self.latency_ns = latency_periods * period_ns
+        # Free-running with a latency: the commands accepted and not yet due, oldest first.
+        self.due: deque[tuple[int, Payload]] = deque()
         self.counts = dict.fromkeys(self.COUNTERS, 0)
         # Free-running: how many steps flew a command that answers a state so many
         # periods older than the step's own (0: on time).
@@ -294,8 +309,16 @@ class RunProtocol(Generic[Payload]):
         if self.lockstep:
             self.pending = False
             return entered, True
-        self.held = command
+        self.due.append((cmd_ns, command))
+        if self.held is None:  # nothing flies before the first command: it is due at once
+            self.held_ns, self.held = self.due.popleft()
         return entered, False
+
+    def _take_due(self) -> None:
+        """Hold the newest command that is due at the current state."""
+        due_ns = self.time_ns - self.latency_ns
+        while self.due and self.due[0][0] <= due_ns:
+            self.held_ns, self.held = self.due.popleft()
 
     def tick(self, timeout_ns: int) -> Tick:
         """Return what a free-running tick does (timeout_ns 0: commands never time out).
@@ -303,15 +326,17 @@ class RunProtocol(Generic[Payload]):
         A ``STEP`` counts a late step when the held command answers an older state.
         """
         if self.state == RunState.RUNNING and self.held is not None:
+            self._take_due()
             age_ns = self.time_ns - self.last_command_ns
             if 0 < timeout_ns < age_ns:
                 # Better a paused simulation than one flown on a command this old.
                 self.counts['command_timeouts'] += 1
                 self._enter(RunState.PAUSED)
                 return Tick.PAUSE
-            if age_ns > 0:
+            flown_ns = self.time_ns - self.held_ns
+            if flown_ns > 0:
                 self.counts['late_command_steps'] += 1
-            periods = age_ns // self.period_ns
+            periods = flown_ns // self.period_ns
             self.command_ages[periods] = self.command_ages.get(periods, 0) + 1
             return Tick.STEP
         if self.state == RunState.WAITING:

@@ -58,6 +58,9 @@ class RunSettings:
         Where the run halts.
     truth : TruthSettings
         How the world departs from the model (all off: the model itself).
+    latency_periods : int
+        Free-running: the periods after its state from which a command is held
+        (:class:`~.run_protocol.RunProtocol`).
     """
 
     x0: Sequence[float]
@@ -71,6 +74,7 @@ class RunSettings:
     abs_tol: float = 1e-12
     limits: PhysicalLimits = field(default_factory=PhysicalLimits)
     truth: TruthSettings = field(default_factory=TruthSettings)
+    latency_periods: int = 0
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> 'RunSettings':
@@ -87,7 +91,8 @@ class RunSettings:
             start_true_anomaly=math.radians(values['orbit.start_true_anomaly_deg']),
             rel_tol=values['integrator.rel_tol'], abs_tol=values['integrator.abs_tol'],
             limits=PhysicalLimits.from_values(values),
-            truth=TruthSettings.from_parameters(values))
+            truth=TruthSettings.from_parameters(values),
+            latency_periods=values['command_latency_periods'])
 
 
 def _nothing(*args: Any, **kwargs: Any) -> None:
@@ -179,7 +184,7 @@ class SimulationRun:
         self.measured: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
         self.protocol: RunProtocol[np.ndarray] = RunProtocol(
             settings.lockstep, settings.period_ns, settings.start_ns, settings.from_plan,
-            on_change=self.listener.status)
+            on_change=self.listener.status, latency_periods=settings.latency_periods)
         self.end_time_ns = -1
         self.stop_after_plan = False
         self.settle_ns = 0
