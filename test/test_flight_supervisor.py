@@ -16,8 +16,8 @@ import textwrap
 import time
 
 import pytest
-from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight import run_files
+from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
     check_config, flight_nodes, maneuver_of, NodeLaunch, run_parameters, watch_sees_simulator,
