@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -165,6 +166,28 @@ def test_gains_for_a_five_period_delay_fly_a_world_that_late(plan):
     assert halted_one
     *_, x_none, halted_none = _fly(plan, 'none', ActuatorModel(), 0.0, late=5)
     assert not halted_none and _met(plan, x_none)
+
+
+def test_the_delayed_recursion_skipping_known_entries_is_the_dense_one(plan, monkeypatch):
+    """Behind 3 periods the design has its structure, and it changes no bit of the gains."""
+    law = flight_law(plan.problem, SETTINGS)
+    ref, actuator = plan.sampled.reference, ActuatorModel(delay_periods=3)
+
+    def schedule():
+        return gain_schedule.compute_gain_schedule(
+            law, ref.times, ref.states, ref.tensions, SETTINGS.lqr_weights,
+            SETTINGS.control_period, None, actuator)
+    structured = schedule()
+    stacked = gain_schedule._riccati_inputs
+
+    def dense(*args):
+        inputs = stacked(*args)
+        assert inputs.structure is not None
+        return replace(inputs, structure=None)
+    monkeypatch.setattr(gain_schedule, '_riccati_inputs', dense)
+    plain = schedule()
+    np.testing.assert_array_equal(structured.gains, plain.gains)
+    np.testing.assert_array_equal(structured.hold_gains, plain.hold_gains)
 
 
 @pytest.mark.parametrize('lag, delay, reason', [

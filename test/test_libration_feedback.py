@@ -330,8 +330,8 @@ def test_the_recursion_skipping_known_zeros_and_ones_is_the_dense_one(deploy5, m
 
     def dense(*args):
         inputs = stacked(*args)
-        assert inputs.structured  # the direct design has the structure
-        return replace(inputs, structured=False)
+        assert inputs.structure is not None  # the direct design has the structure
+        return replace(inputs, structure=None)
     monkeypatch.setattr(gain_schedule, '_riccati_inputs', dense)
     plain = compute_gain_schedule(law, plan.times, plan.states, plan.tensions, LqrWeights(),
                                   PERIOD)

@@ -260,6 +260,44 @@ def _direct_structure() -> tuple[np.ndarray, np.ndarray]:
 DIRECT_STRUCTURE = _direct_structure()
 
 
+def _delayed_structure(delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the known entries of a delayed design's ``Phi`` and ``Gamma`` (no lag).
+
+    As :func:`_direct_structure`, for :func:`_discretise_actuated`'s state: the
+    formation sees only the first waiting command, each other one moves up a place
+    (ones and zeros), the newest is Eq. 22's feedback of the formation and the command
+    itself, and the integral is the direct design's. Most of a long delay's matrix is
+    thus known, and the recursion's cost stays near the direct design's.
+    """
+    n = design_size(ActuatorModel(delay_periods=delay))
+    z = slice(n - 3, n)
+    phi = np.zeros((n, n))
+    phi[:STATE_SIZE, :STATE_SIZE + 3] = np.nan
+    for j in range(1, delay):
+        phi[STATE_SIZE + 3 * (j - 1):STATE_SIZE + 3 * j,
+            STATE_SIZE + 3 * j:STATE_SIZE + 3 * (j + 1)] = np.eye(3)
+    newest = slice(STATE_SIZE + 3 * (delay - 1), STATE_SIZE + 3 * delay)
+    phi[newest, :STATE_SIZE] = np.nan
+    phi[z, :4] = np.nan
+    phi[z, z] = np.eye(3)
+    gamma = np.zeros((n, 3))
+    gamma[newest] = np.eye(3)
+    return phi, gamma
+
+
+def design_structure(actuator: ActuatorModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """Return the entries of the design's ``Phi`` and ``Gamma`` known beforehand, if any.
+
+    The direct design and a delayed one without lag have them (NaN where an entry
+    varies); a lagged design is taken as dense (None).
+    """
+    if actuator.direct:
+        return DIRECT_STRUCTURE
+    if actuator.lagged:
+        return None
+    return _delayed_structure(actuator.delay_periods)
+
+
 def _with_known(symbol: ca.SX, known: np.ndarray | None) -> ca.SX:
     """Return ``symbol`` with the known entries (not NaN in ``known``) as constants."""
     if known is None:
@@ -293,7 +331,7 @@ def _riccati_block(n: int = AUGMENTED_SIZE,
     return CompiledFunction(one.mapaccum(name, _BLOCK))
 
 
-_RICCATI_BLOCKS: dict[tuple[int, bool], CompiledFunction] = {}
+_RICCATI_BLOCKS: dict[tuple[int, bytes], CompiledFunction] = {}
 
 
 @dataclass(frozen=True)
@@ -305,12 +343,17 @@ class _RiccatiInputs:
     gamma: np.ndarray
     q: np.ndarray
     r: np.ndarray
-    structured: bool = False  # the direct design's known entries hold at every step
+    # The design's known entries (design_structure), where they hold at every step.
+    structure: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.ndarray,
-                    steps: np.ndarray) -> _RiccatiInputs:
-    """Stack K steps of the recursion, with the stage weights of each period ``Q h``, ``R h``."""
+                    steps: np.ndarray,
+                    structure: tuple[np.ndarray, np.ndarray] | None = None) -> _RiccatiInputs:
+    """Stack K steps of the recursion, with the stage weights of each period ``Q h``, ``R h``.
+
+    ``structure`` (:func:`design_structure`) is kept where every step has its entries.
+    """
     count = phi.shape[0]
     blocks = -(-count // _BLOCK)
     padded = blocks * _BLOCK
@@ -325,16 +368,17 @@ def _riccati_inputs(phi: np.ndarray, gamma: np.ndarray, q: np.ndarray, r: np.nda
             rev[count:] = a[0]
         return rev.transpose(0, 2, 1).reshape(blocks, -1)
 
-    structured = False
-    if phi.shape[1:] == (AUGMENTED_SIZE, AUGMENTED_SIZE) and gamma.shape[2] == 3:
-        f_known, g_known = DIRECT_STRUCTURE
+    if structure is not None:
+        f_known, g_known = structure
         f_mask, g_mask = ~np.isnan(f_known), ~np.isnan(g_known)
-        structured = bool(np.all(phi[:, f_mask] == f_known[f_mask])
-                          and np.all(gamma[:, g_mask] == g_known[g_mask]))
+        if not (phi.shape[1:] == f_known.shape and gamma.shape[1:] == g_known.shape
+                and np.all(phi[:, f_mask] == f_known[f_mask])
+                and np.all(gamma[:, g_mask] == g_known[g_mask])):
+            structure = None
     return _RiccatiInputs(count, stacked(phi), stacked(gamma),
                           stacked(q * steps[:, None, None]),
                           stacked(np.broadcast_to(r, (count, 3, 3)) * steps[:, None, None]),
-                          structured)
+                          structure)
 
 
 def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -343,10 +387,10 @@ def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.
     Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
     """
     n, count = p_end.shape[0], inputs.count
-    key = (n, inputs.structured)
+    known = inputs.structure
+    key = (n, b'' if known is None else np.concatenate([m.ravel() for m in known]).tobytes())
     if key not in _RICCATI_BLOCKS:
-        _RICCATI_BLOCKS[key] = _riccati_block(n, DIRECT_STRUCTURE if inputs.structured
-                                              else None)
+        _RICCATI_BLOCKS[key] = _riccati_block(n, known)
     block = _RICCATI_BLOCKS[key]
     blocks = inputs.phi.shape[0]
     padded = blocks * _BLOCK
@@ -567,7 +611,8 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     fits = hold_start is not None and np.shape(hold_start) == (n, n)
     p = np.array(hold_start, dtype=float) if fits else q[0] * hold_step
     hold_gains = None
-    period_inputs = _riccati_inputs(phi, gamma, q, r, steps)  # the same every period
+    structure = design_structure(actuator)
+    period_inputs = _riccati_inputs(phi, gamma, q, r, steps, structure)  # the same every period
     for _ in range(min(_HOLD_MAX_PERIODS, max(_HOLD_MAX_STEPS // count, 1))):
         gains, p = _riccati(period_inputs, p)
         if hold_gains is not None:
@@ -584,7 +629,7 @@ def compute_gain_schedule(law: TensionLaw, times: np.ndarray, states: np.ndarray
     steps = np.diff(times)
     phi, gamma = discretise(a[:-1], b[:-1], g[:-1], c_len[:-1], steps)
     hold_cost = p
-    gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps), p)
+    gains, _ = _riccati(_riccati_inputs(phi, gamma, q[:-1], r, steps, structure), p)
     gains = np.concatenate([gains, hold_gains[:1]])
     times = np.asarray(times, dtype=float)
     if actuator.direct:
