@@ -216,3 +216,34 @@ def test_behind_a_declared_lag_the_estimator_is_given_the_tensions_that_acted(pl
     est = estimator.estimate()
     assert np.max(np.abs(est.mu * SCALING.total_mass - masses)) < 0.5, est.mu
     assert np.max(np.abs(est.gain - 1.0)) < 0.003, est.gain
+
+
+def test_the_estimator_on_measured_tensions_finds_the_masses_behind_a_lag_not_declared(plan):
+    """Given each period's mean lagged tension as measured, the lag need not be declared.
+
+    Behind an 80 s lag that the feedback is not told of, the estimator fed the measured
+    tensions finds the masses as above; fed the commands, it reads the lag as a world.
+    """
+    lag = float(SCALING.to_tau(80.0))
+    masses = np.array([105.0, 100.0, 95.0])
+    period = SETTINGS.control_period
+
+    def estimate(measured: bool):
+        law = flight_law(plan.problem, SETTINGS)
+        estimator = WorldEstimator(law.model)
+        tracker = PlanTracker(law, 'none', SETTINGS.lqr_weights, estimator=estimator)
+        tracker.set_plan(0.0, plan.sampled.profile, plan.sampled.reference, period)
+        world = LaggedTensionIntegrator(FormationModel.from_masses(masses), lag)
+        x = plan.sampled.states[:, 0].copy()
+        for k in range(int(round(0.1 * 2.0 * math.pi / period))):
+            if measured and k:
+                tracker.measured(k * period, world.mean_tension)
+            x = world.step_observed(x, tracker.command(k * period, x).tensions, period)[0]
+        return estimator.estimate()
+
+    est = estimate(measured=True)
+    assert np.max(np.abs(est.mu * SCALING.total_mass - masses)) < 0.5, est.mu
+    assert np.max(np.abs(est.gain - 1.0)) < 0.003, est.gain
+    est = estimate(measured=False)
+    assert np.max(np.abs(est.mu * SCALING.total_mass - masses)) > 0.5 or \
+        np.max(np.abs(est.gain - 1.0)) > 0.003

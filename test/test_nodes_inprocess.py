@@ -834,6 +834,48 @@ def test_controller_estimates_on_the_commands_the_world_echoes_as_held(tmp_path)
         node.destroy_node()
 
 
+def test_controller_estimates_on_the_tensions_the_states_carry_as_measured(tmp_path):
+    """With estimator.tension_input measured, the states' efforts are the filter's input.
+
+    The world applies 3 % more than commanded on tether 2; each state carries what was
+    applied over the period it ends. The node's estimate is the core estimator's given
+    those tensions, and it reads no scale error: the measured tension is what acted.
+    """
+    override = write_params(str(tmp_path / 'estimate.yaml'), {'tension_controller': {
+        'estimator.enabled': True, 'estimator.tension_input': 'measured'}})
+    node = TensionControllerNode(cli_args=params_args(STATION_KEEPING, override))
+    wire = _Wire(node)
+    scaling = node.scaling
+    reference = WorldEstimator(node.model, node.estimator.settings)
+    try:
+        world = HeldTensionIntegrator(FormationModel.from_masses([100.0] * 3))
+        x = state_from_boundary([-120.0, 2.0, 2.0, 1.0, 1.0, 0.0, 0.0], 0.3)
+        applied = np.zeros(3)
+        for k in range(20):
+            pos, vel = joint_arrays(x, node.model, scaling)
+            msg = JointState(name=list(JOINT_NAMES), position=pos.tolist(),
+                             velocity=vel.tolist(),
+                             effort=[0.0, 0.0, *(applied * scaling.tension_unit_n)])
+            msg.header.stamp = stamp(1.0 + k)
+            tau = float(scaling.to_tau(1.0 + k))
+            if k:
+                reference.held(tau, applied)
+            wire.states.publish(msg)
+            wire.spin_until(lambda: len(wire.commands) == k + 1, 'the command')
+            sent = scaling.to_u(np.array(wire.commands[-1].effort))
+            reference.observe(tau, state_from_joint_arrays(pos, vel, scaling))
+            reference.sent(sent)
+            applied = sent * [1.0, 1.03, 1.0]
+            x = world.step(x, applied, float(scaling.to_tau(1.0)))
+        assert node.estimator.unechoed_periods == 0
+        np.testing.assert_allclose(node.estimator.filter.mean, reference.filter.mean,
+                                   rtol=1e-9, atol=1e-12)
+        assert np.max(np.abs(node.estimator.estimate().gain - 1.0)) < 1e-3
+    finally:
+        wire.close()
+        node.destroy_node()
+
+
 def test_controller_marks_the_estimate_of_a_replan_time(tmp_path):
     """At the first state of the replan time an estimate goes out marked with it, once."""
     override = write_params(str(tmp_path / 'estimate.yaml'), {'tension_controller': {

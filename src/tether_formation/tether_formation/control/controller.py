@@ -368,6 +368,14 @@ class TensionController:
         """Take the world's echo of the command (tension units) it held until ``stamp``."""
         self.tracker.held(self.scaling.to_tau(seconds(stamp)), tensions)
 
+    def measured(self, stamp: Stamp, tensions: np.ndarray) -> None:
+        """Take the tensions (tension units) measured over the period ending at ``stamp``.
+
+        Non-finite ones are no measurement: the period is then flown on the commands.
+        """
+        if np.all(np.isfinite(tensions)):
+            self.tracker.measured(self.scaling.to_tau(seconds(stamp)), tensions)
+
     def answer(self, x: np.ndarray, stamp: Stamp) -> Command | None:
         """Return the command for the measured state ``x`` (nondimensional) at ``stamp``.
 

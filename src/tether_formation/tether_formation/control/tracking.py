@@ -265,6 +265,15 @@ class PlanTracker:
         if self.estimator is not None and not self.actuator.lagged:
             self.estimator.held(tau, tensions)
 
+    def measured(self, tau: float, tensions: np.ndarray) -> None:
+        """Take the tensions measured over the period ending at ``tau``.
+
+        The estimator flies that period on them, in place of any command, echoed or
+        modelled through a lag: they are what acted.
+        """
+        if self.estimator is not None:
+            self.estimator.held(tau, tensions)
+
     # ------------------------------------------------------------------ plans
     def set_plan(self, start: float, profile: LengthProfile, reference: Reference | None,
                  hold_step: float, blend: float = 0.0,

@@ -117,7 +117,11 @@ class TensionControllerNode(ManagedNode):
         self.state_wire = JointStateWire(JOINT_NAMES)
         self.cmd_wire = JointStateWire(TETHER_NAMES)
         self.cmd_pub = self.create_publisher(JointState, TENSION_TOPIC, STREAM_QOS)
-        if self.estimator is not None:
+        # The estimator's tensions: the echoes of the commands held, or those the states
+        # carry as measured (then the echoes are not needed).
+        self.measured_input = (self.estimator is not None
+                               and p['estimator.tension_input'] == 'measured')
+        if self.estimator is not None and not self.measured_input:
             # Created before the states' subscription: an executor that finds both ready
             # takes the echo of a step before the state that ends it.
             self.create_subscription(JointState, HELD_COMMAND_TOPIC, self._on_held,
@@ -182,6 +186,8 @@ class TensionControllerNode(ManagedNode):
         if self._ahead_of_clock(t):
             return
         x = state_from_joint_arrays(state.position, state.velocity, self.scaling)
+        if self.measured_input:
+            self.core.measured(state.stamp, self.scaling.to_u(state.effort))
         command = self.core.answer(x, state.stamp)
         if self.core.last_state_time == t:  # taken, if not answered (yet)
             self.last_state_wall = time.monotonic()

@@ -29,6 +29,14 @@ ESTIMATOR_SPECS = (
               'How far a tension scale (and a bias, as a fraction of its prior) may drift '
               'in one orbit (1 sigma): the estimate then follows an actuator that changes',
               'fraction', read_only=True, low=0.0, high=1.0),
+    ParamSpec('estimator.tension_input', 'command',
+              'What the estimator takes as the tensions of each period: command (the '
+              "simulator's echo of the command it held, else the last sent), or measured "
+              '(the tensions formation/state carries in its effort, the mean over the '
+              'period it ends, as a load cell measures them: for a world whose tension '
+              'follows its command through dynamics the estimator does not model, such as '
+              'winches; the scales and biases then read the sensor, not the actuator)',
+              read_only=True, choices=('command', 'measured')),
     ParamSpec('estimator.publish_period_s', 10.0,
               'Simulated time between messages on formation/world_estimate', 's',
               low=0.0, high=1e6),
