@@ -86,6 +86,10 @@ if [ "$force" = 1 ] || [ ! -f "$build_stamp" ] || [ "$(cat "$build_stamp")" != "
         [ "$quiet" = 1 ] || cat "$log"
         rm -f "$log"
     )
+    # The generated C that first flights would compile mid-flight (a disk cache).
+    say "compiling ahead what the first flights need"
+    PYTHONPATH="$TF_ROOT/src/tether_formation" "$TF_VENV/bin/python" \
+        -m tether_formation.tools.warm_cache >/dev/null
     echo "$src_hash" > "$build_stamp"
 else
     say "workspace up to date"

@@ -334,6 +334,23 @@ def _riccati_block(n: int = AUGMENTED_SIZE,
 _RICCATI_BLOCKS: dict[tuple[int, bytes], CompiledFunction] = {}
 
 
+def _block_for(n: int, known: tuple[np.ndarray, np.ndarray] | None) -> CompiledFunction:
+    """Return the compiled recursion for ``n`` states and these known entries (built once)."""
+    key = (n, b'' if known is None else np.concatenate([m.ravel() for m in known]).tobytes())
+    if key not in _RICCATI_BLOCKS:
+        _RICCATI_BLOCKS[key] = _riccati_block(n, known)
+    return _RICCATI_BLOCKS[key]
+
+
+def prepare_recursion(actuator: ActuatorModel) -> None:
+    """Build the compiled recursion of ``actuator``'s design now (and into the disk cache).
+
+    Its generated C takes seconds to compile (some 14 s for an 8-period delay), which a
+    first flight would otherwise spend between a plan's arrival and its first command.
+    """
+    _block_for(design_size(actuator), design_structure(actuator))
+
+
 @dataclass(frozen=True)
 class _RiccatiInputs:
     """The matrices of a backward recursion, stacked as the compiled blocks read them."""
@@ -387,11 +404,7 @@ def _riccati(inputs: _RiccatiInputs, p_end: np.ndarray) -> tuple[np.ndarray, np.
     Per step: ``K = (R h + G' P G)^-1 G' P F`` and ``P <- Q h + F' P (F - G K)``.
     """
     n, count = p_end.shape[0], inputs.count
-    known = inputs.structure
-    key = (n, b'' if known is None else np.concatenate([m.ravel() for m in known]).tobytes())
-    if key not in _RICCATI_BLOCKS:
-        _RICCATI_BLOCKS[key] = _riccati_block(n, known)
-    block = _RICCATI_BLOCKS[key]
+    block = _block_for(n, inputs.structure)
     blocks = inputs.phi.shape[0]
     padded = blocks * _BLOCK
     p = np.asarray(p_end, dtype=float).ravel(order='F')
