@@ -45,6 +45,16 @@ def _flight(spin: float, scale: float) -> dict:
                                'at_plan_end': errors, 'at_run_end': errors}}
 
 
+def _elastic_flight(spin: float, scale: float, halted: bool) -> dict:
+    summary = _flight(spin, scale)
+    if halted:
+        summary.update(run_state='halted', sim_time_s=440.0)
+    summary['node_reports'] = {'/simulator': {
+        'elastic.strain_max': f'{5.1e-5 * scale:.8e}', 'elastic.slack_periods': '3',
+        'elastic.lateral_max_m': '0', 'elastic.out_of_plane_max_m': f'{31.4 * scale:.8e}'}}
+    return summary
+
+
 PLANS = {DEPLOY_CASE: _plan(8.61234, 2.0, 0.5, 130, 12.34),
          RETRIEVE_CASE: _plan(12.3456, 2.0, 0.7, 200, 20.07)}
 FLIGHTS = {'flight_lqr': 1.0, 'flight_none': 3.0, 'flight_lqr_mismatch': 2.0}
@@ -61,6 +71,12 @@ def sweep(tmp_path_factory):
                 pass
             write_json(os.path.join(out, case, flight, 'summary.json'),
                        _flight(plan['parameters']['spin_rate'], scale))
+        # In the elastic world (a tagged flight): finished in one case, halted in the other.
+        with open(os.path.join(out, case, 'flight_lqr_elastic.log'), 'w', encoding='utf-8'):
+            pass
+        write_json(os.path.join(out, case, 'flight_lqr_elastic', 'summary.json'),
+                   _elastic_flight(plan['parameters']['spin_rate'], 1.5,
+                                   halted=case == RETRIEVE_CASE))
     # A flight that wrote no summary is a failed one.
     with open(os.path.join(out, RETRIEVE_CASE, 'flight_lqr_replan.log'), 'w',
               encoding='utf-8'):
@@ -132,7 +148,7 @@ def test_the_plan_table_prints_each_plans_numbers(sweep):
 
 
 def test_the_flight_tables_print_each_flights_errors(sweep):
-    (_, nominal, mismatched), _, _ = sweep
+    (_, nominal, mismatched, _), _, _ = sweep
     nominal = {r['case']: r for r in nominal}
     mismatched = {r['case']: r for r in mismatched}
     for case, plan in PLANS.items():
@@ -162,6 +178,27 @@ def test_the_flight_tables_print_each_flights_errors(sweep):
     assert nominal[RETRIEVE_CASE]['lqr_replan: deviation'] == 'failed'
     assert nominal[DEPLOY_CASE]['lqr_replan: deviation'] == '-'
     assert nominal[UNPLANNED_CASE]['lqr: deviation'] == '-'
+
+
+def test_the_elastic_table_prints_each_flights_extremes(sweep):
+    (_, nominal, _, elastic), _, rows = sweep
+    assert all('lqr_elastic: deviation' not in r for r in nominal)
+    by_case = {r['case']: r for r in elastic if r['flight'] == 'lqr_elastic'}
+    assert set(by_case) == set(PLANS)
+    for case, plan in PLANS.items():
+        summary = _elastic_flight(plan['parameters']['spin_rate'], 1.5, case == RETRIEVE_CASE)
+        row, world = by_case[case], summary['node_reports']['/simulator']
+        assert _close(row['deviation'], summary['max_deviation_from_plan']['max'], 3)
+        assert _close(row['strain'], float(world['elastic.strain_max']), 2)
+        assert _close(row['out of plane m'], float(world['elastic.out_of_plane_max_m']), 3)
+        assert row['slack periods'] == '3' and row['lateral m'] == '0'
+        assert float(rows[case]['flight_lqr_elastic_strain_max']) == float(
+            world['elastic.strain_max'])
+    assert by_case[DEPLOY_CASE]['ended'] == 'finished'
+    assert _close(by_case[DEPLOY_CASE]['end of plan'],
+                  _flight(2.0, 1.5)['boundary_error']['max_at_plan_end'], 3)
+    assert by_case[RETRIEVE_CASE]['ended'] == 'halted at 440 s'
+    assert by_case[RETRIEVE_CASE]['end of plan'] == '-'
 
 
 def test_the_csv_holds_the_same_numbers_unrounded(sweep):

@@ -222,6 +222,12 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
         for where in ('plan_end', 'run_end'):
             for key, value in _target_errors(summary, plan, where).items():
                 row[f'{flight}_{key}_{where}'] = value
+        if summary.get('run_state') == 'halted':
+            row[f'{flight}_halted_s'] = summary.get('sim_time_s')
+        world = summary.get('node_reports', {}).get('/simulator', {})
+        for key in ELASTIC_FIELDS:
+            if f'elastic.{key}' in world:
+                row[f'{flight}_{key}'] = float(world[f'elastic.{key}'])
     return row
 
 
@@ -232,7 +238,9 @@ PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
                 'optima', 'n_intervals', 'collocation_error', 'plan_s')
 FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
                  'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
-                 'angle_deg_run_end')
+                 'angle_deg_run_end', 'halted_s')
+# The elastic world's extremes of a flight (the simulator's elastic.* report).
+ELASTIC_FIELDS = ('strain_max', 'slack_periods', 'lateral_max_m', 'out_of_plane_max_m')
 
 
 def _cell(value, fmt: str = '.3g') -> str:
@@ -251,7 +259,7 @@ def _flights_in(rows: list[dict]) -> list[str]:
 
 
 def markdown(rows: list[dict]) -> str:
-    """Return the sweep tables in markdown: the plans, the nominal and mismatched flights."""
+    """Return the sweep tables in markdown: the plans, then the flights by world."""
     out = io.StringIO()
     out.write('Deployment (0.1 L to L) and retrieval (L to 0.1 L) at constant spin, minimum '
               'acceleration, and the two minimum-time maneuvers. Peak length: largest planned '
@@ -282,8 +290,9 @@ def markdown(rows: list[dict]) -> str:
         out.write(f'\nPlanning wall time of the {len(planned)} cases, one after the other, each '
                   f'searching on every core: {sum(planned):.0f} s.\n')
     flights = _flights_in(rows)
-    nominal = [f for f in flights if not f.endswith('_mismatch')]
-    mismatched = [f for f in flights if f.endswith('_mismatch')]
+    elastic = [f for f in flights if any(f'{f}_strain_max' in r for r in rows)]
+    nominal = [f for f in flights if not f.endswith('_mismatch') and f not in elastic]
+    mismatched = [f for f in flights if f.endswith('_mismatch') and f not in elastic]
     if nominal:
         out.write('\nFlights over DDS, world = model: largest deviation from the plan '
                   '(nondimensional state) and largest end-condition error at the end of the '
@@ -319,6 +328,36 @@ def markdown(rows: list[dict]) -> str:
                                  f"{_cell(r[f'{f}_length_{where}'], '.1e')}, "
                                  f"{_cell(r[f'{f}_angle_deg_{where}'], '.2f')}")
             out.write('| ' + ' | '.join(cells) + ' |\n')
+    if elastic:
+        out.write(_elastic_table(rows, elastic))
+    return out.getvalue()
+
+
+def _elastic_table(rows: list[dict], flights: list[str]) -> str:
+    """Return the table of the flights in the elastic world, a row per case and flight."""
+    out = io.StringIO()
+    out.write('\nFlights over DDS in the elastic world: how the flight ended, the largest '
+              'deviation from the plan (nondimensional state), the largest end-condition '
+              'error at the end of the plan, the periods with a slack tether, the largest '
+              'strain, the largest distance of a bead from its chord (m) and the largest '
+              'distance of a satellite from the orbital plane (m).\n\n')
+    header = ['case', 'flight', 'ended', 'deviation', 'end of plan', 'slack periods',
+              'strain', 'lateral m', 'out of plane m']
+    out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
+    for r in rows:
+        for f in flights:
+            if f'{f}_status' not in r:
+                continue
+            halted = r.get(f'{f}_halted_s')
+            ended = f'halted at {halted:.0f} s' if halted is not None else r[f'{f}_status']
+            cells = [r['case'], f[len('flight_'):], ended,
+                     _cell(r.get(f'{f}_deviation')),
+                     '-' if halted is not None else _cell(r.get(f'{f}_be_plan_end')),
+                     _cell(r.get(f'{f}_slack_periods'), '.0f'),
+                     _cell(r.get(f'{f}_strain_max'), '.2g'),
+                     _cell(r.get(f'{f}_lateral_max_m'), '.3g'),
+                     _cell(r.get(f'{f}_out_of_plane_max_m'), '.3g')]
+            out.write('| ' + ' | '.join(str(c) for c in cells) + ' |\n')
     return out.getvalue()
 
 
@@ -339,7 +378,8 @@ def table(out: str) -> list[dict]:
             flights[flight] = read_json(path) if os.path.exists(path) else \
                 {'run_state': 'failed'}
         rows.append(case_row(name, read_json(plan_path), flights))
-    flight_columns = [f'{f}_{k}' for f in _flights_in(rows) for k in FLIGHT_FIELDS]
+    flight_columns = [f'{f}_{k}' for f in _flights_in(rows)
+                      for k in FLIGHT_FIELDS + ELASTIC_FIELDS]
     with open(os.path.join(out, 'sweep.csv'), 'w', newline='', encoding='utf-8') as f:
         writer = csv.DictWriter(f, fieldnames=list(PLAN_COLUMNS) + flight_columns,
                                 restval='', extrasaction='ignore')
