@@ -5,8 +5,7 @@ Each tether of a :class:`~.lumped_tethers.LumpedTethers` formation is paid out b
 tether's segments, and its tension is that of the segment at the winch; its line speed is
 the rate at which the two satellites part. Over a control period the commanded tensions
 are held, and the world, the winches and the integral of each winch tension (for its mean
-over the period) are integrated together by CVODES, the stiff integrator the lines need
-(:mod:`.spatial_integrator`).
+over the period) are integrated together.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from .integrator import checked_tolerances
+from .integrator import AdaptiveDopri54, dopri54_step
 from .lumped_tethers import LumpedTethers
 from .winch import WINCH_PARAMETERS, winch_rates
 
@@ -31,35 +30,43 @@ class WinchedStep(NamedTuple):
     mean_tension: np.ndarray
 
 
-class WinchedTethers:
-    """CVODES over one span of a lumped-tether formation on winches, commands held.
+class WinchedTethers(AdaptiveDopri54):
+    """A lumped-tether formation on winches over one span, commands held.
+
+    The world, the winches and the integrals of the winch tensions are propagated
+    together by the adaptive Dormand-Prince 5(4) step of :mod:`.integrator`, compiled.
+    Stiff as the lines are against the model, their axial periods (some 14 s for 10 km
+    of a 1e5 N line) are longer than the control period and lightly damped: an explicit
+    step follows them in about 20 steps a period, four times faster than CVODES.
 
     Parameters
     ----------
     tethers : LumpedTethers
         The formation (any number of elements per tether; 1 is a massless line).
     rel_tol, abs_tol : float
-        CVODES's tolerances.
+        Local error tolerances.
 
     Attributes
     ----------
-    function : casadi.Function
-        ``(x, l0[T], v[T], s[T], Tc[T], p[2K], limits[5], h) -> (x, l0, v, s, mean winch
-        tension)``.
+    rhs : casadi.Function
+        ``(z, w) -> z'`` with ``z = (x, l0[T], v[T], s[T], q[T])`` (the spatial state,
+        each winch's paid-out length, reel rate and tension-error integral, and the
+        integral of its tension) and ``w = (Tc[T], p[2K], limits[5])``.
     winch_tensions : casadi.Function
         ``(x, l0, v, p) -> T[T]``: each winch's tension now.
     """
 
     def __init__(self, tethers: LumpedTethers, rel_tol: float = 1e-10,
                  abs_tol: float = 1e-12) -> None:
-        rel_tol, abs_tol = checked_tolerances(rel_tol, abs_tol)
+        super().__init__(rel_tol, abs_tol)
         self.tethers = tethers
         world = tethers.world
         n, k, t = 6 * world.n_masses, world.n_lines, len(tethers.tethers)
+        self.sizes = (n, t)
         e = tethers.elements
         x, rest, rate = ca.SX.sym('x', n), ca.SX.sym('l0', t), ca.SX.sym('v', t)
         command, p = ca.SX.sym('Tc', t), ca.SX.sym('p', 2 * k)
-        limits, h = ca.SX.sym('limits', len(WINCH_PARAMETERS)), ca.SX.sym('h')
+        limits = ca.SX.sym('limits', len(WINCH_PARAMETERS))
         order = [t_ for t_ in range(t) for _ in range(e)]  # the tether of each segment
         segments = [s for chain in tethers.segments for s in chain]
         if sorted(segments) != list(range(k)) or len(segments) != len(order):
@@ -89,23 +96,14 @@ class WinchedTethers:
             pay.append(dl0)
             acc.append(dv)
             wind.append(ds)
-        # Time scaled to [0, 1] so that one integrator serves any span h; the last T
-        # states integrate the winch tensions (started at zero: their mean is q / h).
+        # The last T states integrate the winch tensions (started at zero: their mean
+        # over the span is q / h).
         q = ca.SX.sym('q', t)
-        z = ca.vertcat(x, rest, rate, integral, q)
-        dae = {'x': z, 'p': ca.vertcat(command, p, limits, h),
-               'ode': h * ca.vertcat(xdot, *pay, *acc, *wind, at_winch)}
-        solver = ca.integrator('winched_span', 'cvodes', dae, 0.0, 1.0,
-                               {'reltol': rel_tol, 'abstol': abs_tol,
-                                'max_num_steps': 200000})
-        out = solver(x0=ca.vertcat(x, rest, rate, integral, ca.SX.zeros(t)),
-                     p=ca.vertcat(command, p, limits, h))['xf']
-        parts = [out[:n]] + [out[n + i * t:n + (i + 1) * t] for i in range(4)]
-        self.function = ca.Function(
-            'winched_step', [x, rest, rate, integral, command, p, limits, h],
-            parts[:4] + [parts[4] / h],
-            ['x', 'l0', 'v', 's', 'Tc', 'p', 'limits', 'h'],
-            ['xf', 'l0f', 'vf', 'sf', 'T_mean'])
+        self.rhs = ca.Function('winched_rhs', [ca.vertcat(x, rest, rate, integral, q),
+                                               ca.vertcat(command, p, limits)],
+                               [ca.vertcat(xdot, *pay, *acc, *wind, at_winch)])
+        self._step = dopri54_step(self.rhs, None, self.rel_tol, self.abs_tol,
+                                  name='winched_dopri54_step')
         self.winch_tensions = ca.Function('winch_tensions', [x, rest, rate, p], [at_winch],
                                           ['x', 'l0', 'v', 'p'], ['T'])
 
@@ -130,5 +128,9 @@ class WinchedTethers:
         """
         if not h > 0.0:
             raise ValueError(f'span: need h > 0, got {h}')
-        out = self.function(x, rest, rate, integral, command, p, limits, h)
-        return WinchedStep(*(np.asarray(v).ravel() for v in out))
+        n, t = self.sizes
+        w = np.concatenate([command, p, limits]).astype(float)
+        z = np.concatenate([x, rest, rate, integral, np.zeros(t)]).astype(float)
+        z, _ = self._propagate(lambda zs, _t, span: self._step(zs, w, span), z, h, 'period')
+        return WinchedStep(z[:n], z[n:n + t], z[n + t:n + 2 * t], z[n + 2 * t:n + 3 * t],
+                           z[n + 3 * t:] / h)

@@ -140,7 +140,7 @@ class ElasticStepper:
     closed : bool
         Whether tether 3 exists.
     rel_tol, abs_tol : float
-        CVODES's tolerances.
+        The integrator's local error tolerances.
 
     Attributes
     ----------
