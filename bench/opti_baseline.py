@@ -3,8 +3,9 @@
 What a user would write first with CasADi's ``Opti`` stack: the same problem (the model's
 dynamics, boundary conditions, path constraints, bounds and cost), Hermite-Simpson
 collocation in its separated form on the problem's own grid, one solve per initial
-orientation spread over a full turn from the planner's initial guess, IPOPT with its
-default settings, and the cheapest converged solve kept. No coarse search, no symmetry,
+orientation spread over a turn from the planner's initial guess, IPOPT with its default
+settings or as a user would tune it (:data:`BASELINES`), and the cheapest converged solve
+kept. No coarse search, no symmetry,
 no warm start, no refinement, no validation flight.
 
 It is written independently of :mod:`tether_formation.planning.transcription` (only the
@@ -118,18 +119,56 @@ def _hermite_simpson(opti: ca.Opti, problem: ManeuverProblem, model: FormationMo
     return x, xm, u, tf
 
 
+@dataclass(frozen=True)
+class BaselineOptions:
+    """How a plain search is set up: where its starts lie and what IPOPT is told.
+
+    Attributes
+    ----------
+    span_deg : float
+        The initial orientations of tether 1 are spread evenly over this angle.
+    ipopt : tuple of (str, object)
+        IPOPT options beyond silence (none: its defaults).
+    expand : bool
+        Expand Opti's MX graph to SX before solving (CasADi's ``expand``).
+    """
+
+    span_deg: float = 360.0
+    ipopt: tuple[tuple[str, object], ...] = ()
+    expand: bool = False
+
+    def describe(self) -> str:
+        """Return the options in words, for the tables that name them."""
+        told = ', '.join(f'{k}: {v}' for k, v in self.ipopt) or 'IPOPT defaults'
+        return (f'starts over {self.span_deg:g} deg; {told}'
+                + ('; expand' if self.expand else ''))
+
+
+# The two plain searches the planner is held against: Opti as first written (IPOPT's
+# defaults, starts over a full turn), and as a CasADi user would tune it (the adaptive
+# barrier, the graph expanded, the starts over half a turn: a formation turned by
+# 180 deg is the same problem, so the same starts lie twice as densely).
+BASELINES = {
+    'default': BaselineOptions(),
+    'adaptive': BaselineOptions(180.0, (('mu_strategy', 'adaptive'),), True),
+}
+
+
 def opti_search(problem: ManeuverProblem, starts: int = 12,
-                n_intervals: int | None = None) -> OptiSearch:
-    """Solve ``problem`` from ``starts`` orientations over a full turn; keep the cheapest.
+                n_intervals: int | None = None,
+                options: BaselineOptions = BaselineOptions()) -> OptiSearch:
+    """Solve ``problem`` from ``starts`` orientations; keep the cheapest.
 
     Parameters
     ----------
     problem : ManeuverProblem
         The maneuver (its ``n_intervals`` unless ``n_intervals`` is given).
     starts : int
-        Initial orientations of tether 1, evenly spread over 360 deg.
+        Initial orientations of tether 1, evenly spread over ``options.span_deg``.
     n_intervals : int or None
         Collocation intervals.
+    options : BaselineOptions
+        The spread of the starts and IPOPT's options.
 
     Returns
     -------
@@ -144,7 +183,8 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
     t0 = time.perf_counter()
     statuses, costs = [], []
     best = OptiSearch(math.nan, math.nan, 0.0, statuses, costs)
-    for theta in np.linspace(0.0, 2.0 * math.pi, starts, endpoint=False):
+    span = math.radians(options.span_deg)
+    for theta in np.linspace(0.0, span, starts, endpoint=False):
         opti = ca.Opti()
         x, xm, u, tf = _hermite_simpson(opti, problem, model, n)
         states, mids, tensions, tau_f = layout.unpack(
@@ -154,7 +194,8 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
         opti.set_initial(u, tensions)
         if problem.final_time is None:
             opti.set_initial(tf, tau_f)
-        opti.solver('ipopt', {'print_time': False}, {'print_level': 0, 'sb': 'yes'})
+        opti.solver('ipopt', {'print_time': False, 'expand': options.expand},
+                    {'print_level': 0, 'sb': 'yes', **dict(options.ipopt)})
         try:
             sol = opti.solve()
         except RuntimeError:  # IPOPT did not succeed: a failed start, as in the planner

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from bench.opti_baseline import opti_search
+from bench.opti_baseline import BASELINES, opti_search
 import pytest
 from tether_formation.planning.maneuvers import build_problem
 from tether_formation.planning.planner import _nlp
@@ -38,8 +38,10 @@ def test_the_baselines_optimum_is_an_optimum_of_the_planners_transcription(confi
     assert own.cost == pytest.approx(search.cost, rel=1e-6)
 
 
-def test_the_baselines_best_spin_up_is_the_papers_time():
-    search = opti_search(build_problem({'maneuver': 'spin_up'}), starts=2, n_intervals=100)
+@pytest.mark.parametrize('kind', sorted(BASELINES))
+def test_the_baselines_best_spin_up_is_the_papers_time(kind):
+    search = opti_search(build_problem({'maneuver': 'spin_up'}), starts=2, n_intervals=100,
+                         options=BASELINES[kind])
     assert sum(math.isfinite(c) for c in search.costs) >= 1
     assert search.cost == pytest.approx(1.5032, abs=2e-4)
     assert search.cost == min(c for c in search.costs if math.isfinite(c))

@@ -9,12 +9,14 @@ cells is checked on its own.
 from __future__ import annotations
 
 import csv
+import math
 import os
 
 import pytest
 from tether_formation.records.json_file import write_json
 from tether_formation.tools.sweep import case_row, cases, flight_name, markdown, table
 
+NAN = math.nan
 DEPLOY_CASE, RETRIEVE_CASE, UNPLANNED_CASE = [c[0] for c in cases()[:3]]
 # doc/model.md: one unit of length rate is 1.107 m/s per km of L at 500 km.
 METRES_PER_SECOND_PER_UNIT_PER_KM = 1.107
@@ -221,6 +223,13 @@ def test_cell_format():
     row = case_row(DEPLOY_CASE, plan, {flight_name('lqr', True): _flight(2.0, 1.0)})
     text = markdown([row])
     assert f'| {DEPLOY_CASE} | 8.6123 | 2 | 1.100/0.600/1.500 | -0.200 .. 0.400 | ' \
-        '-0.500 .. 0.300 | 5.53 | 130 | 7.5e-05 | 0.00123 | 0.0025 | 12.3 | converged |' \
-        in text
+        '-0.500 .. 0.300 | 5.53 | 130 | 7.5e-05 | 0.00123 | 0.0025 | 12.3 | - | - | ' \
+        'converged |' in text
+    # The cheapest converged plain search goes beside the planner's cost; a failed one
+    # (nan) is no optimum.
+    searches = {'default': {'cost': 8.70001}, 'adaptive': {'cost': 8.61}, 'x': {'cost': NAN}}
+    row = case_row(DEPLOY_CASE, plan, {}, searches)
+    assert (row['baseline_kind'], row['baseline_cost']) == ('adaptive', 8.61)
+    assert row['cost_over_baseline'] == pytest.approx(plan['cost'] - 8.61, rel=1e-12)
+    assert '| 12.3 | 8.61 | 0.0023 | converged |' in markdown([row])
     assert '| 1.00 %, 4.0e-03, 0.30 | 1.00 %, 4.0e-03, 0.30 |' in text

@@ -181,8 +181,13 @@ def _validation_error(record: dict) -> float | str | None:
     return 'halted' if 'breakdown' in record else record.get('max_state_error')
 
 
-def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, object]:
-    """One table row: the plan's figures and, per flight, its agreement with the plan."""
+def case_row(name: str, plan: dict, flights: dict[str, dict],
+             baseline: dict | None = None) -> dict[str, object]:
+    """One table row: the plan's figures and, per flight, its agreement with the plan.
+
+    ``baseline``: the plain searches of the case (``bench.sweep_baseline``), whose
+    cheapest converged cost goes beside the planner's.
+    """
     params = plan.get('parameters', {})
     row: dict[str, object] = {'case': name, 'maneuver': params.get('maneuver'),
                               'spin_rate': params.get('spin_rate'),
@@ -210,6 +215,12 @@ def case_row(name: str, plan: dict, flights: dict[str, dict]) -> dict[str, objec
             # each searching on every core).
             'plan_s': plan.get('total_time_s'),
         })
+        found = {k: v for k, v in (baseline or {}).items()
+                 if isinstance(v.get('cost'), float) and math.isfinite(v['cost'])}
+        if found:
+            kind = min(found, key=lambda k: found[k]['cost'])
+            row.update({'baseline_cost': found[kind]['cost'], 'baseline_kind': kind,
+                        'cost_over_baseline': plan['cost'] - found[kind]['cost']})
     for flight, summary in flights.items():
         if 'max_deviation_from_plan' not in summary:
             row[f'{flight}_status'] = summary.get('run_state', 'failed')
@@ -235,7 +246,8 @@ PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
                 'peak_length_1', 'peak_length_2', 'peak_length_3',
                 'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3',
                 'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22',
-                'optima', 'n_intervals', 'collocation_error', 'plan_s')
+                'optima', 'n_intervals', 'collocation_error', 'plan_s', 'baseline_cost',
+                'baseline_kind', 'cost_over_baseline')
 FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
                  'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
                  'angle_deg_run_end', 'halted_s')
@@ -269,10 +281,14 @@ def markdown(rows: list[dict]) -> str:
               'interval. Validation: largest state error of the '
               "planner's flight with the libration feedback (lqr) and with Eq. 22 alone "
               '(halted: the flight broke down before its end). '
-              'Plan s: wall time to the validated plan, search included.\n\n')
+              'Plan s: wall time to the validated plan, search included. '
+              'Plain search: the cheapest optimum of the plain multistart searches on the '
+              "case's grid (bench.sweep_baseline; which one in the CSV), and the planner's "
+              'cost less it (negative: the planner is cheaper).\n\n')
     header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
               "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
-              'validation lqr', 'validation Eq. 22', 'plan s', 'status']
+              'validation lqr', 'validation Eq. 22', 'plan s', 'plain search',
+              'planner - plain', 'status']
     out.write('| ' + ' | '.join(header) + ' |\n|' + '---|' * len(header) + '\n')
     for r in rows:
         if 'cost' in r:
@@ -281,7 +297,9 @@ def markdown(rows: list[dict]) -> str:
             cells = [r['case'], f"{r['cost']:.5g}", _cell(r.get('optima')), peaks, *ranges,
                      f"{r['peak_reel_rate_m_s']:.2f}", _cell(r.get('n_intervals')),
                      _cell(r.get('collocation_error')), _cell(r['validation_error']),
-                     _cell(r['validation_eq22']), _cell(r.get('plan_s'), '.1f'), r['status']]
+                     _cell(r['validation_eq22']), _cell(r.get('plan_s'), '.1f'),
+                     _cell(r.get('baseline_cost'), '.6g'),
+                     _cell(r.get('cost_over_baseline'), '.2g'), r['status']]
         else:
             cells = [r['case'], *['-'] * (len(header) - 2), r['status']]
         out.write('| ' + ' | '.join(str(c) for c in cells) + ' |\n')
@@ -370,6 +388,8 @@ def table(out: str) -> list[dict]:
             rows.append({'case': name, 'status': 'not planned'})
             continue
         flights = {}
+        baseline_path = os.path.join(out, name, 'baseline.json')
+        baseline = read_json(baseline_path) if os.path.exists(baseline_path) else None
         for log in sorted(os.listdir(os.path.join(out, name))):
             if not (log.startswith('flight_') and log.endswith('.log')):
                 continue
@@ -377,7 +397,7 @@ def table(out: str) -> list[dict]:
             path = os.path.join(out, name, flight, 'summary.json')
             flights[flight] = read_json(path) if os.path.exists(path) else \
                 {'run_state': 'failed'}
-        rows.append(case_row(name, read_json(plan_path), flights))
+        rows.append(case_row(name, read_json(plan_path), flights, baseline))
     flight_columns = [f'{f}_{k}' for f in _flights_in(rows)
                       for k in FLIGHT_FIELDS + ELASTIC_FIELDS]
     with open(os.path.join(out, 'sweep.csv'), 'w', newline='', encoding='utf-8') as f:

@@ -1,0 +1,67 @@
+"""The plain multistart beside the planner, on every case of the sweep.
+
+``python -m bench.sweep_baseline OUT [--cases A,B] [--starts 12] [--config-dir DIR]``
+solves each deployment and retrieval case that ``scripts/sweep.sh`` planned into ``OUT``
+with each plain search of :data:`bench.opti_baseline.BASELINES`, on the case's own grid,
+and writes ``OUT/<case>/baseline.json``; ``scripts/sweep.sh`` (its table) then prints the
+cheapest of them beside the planner's cost. One case at a time, each start after the
+other: a plain search has no workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from bench.opti_baseline import BASELINES, opti_search
+from tether_formation.planning.settings import problem_and_settings
+from tether_formation.records.json_file import write_json
+from tether_formation.schemas.planner import load_planner_values
+from tether_formation.tools.sweep import cases
+
+
+def baseline_record(problem, starts: int) -> dict:
+    """Return every plain search of ``problem``: its options, time, cost and starts."""
+    out = {}
+    for name, options in BASELINES.items():
+        search = opti_search(problem, starts, options=options)
+        out[name] = {'options': options.describe(), 'wall_s': search.wall_s,
+                     'cost': search.cost, 'tau_f': search.tau_f, 'starts': starts,
+                     'starts_converged': sum(s == 'Solve_Succeeded' for s in search.statuses),
+                     'costs': search.costs, 'n_intervals': problem.n_intervals}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Solve the plain searches of the sweep's cases; 0 when every case had a plan."""
+    parser = argparse.ArgumentParser(prog='python -m bench.sweep_baseline',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('out', help='the sweep directory (scripts/sweep.sh --out)')
+    parser.add_argument('--cases', default='', help='only these cases (comma-separated)')
+    parser.add_argument('--starts', type=int, default=12, help='starts of each search')
+    parser.add_argument('--config-dir', default='config', help='the maneuver files')
+    args = parser.parse_args(argv)
+    wanted = {c for c in args.cases.split(',') if c}
+    missing = 0
+    t0 = time.perf_counter()
+    for name, stem, overrides in cases():
+        if stem not in ('deploy', 'retrieve') or (wanted and name not in wanted):
+            continue
+        if not os.path.exists(os.path.join(args.out, name, 'plan.json')):
+            print(f'[baseline] {name}: not planned', flush=True)
+            missing += 1
+            continue
+        values = load_planner_values(os.path.join(args.config_dir, f'{stem}.yaml'), overrides)
+        problem, _ = problem_and_settings(values)
+        record = baseline_record(problem, args.starts)
+        write_json(os.path.join(args.out, name, 'baseline.json'), record)
+        found = ', '.join(f"{k} {v['cost']:.6g} in {v['wall_s']:.0f} s"
+                          for k, v in record.items())
+        print(f'[baseline {time.perf_counter() - t0:6.0f} s] {name}: {found}', flush=True)
+    return 1 if missing else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
