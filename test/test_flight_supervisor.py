@@ -16,7 +16,7 @@ import textwrap
 import time
 
 import pytest
-from tether_formation.flight import run_files
+from tether_formation.control.law_settings import FREE_RUNNING_DELAY_PERIODS
 from tether_formation.flight.options import FlightOptions, Override, parse_arguments, UsageError
 from tether_formation.flight.processes import NodeProcess, stop_in_order
 from tether_formation.flight.run_files import (
@@ -90,7 +90,7 @@ def test_a_watch_that_cannot_reach_the_simulator_is_not_waited_for(tmp_path):
 
 def test_a_free_running_flight_declares_one_delay_to_both_sides_unless_one_is_set(tmp_path):
     free = 'simulator:mode:=free_running'
-    delay = run_files.FREE_RUNNING_DELAY_PERIODS
+    delay = FREE_RUNNING_DELAY_PERIODS
 
     def pair(*args, config=DEPLOY):
         written = _written(tmp_path, _options(config, str(tmp_path), *args))

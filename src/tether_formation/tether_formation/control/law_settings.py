@@ -67,6 +67,9 @@ class LqrWeights:
 # Each period of delay adds three states to the design; a loop later than this is not one
 # a feedback should be designed for.
 MAX_DELAY_PERIODS = 10
+# The fixed delay of a free-running flight, in control periods: at 500 times real time
+# with a busy loop on each core of a 2-core machine, 97 % of the commands arrive within it.
+FREE_RUNNING_DELAY_PERIODS = 8
 
 
 @dataclass(frozen=True)

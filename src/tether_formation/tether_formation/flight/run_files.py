@@ -17,16 +17,12 @@ from typing import Any
 import yaml
 
 from .options import FlightOptions, UsageError
+from ..control.law_settings import FREE_RUNNING_DELAY_PERIODS
 from ..interface.param_files import (
     in_namespace_document, is_shared_section, merged_sections, node_values, parameter_files,
     read_sections, section_node, unknown_name_reason,
 )
 from ..schemas.executables import declared_names
-
-
-# The fixed delay of a free-running flight, in control periods: at 500 times real time
-# with a busy loop on each core of a 2-core machine, 97 % of the commands arrive within it.
-FREE_RUNNING_DELAY_PERIODS = 8
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,7 @@ import sys
 import time
 
 from ..control.gain_schedule import prepare_recursion
-from ..control.law_settings import ActuatorModel
-from ..flight.run_files import FREE_RUNNING_DELAY_PERIODS
+from ..control.law_settings import ActuatorModel, FREE_RUNNING_DELAY_PERIODS
 
 
 def warm() -> float:
