@@ -48,6 +48,8 @@ def _vector(values: Sequence[float]) -> str:
 def _scalar(value: Any) -> str:
     if isinstance(value, bool):
         return 'true' if value else 'false'
+    if isinstance(value, str):  # a choice, such as estimator.tension_input
+        return value
     return repr(float(value))
 
 
