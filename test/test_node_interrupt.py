@@ -1,14 +1,15 @@
 """A Ctrl-C that lands inside a C extension is still a Ctrl-C for the node's exit status.
 
 A SIGINT while the simulator's markers convert a CasADi matrix came out of the conversion
-as a SystemError caused by the KeyboardInterrupt, and the simulator exited with 1.
+as a SystemError caused by the KeyboardInterrupt; one while the recorder deserialised a
+message came out of rclpy as a TypeError. Either made the node exit with 1.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from tether_formation.ros.node_main import interrupted
+from tether_formation.ros.node_main import interrupted, ManagedNode, run
 
 pytestmark = pytest.mark.ros
 
@@ -30,3 +31,40 @@ def test_a_cycle_of_causes_ends():
     a, b = ValueError('a'), ValueError('b')
     a.__cause__, b.__cause__ = b, a
     assert not interrupted(a)
+
+
+class _Raising(ManagedNode):
+    """A node whose first timer callback fails as a callback inside rclpy's C code would."""
+
+    disguised = True  # a TypeError caused by a Ctrl-C; otherwise a real ValueError
+    flushed = False
+
+    def __init__(self) -> None:
+        super().__init__('interrupt_probe')
+        self.create_timer(0.01, self._fail)
+
+    def _fail(self) -> None:
+        if not self.disguised:
+            raise ValueError('a real one')
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise TypeError('Unable to convert function return value') from exc
+
+    def on_shutdown(self) -> None:
+        type(self).flushed = True
+
+
+def test_a_disguised_interrupt_in_a_callback_exits_0_after_flushing():
+    _Raising.flushed = False
+    assert run(_Raising, ['interrupt_probe']) == 0
+    assert _Raising.flushed
+
+
+def test_a_real_error_in_a_callback_is_not_swallowed():
+    class Failing(_Raising):
+        disguised = False
+
+    with pytest.raises(ValueError, match='a real one'):
+        run(Failing, ['interrupt_probe'])
+    assert Failing.flushed

@@ -24,9 +24,10 @@ def _first_line(exc: Exception) -> str:
 def interrupted(exc: BaseException) -> bool:
     """Whether ``exc`` is, or was caused by, a Ctrl-C (``KeyboardInterrupt``).
 
-    A SIGINT that lands while a callback is inside a C extension (CasADi converting a
-    matrix to an array) leaves the extension with an exception set, and Python reports a
-    ``SystemError`` whose cause is the ``KeyboardInterrupt``.
+    A SIGINT that lands while a callback is inside a C extension leaves the extension with
+    an exception set, and Python reports another exception whose cause is the
+    ``KeyboardInterrupt``: a ``SystemError`` from CasADi converting a matrix to an array, a
+    ``TypeError`` from rclpy's pybind11 deserialisation.
     """
     seen: set[int] = set()
     current: BaseException | None = exc
@@ -146,7 +147,7 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
-    except SystemError as exc:
+    except Exception as exc:  # noqa: B902 - only a Ctrl-C in disguise is swallowed
         if not interrupted(exc):
             raise
         code = 0  # a Ctrl-C inside a C extension: the same interruption
