@@ -3,7 +3,10 @@
 - With a fast motor, the winch's proportional-integral tension loop with ``t_I = 4 t_T``
   is critically damped: the tension error of a step in the command decays as ``e0 (1 -
   t / (2 t_T)) exp(-t / (2 t_T))`` (the loop's own second-order equation), whatever the
-  masses do meanwhile, since the winch pays out at the measured line speed.
+  masses do meanwhile, since the winch pays out at the measured line speed. That holds
+  for a line with mass too, a bead swinging sideways, as the winch pays out at the speed
+  of the segment it measures (the distance between the satellites would not do: the
+  swing changes the segment and its tension, not the distance).
 - Reeling in a slack line, the winch accelerates at its limit until its rate limit and
   then holds it; the error integral does not wind up while the rate is at its limit.
 - The mean tension over a period is the integral of the tension over it, divided by it.
@@ -51,6 +54,33 @@ def test_the_tension_loop_is_critically_damped_with_the_integral_at_four_times(w
         worst = max(worst, abs(_tension(winched, x, rest, rate, p) - 0.8 - expected))
     # The loop's equation holds to the motor's lag behind the line speed as the ends
     # accelerate (t_v kappa t_T |l''| / |e0|, about 1e-3) and the strain (3e-5).
+    assert worst < 2e-3 * abs(e0), worst
+
+
+def test_the_tension_loop_holds_its_closed_form_while_a_bead_swings():
+    # One bead of 1 % of the satellites' mass, midway, swinging along the track.
+    beaded = lumped_formation([1.0, 1.0], [0.02], 2, tethers=[(0, 1)])
+    winched = WinchedTethers(beaded)
+    t_t = 0.01
+    limits = WinchLimits(t_t, 4.0 * t_t, 1e-6, 10.0, 1e6).vector()
+    p = beaded.world.parameters(KAPPA, 0.0)
+    x = beaded.state(X0)
+    x[3 * 3 + 3 * 2 + 1] = 0.05  # the bead's along-track velocity
+    rest, rate, integral = np.array([1.0 / (1.0 + 0.75 / KAPPA)]), np.zeros(1), np.zeros(1)
+    command = np.array([0.8])
+    e0 = _tension(winched, x, rest, rate, p) - 0.8
+    h, worst, swing = 0.002, 0.0, 0.0
+    for k in range(1, 51):
+        s = winched.step(x, rest, rate, integral, command, p, limits, h)
+        x, rest, rate, integral = s.x, s.rest, s.rate, s.integral
+        t = k * h
+        expected = e0 * (1.0 - t / (2.0 * t_t)) * np.exp(-t / (2.0 * t_t))
+        worst = max(worst, abs(_tension(winched, x, rest, rate, p) - 0.8 - expected))
+        swing = max(swing, abs(x[3 * 2 + 1]))
+    # The bead leaves the chord by 2e-3 of it (the segment stretches by 8e-6, a tension
+    # of 0.2 at this stiffness, four times e0); the loop holds to 1e-4 of e0. Paying out
+    # at the rate the satellites part instead, it would be off by e0 itself.
+    assert swing > 1.5e-3
     assert worst < 2e-3 * abs(e0), worst
 
 

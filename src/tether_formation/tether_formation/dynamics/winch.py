@@ -5,9 +5,10 @@ line out or reel it in. Its outer loop turns a tension error into a reel-rate co
 its inner loop follows that command as a motor does, and both have limits:
 
 - rate command ``v_c = clip((l0 / l) l' + g (e + s / t_I), -v_max, v_max)`` with the
-  tension error ``e = T - T_c`` and its integral ``s``: pay out as the ends part (``l``
-  and ``l'``, the measured distance and line speed; at ``(l0 / l) l'`` the strain holds),
-  plus more while the line is tauter than commanded. The gain
+  tension error ``e = T - T_c`` and its integral ``s``: pay out as the line leaves the
+  winch (``l`` and ``l'``, the measured length of the line at the winch and its rate;
+  at ``(l0 / l) l'`` the strain holds), plus more while the line is tauter than
+  commanded. The gain
   ``g = l0 / (kappa t_T)`` is scheduled on the unstretched length ``l0`` so that the
   tension follows the command with the time constant ``t_T`` at any length (``T ~ kappa
   (l - l0) / l0``, so ``T' ~ -(kappa / l0) g e``). A stiff line turns any lag of the reel
@@ -87,7 +88,8 @@ def winch_rates(tension_command: ca.SX, tension: ca.SX, line: ca.SX, line_rate: 
     tension_command, tension : casadi.SX
         The commanded tension and the line's tension at the winch.
     line, line_rate, line_acceleration : casadi.SX
-        The distance between the line's ends and its first two derivatives.
+        The length of the line at the winch (for a massless line, the distance between
+        its ends; for a chain, its first segment) and its first two derivatives.
     rest, rate, integral : casadi.SX
         The winch's states: unstretched length paid out, reel rate, error integral.
     stiffness : casadi.SX

@@ -2,8 +2,8 @@
 
 Each tether of a :class:`~.lumped_tethers.LumpedTethers` formation is paid out by a winch
 (:mod:`.winch`) at its first satellite. The winch's length is shared evenly by the
-tether's segments, and its tension is that of the segment at the winch; its line speed is
-the rate at which the two satellites part. Over a control period the commanded tensions
+tether's segments; its tension and its line speed are those of the segment at the winch
+(for a massless line, the rate at which the two satellites part). Over a control period the commanded tensions
 are held, and the world, the winches and the integral of each winch tension (for its mean
 over the period) are integrated together.
 """
@@ -84,8 +84,13 @@ class WinchedTethers(AdaptiveDopri54):
         integral = ca.SX.sym('s', t)
         pay, acc, wind = [], [], []
         for i, (a, b) in enumerate(tethers.tethers):
-            d = r[b] - r[a]
-            dd, ddd = vel[b] - vel[a], accel[b] - accel[a]
+            # The winch follows the line it pays out: the segment from its satellite to
+            # the first bead (the whole line when massless). The distance between the
+            # satellites would mislead it: a bowing line draws them together at constant
+            # tension, and reeling in after them tightens the bow further.
+            near = (tethers.beads(i) or [b])[0]
+            d = r[near] - r[a]
+            dd, ddd = vel[near] - vel[a], accel[near] - accel[a]
             line = ca.norm_2(d)
             line_rate = ca.dot(dd, d) / line
             line_acceleration = (ca.dot(dd, dd) + ca.dot(d, ddd) - line_rate ** 2) / line
