@@ -20,7 +20,7 @@ planner:
     min_length: 0.01
     theta_rel_bounds_deg: [-179.0, -1.0]
     search:
-      starts: 6
+      starts: 12
       coarse_intervals: 40
     validation:
       tolerance: 0.02
