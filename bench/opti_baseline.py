@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import time
+from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -156,7 +157,8 @@ BASELINES = {
 
 def opti_search(problem: ManeuverProblem, starts: int = 12,
                 n_intervals: int | None = None,
-                options: BaselineOptions = BaselineOptions()) -> OptiSearch:
+                options: BaselineOptions = BaselineOptions(),
+                orientations_deg: Sequence[float] | None = None) -> OptiSearch:
     """Solve ``problem`` from ``starts`` orientations; keep the cheapest.
 
     Parameters
@@ -169,6 +171,8 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
         Collocation intervals.
     options : BaselineOptions
         The spread of the starts and IPOPT's options.
+    orientations_deg : sequence of float or None
+        The initial orientations of tether 1 instead (``starts`` and the spread unused).
 
     Returns
     -------
@@ -183,8 +187,10 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
     t0 = time.perf_counter()
     statuses, costs = [], []
     best = OptiSearch(math.nan, math.nan, 0.0, statuses, costs)
-    span = math.radians(options.span_deg)
-    for theta in np.linspace(0.0, span, starts, endpoint=False):
+    thetas = (np.radians(np.asarray(orientations_deg, dtype=float))
+              if orientations_deg is not None
+              else np.linspace(0.0, math.radians(options.span_deg), starts, endpoint=False))
+    for theta in thetas:
         opti = ca.Opti()
         x, xm, u, tf = _hermite_simpson(opti, problem, model, n)
         states, mids, tensions, tau_f = layout.unpack(
