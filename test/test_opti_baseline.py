@@ -61,7 +61,7 @@ def test_the_planner_finds_the_plain_searchs_better_deployment_at_5_rev_per_orbi
     reaches 51.4594 (the others 51.639 and 51.696); searching 6 orientations, 30 deg
     apart, the planner reached 51.639 only.
     """
-    overrides = dict((name, o) for name, _, o in cases())['deploy_s5_o1']
+    overrides = {name: o for name, _, o in cases()}['deploy_s5_o1']
     problem, settings = problem_and_settings(load_planner_values(
         os.path.join(CONFIG, 'deploy.yaml'), overrides))
     plain = opti_search(problem, options=BASELINES['adaptive'], orientations_deg=[120.0])

@@ -3,9 +3,9 @@
 Each tether of a :class:`~.lumped_tethers.LumpedTethers` formation is paid out by a winch
 (:mod:`.winch`) at its first satellite. The winch's length is shared evenly by the
 tether's segments; its tension and its line speed are those of the segment at the winch
-(for a massless line, the rate at which the two satellites part). Over a control period the commanded tensions
-are held, and the world, the winches and the integral of each winch tension (for its mean
-over the period) are integrated together.
+(for a massless line, the rate at which the two satellites part). Over a control period
+the commanded tensions are held, and the world, the winches and the integral of each
+winch tension (for its mean over the period) are integrated together.
 """
 
 from __future__ import annotations
