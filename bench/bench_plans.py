@@ -11,16 +11,19 @@ from __future__ import annotations
 import math
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 
 from bench.bound_activity import weakly_active
-from bench.opti_baseline import opti_search
+from bench.opti_baseline import BASELINES, opti_search
 from tether_formation.planning.planner import _nlp, Planner, PlanResult
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
 from tether_formation.schemas.planner import load_planner_values
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
@@ -30,13 +33,14 @@ def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
 
 
 def bench_plans(configs: list[str]) -> dict:
-    """Time each file's plan three ways: first, cold and warm.
+    """Time each file's plan four ways: from the shell, first, cold and warm.
 
     First: a new planner with an empty compile cache (the planner's per-point derivatives
     and the validation flight's functions are compiled to C once per machine and problem
     kind, :mod:`tether_formation.dynamics.compiled`); cold: a new planner (its workers
     start and build their solvers), the cache filled; warm: that planner again. The first
-    file's first plan also pays what all files share.
+    file's first plan also pays what all files share. From the shell: ``scripts/plan.sh``
+    (:func:`shell_plan_times`, the median of three).
     """
     plans = {}
     saved = os.environ.get('TF_CACHE_DIR')
@@ -62,30 +66,71 @@ def bench_plans(configs: list[str]) -> dict:
                 os.environ.pop('TF_CACHE_DIR', None)
             else:
                 os.environ['TF_CACHE_DIR'] = saved
+    for path in configs:
+        times = shell_plan_times(path)
+        plans[os.path.basename(path)].update(shell_s=statistics.median(times),
+                                             shell_times_s=times)
     return plans
 
 
-def bench_baseline(configs: list[str], plans: dict, starts: int = 12) -> tuple[dict, dict]:
-    """Solve each file's Opti baseline; divide the planner's times by the baseline's.
+def stronger(searches: dict) -> str:
+    """Name the stronger of several plain searches of one problem.
 
-    Returns the ``opti_baseline`` entries (wall time, cheapest cost, starts converged)
-    and ``plan_over_opti``: first, cold and warm time to a validated plan over the
-    baseline's wall time (aim <= 0.1), and the planner's cost less the baseline's (<= 0:
-    the planner found an optimum at least as good).
+    The one with the cheaper optimum (beyond a relative 1e-6, the planner's own
+    ``optimum_rtol``); among equal optima, the faster.
+    """
+    best = min(v['cost'] for v in searches.values())
+    equal = [k for k, v in searches.items() if v['cost'] <= best * (1.0 + 1e-6)]
+    return min(equal, key=lambda k: searches[k]['wall_s'])
+
+
+def shell_plan_times(config: str, rounds: int = 3) -> list[float]:
+    """Wall times of ``scripts/plan.sh CONFIG`` from the shell, as a user runs it.
+
+    Process start-up, imports, the workers, the plan, plan.json and both figures; the
+    compile cache is the user's (filled by ``scripts/setup.sh``).
+    """
+    script = os.path.join(ROOT, 'scripts', 'plan.sh')
+    times = []
+    with tempfile.TemporaryDirectory(prefix='tf_bench_shell_') as out:
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            subprocess.run([script, config, '--out', out], check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def bench_baseline(configs: list[str], plans: dict,
+                   starts: int = 12) -> tuple[dict, dict]:
+    """Solve each file's plain searches; divide the planner's times by the stronger's.
+
+    Returns the ``opti_baseline`` entries (per search of :data:`BASELINES`: its options,
+    wall time, cheapest cost, starts converged; and which is the stronger) and
+    ``plan_over_opti``: the shell's, first, cold and warm time to a validated plan over
+    the stronger search's wall time (aims: shell <= 0.15, in the end 0.1), and the
+    planner's cost less the stronger's (<= 0: the planner found an optimum at least as
+    good).
     """
     baseline, ratios = {}, {}
     for path in configs:
         name = os.path.basename(path)
         problem, _ = problem_and_settings(load_planner_values(path))
-        search = opti_search(problem, starts)
-        converged = sum(s == 'Solve_Succeeded' for s in search.statuses)
-        baseline[name] = {'wall_s': search.wall_s, 'cost': search.cost, 'tau_f': search.tau_f,
-                          'starts': starts, 'starts_converged': converged,
-                          'n_intervals': problem.n_intervals}
-        ratios[name] = {'first': plans[name]['first_s'] / search.wall_s,
-                        'cold': plans[name]['cold_s'] / search.wall_s,
-                        'warm': plans[name]['warm_s'] / search.wall_s,
-                        'cost_difference': plans[name]['cost'] - search.cost}
+        searches = {}
+        for kind, options in BASELINES.items():
+            search = opti_search(problem, starts, options=options)
+            searches[kind] = {
+                'options': options.describe(), 'wall_s': search.wall_s, 'cost': search.cost,
+                'tau_f': search.tau_f, 'starts': starts,
+                'starts_converged': sum(s == 'Solve_Succeeded' for s in search.statuses),
+                'n_intervals': problem.n_intervals}
+        kind = stronger(searches)
+        baseline[name] = {'searches': searches, 'stronger': kind}
+        wall = searches[kind]['wall_s']
+        ratios[name] = {'against': kind,
+                        **{key: plans[name][f'{key}_s'] / wall
+                           for key in ('shell', 'first', 'cold', 'warm')},
+                        'cost_difference': plans[name]['cost'] - searches[kind]['cost']}
     return baseline, ratios
 
 
@@ -160,18 +205,23 @@ def main(argv: list[str]) -> int:
             / (grid['100']['solve_s'] / max(grid['100']['iterations'], 1))
             for name, grid in scaling.items()}}
     update_json(out_path, data)
-    print('| plan | first s (empty compile cache) | cold s | warm s | status |')
-    print('|---|---|---|---|---|')
+    print('| plan | shell s | first s (empty compile cache) | cold s | warm s | status |')
+    print('|---|---|---|---|---|---|')
     for name, v in plans.items():
-        print(f"| {name} | {v['first_s']:.2f} | {v['cold_s']:.2f} | {v['warm_s']:.2f} "
-              f"| {v['status']} |")
-    print('| plan | Opti 12 starts s | converged | Opti cost | planner cost | first/Opti '
-          '| cold/Opti | warm/Opti |')
-    print('|---|---|---|---|---|---|---|---|')
+        print(f"| {name} | {v['shell_s']:.2f} | {v['first_s']:.2f} | {v['cold_s']:.2f} "
+              f"| {v['warm_s']:.2f} | {v['status']} |")
+    print('| plan | search | options | s | converged | cost |')
+    print('|---|---|---|---|---|---|')
     for name, v in baseline.items():
-        r = over_opti[name]
-        print(f"| {name} | {v['wall_s']:.1f} | {v['starts_converged']}/{v['starts']} "
-              f"| {v['cost']:.6g} | {plans[name]['cost']:.6g} | {r['first']:.3f} "
+        for kind, search in v['searches'].items():
+            mark = ' (stronger)' if kind == v['stronger'] else ''
+            print(f"| {name} | {kind}{mark} | {search['options']} | {search['wall_s']:.1f} "
+                  f"| {search['starts_converged']}/{search['starts']} | {search['cost']:.6g} |")
+    print('| plan | planner cost | shell/plain (aim <= 0.15) | first/plain | cold/plain '
+          '| warm/plain |')
+    print('|---|---|---|---|---|---|')
+    for name, r in over_opti.items():
+        print(f"| {name} | {plans[name]['cost']:.6g} | {r['shell']:.3f} | {r['first']:.3f} "
               f"| {r['cold']:.3f} | {r['warm']:.3f} |")
     print('| plan | n_intervals | refine solve s | iterations | weakly active bounds |')
     print('|---|---|---|---|---|')

@@ -14,11 +14,14 @@
 #    two callbacks and the two publish calls), with the integrator and the law timed
 #    in-process (bench/step_profile) inside their callbacks.
 # 1, 2 and 2b are repeated three times, interleaved, and the medians reported.
-# 3. planning: seconds to a validated plan per maneuver file, cold (new planner: worker
-#    start-up and solver construction included) and warm (same planner again), over the
-#    wall time of a plain 12-start Opti search of the same problem in the same run
-#    (bench/opti_baseline; spin-up and deployment; aim <= 0.1), and the refinement solve
-#    time against n_intervals 100, 200, 400, 800 (aim: 400/100 <= 4).
+# 3. planning: seconds to a validated plan per maneuver file, from the shell
+#    (scripts/plan.sh, figures included), first (empty compile cache), cold (new planner:
+#    worker start-up and solver construction included) and warm (same planner again),
+#    over the wall time of the stronger of two plain 12-start Opti searches of the same
+#    problem in the same run (bench/opti_baseline: IPOPT's defaults, and the adaptive
+#    barrier with the graph expanded; spin-up and deployment; aim for the shell
+#    <= 0.15), and the refinement solve time against n_intervals 100, 200, 400, 800 with
+#    the weakly active tension bounds of each.
 # 4. the demo (planned deployment flown over DDS): wall time, split by the supervisor's
 #    timeline (run.json) into start-up, planning (the planner's time to a validated
 #    plan), flying (first to last state), stopping and the report.

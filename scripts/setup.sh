@@ -89,7 +89,7 @@ if [ "$force" = 1 ] || [ ! -f "$build_stamp" ] || [ "$(cat "$build_stamp")" != "
     # The generated C that first flights would compile mid-flight (a disk cache).
     say "compiling ahead what the first flights need"
     PYTHONPATH="$TF_ROOT/src/tether_formation" "$TF_VENV/bin/python" \
-        -m tether_formation.tools.warm_cache >/dev/null
+        -m tether_formation.tools.warm_cache config >/dev/null
     echo "$src_hash" > "$build_stamp"
 else
     say "workspace up to date"

@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-import matplotlib
+# A Figure of its own renders with Agg to a file and needs no pyplot, whose import (its
+# backends and state) is a third of a second of every plan from the shell.
+from matplotlib.figure import Figure
+import numpy as np
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-
-from ..dynamics.model import FormationModel  # noqa: E402
+from ..dynamics.model import FormationModel
 
 _TETHER_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 
@@ -39,7 +38,8 @@ def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
     str
         ``path``.
     """
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig = Figure(figsize=(11, 7))
+    axes = fig.subplots(2, 2, sharex=True)
     series = [('plan', times, states, tensions, '-')]
     if overlay is not None:
         series.append(('flown', *overlay, '--'))
@@ -67,7 +67,6 @@ def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -78,7 +77,8 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
     picks: Sequence[int] = np.linspace(0, states.shape[1] - 1, count).round().astype(int)
     cols = min(count, 4)
     rows = int(math.ceil(count / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 3.0 * rows))
+    fig = Figure(figsize=(3.0 * cols, 3.0 * rows))
+    axes = fig.subplots(rows, cols)
     axes = np.atleast_1d(axes).ravel()
     scale = reference_length or 1.0
     unit = 'km' if reference_length else 'L'
@@ -108,7 +108,6 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
     fig.suptitle(f'{title}: masses 1 red, 2 green, 3 blue; along-track to the left')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -126,7 +125,8 @@ def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
     path, title : str
         PNG file to write and its title.
     """
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    fig = Figure(figsize=(10, 6.5))
+    axes = fig.subplots(2, 1, sharex=True)
     t_plan, x_plan = plan
     styles = ('--', ':', '-.', (0, (5, 1, 1, 1)))
     colours = ('tab:red', 'tab:green', 'tab:blue', 'tab:orange', 'tab:purple')
@@ -147,5 +147,4 @@ def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
     fig.suptitle(title + ' (a flight that diverges leaves the axes)')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -46,7 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     def say(message: str) -> None:
         print(f'[plan {time.perf_counter() - t0:6.2f} s] {message}', flush=True)
 
-    planner = Planner(settings)
+    # Nothing here runs threads but the BLAS pool, whose fork handlers are safe: the
+    # workers fork from this process, with the solver imported, instead of waiting for
+    # a fork server to start and import it again.
+    planner = Planner(settings, start_method='fork')
     try:
         result = planner.plan(problem, progress=say)
     finally:
