@@ -230,6 +230,14 @@ def test_cell_format():
     searches = {'default': {'cost': 8.70001}, 'adaptive': {'cost': 8.61}, 'x': {'cost': NAN}}
     row = case_row(DEPLOY_CASE, plan, {}, searches)
     assert (row['baseline_kind'], row['baseline_cost']) == ('adaptive', 8.61)
-    assert row['cost_over_baseline'] == pytest.approx(plan['cost'] - 8.61, rel=1e-12)
-    assert '| 12.3 | 8.61 | 0.0023 | converged |' in markdown([row])
+    assert row['cost_over_baseline'] == pytest.approx((plan['cost'] - 8.61) / 8.61,
+                                                      rel=1e-12)
+    assert '| 12.3 | 8.61 | 0.00027 | converged |' in markdown([row])
+    # A refined plan is compared on the case's grid: its validated candidate's cost there.
+    refined = {**plan, 'refined_candidates': [
+        {'cost': 8.65, 'validated': False}, {'cost': 8.6109, 'validated': True},
+        {'cost': 8.7}]}
+    row = case_row(DEPLOY_CASE, refined, {}, searches)
+    assert row['cost_on_case_grid'] == 8.6109
+    assert row['cost_over_baseline'] == pytest.approx(0.0009 / 8.61, rel=1e-9)
     assert '| 1.00 %, 4.0e-03, 0.30 | 1.00 %, 4.0e-03, 0.30 |' in text

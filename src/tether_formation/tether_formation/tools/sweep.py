@@ -219,8 +219,14 @@ def case_row(name: str, plan: dict, flights: dict[str, dict],
                  if isinstance(v.get('cost'), float) and math.isfinite(v['cost'])}
         if found:
             kind = min(found, key=lambda k: found[k]['cost'])
+            # The plain searches solve on the case's grid; so did the planner's validated
+            # candidate, before any mesh refinement moved its cost by the grid's error.
+            own = next((c['cost'] for c in plan.get('refined_candidates') or []
+                        if c.get('validated')), plan['cost'])
             row.update({'baseline_cost': found[kind]['cost'], 'baseline_kind': kind,
-                        'cost_over_baseline': plan['cost'] - found[kind]['cost']})
+                        'cost_on_case_grid': own,
+                        'cost_over_baseline': (own - found[kind]['cost'])
+                        / abs(found[kind]['cost'])})
     for flight, summary in flights.items():
         if 'max_deviation_from_plan' not in summary:
             row[f'{flight}_status'] = summary.get('run_state', 'failed')
@@ -247,7 +253,7 @@ PLAN_COLUMNS = ('case', 'maneuver', 'spin_rate', 'orbits', 'status', 'cost',
                 'rate_min_1', 'rate_max_1', 'rate_min_2', 'rate_max_2', 'rate_min_3',
                 'rate_max_3', 'peak_reel_rate_m_s', 'validation_error', 'validation_eq22',
                 'optima', 'n_intervals', 'collocation_error', 'plan_s', 'baseline_cost',
-                'baseline_kind', 'cost_over_baseline')
+                'baseline_kind', 'cost_on_case_grid', 'cost_over_baseline')
 FLIGHT_FIELDS = ('status', 'deviation', 'be_plan_end', 'be_run_end', 'spin_plan_end',
                  'length_plan_end', 'angle_deg_plan_end', 'spin_run_end', 'length_run_end',
                  'angle_deg_run_end', 'halted_s')
@@ -284,7 +290,8 @@ def markdown(rows: list[dict]) -> str:
               'Plan s: wall time to the validated plan, search included. '
               'Plain search: the cheapest optimum of the plain multistart searches on the '
               "case's grid (bench.sweep_baseline; which one in the CSV), and the planner's "
-              'cost less it (negative: the planner is cheaper).\n\n')
+              "cost on that grid (before mesh refinement) less it, relative to it "
+              '(negative: the planner is cheaper).\n\n')
     header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
               "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
               'validation lqr', 'validation Eq. 22', 'plan s', 'plain search',
