@@ -290,7 +290,7 @@ def markdown(rows: list[dict]) -> str:
               'Plan s: wall time to the validated plan, search included. '
               'Plain search: the cheapest optimum of the plain multistart searches on the '
               "case's grid (bench.sweep_baseline; which one in the CSV), and the planner's "
-              "cost on that grid (before mesh refinement) less it, relative to it "
+              'cost on that grid (before mesh refinement) less it, relative to it '
               '(negative: the planner is cheaper).\n\n')
     header = ['case', 'cost', 'optima', 'peak length 1/2/3', "Lambda_1' range",
               "Lambda_2' range", 'peak reel rate m/s', 'grid', 'collocation error',
