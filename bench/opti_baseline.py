@@ -2,11 +2,11 @@
 
 What a user would write first with CasADi's ``Opti`` stack: the same problem (the model's
 dynamics, boundary conditions, path constraints, bounds and cost), Hermite-Simpson
-collocation in its separated form on the problem's own grid, one solve per initial
-orientation spread over a turn from the planner's initial guess, IPOPT with its default
-settings or as a user would tune it (:data:`BASELINES`), and the cheapest converged solve
-kept. No coarse search, no symmetry,
-no warm start, no refinement, no validation flight.
+collocation in its separated form on the problem's own grid, built once and solved from
+each initial orientation spread over a turn from the planner's initial guess, IPOPT with
+its default settings or as a user would tune it (:data:`BASELINES`), and the cheapest
+converged solve kept. No coarse search, no symmetry, no warm start, no refinement, no
+validation flight.
 
 It is written independently of :mod:`tether_formation.planning.transcription` (only the
 model and the guess are shared), so its optimum is also a second computation of the planner's.
@@ -190,9 +190,13 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
     thetas = (np.radians(np.asarray(orientations_deg, dtype=float))
               if orientations_deg is not None
               else np.linspace(0.0, math.radians(options.span_deg), starts, endpoint=False))
+    # Built once and solved from each start, as a user of Opti would: only the initial
+    # values change between the solves, so Opti keeps its solver.
+    opti = ca.Opti()
+    x, xm, u, tf = _hermite_simpson(opti, problem, model, n)
+    opti.solver('ipopt', {'print_time': False, 'expand': options.expand},
+                {'print_level': 0, 'sb': 'yes', **dict(options.ipopt)})
     for theta in thetas:
-        opti = ca.Opti()
-        x, xm, u, tf = _hermite_simpson(opti, problem, model, n)
         states, mids, tensions, tau_f = layout.unpack(
             linear_guess(layout, float(theta), TAU_F_GUESS), problem.final_time)
         opti.set_initial(x, states)
@@ -200,8 +204,6 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
         opti.set_initial(u, tensions)
         if problem.final_time is None:
             opti.set_initial(tf, tau_f)
-        opti.solver('ipopt', {'print_time': False, 'expand': options.expand},
-                    {'print_level': 0, 'sb': 'yes', **dict(options.ipopt)})
         try:
             sol = opti.solve()
         except RuntimeError:  # IPOPT did not succeed: a failed start, as in the planner
