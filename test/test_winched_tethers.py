@@ -37,21 +37,32 @@ def _tension(winched, x, rest, rate, p) -> float:
     return float(np.asarray(winched.winch_tensions(x, rest, rate, p)).ravel()[0])
 
 
-def test_the_tension_loop_is_critically_damped_with_the_integral_at_four_times(winched):
+def _step_response(winched, x, p, watched=None):
+    """Step the command to 0.8 from the equilibrium line; 50 steps of 0.002.
+
+    Returns the initial error e0, the largest departure of the tension error from the
+    loop's closed form, and the largest magnitude of ``x[watched]`` (0 without it).
+    """
     t_t = 0.01
     limits = WinchLimits(t_t, 4.0 * t_t, 1e-6, 10.0, 1e6).vector()
-    p = PAIR.world.parameters(KAPPA, 0.0)
-    x, rest = X0.copy(), np.array([1.0 / (1.0 + 0.75 / KAPPA)])
-    rate, integral, command = np.zeros(1), np.zeros(1), np.array([0.8])
+    rest, rate, integral = np.array([1.0 / (1.0 + 0.75 / KAPPA)]), np.zeros(1), np.zeros(1)
+    command = np.array([0.8])
     e0 = _tension(winched, x, rest, rate, p) - 0.8
-    assert e0 == pytest.approx(-0.05, rel=1e-9)
-    h, worst = 0.002, 0.0
+    h, worst, largest = 0.002, 0.0, 0.0
     for k in range(1, 51):
         s = winched.step(x, rest, rate, integral, command, p, limits, h)
         x, rest, rate, integral = s.x, s.rest, s.rate, s.integral
         t = k * h
         expected = e0 * (1.0 - t / (2.0 * t_t)) * np.exp(-t / (2.0 * t_t))
         worst = max(worst, abs(_tension(winched, x, rest, rate, p) - 0.8 - expected))
+        if watched is not None:
+            largest = max(largest, abs(x[watched]))
+    return e0, worst, largest
+
+
+def test_the_tension_loop_is_critically_damped_with_the_integral_at_four_times(winched):
+    e0, worst, _ = _step_response(winched, X0.copy(), PAIR.world.parameters(KAPPA, 0.0))
+    assert e0 == pytest.approx(-0.05, rel=1e-9)
     # The loop's equation holds to the motor's lag behind the line speed as the ends
     # accelerate (t_v kappa t_T |l''| / |e0|, about 1e-3) and the strain (3e-5).
     assert worst < 2e-3 * abs(e0), worst
@@ -60,23 +71,10 @@ def test_the_tension_loop_is_critically_damped_with_the_integral_at_four_times(w
 def test_the_tension_loop_holds_its_closed_form_while_a_bead_swings():
     # One bead of 1 % of the satellites' mass, midway, swinging along the track.
     beaded = lumped_formation([1.0, 1.0], [0.02], 2, tethers=[(0, 1)])
-    winched = WinchedTethers(beaded)
-    t_t = 0.01
-    limits = WinchLimits(t_t, 4.0 * t_t, 1e-6, 10.0, 1e6).vector()
-    p = beaded.world.parameters(KAPPA, 0.0)
     x = beaded.state(X0)
     x[3 * 3 + 3 * 2 + 1] = 0.05  # the bead's along-track velocity
-    rest, rate, integral = np.array([1.0 / (1.0 + 0.75 / KAPPA)]), np.zeros(1), np.zeros(1)
-    command = np.array([0.8])
-    e0 = _tension(winched, x, rest, rate, p) - 0.8
-    h, worst, swing = 0.002, 0.0, 0.0
-    for k in range(1, 51):
-        s = winched.step(x, rest, rate, integral, command, p, limits, h)
-        x, rest, rate, integral = s.x, s.rest, s.rate, s.integral
-        t = k * h
-        expected = e0 * (1.0 - t / (2.0 * t_t)) * np.exp(-t / (2.0 * t_t))
-        worst = max(worst, abs(_tension(winched, x, rest, rate, p) - 0.8 - expected))
-        swing = max(swing, abs(x[3 * 2 + 1]))
+    e0, worst, swing = _step_response(WinchedTethers(beaded), x,
+                                      beaded.world.parameters(KAPPA, 0.0), 3 * 2 + 1)
     # The bead leaves the chord by 2e-3 of it (the segment stretches by 8e-6, a tension
     # of 0.2 at this stiffness, four times e0); the loop holds to 1e-4 of e0. Paying out
     # at the rate the satellites part instead, it would be off by e0 itself.
