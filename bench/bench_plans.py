@@ -17,7 +17,7 @@ import tempfile
 import time
 
 from bench.bound_activity import weakly_active
-from bench.opti_baseline import BASELINES, opti_search
+from bench.opti_baseline import BASELINES, search_record
 from tether_formation.planning.planner import _nlp, Planner, PlanResult
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import update_json
@@ -116,14 +116,8 @@ def bench_baseline(configs: list[str], plans: dict,
     for path in configs:
         name = os.path.basename(path)
         problem, _ = problem_and_settings(load_planner_values(path))
-        searches = {}
-        for kind, options in BASELINES.items():
-            search = opti_search(problem, starts, options=options)
-            searches[kind] = {
-                'options': options.describe(), 'wall_s': search.wall_s, 'cost': search.cost,
-                'tau_f': search.tau_f, 'starts': starts,
-                'starts_converged': sum(s == 'Solve_Succeeded' for s in search.statuses),
-                'n_intervals': problem.n_intervals}
+        searches = {kind: search_record(problem, starts, options)
+                    for kind, options in BASELINES.items()}
         kind = stronger(searches)
         baseline[name] = {'searches': searches, 'stronger': kind}
         wall = searches[kind]['wall_s']

@@ -218,3 +218,17 @@ def opti_search(problem: ManeuverProblem, starts: int = 12,
                 np.asarray(sol.value(v)).reshape(v.shape) for v in (x, xm, u))
     best.wall_s = time.perf_counter() - t0
     return best
+
+
+def search_record(problem: ManeuverProblem, starts: int = 12,
+                  options: BaselineOptions = BaselineOptions()) -> dict:
+    """Run :func:`opti_search` on ``problem``'s grid; return what the results keep of it.
+
+    Its options in words, wall time, cheapest cost and final time, starts (tried and
+    converged), every start's cost, and the grid.
+    """
+    search = opti_search(problem, starts, options=options)
+    return {'options': options.describe(), 'wall_s': search.wall_s, 'cost': search.cost,
+            'tau_f': search.tau_f, 'starts': starts,
+            'starts_converged': sum(s == 'Solve_Succeeded' for s in search.statuses),
+            'costs': search.costs, 'n_intervals': problem.n_intervals}

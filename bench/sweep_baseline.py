@@ -16,7 +16,7 @@ import os
 import sys
 import time
 
-from bench.opti_baseline import BASELINES, opti_search
+from bench.opti_baseline import BASELINES, search_record
 from tether_formation.planning.settings import problem_and_settings
 from tether_formation.records.json_file import write_json
 from tether_formation.schemas.planner import load_planner_values
@@ -24,19 +24,9 @@ from tether_formation.tools.sweep import cases
 
 
 def baseline_record(problem, starts: int, names: list[str] | None = None) -> dict:
-    """Return the plain searches ``names`` (default: all) of ``problem``.
-
-    Each with its options, wall time, cost and starts.
-    """
-    out = {}
-    for name in names or list(BASELINES):
-        options = BASELINES[name]
-        search = opti_search(problem, starts, options=options)
-        out[name] = {'options': options.describe(), 'wall_s': search.wall_s,
-                     'cost': search.cost, 'tau_f': search.tau_f, 'starts': starts,
-                     'starts_converged': sum(s == 'Solve_Succeeded' for s in search.statuses),
-                     'costs': search.costs, 'n_intervals': problem.n_intervals}
-    return out
+    """Return the plain searches ``names`` (default: all) of ``problem``, by name."""
+    return {name: search_record(problem, starts, BASELINES[name])
+            for name in names or list(BASELINES)}
 
 
 def main(argv: list[str] | None = None) -> int:

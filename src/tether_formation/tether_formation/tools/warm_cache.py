@@ -21,10 +21,9 @@ import os
 import sys
 import time
 
-import yaml
-
 from ..control.gain_schedule import prepare_recursion
 from ..control.law_settings import ActuatorModel, FREE_RUNNING_DELAY_PERIODS
+from ..interface.param_files import read_sections, section_node
 from ..planning.planner import Planner
 from ..planning.settings import problem_and_settings
 from ..schemas.planner import load_planner_values
@@ -37,13 +36,8 @@ SMALL_PLAN = ['n_intervals:=20', 'search.coarse_intervals:=10', 'search.starts:=
 
 def maneuver_files(config_dir: str) -> list[str]:
     """Return the parameter files of ``config_dir`` that have a planner section."""
-    out = []
-    for path in sorted(glob.glob(os.path.join(config_dir, '*.yaml'))):
-        with open(path, encoding='utf-8') as f:
-            data = yaml.safe_load(f) or {}
-        if isinstance(data, dict) and 'planner' in data:
-            out.append(path)
-    return out
+    return [path for path in sorted(glob.glob(os.path.join(config_dir, '*.yaml')))
+            if any(section_node(key) == 'planner' for key in read_sections(path))]
 
 
 def warm(config_dir: str | None = None) -> float:
