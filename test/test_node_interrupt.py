@@ -2,13 +2,17 @@
 
 A SIGINT while the simulator's markers convert a CasADi matrix came out of the conversion
 as a SystemError caused by the KeyboardInterrupt; one while the recorder deserialised a
-message came out of rclpy as a TypeError. Either made the node exit with 1.
+message came out of rclpy as a TypeError. Either made the node exit with 1. One while
+the simulator was still being built took the context down under its constructor's
+publish, which then failed, and the node exited with 2 as if it could not be created.
 """
 
 from __future__ import annotations
 
 import pytest
 
+import rclpy
+from std_msgs.msg import String
 from tether_formation.ros.node_main import interrupted, ManagedNode, run
 
 pytestmark = pytest.mark.ros
@@ -68,3 +72,29 @@ def test_a_real_error_in_a_callback_is_not_swallowed():
     with pytest.raises(ValueError, match='a real one'):
         run(Failing, ['interrupt_probe'])
     assert Failing.flushed
+
+
+class _BuiltDuringCtrlC(ManagedNode):
+    """A node whose constructor publishes after a Ctrl-C has shut the context down."""
+
+    def __init__(self) -> None:
+        super().__init__('interrupt_probe')
+        publisher = self.create_publisher(String, 'probe', 1)
+        rclpy.shutdown()  # what rclpy's SIGINT handler does
+        publisher.publish(String(data='late'))
+
+
+class _Refused(ManagedNode):
+    """A node the middleware refuses while the context is up."""
+
+    def __init__(self) -> None:
+        raise RuntimeError('refused')
+
+
+def test_a_ctrl_c_while_the_node_is_built_is_the_shutdown_not_a_failure():
+    assert run(_BuiltDuringCtrlC, ['interrupt_probe']) == 0
+
+
+def test_a_node_that_cannot_be_created_still_exits_2(capsys):
+    assert run(_Refused, ['interrupt_probe']) == 2
+    assert 'cannot create the node: refused' in capsys.readouterr().err

@@ -125,6 +125,10 @@ def run(factory: Callable[[], ManagedNode], args: list[str] | None = None) -> in
         try:
             node = factory()
         except RuntimeError as exc:
+            if not rclpy.ok():
+                # A Ctrl-C while the node was being built: rclpy's handler took the
+                # context down under a publish of the constructor. The shutdown, no error.
+                return 0
             # rclpy's RCLError (the middleware refused the node: security, for one) has no
             # public name in Jazzy; its public base is RuntimeError.
             print(f'[FATAL] cannot create the node: {_first_line(exc)}{_security_hint()}',
