@@ -14,6 +14,13 @@ from ..dynamics.model import FormationModel
 
 _TETHER_COLOURS = ('tab:red', 'tab:green', 'tab:blue')
 
+# Fixed margins, in figure fractions, instead of tight_layout: its extra draw of every
+# text was half of a figure's time (0.45 s of the two figures of a plan from the shell).
+_HISTORY_MARGINS = {'left': 0.07, 'right': 0.985, 'bottom': 0.08, 'top': 0.93,
+                    'wspace': 0.2, 'hspace': 0.08}
+_SHAPE_MARGINS = {'left': 0.06, 'right': 0.99, 'bottom': 0.07, 'top': 0.88,
+                  'wspace': 0.06, 'hspace': 0.2}
+
 
 def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
                    tensions: np.ndarray, path: str, title: str,
@@ -65,7 +72,7 @@ def time_histories(model: FormationModel, times: np.ndarray, states: np.ndarray,
     axes[0, 0].legend(fontsize=7)
     axes[1, 1].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.subplots_adjust(**_HISTORY_MARGINS)
     fig.savefig(path, dpi=110)
     return path
 
@@ -78,8 +85,8 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
     cols = min(count, 4)
     rows = int(math.ceil(count / cols))
     fig = Figure(figsize=(3.0 * cols, 3.0 * rows))
-    axes = fig.subplots(rows, cols)
-    axes = np.atleast_1d(axes).ravel()
+    # One extent for all: shared axes, labelled on the outer panels only.
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True)).ravel()
     scale = reference_length or 1.0
     unit = 'km' if reference_length else 'L'
     if reference_length:
@@ -102,14 +109,31 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
         ax.set_aspect('equal')
         ax.set_title(f'{times[k] / (2.0 * math.pi):.3f} orbits', fontsize=9)
         ax.tick_params(labelsize=7)
+        ax.label_outer()
     for ax in axes[len(picks):]:
         ax.axis('off')
-    axes[0].set_ylabel(f'radial (up) [{unit}]', fontsize=8)
+    for ax in axes[::cols]:
+        ax.set_ylabel(f'radial (up) [{unit}]', fontsize=8)
     fig.suptitle(f'{title}: masses 1 red, 2 green, 3 blue; along-track to the left')
-    fig.tight_layout()
+    fig.subplots_adjust(**_SHAPE_MARGINS)
     fig.savefig(path, dpi=110)
     return path
 
+
+
+def plan_histories(masses: Sequence[float], times: np.ndarray, states: np.ndarray,
+                   tensions: np.ndarray, path: str, title: str,
+                   overlay: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> str:
+    """:func:`time_histories` of the formation of these masses (arguments that pickle)."""
+    return time_histories(FormationModel.from_masses(masses), times, states, tensions, path,
+                          title, overlay=overlay)
+
+
+def plan_shapes(masses: Sequence[float], times: np.ndarray, states: np.ndarray, path: str,
+                title: str, reference_length: float | None = None) -> str:
+    """:func:`shape_snapshots` of the formation of these masses (arguments that pickle)."""
+    return shape_snapshots(FormationModel.from_masses(masses), times, states, path, title,
+                           reference_length=reference_length)
 
 def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
                          flights: dict[str, tuple[np.ndarray, np.ndarray]], path: str,

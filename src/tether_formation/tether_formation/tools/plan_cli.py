@@ -14,13 +14,10 @@ import os
 import sys
 import time
 
-from ..dynamics.model import FormationModel
+from typing import Any
+
 from ..interface.param_schema import ConfigurationError
-from ..planning.plan_export import plan_record
-from ..planning.planner import Planner
-from ..planning.settings import problem_and_settings
-from ..records.json_file import write_json
-from ..report.figures import shape_snapshots, time_histories
+from ..report.figure_process import FigureFailure, FigureProcess
 from ..schemas.planner import load_planner_values
 
 
@@ -36,6 +33,26 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or os.path.join('results', 'plan', stem)
     try:
         values = load_planner_values(args.config, args.overrides)
+    except (ConfigurationError, ValueError) as exc:
+        print(f'plan.sh: {exc}', file=sys.stderr)
+        return 2
+    # Forked before the solver is imported: the helper imports matplotlib on the second
+    # core meanwhile, and draws the figures in parallel at the end.
+    figures = FigureProcess('tether_formation.report.figures')
+    try:
+        return _plan(args.config, values, out, figures)
+    finally:
+        figures.close()
+
+
+def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess) -> int:
+    """Plan, write plan.json, have the helper draw the figures; return the exit status."""
+    from ..planning.plan_export import plan_record
+    from ..planning.planner import Planner
+    from ..planning.settings import problem_and_settings
+    from ..records.json_file import write_json
+
+    try:
         problem, settings = problem_and_settings(values)
     except (ConfigurationError, ValueError) as exc:
         print(f'plan.sh: {exc}', file=sys.stderr)
@@ -55,22 +72,30 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         planner.close()
     record = plan_record(result, values)
-    record['config'] = os.path.abspath(args.config)
+    record['config'] = os.path.abspath(config)
     write_json(os.path.join(out, 'plan.json'), record)
     if result.solution is not None and result.solution.converged:
-        model = FormationModel.from_masses(problem.masses)
         sol = result.solution
         flown = None
         if result.validation is not None:
             flown = (result.validation.times, result.validation.states, None)
         title = f'{problem.name}: tau_f = {sol.tau_f:.4f}, cost = {sol.cost:.5g}'
-        time_histories(model, sol.times, sol.states, sol.tensions,
-                       os.path.join(out, 'plan_histories.png'), title, overlay=flown)
-        shape_snapshots(model, sol.times, sol.states, os.path.join(out, 'plan_shapes.png'),
-                        problem.name, reference_length=values['reference_length_m'])
+        # The helper builds the model itself: CasADi functions do not pickle.
+        masses = tuple(float(m) for m in problem.masses)
+        jobs = [('plan_histories', (masses, sol.times, sol.states, sol.tensions,
+                                    os.path.join(out, 'plan_histories.png'), title),
+                 {'overlay': flown}),
+                ('plan_shapes', (masses, sol.times, sol.states,
+                                 os.path.join(out, 'plan_shapes.png'), problem.name),
+                 {'reference_length': values['reference_length_m']})]
+        try:
+            failures = [f for f in figures.draw(jobs) if f is not None]
+        except FigureFailure as exc:
+            failures = [str(exc)]
+        for failure in failures:
+            print(f'plan.sh: figure not written: {failure}', file=sys.stderr)
     say(f'{result.status}: {result.message}; wrote {out}/plan.json')
     return 0 if result.ok else 1
-
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -1,0 +1,55 @@
+"""``scripts/plan.sh`` from the shell: the plan, its record and both figures, and a figure
+that cannot be written reported without costing the plan."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import pytest
+
+from process_helpers import CONFIG_DIR, ROOT
+
+PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+# A small spin-up: 20 coarse and 40 final intervals plan in a few seconds and validate.
+SMALL = ['n_intervals:=40', 'search.coarse_intervals:=20', 'search.starts:=2']
+FIGURES = ('plan_histories.png', 'plan_shapes.png')
+
+
+def _plan(out: str) -> subprocess.CompletedProcess:
+    return subprocess.run([os.path.join(ROOT, 'scripts', 'plan.sh'),
+                           os.path.join(CONFIG_DIR, 'spin_up.yaml'), '--out', out, *SMALL],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300,
+                          stdin=subprocess.DEVNULL)
+
+
+def _record(out: str) -> dict:
+    with open(os.path.join(out, 'plan.json'), encoding='utf-8') as stream:
+        return json.load(stream)
+
+
+@pytest.mark.integration
+def test_plan_sh_writes_the_validated_plan_and_both_figures(tmp_path):
+    run = _plan(str(tmp_path))
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    record = _record(str(tmp_path))
+    assert record['status'] == 'converged' and record['validation']['passed']
+    # The minimum time of the spin-up on 40 intervals: the published 1.503, to the grid.
+    assert record['tau_f'] == pytest.approx(1.503, abs=2e-3)
+    for name in FIGURES:
+        with open(tmp_path / name, 'rb') as stream:
+            assert stream.read(8) == PNG_SIGNATURE, name
+    assert 'figure not written' not in run.stderr
+
+
+@pytest.mark.integration
+def test_a_figure_that_cannot_be_written_is_named_and_the_plan_stands(tmp_path):
+    # A directory where the figure's file should go: only that figure fails.
+    (tmp_path / 'plan_shapes.png').mkdir()
+    run = _plan(str(tmp_path))
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert 'plan.sh: figure not written: plan_shapes: IsADirectoryError' in run.stderr
+    assert _record(str(tmp_path))['status'] == 'converged'
+    with open(tmp_path / 'plan_histories.png', 'rb') as stream:
+        assert stream.read(8) == PNG_SIGNATURE
