@@ -1,5 +1,8 @@
-"""The figure helper of a plan from the shell: each figure drawn by a process of its own, and
-every failure reported to the caller instead of lost or hung."""
+"""The figure helper of a plan from the shell.
+
+Each figure is drawn by a process of its own, and every failure reaches the caller instead
+of being lost or hanging it.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 @pytest.fixture
 def helper():
-    """A figure helper over the test jobs, stopped after the test."""
+    """Start a figure helper over the test jobs; stop it after the test."""
     figures = FigureProcess('figure_pid_jobs')
     yield figures
     figures.close()

@@ -1,5 +1,8 @@
-"""``scripts/plan.sh`` from the shell: the plan, its record and both figures, and a figure
-that cannot be written reported without costing the plan."""
+"""``scripts/plan.sh`` from the shell.
+
+It writes the plan's record and both figures; a figure that cannot be written is reported
+and does not cost the plan.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +10,8 @@ import json
 import os
 import subprocess
 
-import pytest
-
 from process_helpers import CONFIG_DIR, ROOT
+import pytest
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 # A small spin-up: 20 coarse and 40 final intervals plan in a few seconds and validate.

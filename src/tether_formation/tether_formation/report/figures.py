@@ -120,7 +120,6 @@ def shape_snapshots(model: FormationModel, times: np.ndarray, states: np.ndarray
     return path
 
 
-
 def plan_histories(masses: Sequence[float], times: np.ndarray, states: np.ndarray,
                    tensions: np.ndarray, path: str, title: str,
                    overlay: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> str:
@@ -134,6 +133,7 @@ def plan_shapes(masses: Sequence[float], times: np.ndarray, states: np.ndarray, 
     """:func:`shape_snapshots` of the formation of these masses (arguments that pickle)."""
     return shape_snapshots(FormationModel.from_masses(masses), times, states, path, title,
                            reference_length=reference_length)
+
 
 def spin_rate_comparison(plan: tuple[np.ndarray, np.ndarray],
                          flights: dict[str, tuple[np.ndarray, np.ndarray]], path: str,

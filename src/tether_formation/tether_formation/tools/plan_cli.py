@@ -97,5 +97,6 @@ def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess)
     say(f'{result.status}: {result.message}; wrote {out}/plan.json')
     return 0 if result.ok else 1
 
+
 if __name__ == '__main__':
     sys.exit(main())
