@@ -36,7 +36,12 @@ fi
 # Stage 1: the venv and its packages.
 req_files=(requirements.txt constraints.txt)
 [ "$system_ros" = 1 ] || req_files+=(requirements-ros.txt)
-req_hash=$( (cat "${req_files[@]}"; echo "system_ros=$system_ros"; "$python" -V) | sha256sum | cut -c1-16)
+# The interpreter's version is asked of the venv's own, a real binary: a version manager's
+# shim (pyenv) costs a tenth of a second, and every script runs this check.
+venv_python="$TF_VENV/bin/python"
+[ -x "$venv_python" ] || venv_python=$python
+req_hash=$( (cat "${req_files[@]}"; echo "system_ros=$system_ros"; "$venv_python" -V) \
+    | sha256sum | cut -c1-16)
 stamp="$TF_VENV/.tf_requirements"
 if [ "$force" = 1 ] || [ ! -x "$TF_VENV/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$req_hash" ]; then
     venv_args=()
