@@ -5,7 +5,8 @@
 # the shared /** section are read, after those of the formation.yaml beside CONFIG
 # (config/formation.yaml), as the nodes get them. Output: DIR/plan.json,
 # DIR/plan_histories.png, DIR/plan_shapes.png (default DIR: results/plan/<config name>).
-# Exit status: 0 validated plan, 1 no validated plan, 2 bad arguments or configuration.
+# Exit status: 0 validated plan, 1 no validated plan, 2 bad arguments or configuration,
+# 130 interrupted (Ctrl-C).
 set -euo pipefail
 # shellcheck source=scripts/_env.sh
 source "$(dirname "${BASH_SOURCE[0]}")/_env.sh"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 
 from process_helpers import CONFIG_DIR, ROOT
@@ -55,3 +56,26 @@ def test_a_figure_that_cannot_be_written_is_named_and_the_plan_stands(tmp_path):
     assert _record(str(tmp_path))['status'] == 'converged'
     with open(tmp_path / 'plan_histories.png', 'rb') as stream:
         assert stream.read(8) == PNG_SIGNATURE
+
+
+@pytest.mark.integration
+def test_ctrl_c_during_the_search_exits_130_and_leaves_no_process(tmp_path):
+    plan = subprocess.Popen([os.path.join(ROOT, 'scripts', 'plan.sh'),
+                             os.path.join(CONFIG_DIR, 'deploy.yaml'), '--out', str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # Ctrl-C in a terminal signals the whole foreground group, once the search runs.
+        assert 'searching' in plan.stdout.readline()
+        os.killpg(plan.pid, signal.SIGINT)
+        _, err = plan.communicate(timeout=60)
+    finally:
+        if plan.poll() is None:
+            os.killpg(plan.pid, signal.SIGKILL)
+    assert plan.returncode == 130, err[-2000:]
+    assert 'plan.sh: interrupted before writing the plan' in err
+    assert 'Traceback' not in err, err[-2000:]
+    assert not (tmp_path / 'plan.json').exists()
+    # The workers and the figure helper went with it.
+    left = subprocess.run(['pgrep', '-g', str(plan.pid)], capture_output=True, text=True)
+    assert left.stdout.strip() == ''

@@ -4,7 +4,7 @@
 the planner parameters of a maneuver file, searches, refines and validates the plan,
 showing progress, and writes ``DIR/plan.json``, ``DIR/plan_histories.png`` and
 ``DIR/plan_shapes.png``. Exit status 0 for a validated plan, 1 otherwise, 2 for a bad
-configuration.
+configuration, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -39,14 +39,24 @@ def main(argv: list[str] | None = None) -> int:
     # Forked before the solver is imported: the helper imports matplotlib on the second
     # core meanwhile, and draws the figures in parallel at the end.
     figures = FigureProcess('tether_formation.report.figures')
+    written: list[str] = []
     try:
-        return _plan(args.config, values, out, figures)
+        return _plan(args.config, values, out, figures, written)
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the whole process group: the workers and the helper stop too.
+        print('plan.sh: interrupted' + (f' after writing {written[-1]}' if written else
+                                        ' before writing the plan'), file=sys.stderr)
+        return 130
     finally:
         figures.close()
 
 
-def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess) -> int:
-    """Plan, write plan.json, have the helper draw the figures; return the exit status."""
+def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess,
+          written: list[str]) -> int:
+    """Plan, write plan.json, have the helper draw the figures; return the exit status.
+
+    ``written`` receives the path of each file as it is written.
+    """
     from ..planning.plan_export import plan_record
     from ..planning.planner import Planner
     from ..planning.settings import problem_and_settings
@@ -73,7 +83,7 @@ def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess)
         planner.close()
     record = plan_record(result, values)
     record['config'] = os.path.abspath(config)
-    write_json(os.path.join(out, 'plan.json'), record)
+    written.append(write_json(os.path.join(out, 'plan.json'), record))
     if result.solution is not None and result.solution.converged:
         sol = result.solution
         flown = None
