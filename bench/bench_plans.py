@@ -101,16 +101,21 @@ def shell_plan_times(config: str, rounds: int = 3) -> list[float]:
     return times
 
 
-def bench_baseline(configs: list[str], plans: dict,
-                   starts: int = 12) -> tuple[dict, dict]:
+def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
+                   pairs: int = 3) -> tuple[dict, dict]:
     """Solve each file's plain searches; divide the planner's times by the stronger's.
 
+    The shell's ratio comes from ``pairs`` turns of a plan from the shell and the stronger
+    search, one after the other: the median of the turns' ratios. This machine's speed
+    drifts by a quarter over minutes, and a ratio of two times taken minutes apart
+    carried that drift.
+
     Returns the ``opti_baseline`` entries (per search of :data:`BASELINES`: its options,
-    wall time, cheapest cost, starts converged; and which is the stronger) and
-    ``plan_over_opti``: the shell's, first, cold and warm time to a validated plan over
-    the stronger search's wall time (aims: shell <= 0.15, in the end 0.1), and the
-    planner's cost less the stronger's (<= 0: the planner found an optimum at least as
-    good).
+    wall time, cheapest cost, starts converged; which is the stronger, and its wall time
+    in each turn) and ``plan_over_opti``: the shell's ratio, its ratio in each turn, the
+    first, cold and warm times to a validated plan over the median wall time of the
+    stronger search (aims: shell <= 0.15, in the end 0.1), and the planner's cost less the
+    stronger's (<= 0: the planner found an optimum at least as good).
     """
     baseline, ratios = {}, {}
     for path in configs:
@@ -119,11 +124,18 @@ def bench_baseline(configs: list[str], plans: dict,
         searches = {kind: search_record(problem, starts, options)
                     for kind, options in BASELINES.items()}
         kind = stronger(searches)
-        baseline[name] = {'searches': searches, 'stronger': kind}
-        wall = searches[kind]['wall_s']
-        ratios[name] = {'against': kind,
+        walls = [searches[kind]['wall_s']]
+        shells = shell_plan_times(path, rounds=1)
+        for _ in range(pairs - 1):
+            walls.append(search_record(problem, starts, BASELINES[kind])['wall_s'])
+            shells += shell_plan_times(path, rounds=1)
+        baseline[name] = {'searches': searches, 'stronger': kind, 'stronger_walls_s': walls}
+        wall = statistics.median(walls)
+        turns = [shell / w for shell, w in zip(shells, walls)]
+        ratios[name] = {'against': kind, 'shell': statistics.median(turns),
+                        'shell_turns': turns, 'shell_turns_s': shells,
                         **{key: plans[name][f'{key}_s'] / wall
-                           for key in ('shell', 'first', 'cold', 'warm')},
+                           for key in ('first', 'cold', 'warm')},
                         'cost_difference': plans[name]['cost'] - searches[kind]['cost']}
     return baseline, ratios
 
@@ -211,12 +223,17 @@ def main(argv: list[str]) -> int:
             mark = ' (stronger)' if kind == v['stronger'] else ''
             print(f"| {name} | {kind}{mark} | {search['options']} | {search['wall_s']:.1f} "
                   f"| {search['starts_converged']}/{search['starts']} | {search['cost']:.6g} |")
-    print('| plan | planner cost | shell/plain (aim <= 0.15) | first/plain | cold/plain '
+    print('| plan | planner cost | stronger search s, per turn | shell s, per turn '
+          '| shell/plain (aim <= 0.15), median of the turns | first/plain | cold/plain '
           '| warm/plain |')
-    print('|---|---|---|---|---|---|')
+    print('|---|---|---|---|---|---|---|---|')
     for name, r in over_opti.items():
-        print(f"| {name} | {plans[name]['cost']:.6g} | {r['shell']:.3f} | {r['first']:.3f} "
-              f"| {r['cold']:.3f} | {r['warm']:.3f} |")
+        walls = ', '.join(f'{w:.1f}' for w in baseline[name]['stronger_walls_s'])
+        shells = ', '.join(f'{t:.2f}' for t in r['shell_turns_s'])
+        turns = ', '.join(f'{t:.3f}' for t in r['shell_turns'])
+        print(f"| {name} | {plans[name]['cost']:.6g} | {walls} | {shells} "
+              f"| {r['shell']:.3f} ({turns}) | {r['first']:.3f} | {r['cold']:.3f} "
+              f"| {r['warm']:.3f} |")
     print('| plan | n_intervals | refine solve s | iterations | weakly active bounds |')
     print('|---|---|---|---|---|')
     for name, grid in scaling.items():

@@ -20,8 +20,9 @@
 #    over the wall time of the stronger of two plain 12-start Opti searches of the same
 #    problem in the same run (bench/opti_baseline: IPOPT's defaults, and the adaptive
 #    barrier with the graph expanded; spin-up and deployment; aim for the shell
-#    <= 0.15), and the refinement solve time against n_intervals 100, 200, 400, 800 with
-#    the weakly active tension bounds of each.
+#    <= 0.15, the median of three turns of a shell plan and the stronger search), and
+#    the refinement solve time against n_intervals 100, 200, 400, 800 with the weakly
+#    active tension bounds of each.
 # 4. the demo (planned deployment flown over DDS): wall time, split by the supervisor's
 #    timeline (run.json) into start-up, planning (the planner's time to a validated
 #    plan), flying (first to last state), stopping and the report.
