@@ -68,10 +68,16 @@ def test_ctrl_c_during_the_search_exits_130_and_leaves_no_process(tmp_path):
         # Ctrl-C in a terminal signals the whole foreground group, once the search runs.
         assert 'searching' in plan.stdout.readline()
         os.killpg(plan.pid, signal.SIGINT)
-        _, err = plan.communicate(timeout=60)
+        try:
+            _, err = plan.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            group = subprocess.run(['ps', '-o', 'pid,ppid,stat,wchan:24,cmd', '-g',
+                                    str(plan.pid)], capture_output=True, text=True).stdout
+            pytest.fail(f'plan.sh still runs 60 s after Ctrl-C:\n{group}')
     finally:
         if plan.poll() is None:
             os.killpg(plan.pid, signal.SIGKILL)
+            plan.communicate()
     assert plan.returncode == 130, err[-2000:]
     assert 'plan.sh: interrupted before writing the plan' in err
     assert 'Traceback' not in err, err[-2000:]

@@ -8,6 +8,7 @@ the next run. The planner turns the error into a failed plan.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -20,7 +21,8 @@ from tether_formation.planning.maneuvers import build_problem
 import tether_formation.planning.planner as planner_module
 from tether_formation.planning.planner import Planner
 from tether_formation.planning.settings import SearchSettings
-from tether_formation.planning.worker_pool import WorkerFailure, WorkerPool
+from tether_formation.planning.worker_pool import (
+    interrupts_deferred, WorkerFailure, WorkerPool)
 
 
 def _square(x: int) -> tuple[int, int]:
@@ -132,3 +134,31 @@ def test_a_closed_pool_leaves_no_semaphores_to_an_executable_that_ends_with_os_e
                              timeout=120)
         assert run.returncode == 0, run.stderr
         assert 'leaked' not in run.stderr, run.stderr
+
+
+def test_a_ctrl_c_while_workers_are_forked_comes_after_them_not_between():
+    """The interrupt is held while the block runs and raised, once, when it ends."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        reached_the_end = False
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # the handler runs in this thread, between bytecodes
+                reached_the_end = True
+        assert reached_the_end
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_an_ignored_ctrl_c_is_left_as_it_is():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)

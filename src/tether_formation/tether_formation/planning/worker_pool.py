@@ -15,11 +15,14 @@ from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor, TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
+import contextlib
 import gc
 import multiprocessing
 import os
+import signal
+import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 # Imported by the fork server once, so that each worker starts with the solver loaded.
 PRELOAD = ['tether_formation.planning.planner']
@@ -27,6 +30,30 @@ PRELOAD = ['tether_formation.planning.planner']
 
 class WorkerFailure(RuntimeError):
     """A worker process died, or a run did not finish within its bound."""
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Hold back a Ctrl-C that comes inside the block and deliver it at the block's end.
+
+    The executor forks its workers while jobs are submitted. A KeyboardInterrupt between a
+    worker's fork and the executor's record of it leaves that worker out of
+    :meth:`WorkerPool.close`: an orphan that waits for work for ever. Deferred only where
+    Python owns the handler (in the main thread, a Python-level handler); a handler set
+    in C, as rclpy's, is left alone.
+    """
+    previous = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or not callable(previous):
+        yield
+        return
+    held: list[tuple[int, Any]] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append((signum, frame)))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if held:
+            previous(*held[0])
 
 
 class WorkerPool:
@@ -73,7 +100,8 @@ class WorkerPool:
         executor = self._start()
         deadline = time.monotonic() + timeout_s
         try:
-            futures = [executor.submit(fn, j) for j in jobs]
+            with interrupts_deferred():
+                futures = [executor.submit(fn, j) for j in jobs]
             return [f.result(timeout=max(deadline - time.monotonic(), 0.0))
                     for f in futures]
         except BrokenProcessPool as exc:

@@ -6,8 +6,9 @@ with two cores the helper imports the figure module while the caller imports Cas
 then waits. :meth:`FigureProcess.draw` hands it the figures; it draws them at once, one
 process each, and answers with each one's outcome.
 
-The helper and its children are forked from a process that runs no threads (no executor,
-no manager thread), so a fork cannot inherit a lock held by another thread.
+The helper and its children are forked from processes that start no threads of their own
+(no executor, no manager thread; only NumPy's BLAS pool, whose fork handlers are safe), so
+a fork cannot inherit a lock that another thread holds.
 """
 
 from __future__ import annotations
@@ -56,11 +57,15 @@ def _draw_all(module: Any, jobs: Sequence[FigureJob]) -> list[str | None]:
     outcomes = [_draw_one(module, jobs[0])] if jobs else []
     for child, receive in children:
         try:
-            outcomes.append(receive.recv())
+            outcome = receive.recv()
         except EOFError:
-            child.join()
-            outcomes.append(f'the process drawing it died (exit status {child.exitcode})')
+            outcome = None
+            died = True
+        else:
+            died = False
         child.join()
+        outcomes.append(f'the process drawing it died (exit status {child.exitcode})'
+                        if died else outcome)
     return outcomes
 
 

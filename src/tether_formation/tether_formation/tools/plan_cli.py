@@ -11,14 +11,34 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
-
 from typing import Any
 
 from ..interface.param_schema import ConfigurationError
 from ..report.figure_process import FigureFailure, FigureProcess
 from ..schemas.planner import load_planner_values
+
+# Ctrl-C seen so far. Python drops a KeyboardInterrupt raised in a finalizer or an at-fork
+# handler (the workers' fork runs one) and prints it as unraisable: the next progress line
+# raises it again, and the print is left out.
+_INTERRUPTS: list[int] = []
+
+
+def _on_interrupt(signum: int, _frame: Any) -> None:
+    _INTERRUPTS.append(signum)
+    raise KeyboardInterrupt
+
+
+def _unraisable(info: Any) -> None:
+    if info.exc_type is not KeyboardInterrupt:
+        sys.__unraisablehook__(info)
+
+
+def _stop_if_interrupted() -> None:
+    if _INTERRUPTS:
+        raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigurationError, ValueError) as exc:
         print(f'plan.sh: {exc}', file=sys.stderr)
         return 2
+    signal.signal(signal.SIGINT, _on_interrupt)
+    sys.unraisablehook = _unraisable
     # Forked before the solver is imported: the helper imports matplotlib on the second
     # core meanwhile, and draws the figures in parallel at the end.
     figures = FigureProcess('tether_formation.report.figures')
@@ -71,6 +93,7 @@ def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess,
     t0 = time.perf_counter()
 
     def say(message: str) -> None:
+        _stop_if_interrupted()
         print(f'[plan {time.perf_counter() - t0:6.2f} s] {message}', flush=True)
 
     # Nothing here runs threads but the BLAS pool, whose fork handlers are safe: the
@@ -81,6 +104,7 @@ def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess,
         result = planner.plan(problem, progress=say)
     finally:
         planner.close()
+    _stop_if_interrupted()
     record = plan_record(result, values)
     record['config'] = os.path.abspath(config)
     written.append(write_json(os.path.join(out, 'plan.json'), record))
@@ -90,7 +114,7 @@ def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess,
         if result.validation is not None:
             flown = (result.validation.times, result.validation.states, None)
         title = f'{problem.name}: tau_f = {sol.tau_f:.4f}, cost = {sol.cost:.5g}'
-        # The helper builds the model itself: CasADi functions do not pickle.
+        # The helper builds its own model from the masses (a few ms): only arrays travel.
         masses = tuple(float(m) for m in problem.masses)
         jobs = [('plan_histories', (masses, sol.times, sol.states, sol.tensions,
                                     os.path.join(out, 'plan_histories.png'), title),
