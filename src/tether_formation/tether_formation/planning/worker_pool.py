@@ -38,9 +38,10 @@ def interrupts_deferred() -> Iterator[None]:
 
     The executor forks its workers while jobs are submitted. A KeyboardInterrupt between a
     worker's fork and the executor's record of it leaves that worker out of
-    :meth:`WorkerPool.close`: an orphan that waits for work for ever. Deferred only where
-    Python owns the handler (in the main thread, a Python-level handler); a handler set
-    in C, as rclpy's, is left alone.
+    :meth:`WorkerPool.close`: an orphan that waits for work for ever. Deferred only in the
+    main thread and under a Python-level handler. Python cannot see a handler set in C,
+    as rclpy's: a ROS node plans off the main thread (the planner node does), where
+    nothing is deferred.
     """
     previous = signal.getsignal(signal.SIGINT)
     if threading.current_thread() is not threading.main_thread() or not callable(previous):
