@@ -17,6 +17,8 @@ import time
 from typing import Any
 
 from ..interface.param_schema import ConfigurationError
+from ..planning.problem import ManeuverProblem
+from ..planning.settings import problem_and_settings, SearchSettings
 from ..report.figure_process import FigureFailure, FigureProcess
 from ..schemas.planner import load_planner_values
 
@@ -53,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or os.path.join('results', 'plan', stem)
     try:
         values = load_planner_values(args.config, args.overrides)
+        problem, settings = problem_and_settings(values)
     except (ConfigurationError, ValueError) as exc:
         print(f'plan.sh: {exc}', file=sys.stderr)
         return 2
@@ -63,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = FigureProcess('tether_formation.report.figures')
     written: list[str] = []
     try:
-        return _plan(args.config, values, out, figures, written)
+        return _plan(args.config, values, problem, settings, out, figures, written)
     except KeyboardInterrupt:
         # Ctrl-C reaches the whole process group: the workers and the helper stop too.
         print('plan.sh: interrupted' + (f' after writing {written[-1]}' if written else
@@ -73,22 +76,18 @@ def main(argv: list[str] | None = None) -> int:
         figures.close()
 
 
-def _plan(config: str, values: dict[str, Any], out: str, figures: FigureProcess,
+def _plan(config: str, values: dict[str, Any], problem: ManeuverProblem,
+          settings: SearchSettings, out: str, figures: FigureProcess,
           written: list[str]) -> int:
     """Plan, write plan.json, have the helper draw the figures; return the exit status.
 
     ``written`` receives the path of each file as it is written.
     """
+    # Imported after the helper's fork, which should not wait for CasADi.
     from ..planning.plan_export import plan_record
     from ..planning.planner import Planner
-    from ..planning.settings import problem_and_settings
     from ..records.json_file import write_json
 
-    try:
-        problem, settings = problem_and_settings(values)
-    except (ConfigurationError, ValueError) as exc:
-        print(f'plan.sh: {exc}', file=sys.stderr)
-        return 2
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
 
