@@ -33,14 +33,14 @@ def _timed_plan(planner: Planner, problem) -> tuple[float, PlanResult]:
 
 
 def bench_plans(configs: list[str]) -> dict:
-    """Time each file's plan four ways: from the shell, first, cold and warm.
+    """Time each file's plan inside a process: first, cold and warm.
 
     First: a new planner with an empty compile cache (the planner's per-point derivatives
     and the validation flight's functions are compiled to C once per machine and problem
     kind, :mod:`tether_formation.dynamics.compiled`); cold: a new planner (its workers
     start and build their solvers), the cache filled; warm: that planner again. The first
-    file's first plan also pays what all files share. From the shell: ``scripts/plan.sh``
-    (:func:`shell_plan_times`, the median of three).
+    file's first plan also pays what all files share. The plan from the shell is timed
+    apart (:func:`shell_plan_times`, :func:`bench_baseline`).
     """
     plans = {}
     saved = os.environ.get('TF_CACHE_DIR')
@@ -66,10 +66,6 @@ def bench_plans(configs: list[str]) -> dict:
                 os.environ.pop('TF_CACHE_DIR', None)
             else:
                 os.environ['TF_CACHE_DIR'] = saved
-    for path in configs:
-        times = shell_plan_times(path)
-        plans[os.path.basename(path)].update(shell_s=statistics.median(times),
-                                             shell_times_s=times)
     return plans
 
 
@@ -102,7 +98,7 @@ def shell_plan_times(config: str, rounds: int = 3) -> list[float]:
 
 
 def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
-                   pairs: int = 3) -> tuple[dict, dict]:
+                   pairs: int = 3) -> tuple[dict, dict, dict]:
     """Solve each file's plain searches; divide the planner's times by the stronger's.
 
     The shell's ratio comes from ``pairs`` turns of a plan from the shell and the stronger
@@ -115,9 +111,10 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
     in each turn) and ``plan_over_opti``: the shell's ratio, its ratio in each turn, the
     first, cold and warm times to a validated plan over the median wall time of the
     stronger search (aims: shell <= 0.15, in the end 0.1), and the planner's cost less the
-    stronger's (<= 0: the planner found an optimum at least as good).
+    stronger's (<= 0: the planner found an optimum at least as good); and the shell's wall
+    times in the turns, per file.
     """
-    baseline, ratios = {}, {}
+    baseline, ratios, shell_times = {}, {}, {}
     for path in configs:
         name = os.path.basename(path)
         problem, _ = problem_and_settings(load_planner_values(path))
@@ -130,6 +127,7 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
             walls.append(search_record(problem, starts, BASELINES[kind])['wall_s'])
             shells += shell_plan_times(path, rounds=1)
         baseline[name] = {'searches': searches, 'stronger': kind, 'stronger_walls_s': walls}
+        shell_times[name] = shells
         wall = statistics.median(walls)
         turns = [shell / w for shell, w in zip(shells, walls)]
         ratios[name] = {'against': kind, 'shell': statistics.median(turns),
@@ -137,7 +135,7 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
                         **{key: plans[name][f'{key}_s'] / wall
                            for key in ('first', 'cold', 'warm')},
                         'cost_difference': plans[name]['cost'] - searches[kind]['cost']}
-    return baseline, ratios
+    return baseline, ratios, shell_times
 
 
 def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> dict:
@@ -197,7 +195,13 @@ def main(argv: list[str]) -> int:
     out_path, configs = argv[0], argv[1:]
     plans = bench_plans(configs)
     compared = [c for c in configs if 'spin_up' in c or 'deploy' in c]
-    baseline, over_opti = bench_baseline(compared, plans)
+    baseline, over_opti, shells = bench_baseline(compared, plans)
+    # The compared files' plans from the shell are those of the turns; the others' are
+    # timed three times here.
+    for path in configs:
+        name = os.path.basename(path)
+        times = shells.get(name) or shell_plan_times(path)
+        plans[name].update(shell_s=statistics.median(times), shell_times_s=times)
     scaling = {os.path.basename(c): bench_scaling(c) for c in compared}
     data = {
         'plans': plans, 'opti_baseline': baseline, 'plan_over_opti': over_opti,
