@@ -98,7 +98,7 @@ def shell_plan_times(config: str, rounds: int = 3) -> list[float]:
 
 
 def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
-                   pairs: int = 3) -> tuple[dict, dict, dict]:
+                   pairs: int = 3) -> tuple[dict, dict]:
     """Solve each file's plain searches; divide the planner's times by the stronger's.
 
     The shell's ratio comes from ``pairs`` turns of a plan from the shell and the stronger
@@ -111,10 +111,9 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
     in each turn) and ``plan_over_opti``: the shell's ratio, its ratio in each turn, the
     first, cold and warm times to a validated plan over the median wall time of the
     stronger search (aims: shell <= 0.15, in the end 0.1), and the planner's cost less the
-    stronger's (<= 0: the planner found an optimum at least as good); and the shell's wall
-    times in the turns, per file.
+    stronger's (<= 0: the planner found an optimum at least as good).
     """
-    baseline, ratios, shell_times = {}, {}, {}
+    baseline, ratios = {}, {}
     for path in configs:
         name = os.path.basename(path)
         problem, _ = problem_and_settings(load_planner_values(path))
@@ -127,7 +126,6 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
             walls.append(search_record(problem, starts, BASELINES[kind])['wall_s'])
             shells += shell_plan_times(path, rounds=1)
         baseline[name] = {'searches': searches, 'stronger': kind, 'stronger_walls_s': walls}
-        shell_times[name] = shells
         wall = statistics.median(walls)
         turns = [shell / w for shell, w in zip(shells, walls)]
         ratios[name] = {'against': kind, 'shell': statistics.median(turns),
@@ -135,7 +133,7 @@ def bench_baseline(configs: list[str], plans: dict, starts: int = 12,
                         **{key: plans[name][f'{key}_s'] / wall
                            for key in ('first', 'cold', 'warm')},
                         'cost_difference': plans[name]['cost'] - searches[kind]['cost']}
-    return baseline, ratios, shell_times
+    return baseline, ratios
 
 
 def bench_scaling(config: str, grids=(100, 200, 400, 800), rounds: int = 3) -> dict:
@@ -195,12 +193,13 @@ def main(argv: list[str]) -> int:
     out_path, configs = argv[0], argv[1:]
     plans = bench_plans(configs)
     compared = [c for c in configs if 'spin_up' in c or 'deploy' in c]
-    baseline, over_opti, shells = bench_baseline(compared, plans)
+    baseline, over_opti = bench_baseline(compared, plans)
     # The compared files' plans from the shell are those of the turns; the others' are
     # timed three times here.
     for path in configs:
         name = os.path.basename(path)
-        times = shells.get(name) or shell_plan_times(path)
+        times = (over_opti[name]['shell_turns_s'] if name in over_opti
+                 else shell_plan_times(path))
         plans[name].update(shell_s=statistics.median(times), shell_times_s=times)
     scaling = {os.path.basename(c): bench_scaling(c) for c in compared}
     data = {
