@@ -11,11 +11,10 @@ import os
 import signal
 
 import numpy as np
+from png_files import is_png
 import pytest
 
 from tether_formation.report.figure_process import FigureFailure, FigureProcess
-
-PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 
 
 @pytest.fixture
@@ -48,8 +47,7 @@ def test_the_helper_draws_both_figures_of_a_plan(tmp_path):
         figures.close()
     assert outcomes == [None, None]
     for path in paths:
-        with open(path, 'rb') as stream:
-            assert stream.read(8) == PNG_SIGNATURE
+        assert is_png(path), path
 
 
 def test_each_figure_is_drawn_by_a_process_of_its_own(helper, tmp_path):

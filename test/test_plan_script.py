@@ -11,10 +11,10 @@ import os
 import signal
 import subprocess
 
+from png_files import is_png
 from process_helpers import CONFIG_DIR, ROOT
 import pytest
 
-PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 # A small spin-up: 20 coarse and 40 final intervals plan in a few seconds and validate.
 SMALL = ['n_intervals:=40', 'search.coarse_intervals:=20', 'search.starts:=2']
 FIGURES = ('plan_histories.png', 'plan_shapes.png')
@@ -41,8 +41,7 @@ def test_plan_sh_writes_the_validated_plan_and_both_figures(tmp_path):
     # The minimum time of the spin-up on 40 intervals: the published 1.503, to the grid.
     assert record['tau_f'] == pytest.approx(1.503, abs=2e-3)
     for name in FIGURES:
-        with open(tmp_path / name, 'rb') as stream:
-            assert stream.read(8) == PNG_SIGNATURE, name
+        assert is_png(tmp_path / name), name
     assert 'figure not written' not in run.stderr
 
 
@@ -54,8 +53,7 @@ def test_a_figure_that_cannot_be_written_is_named_and_the_plan_stands(tmp_path):
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert 'plan.sh: figure not written: plan_shapes: IsADirectoryError' in run.stderr
     assert _record(str(tmp_path))['status'] == 'converged'
-    with open(tmp_path / 'plan_histories.png', 'rb') as stream:
-        assert stream.read(8) == PNG_SIGNATURE
+    assert is_png(tmp_path / 'plan_histories.png')
 
 
 @pytest.mark.integration

@@ -59,13 +59,11 @@ def _draw_all(module: Any, jobs: Sequence[FigureJob]) -> list[str | None]:
         try:
             outcome = receive.recv()
         except EOFError:
-            outcome = None
-            died = True
+            child.join()
+            outcome = f'the process drawing it died (exit status {child.exitcode})'
         else:
-            died = False
-        child.join()
-        outcomes.append(f'the process drawing it died (exit status {child.exitcode})'
-                        if died else outcome)
+            child.join()
+        outcomes.append(outcome)
     return outcomes
 
 
